@@ -1,0 +1,76 @@
+//! [`Data`]: every buffer the algorithms write, allocated once from a [`Model`].
+
+use nalgebra::{DMatrix, DVector, Matrix6xX};
+
+use crate::model::Model;
+use crate::spatial::{ArticulatedInertia, Force, Inertia, Motion, Se3};
+
+/// Per-model scratch and results (Pinocchio's `Data`). Create once with [`Data::new`]; the algorithms
+/// overwrite the fields they document and allocate nothing.
+#[derive(Clone, Debug)]
+pub struct Data {
+    /// `parent_M_joint(q)`.
+    pub li_m_i: Vec<Se3>,
+    /// `world_M_joint(q)`.
+    pub o_m_i: Vec<Se3>,
+    /// Body spatial velocity in the body (joint) frame.
+    pub v: Vec<Motion>,
+    /// Body spatial acceleration in the body frame, **without** gravity (kinematic).
+    pub a: Vec<Motion>,
+    /// Body spatial acceleration in the body frame with the gravity offset (`a_0 = −g`).
+    pub a_gf: Vec<Motion>,
+    /// Body spatial force (RNEA).
+    pub f: Vec<Force>,
+    /// Joint torques (RNEA output), length nv.
+    pub tau: DVector<f64>,
+    /// Joint accelerations (ABA / forward-dynamics output), length nv.
+    pub ddq: DVector<f64>,
+    /// Nonlinear effects `C(q, q̇) q̇ + g(q)`, length nv.
+    pub nle: DVector<f64>,
+    /// Generalized gravity `g(q)`, length nv.
+    pub g: DVector<f64>,
+    /// Joint-space inertia matrix (CRBA output, full symmetric), nv×nv.
+    pub mass_matrix: DMatrix<f64>,
+    /// Cholesky factor of `mass_matrix` (lower), nv×nv.
+    pub mass_chol: DMatrix<f64>,
+    /// Frame Jacobian scratch/output, 6×nv, rows `[linear; angular]`.
+    pub jacobian: Matrix6xX<f64>,
+    pub(crate) ycrb: Vec<Inertia>,
+    pub(crate) ia: Vec<ArticulatedInertia>,
+    pub(crate) pa: Vec<Force>,
+    pub(crate) u_col: Vec<Force>,
+    pub(crate) inv_d: Vec<f64>,
+    pub(crate) u: Vec<f64>,
+    pub(crate) c: Vec<Motion>,
+}
+
+impl Data {
+    /// Allocates every buffer for `model`.
+    #[must_use]
+    pub fn new(model: &Model) -> Self {
+        let n = model.njoints();
+        let nv = model.nv;
+        Self {
+            li_m_i: vec![Se3::IDENTITY; n],
+            o_m_i: vec![Se3::IDENTITY; n],
+            v: vec![Motion::ZERO; n],
+            a: vec![Motion::ZERO; n],
+            a_gf: vec![Motion::ZERO; n],
+            f: vec![Force::ZERO; n],
+            tau: DVector::zeros(nv),
+            ddq: DVector::zeros(nv),
+            nle: DVector::zeros(nv),
+            g: DVector::zeros(nv),
+            mass_matrix: DMatrix::zeros(nv, nv),
+            mass_chol: DMatrix::zeros(nv, nv),
+            jacobian: Matrix6xX::zeros(nv),
+            ycrb: vec![Inertia::ZERO; n],
+            ia: vec![ArticulatedInertia::default(); n],
+            pa: vec![Force::ZERO; n],
+            u_col: vec![Force::ZERO; n],
+            inv_d: vec![0.0; n],
+            u: vec![0.0; n],
+            c: vec![Motion::ZERO; n],
+        }
+    }
+}
