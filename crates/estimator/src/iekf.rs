@@ -1,0 +1,504 @@
+//! The iterated extended Kalman filter (the paper's Alg. 1) with timestamps and missing data.
+//!
+//! Per step to time `t`:
+//! 1. **Predict** `x̌ = Φ(x̂)` over `dt = t − t_prev` (RK4, τ constant) and `P̌ = G P̂ Gᵀ + Q·dt/dt_nominal`,
+//!    `G = ∂Φ/∂x` by central differences at `x̂`. With `dt = 0` (a second measurement at the same time)
+//!    nothing is predicted.
+//! 2. **Gather** the rows that exist: every observation whose values are all finite, plus the virtual
+//!    zero-torque rows in force at `t`. Absent rows are simply not stacked.
+//! 3. **Iterate** (Gauss–Newton) `x⁽ⁱ⁺¹⁾ = x̌ + K (y − h(x⁽ⁱ⁾) − H (x̌ − x⁽ⁱ⁾))`, `K = P̌Hᵀ(HP̌Hᵀ + R)⁻¹`
+//!    with `H = ∂h/∂x` at `x⁽ⁱ⁾`, for `max_iterations` or until the relative step is below `tolerance`.
+//!    `HP̌Hᵀ + R` is factorised by Cholesky, never inverted.
+//! 4. **Covariance** by the Joseph form with `K`, `H` of the last iteration, then symmetrised.
+//!
+//! A non-positive-definite innovation covariance skips the update (the prediction is kept) and flags the
+//! step; a non-finite prediction is an error that leaves the filter at its previous state.
+
+use std::sync::Arc;
+
+use nalgebra::{DMatrix, DVector, DVectorView, DVectorViewMut};
+
+use crate::error::EstimatorError;
+use crate::jacobian::{KinLevel, Row, Target, Worker, evaluate, jacobian};
+use crate::sensor::SensorKind;
+use crate::setup::{CovarianceUpdate, FilterSetup};
+
+/// A measurement of one sensor at the step's time. Only the first `dim` values are read; any non-finite
+/// value (e.g. an occluded marker's NaN) makes the whole block absent.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Observation {
+    /// Sensor index in the setup.
+    pub sensor: usize,
+    /// Reading (SI units).
+    pub values: [f64; 3],
+}
+
+impl Observation {
+    /// A 3-row reading.
+    #[must_use]
+    pub fn vec3(sensor: usize, v: [f64; 3]) -> Self {
+        Self { sensor, values: v }
+    }
+    /// A 1-row reading.
+    #[must_use]
+    pub fn scalar(sensor: usize, v: f64) -> Self {
+        Self { sensor, values: [v, 0.0, 0.0] }
+    }
+}
+
+/// Flags describing how a step went (bit set).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub struct StepStatus(pub u32);
+
+impl StepStatus {
+    /// No rows at this step: the estimate is the prediction.
+    pub const PREDICT_ONLY: u32 = 1;
+    /// Some observations had non-finite values and were left out.
+    pub const DROPPED_NON_FINITE: u32 = 2;
+    /// The innovation covariance was not positive definite: the update was skipped.
+    pub const UPDATE_SKIPPED: u32 = 4;
+    /// The iteration stopped on the tolerance before `max_iterations`.
+    pub const CONVERGED_EARLY: u32 = 8;
+    /// Whether a flag is set.
+    #[must_use]
+    pub fn has(self, flag: u32) -> bool {
+        self.0 & flag != 0
+    }
+}
+
+/// What a step did.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct StepReport {
+    /// Time of the estimate, s.
+    pub t_s: f64,
+    /// Rows stacked.
+    pub rows: usize,
+    /// Gauss–Newton iterations run.
+    pub iterations: usize,
+    /// Normalised innovation squared `νᵀ S⁻¹ ν` of the prior innovation (χ² with `rows` dof when consistent).
+    pub nis: f64,
+    /// Flags.
+    pub status: StepStatus,
+}
+
+#[derive(Debug)]
+struct Workspace {
+    workers: Vec<Worker>,
+    g: DMatrix<f64>,
+    h: DMatrix<f64>,
+    ht: DMatrix<f64>,
+    p_pred: DMatrix<f64>,
+    tmp_nn: DMatrix<f64>,
+    a: DMatrix<f64>,
+    at: DMatrix<f64>,
+    pht: DMatrix<f64>,
+    s: DMatrix<f64>,
+    kt: DMatrix<f64>,
+    k: DMatrix<f64>,
+    r: DMatrix<f64>,
+    kr: DMatrix<f64>,
+    x_pred: DVector<f64>,
+    x_it: DVector<f64>,
+    x_new: DVector<f64>,
+    dx: DVector<f64>,
+    y: DVector<f64>,
+    hx: DVector<f64>,
+    nu: DVector<f64>,
+    z: DVector<f64>,
+    rows: Vec<Row>,
+}
+
+impl Workspace {
+    fn new(setup: &FilterSetup, cap: usize) -> Self {
+        let n = setup.state_dim();
+        let threads = setup.options.threads;
+        Self {
+            workers: (0..threads).map(|_| Worker::new(setup, cap)).collect(),
+            g: DMatrix::zeros(n, n),
+            h: DMatrix::zeros(cap, n),
+            ht: DMatrix::zeros(n, cap),
+            p_pred: DMatrix::zeros(n, n),
+            tmp_nn: DMatrix::zeros(n, n),
+            a: DMatrix::zeros(n, n),
+            at: DMatrix::zeros(n, n),
+            pht: DMatrix::zeros(n, cap),
+            s: DMatrix::zeros(cap, cap),
+            kt: DMatrix::zeros(cap, n),
+            k: DMatrix::zeros(n, cap),
+            r: DMatrix::zeros(cap, cap),
+            kr: DMatrix::zeros(n, cap),
+            x_pred: DVector::zeros(n),
+            x_it: DVector::zeros(n),
+            x_new: DVector::zeros(n),
+            dx: DVector::zeros(n),
+            y: DVector::zeros(cap),
+            hx: DVector::zeros(cap),
+            nu: DVector::zeros(cap),
+            z: DVector::zeros(cap),
+            rows: Vec::with_capacity(cap),
+        }
+    }
+    fn capacity(&self) -> usize {
+        self.y.len()
+    }
+}
+
+/// A running filter: state `x = (q, q̇, τ)`, covariance `P`, time. Create one per stream.
+#[derive(Debug)]
+pub struct Iekf {
+    setup: Arc<FilterSetup>,
+    x: DVector<f64>,
+    p: DMatrix<f64>,
+    t_s: f64,
+    ws: Workspace,
+    pool: Option<rayon::ThreadPool>,
+    steps: u64,
+}
+
+/// In-place lower Cholesky of the leading `m × m` block of `s`. `false` when not positive definite.
+fn cholesky_leading(s: &mut DMatrix<f64>, m: usize) -> bool {
+    for j in 0..m {
+        let mut d = s[(j, j)];
+        for k in 0..j {
+            d -= s[(j, k)] * s[(j, k)];
+        }
+        if !(d > 0.0 && d.is_finite()) {
+            return false;
+        }
+        let d = d.sqrt();
+        s[(j, j)] = d;
+        let inv = 1.0 / d;
+        for i in (j + 1)..m {
+            let mut v = s[(i, j)];
+            for k in 0..j {
+                v -= s[(i, k)] * s[(j, k)];
+            }
+            s[(i, j)] = v * inv;
+        }
+    }
+    true
+}
+
+/// Solves `L Lᵀ z = b` for the leading `m` entries of `b` with the factor from [`cholesky_leading`].
+fn cholesky_solve(l: &DMatrix<f64>, m: usize, mut b: DVectorViewMut<'_, f64>) {
+    for i in 0..m {
+        let mut v = b[i];
+        for k in 0..i {
+            v -= l[(i, k)] * b[k];
+        }
+        b[i] = v / l[(i, i)];
+    }
+    for i in (0..m).rev() {
+        let mut v = b[i];
+        for k in (i + 1)..m {
+            v -= l[(k, i)] * b[k];
+        }
+        b[i] = v / l[(i, i)];
+    }
+}
+
+/// `νᵀ S⁻¹ ν` via the forward substitution `L z = ν` (`z` is scratch of length ≥ m).
+fn mahalanobis(l: &DMatrix<f64>, m: usize, nu: DVectorView<'_, f64>, z: &mut DVector<f64>) -> f64 {
+    let mut acc = 0.0;
+    for i in 0..m {
+        let mut v = nu[i];
+        for k in 0..i {
+            v -= l[(i, k)] * z[k];
+        }
+        z[i] = v / l[(i, i)];
+        acc += z[i] * z[i];
+    }
+    acc
+}
+
+impl Iekf {
+    /// A filter at time `t0_s` with state `x0` (length 3·nv) and covariance `p0` (3nv × 3nv).
+    pub fn new(setup: Arc<FilterSetup>, x0: &[f64], p0: &DMatrix<f64>, t0_s: f64) -> Result<Self, EstimatorError> {
+        let n = setup.state_dim();
+        if x0.len() != n || p0.nrows() != n || p0.ncols() != n {
+            return Err(EstimatorError::Setup(format!(
+                "x0 must have {n} entries and P0 be {n}x{n} (got {} and {}x{})",
+                x0.len(),
+                p0.nrows(),
+                p0.ncols()
+            )));
+        }
+        if x0.iter().chain(p0.iter()).any(|v| !v.is_finite()) {
+            return Err(EstimatorError::Setup("x0 and P0 must be finite".into()));
+        }
+        let pool = if setup.options.threads > 1 {
+            Some(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(setup.options.threads)
+                    .thread_name(|i| format!("kinefuse-jac-{i}"))
+                    .build()
+                    .map_err(|e| EstimatorError::Setup(format!("cannot start Jacobian threads: {e}")))?,
+            )
+        } else {
+            None
+        };
+        let cap = setup.max_rows().max(1);
+        let ws = Workspace::new(&setup, cap);
+        Ok(Self { x: DVector::from_column_slice(x0), p: p0.clone(), t_s: t0_s, ws, pool, setup, steps: 0 })
+    }
+
+    /// The setup.
+    #[must_use]
+    pub fn setup(&self) -> &Arc<FilterSetup> {
+        &self.setup
+    }
+    /// Current state `(q, q̇, τ)`.
+    #[must_use]
+    pub fn state(&self) -> &DVector<f64> {
+        &self.x
+    }
+    /// Current covariance.
+    #[must_use]
+    pub fn covariance(&self) -> &DMatrix<f64> {
+        &self.p
+    }
+    /// Time of the current estimate, s.
+    #[must_use]
+    pub fn time_s(&self) -> f64 {
+        self.t_s
+    }
+    /// Steps taken.
+    #[must_use]
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Predicts to `t_s` and updates with `observations` (all taken at `t_s`).
+    pub fn step(&mut self, t_s: f64, observations: &[Observation]) -> Result<StepReport, EstimatorError> {
+        if !t_s.is_finite() || t_s < self.t_s {
+            return Err(EstimatorError::TimeWentBackwards { t_s, filter_t_s: self.t_s });
+        }
+        let setup = Arc::clone(&self.setup);
+        let n = setup.state_dim();
+        let dt = t_s - self.t_s;
+        let mut report = StepReport { t_s, ..StepReport::default() };
+
+        // 1. Predict.
+        let ws = &mut self.ws;
+        if dt > 0.0 {
+            {
+                let w = &mut ws.workers[0];
+                evaluate(
+                    &setup,
+                    &mut w.data,
+                    &mut w.rk,
+                    &mut w.tau,
+                    Target::Process { dt },
+                    self.x.as_slice(),
+                    &mut w.plus,
+                );
+                ws.x_pred.as_mut_slice().copy_from_slice(&w.plus[..n]);
+            }
+            if ws.x_pred.iter().any(|v| !v.is_finite()) {
+                return Err(EstimatorError::NonFiniteState { t_s });
+            }
+            jacobian(
+                &setup,
+                &mut ws.workers,
+                self.pool.as_ref(),
+                Target::Process { dt },
+                self.x.as_slice(),
+                n,
+                &mut ws.g,
+            );
+            ws.tmp_nn.gemm(1.0, &ws.g, &self.p, 0.0);
+            ws.g.transpose_to(&mut ws.at);
+            ws.p_pred.gemm(1.0, &ws.tmp_nn, &ws.at, 0.0);
+            let scale = dt / setup.options.dt_nominal_s;
+            for i in 0..n {
+                ws.p_pred[(i, i)] += setup.options.process_noise[i] * scale;
+            }
+        } else {
+            ws.x_pred.copy_from(&self.x);
+            ws.p_pred.copy_from(&self.p);
+        }
+
+        // 2. Gather present rows.
+        let mut m = 0usize;
+        ws.rows.clear();
+        let mut level = KinLevel::None;
+        let push = |ws: &mut Workspace, sensor: usize, vals: &[f64], m: &mut usize| {
+            let d = vals.len();
+            if *m + d > ws.capacity() {
+                let cap = (*m + d).max(2 * ws.capacity());
+                let mut bigger = Workspace::new(&setup, cap);
+                bigger.rows = std::mem::take(&mut ws.rows);
+                bigger.y.rows_mut(0, *m).copy_from(&ws.y.rows(0, *m));
+                *ws = bigger;
+            }
+            ws.rows.push(Row { sensor, offset: *m });
+            ws.y.rows_mut(*m, d).copy_from_slice(vals);
+            *m += d;
+        };
+        for o in observations {
+            let Some(s) = setup.sensors.get(o.sensor) else {
+                return Err(EstimatorError::UnknownSensor { index: o.sensor, count: setup.sensors.len() });
+            };
+            let d = s.kind.dim();
+            let vals = &o.values[..d];
+            if vals.iter().any(|v| !v.is_finite()) {
+                report.status.0 |= StepStatus::DROPPED_NON_FINITE;
+                continue;
+            }
+            push(ws, o.sensor, vals, &mut m);
+        }
+        for (i, s) in setup.sensors.iter().enumerate() {
+            if let SensorKind::ZeroTorque { from_s, .. } = s.kind {
+                if t_s >= from_s {
+                    push(ws, i, &[0.0], &mut m);
+                }
+            }
+        }
+        for r in &ws.rows {
+            let k = &setup.sensors[r.sensor].kind;
+            let need = if k.needs_acceleration() {
+                KinLevel::Dynamics
+            } else if k.needs_velocity() {
+                KinLevel::Velocity
+            } else if k.is_state_only() {
+                KinLevel::None
+            } else {
+                KinLevel::Placement
+            };
+            level = level.max(need);
+        }
+        report.rows = m;
+        if m == 0 {
+            self.x.copy_from(&ws.x_pred);
+            self.p.copy_from(&ws.p_pred);
+            self.t_s = t_s;
+            self.steps += 1;
+            report.status.0 |= StepStatus::PREDICT_ONLY;
+            return Ok(report);
+        }
+
+        // R (block diagonal) for the present rows.
+        ws.r.view_mut((0, 0), (m, m)).fill(0.0);
+        for r in &ws.rows {
+            let s = &setup.sensors[r.sensor];
+            let c = s.covariance_at(t_s);
+            let d = s.kind.dim();
+            ws.r.view_mut((r.offset, r.offset), (d, d)).copy_from(c);
+        }
+
+        // 3. Gauss–Newton iterations.
+        ws.x_it.copy_from(&ws.x_pred);
+        let target = Target::Measure { rows: &ws.rows, level };
+        let mut updated = false;
+        for it in 0..setup.options.max_iterations {
+            {
+                let w = &mut ws.workers[0];
+                evaluate(&setup, &mut w.data, &mut w.rk, &mut w.tau, target, ws.x_it.as_slice(), &mut w.plus);
+                ws.hx.rows_mut(0, m).copy_from_slice(&w.plus[..m]);
+            }
+            jacobian(&setup, &mut ws.workers, self.pool.as_ref(), target, ws.x_it.as_slice(), m, &mut ws.h);
+            let hm = ws.h.view((0, 0), (m, n));
+            hm.transpose_to(&mut ws.ht.view_mut((0, 0), (n, m)));
+            let htm = ws.ht.view((0, 0), (n, m));
+            ws.pht.view_mut((0, 0), (n, m)).gemm(1.0, &ws.p_pred, &htm, 0.0);
+            let phtm = ws.pht.view((0, 0), (n, m));
+            ws.s.view_mut((0, 0), (m, m)).gemm_tr(1.0, &htm, &phtm, 0.0);
+            ws.s.view_mut((0, 0), (m, m)).zip_apply(&ws.r.view((0, 0), (m, m)), |s, r| *s += r);
+            if !cholesky_leading(&mut ws.s, m) {
+                report.status.0 |= StepStatus::UPDATE_SKIPPED;
+                break;
+            }
+            // ν = y − h(x⁽ⁱ⁾) − H (x̌ − x⁽ⁱ⁾)
+            ws.dx.copy_from(&ws.x_pred);
+            ws.dx -= &ws.x_it;
+            let mut nu = ws.nu.rows_mut(0, m);
+            nu.copy_from(&ws.y.rows(0, m));
+            nu -= &ws.hx.rows(0, m);
+            nu.gemv(-1.0, &hm, &ws.dx, 1.0);
+            if it == 0 {
+                report.nis = mahalanobis(&ws.s, m, ws.nu.rows(0, m), &mut ws.z);
+            }
+            // Kᵀ = S⁻¹ (P̌Hᵀ)ᵀ, column by column.
+            phtm.transpose_to(&mut ws.kt.view_mut((0, 0), (m, n)));
+            for c in 0..n {
+                cholesky_solve(&ws.s, m, ws.kt.view_mut((0, c), (m, 1)).column_mut(0));
+            }
+            ws.kt.view((0, 0), (m, n)).transpose_to(&mut ws.k.view_mut((0, 0), (n, m)));
+            ws.x_new.copy_from(&ws.x_pred);
+            ws.x_new.gemv(1.0, &ws.k.view((0, 0), (n, m)), &ws.nu.rows(0, m), 1.0);
+            let step = (&ws.x_new - &ws.x_it).norm() / ws.x_it.norm().max(1.0);
+            std::mem::swap(&mut ws.x_it, &mut ws.x_new);
+            report.iterations = it + 1;
+            updated = true;
+            if setup.options.tolerance > 0.0 && step < setup.options.tolerance {
+                if it + 1 < setup.options.max_iterations {
+                    report.status.0 |= StepStatus::CONVERGED_EARLY;
+                }
+                break;
+            }
+        }
+        if !updated || ws.x_it.iter().any(|v| !v.is_finite()) {
+            report.status.0 |= StepStatus::UPDATE_SKIPPED;
+            self.x.copy_from(&ws.x_pred);
+            self.p.copy_from(&ws.p_pred);
+            self.t_s = t_s;
+            self.steps += 1;
+            return Ok(report);
+        }
+
+        // 4. Covariance: A = I − K H.
+        let km = ws.k.view((0, 0), (n, m));
+        ws.a.gemm(-1.0, &km, &ws.h.view((0, 0), (m, n)), 0.0);
+        for i in 0..n {
+            ws.a[(i, i)] += 1.0;
+        }
+        ws.tmp_nn.gemm(1.0, &ws.a, &ws.p_pred, 0.0);
+        match setup.options.covariance_update {
+            CovarianceUpdate::Joseph => {
+                ws.a.transpose_to(&mut ws.at);
+                self.p.gemm(1.0, &ws.tmp_nn, &ws.at, 0.0);
+                ws.kr.view_mut((0, 0), (n, m)).gemm(1.0, &km, &ws.r.view((0, 0), (m, m)), 0.0);
+                self.p.gemm(1.0, &ws.kr.view((0, 0), (n, m)), &ws.kt.view((0, 0), (m, n)), 1.0);
+            }
+            CovarianceUpdate::Simple => self.p.copy_from(&ws.tmp_nn),
+        }
+        for i in 0..n {
+            for j in 0..i {
+                let v = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
+                self.p[(i, j)] = v;
+                self.p[(j, i)] = v;
+            }
+        }
+        self.x.copy_from(&ws.x_it);
+        self.t_s = t_s;
+        self.steps += 1;
+        Ok(report)
+    }
+
+    /// Predicted readings `h(x)` of the given sensors at the current state (for residual reports),
+    /// written to `out` in the order given (3 or 1 values each).
+    pub fn predict_readings(&mut self, sensors: &[usize], out: &mut Vec<f64>) -> Result<(), EstimatorError> {
+        out.clear();
+        let setup = Arc::clone(&self.setup);
+        let mut rows = Vec::with_capacity(sensors.len());
+        let mut m = 0;
+        for &s in sensors {
+            let spec =
+                setup.sensors.get(s).ok_or(EstimatorError::UnknownSensor { index: s, count: setup.sensors.len() })?;
+            rows.push(Row { sensor: s, offset: m });
+            m += spec.kind.dim();
+        }
+        out.resize(m, 0.0);
+        let w = &mut self.ws.workers[0];
+        evaluate(
+            &setup,
+            &mut w.data,
+            &mut w.rk,
+            &mut w.tau,
+            Target::Measure { rows: &rows, level: KinLevel::Dynamics },
+            self.x.as_slice(),
+            out,
+        );
+        Ok(())
+    }
+}

@@ -1,0 +1,163 @@
+//! The immutable filter setup: model, sensors, noise and options (validated once).
+
+use kinefuse_model::Model;
+use nalgebra::{DMatrix, DVector};
+
+use crate::error::EstimatorError;
+use crate::sensor::{SensorKind, SensorSpec};
+
+/// How the posterior covariance is formed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum CovarianceUpdate {
+    /// Joseph form `(I − KH) P̌ (I − KH)ᵀ + K R Kᵀ`: symmetric and positive semi-definite by construction.
+    #[default]
+    Joseph,
+    /// `(I − KH) P̌`, as the published MATLAB code does (kept for reproduction studies).
+    Simple,
+}
+
+/// Numeric options of the filter.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FilterOptions {
+    /// Nominal sample period (s): the process noise is given per nominal step and scaled by `dt / dt_nominal`.
+    pub dt_nominal_s: f64,
+    /// Maximum Gauss–Newton iterations of the IEKF update (≥ 1).
+    pub max_iterations: usize,
+    /// Stop iterating when `‖x⁽ⁱ⁺¹⁾ − x⁽ⁱ⁾‖ / max(‖x⁽ⁱ⁾‖, 1)` is below this (0: always run all).
+    pub tolerance: f64,
+    /// RK4 sub-steps per prediction.
+    pub substeps: usize,
+    /// Diagonal of Q per nominal step: `[q (rad²); q̇ (rad²/s²); τ (N² m²)]`, length 3·nv.
+    pub process_noise: DVector<f64>,
+    /// Relative central-difference step: `h_j = step · max(|x_j|, 1)`.
+    pub jacobian_step: f64,
+    /// Worker threads for Jacobian columns (1 = sequential in the caller's thread).
+    pub threads: usize,
+    /// Subtract URDF `<dynamics damping>` · q̇ from the joint torque in the process and measurement models.
+    pub joint_damping: bool,
+    /// Posterior covariance form.
+    pub covariance_update: CovarianceUpdate,
+}
+
+impl FilterOptions {
+    /// Defaults for a model with `nv` joints sampled every `dt_nominal_s`: 2 iterations, RK4 in one step,
+    /// τ random walk 1 (N m)² per step, Joseph form, sequential Jacobians.
+    #[must_use]
+    pub fn new(nv: usize, dt_nominal_s: f64) -> Self {
+        let mut q = DVector::zeros(3 * nv);
+        q.rows_mut(2 * nv, nv).fill(1.0);
+        Self {
+            dt_nominal_s,
+            max_iterations: 2,
+            tolerance: 0.0,
+            substeps: 1,
+            process_noise: q,
+            jacobian_step: 6e-6,
+            threads: 1,
+            joint_damping: false,
+            covariance_update: CovarianceUpdate::Joseph,
+        }
+    }
+}
+
+/// Model + sensors + options, checked for consistency. Shared (read-only) by every filter instance.
+#[derive(Clone, Debug)]
+pub struct FilterSetup {
+    /// The multibody model (gravity set).
+    pub model: Model,
+    /// Sensors in stacking order.
+    pub sensors: Vec<SensorSpec>,
+    /// Options.
+    pub options: FilterOptions,
+}
+
+fn check_cov(name: &str, c: &DMatrix<f64>, dim: usize) -> Result<(), EstimatorError> {
+    if c.nrows() != dim || c.ncols() != dim {
+        return Err(EstimatorError::Setup(format!(
+            "sensor '{name}': covariance is {}x{}, expected {dim}x{dim}",
+            c.nrows(),
+            c.ncols()
+        )));
+    }
+    if c.iter().any(|v| !v.is_finite()) || (c - c.transpose()).amax() > 1e-12 * c.amax().max(1e-300) {
+        return Err(EstimatorError::Setup(format!("sensor '{name}': covariance must be finite and symmetric")));
+    }
+    if c.clone().cholesky().is_none() {
+        return Err(EstimatorError::Setup(format!("sensor '{name}': covariance is not positive definite")));
+    }
+    Ok(())
+}
+
+impl FilterSetup {
+    /// Validates and bundles the parts.
+    pub fn new(model: Model, sensors: Vec<SensorSpec>, options: FilterOptions) -> Result<Self, EstimatorError> {
+        let n = model.nv;
+        if model.nq != n {
+            return Err(EstimatorError::Setup("models with nq ≠ nv (free-flyer bases) are not supported yet".into()));
+        }
+        let o = &options;
+        if !(o.dt_nominal_s > 0.0 && o.dt_nominal_s.is_finite()) {
+            return Err(EstimatorError::Setup(format!("dt_nominal_s must be > 0, got {}", o.dt_nominal_s)));
+        }
+        if o.max_iterations == 0 || o.substeps == 0 || o.threads == 0 {
+            return Err(EstimatorError::Setup("iterations, substeps and threads must be ≥ 1".into()));
+        }
+        if o.process_noise.len() != 3 * n || o.process_noise.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+            return Err(EstimatorError::Setup(format!(
+                "process noise must have 3·nv = {} finite non-negative entries, got {}",
+                3 * n,
+                o.process_noise.len()
+            )));
+        }
+        if !(o.jacobian_step > 0.0 && o.jacobian_step < 1e-2) {
+            return Err(EstimatorError::Setup(format!("jacobian_step must be in (0, 1e-2), got {}", o.jacobian_step)));
+        }
+        for s in &sensors {
+            let dim = s.kind.dim();
+            check_cov(&s.name, &s.covariance, dim)?;
+            for (_, c) in &s.schedule {
+                check_cov(&s.name, c, dim)?;
+            }
+            let frame_ok = |f: usize| f < model.frames.len();
+            let joint_ok = |j: usize| j < n;
+            let ok = match &s.kind {
+                SensorKind::Gyroscope { frame } | SensorKind::Accelerometer { frame } => frame_ok(*frame),
+                SensorKind::Marker { frame, .. } => frame_ok(*frame),
+                SensorKind::ZeroTorque { joint, .. } | SensorKind::Encoder { joint } => joint_ok(*joint),
+                SensorKind::TorqueSensor { joint, sign } => joint_ok(*joint) && sign.is_finite() && *sign != 0.0,
+            };
+            if !ok {
+                return Err(EstimatorError::Setup(format!("sensor '{}': frame or joint index out of range", s.name)));
+            }
+        }
+        Ok(Self { model, sensors, options })
+    }
+
+    /// Number of joints (velocity variables).
+    #[must_use]
+    pub fn nv(&self) -> usize {
+        self.model.nv
+    }
+
+    /// State dimension 3·nv.
+    #[must_use]
+    pub fn state_dim(&self) -> usize {
+        3 * self.model.nv
+    }
+
+    /// Sum of all sensor dimensions (the largest possible measurement vector).
+    #[must_use]
+    pub fn max_rows(&self) -> usize {
+        self.sensors.iter().map(|s| s.kind.dim()).sum()
+    }
+
+    /// Index of the sensor called `name`.
+    #[must_use]
+    pub fn sensor_index(&self, name: &str) -> Option<usize> {
+        self.sensors.iter().position(|s| s.name == name)
+    }
+
+    pub(crate) fn damping(&self) -> Option<&[f64]> {
+        self.options.joint_damping.then_some(self.model.damping.as_slice())
+    }
+}

@@ -1,0 +1,112 @@
+//! Noise-free synthetic trials: the filter recovers q and τ from ideal IMU signals.
+#![allow(clippy::unwrap_used)]
+
+use std::sync::Arc;
+
+use kinefuse_estimator::*;
+use kinefuse_model::{Data, Model, Vec3, aba, imu_reading, load_urdf};
+use nalgebra::{DMatrix, DVector};
+
+fn pendulum() -> Model {
+    let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tcma/models/pendulum.urdf");
+    load_urdf(p).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
+}
+
+/// Ideal gyro + accelerometer of the three pendulum IMUs along a trajectory driven by smooth torques.
+struct Truth {
+    t: Vec<f64>,
+    x: Vec<Vec<f64>>,
+    obs: Vec<Vec<Observation>>,
+}
+
+fn torque(t: f64) -> [f64; 3] {
+    [1.5 * (2.0 * t).sin(), 0.8 * (3.1 * t + 0.5).sin(), 0.3 * (4.3 * t + 1.0).sin()]
+}
+
+fn simulate(model: &Model, sensors: &[SensorSpec], dt: f64, steps: usize) -> Truth {
+    let n = model.nv;
+    let mut data = Data::new(model);
+    let mut rk = process::Rk4Scratch::new(n);
+    let mut x = vec![0.3, -0.2, 0.4, 0.0, 0.5, -0.3, 0.0, 0.0, 0.0];
+    let mut out = Truth { t: vec![], x: vec![], obs: vec![] };
+    let sub = 50;
+    for k in 0..=steps {
+        let t = k as f64 * dt;
+        let tau = torque(t);
+        x[6..9].copy_from_slice(&tau);
+        if k > 0 {
+            // Torque held over each sample interval (zero-order hold, as actuators driven at the sample
+            // rate are); integrate the interval finely.
+            let mut xs = out.x[k - 1].clone();
+            for _ in 0..sub {
+                let mut next = xs.clone();
+                process::propagate(model, &mut data, &mut rk, None, &xs, dt / sub as f64, 1, &mut next);
+                xs = next;
+            }
+            x[..6].copy_from_slice(&xs[..6]);
+        }
+        let _ = aba(model, &mut data, &x[..3], &x[3..6], &x[6..9]).unwrap();
+        let mut obs = vec![];
+        for (i, s) in sensors.iter().enumerate() {
+            let r = match s.kind {
+                SensorKind::Gyroscope { frame } => imu_reading(model, &data, frame).unwrap().gyro_radps,
+                SensorKind::Accelerometer { frame } => imu_reading(model, &data, frame).unwrap().specific_force_mps2,
+                _ => continue,
+            };
+            obs.push(Observation::vec3(i, [r.x, r.y, r.z]));
+        }
+        out.t.push(t);
+        out.x.push(x.clone());
+        out.obs.push(obs);
+    }
+    out
+}
+
+fn imu_sensors(model: &Model, sd_gyro: f64, sd_acc: f64) -> Vec<SensorSpec> {
+    let mut s = vec![];
+    for name in ["imu_upper", "imu_middle", "imu_lower"] {
+        let frame = model.frame_id(name).unwrap();
+        s.push(SensorSpec::new(
+            format!("{name}.gyro"),
+            SensorKind::Gyroscope { frame },
+            DMatrix::identity(3, 3) * sd_gyro.powi(2),
+        ));
+        s.push(SensorSpec::new(
+            format!("{name}.accel"),
+            SensorKind::Accelerometer { frame },
+            DMatrix::identity(3, 3) * sd_acc.powi(2),
+        ));
+    }
+    s
+}
+
+#[test]
+fn noise_free_imu_trial_recovers_q_and_tau() {
+    let model = pendulum();
+    let sensors = imu_sensors(&model, 1e-3, 1e-2);
+    let dt = 0.01;
+    let truth = simulate(&model, &sensors, dt, 300);
+    let mut opts = FilterOptions::new(3, dt);
+    opts.process_noise = DVector::from_vec(vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.05, 0.05, 0.05]);
+    opts.substeps = 4;
+    let setup = Arc::new(FilterSetup::new(model, sensors, opts).unwrap());
+    let mut x0 = truth.x[0].clone();
+    x0[6..9].fill(0.0); // torque unknown at start
+    let p0 = DMatrix::from_diagonal(&DVector::from_vec(vec![1e-4, 1e-4, 1e-4, 1e-2, 1e-2, 1e-2, 10.0, 10.0, 10.0]));
+    let mut f = Iekf::new(setup, &x0, &p0, 0.0).unwrap();
+    let (mut max_q, mut max_tau) = (0.0f64, 0.0f64);
+    for k in 1..truth.t.len() {
+        let r = f.step(truth.t[k], &truth.obs[k]).unwrap();
+        assert_eq!(r.rows, 18);
+        if truth.t[k] > 1.0 {
+            let x = f.state();
+            for j in 0..3 {
+                max_q = max_q.max((x[j] - truth.x[k][j]).abs().to_degrees());
+                max_tau = max_tau.max((x[6 + j] - truth.x[k][6 + j]).abs());
+            }
+        }
+    }
+    println!("max |q err| {max_q:.2e} deg, max |tau err| {max_tau:.2e} N m");
+    assert!(max_q < 0.01, "q error {max_q} deg");
+    assert!(max_tau < 1e-3, "tau error {max_tau} N m");
+}
