@@ -1,0 +1,41 @@
+//! # kinefuse-batch
+//!
+//! Runs the estimator offline on recorded files, with exactly the code the live pipeline runs:
+//! [`inputs`] reads the data a config names (or command-line overrides), [`epochs`] merges the streams
+//! into time-ordered measurement epochs, [`run`] steps a [`kinefuse_estimator::Iekf`] through them,
+//! [`reference`] compares against ground truth (RMSD) and [`output`] writes `states.csv`, `states.mot`,
+//! `tau.sto` and `summary.json`.
+
+pub mod epochs;
+pub mod inputs;
+pub mod output;
+pub mod reference;
+pub mod run;
+
+use std::path::PathBuf;
+
+/// A failure of an offline run, naming the file or element involved.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BatchError {
+    /// Reading a data file failed.
+    #[error(transparent)]
+    Io(#[from] kinefuse_io::IoError),
+    /// The config is inconsistent with the data.
+    #[error(transparent)]
+    Config(#[from] kinefuse_config::ConfigError),
+    /// The estimator refused a step or its setup.
+    #[error("estimator: {0}")]
+    Estimator(#[from] kinefuse_estimator::EstimatorError),
+    /// Input data missing or inconsistent.
+    #[error("{0}")]
+    Data(String),
+    /// Writing an output failed.
+    #[error("{path}: {message}")]
+    Output {
+        /// File.
+        path: PathBuf,
+        /// Why.
+        message: String,
+    },
+}

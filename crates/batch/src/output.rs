@@ -1,0 +1,192 @@
+//! Output files of an `estimate` job.
+//!
+//! * `states.csv` — `time_s`, `q_<joint>` (rad), `qd_<joint>` (rad/s), `tau_<joint>` (N m), then
+//!   `sd_q_<joint>`, `sd_qd_<joint>`, `sd_tau_<joint>` (one standard deviation), then `rows` (measurement
+//!   rows used), `nis` and `status` (bit flags of [`kinefuse_estimator::StepStatus`]). Joints in model order.
+//! * `states.mot` — OpenSim motion: the joint angles in degrees (coordinate = joint name).
+//! * `tau.sto` — OpenSim storage of the joint torques, `<joint>_moment` (N m), as Inverse Dynamics writes.
+//! * `summary.json` — steps, wall time, real-time factor, RMSD per joint when a reference was given.
+
+use std::path::Path;
+
+use kinefuse_io::Table;
+use serde::Serialize;
+
+use crate::BatchError;
+use crate::run::Outcome;
+
+/// Per-joint RMSD entry of the summary.
+#[derive(Debug, Serialize)]
+pub struct JointRmsd {
+    /// Joint name.
+    pub joint: String,
+    /// Angle RMSD, degrees.
+    pub q_deg: Option<f64>,
+    /// Torque RMSD, N m.
+    pub tau_nm: Option<f64>,
+}
+
+/// `summary.json`.
+#[derive(Debug, Serialize)]
+pub struct Summary {
+    /// Config file.
+    pub config: String,
+    /// IMU input.
+    pub imu: String,
+    /// Filter steps.
+    pub steps: usize,
+    /// Estimated time span, s.
+    pub duration_s: f64,
+    /// Wall time of the filter loop, s.
+    pub wall_time_s: f64,
+    /// Duration / wall time.
+    pub real_time_factor: f64,
+    /// Mean wall time per step, µs.
+    pub mean_step_us: f64,
+    /// Steps with each status flag.
+    pub flags: FlagCounts,
+    /// Input bookkeeping.
+    pub inputs: crate::epochs::EpochStats,
+    /// Tightened zero-torque prior from this time, s.
+    pub zero_torque_tightened_from_s: Option<f64>,
+    /// Initial state used.
+    pub x0: Vec<f64>,
+    /// RMSD against the reference.
+    pub rmsd: Vec<JointRmsd>,
+    /// Largest angle RMSD, degrees.
+    pub max_q_rmsd_deg: Option<f64>,
+    /// Largest torque RMSD, N m.
+    pub max_tau_rmsd_nm: Option<f64>,
+}
+
+/// Counts of steps per status flag.
+#[derive(Debug, Default, Serialize)]
+pub struct FlagCounts {
+    /// Steps without measurements.
+    pub predict_only: usize,
+    /// Steps where non-finite observations were left out.
+    pub dropped_non_finite: usize,
+    /// Steps whose update was skipped (innovation covariance not positive definite).
+    pub update_skipped: usize,
+}
+
+fn out_err(path: &Path, e: impl std::fmt::Display) -> BatchError {
+    BatchError::Output { path: path.to_path_buf(), message: e.to_string() }
+}
+
+/// Builds the summary.
+#[must_use]
+pub fn summary(o: &Outcome) -> Summary {
+    use kinefuse_estimator::StepStatus;
+    let r = &o.result;
+    let steps = r.t_s.len();
+    let duration = match (r.t_s.first(), r.t_s.last()) {
+        (Some(a), Some(b)) => b - a + o.config.filter.dt_s,
+        _ => 0.0,
+    };
+    let mut flags = FlagCounts::default();
+    for rep in &r.reports {
+        flags.predict_only += usize::from(rep.status.has(StepStatus::PREDICT_ONLY));
+        flags.dropped_non_finite += usize::from(rep.status.has(StepStatus::DROPPED_NON_FINITE));
+        flags.update_skipped += usize::from(rep.status.has(StepStatus::UPDATE_SKIPPED));
+    }
+    let rmsd: Vec<JointRmsd> = match &o.rmsd {
+        Some(m) => o
+            .built
+            .joint_names
+            .iter()
+            .enumerate()
+            .map(|(j, name)| JointRmsd { joint: name.clone(), q_deg: m.q_deg[j], tau_nm: m.tau_nm[j] })
+            .collect(),
+        None => Vec::new(),
+    };
+    let max = |f: &dyn Fn(&JointRmsd) -> Option<f64>| rmsd.iter().filter_map(f).reduce(f64::max);
+    Summary {
+        config: o.config.source.display().to_string(),
+        imu: o.inputs.imu_path.display().to_string(),
+        steps,
+        duration_s: duration,
+        wall_time_s: r.wall_s,
+        real_time_factor: if r.wall_s > 0.0 { duration / r.wall_s } else { f64::INFINITY },
+        mean_step_us: if steps > 0 { r.wall_s / steps as f64 * 1e6 } else { 0.0 },
+        flags,
+        inputs: o.stats.clone(),
+        zero_torque_tightened_from_s: o.release_s,
+        x0: o.x0.clone(),
+        max_q_rmsd_deg: max(&|j| j.q_deg),
+        max_tau_rmsd_nm: max(&|j| j.tau_nm),
+        rmsd,
+    }
+}
+
+/// The `states.csv` table.
+#[must_use]
+pub fn states_table(o: &Outcome, path: &Path) -> Table {
+    let r = &o.result;
+    let names = &o.built.joint_names;
+    let n = names.len();
+    let mut cols = vec!["time_s".to_string()];
+    let mut data = vec![r.t_s.clone()];
+    for (prefix, off) in [("q", 0), ("qd", n), ("tau", 2 * n)] {
+        for (j, name) in names.iter().enumerate() {
+            cols.push(format!("{prefix}_{name}"));
+            data.push(r.x.iter().map(|x| x[off + j]).collect());
+        }
+    }
+    for (prefix, off) in [("sd_q", 0), ("sd_qd", n), ("sd_tau", 2 * n)] {
+        for (j, name) in names.iter().enumerate() {
+            cols.push(format!("{prefix}_{name}"));
+            data.push(r.sd.iter().map(|x| x[off + j]).collect());
+        }
+    }
+    cols.push("rows".into());
+    data.push(r.reports.iter().map(|p| p.rows as f64).collect());
+    cols.push("nis".into());
+    data.push(r.reports.iter().map(|p| p.nis).collect());
+    cols.push("status".into());
+    data.push(r.reports.iter().map(|p| f64::from(p.status.0)).collect());
+    Table { names: cols, columns: data, source: path.to_path_buf() }
+}
+
+/// Writes `states.csv`, `states.mot`, `tau.sto` and `summary.json` into `dir` (created if needed).
+pub fn write(dir: &Path, o: &Outcome) -> Result<Summary, BatchError> {
+    std::fs::create_dir_all(dir).map_err(|e| out_err(dir, e))?;
+    let states = dir.join("states.csv");
+    kinefuse_io::write_csv_table(&states, &states_table(o, &states))?;
+    let r = &o.result;
+    let names = &o.built.joint_names;
+    let n = names.len();
+    let model = &o.built.setup.model;
+    let mut cols = vec!["time".to_string()];
+    let mut data = vec![r.t_s.clone()];
+    for (j, name) in names.iter().enumerate() {
+        let revolute = matches!(model.joints.get(j + 1), Some(kinefuse_model::JointModel::Revolute { .. }));
+        cols.push(name.clone());
+        data.push(r.x.iter().map(|x| if revolute { x[j].to_degrees() } else { x[j] }).collect());
+    }
+    let mot = dir.join("states.mot");
+    kinefuse_io::write_mot(
+        &mot,
+        "kinefuse estimate",
+        &Table { names: cols, columns: data, source: mot.clone() },
+        true,
+    )?;
+    let mut cols = vec!["time".to_string()];
+    let mut data = vec![r.t_s.clone()];
+    for (j, name) in names.iter().enumerate() {
+        cols.push(format!("{name}_moment"));
+        data.push(r.x.iter().map(|x| x[2 * n + j]).collect());
+    }
+    let sto = dir.join("tau.sto");
+    kinefuse_io::write_mot(
+        &sto,
+        "kinefuse joint torques",
+        &Table { names: cols, columns: data, source: sto.clone() },
+        false,
+    )?;
+    let s = summary(o);
+    let json = dir.join("summary.json");
+    let text = serde_json::to_string_pretty(&s).map_err(|e| out_err(&json, e))?;
+    std::fs::write(&json, text + "\n").map_err(|e| out_err(&json, e))?;
+    Ok(s)
+}

@@ -1,0 +1,163 @@
+//! Reference (ground-truth) series per joint and RMSD of the estimates against them.
+
+use kinefuse_config::{Built, Config};
+use kinefuse_model::JointModel;
+
+use crate::BatchError;
+use crate::inputs::TruthFile;
+
+/// One reference signal, linearly interpolated.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Series {
+    /// Sample times, s (increasing).
+    pub t_s: Vec<f64>,
+    /// Values (SI).
+    pub v: Vec<f64>,
+    /// `file:column`.
+    pub source: String,
+}
+
+impl Series {
+    /// Linear interpolation at `t`; NaN outside the samples or next to a missing one.
+    #[must_use]
+    pub fn at(&self, t: f64) -> f64 {
+        let n = self.t_s.len();
+        if n == 0 || t < self.t_s[0] || t > self.t_s[n - 1] {
+            return f64::NAN;
+        }
+        let i = self.t_s.partition_point(|&x| x <= t);
+        if i == 0 {
+            return self.v[0];
+        }
+        if i >= n {
+            return self.v[n - 1];
+        }
+        let (t0, t1) = (self.t_s[i - 1], self.t_s[i]);
+        let w = (t - t0) / (t1 - t0);
+        self.v[i - 1] * (1.0 - w) + self.v[i] * w
+    }
+
+    /// Value at `t`, clamped to the first/last sample outside the range.
+    #[must_use]
+    pub fn at_clamped(&self, t: f64) -> f64 {
+        match (self.t_s.first(), self.t_s.last()) {
+            (Some(&a), _) if t < a => self.v[0],
+            (_, Some(&b)) if t > b => self.v[self.v.len() - 1],
+            _ => self.at(t),
+        }
+    }
+}
+
+/// Reference angle and torque per joint (state order); `None` where no file has the column.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Reference {
+    /// Joint angles, rad (or m).
+    pub q: Vec<Option<Series>>,
+    /// Joint torques in the model's sign, N m.
+    pub tau: Vec<Option<Series>>,
+}
+
+impl Reference {
+    /// Whether any reference exists.
+    #[must_use]
+    pub fn is_empty(&self) -> bool {
+        self.q.iter().chain(&self.tau).all(Option::is_none)
+    }
+}
+
+fn find(files: &[TruthFile], column: &str) -> Option<(usize, Vec<f64>, Vec<f64>)> {
+    files.iter().enumerate().find_map(|(i, f)| {
+        let t = f.table.time().ok()?;
+        let v = f.table.column(column)?;
+        Some((i, t.to_vec(), v.to_vec()))
+    })
+}
+
+/// Maps the truth files onto the state with the config's `[truth]` rules.
+pub fn build(cfg: &Config, built: &Built, files: &[TruthFile]) -> Result<Reference, BatchError> {
+    let model = &built.setup.model;
+    let mut r = Reference::default();
+    for (k, joint) in built.joint_names.iter().enumerate() {
+        let jid = k + 1;
+        let rotational = matches!(model.joints.get(jid), Some(JointModel::Revolute { .. }));
+        let explicit = cfg.truth.q_columns.get(joint);
+        let col = explicit.cloned().unwrap_or_else(|| joint.clone());
+        r.q.push(match find(files, &col) {
+            Some((i, t, mut v)) => {
+                if files[i].in_degrees && rotational {
+                    v.iter_mut().for_each(|x| *x = x.to_radians());
+                }
+                Some(Series { t_s: t, v, source: format!("{}:{col}", files[i].table.source.display()) })
+            }
+            None if explicit.is_some() && !files.is_empty() => {
+                return Err(BatchError::Data(format!(
+                    "{}: [truth] q-columns.{joint} = '{col}' is in none of the reference files",
+                    cfg.source.display()
+                )));
+            }
+            None => None,
+        });
+        let explicit = cfg.truth.tau_columns.get(joint);
+        let candidates: Vec<String> = match explicit {
+            Some(c) => vec![c.clone()],
+            None => vec![format!("{joint}_moment"), format!("{joint}_force")],
+        };
+        let found = candidates.iter().find_map(|c| find(files, c).map(|f| (c.clone(), f)));
+        r.tau.push(match found {
+            Some((col, (i, t, mut v))) => {
+                v.iter_mut().for_each(|x| *x *= cfg.truth.tau_sign);
+                Some(Series { t_s: t, v, source: format!("{}:{col}", files[i].table.source.display()) })
+            }
+            None if explicit.is_some() && !files.is_empty() => {
+                return Err(BatchError::Data(format!(
+                    "{}: [truth] tau-columns.{joint} = '{}' is in none of the reference files",
+                    cfg.source.display(),
+                    candidates[0]
+                )));
+            }
+            None => None,
+        });
+    }
+    Ok(r)
+}
+
+/// Root-mean-square differences per joint.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct Rmsd {
+    /// Joint angle RMSD, degrees (revolute) — `None` without a reference.
+    pub q_deg: Vec<Option<f64>>,
+    /// Joint torque RMSD, N m.
+    pub tau_nm: Vec<Option<f64>>,
+    /// Samples compared per joint (angles).
+    pub q_samples: Vec<usize>,
+    /// Samples compared per joint (torques).
+    pub tau_samples: Vec<usize>,
+}
+
+/// RMSD of estimates `x[k] = (q, q̇, τ)` at `t_s[k]` against `reference` (NaN references skipped).
+#[must_use]
+pub fn rmsd(reference: &Reference, t_s: &[f64], x: &[Vec<f64>]) -> Rmsd {
+    let n = reference.q.len();
+    let one = |s: &Option<Series>, idx: usize, scale: f64| -> (Option<f64>, usize) {
+        let Some(s) = s else { return (None, 0) };
+        let (mut sum, mut count) = (0.0, 0usize);
+        for (t, xk) in t_s.iter().zip(x) {
+            let r = s.at(*t);
+            if r.is_finite() && xk[idx].is_finite() {
+                sum += ((xk[idx] - r) * scale).powi(2);
+                count += 1;
+            }
+        }
+        (if count > 0 { Some((sum / count as f64).sqrt()) } else { None }, count)
+    };
+    let mut out = Rmsd::default();
+    for j in 0..n {
+        let (q, qn) = one(&reference.q[j], j, 180.0 / std::f64::consts::PI);
+        let (tau, tn) = one(&reference.tau[j], 2 * n + j, 1.0);
+        out.q_deg.push(q);
+        out.q_samples.push(qn);
+        out.tau_nm.push(tau);
+        out.tau_samples.push(tn);
+    }
+    out
+}

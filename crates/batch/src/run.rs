@@ -1,0 +1,146 @@
+//! Stepping the filter through epochs, and the whole `estimate` job from a config.
+
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Instant;
+
+use kinefuse_estimator::{FilterSetup, Iekf, StepReport};
+use nalgebra::{DMatrix, DVector};
+
+use crate::BatchError;
+use crate::epochs::{Epoch, EpochStats, Window};
+use crate::inputs::{Inputs, Overrides};
+use crate::reference::{Reference, Rmsd};
+
+/// Estimates at every epoch.
+#[derive(Clone, Debug, Default)]
+pub struct RunResult {
+    /// Epoch times, s.
+    pub t_s: Vec<f64>,
+    /// States `(q, q̇, τ)`.
+    pub x: Vec<Vec<f64>>,
+    /// Standard deviations `sqrt(diag P)`.
+    pub sd: Vec<Vec<f64>>,
+    /// Per-step reports.
+    pub reports: Vec<StepReport>,
+    /// Wall time of the filter loop, s.
+    pub wall_s: f64,
+}
+
+/// Runs the filter from `(x0, p0)` at `t0_s` through `epochs`; `progress(done, total)` is called as it goes.
+pub fn run(
+    setup: Arc<FilterSetup>,
+    x0: &DVector<f64>,
+    p0: &DMatrix<f64>,
+    t0_s: f64,
+    epochs: &[Epoch],
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<RunResult, BatchError> {
+    let mut f = Iekf::new(setup, x0.as_slice(), p0, t0_s)?;
+    let mut out = RunResult::default();
+    let start = Instant::now();
+    let total = epochs.len();
+    for (i, e) in epochs.iter().enumerate() {
+        let r = f.step(e.t_s, &e.obs).map_err(|err| BatchError::Data(format!("step {i} (t = {} s): {err}", e.t_s)))?;
+        out.t_s.push(e.t_s);
+        out.x.push(f.state().as_slice().to_vec());
+        out.sd.push(f.covariance().diagonal().iter().map(|v| v.max(0.0).sqrt()).collect());
+        out.reports.push(r);
+        if i % 64 == 0 || i + 1 == total {
+            progress(i + 1, total);
+        }
+    }
+    out.wall_s = start.elapsed().as_secs_f64();
+    Ok(out)
+}
+
+/// Options of an `estimate` job beyond the config.
+#[derive(Clone, Debug, Default)]
+pub struct EstimateOptions {
+    /// Input paths replacing the config's.
+    pub overrides: Overrides,
+    /// q0 from the first reference sample.
+    pub init_from_truth: bool,
+    /// Time from which the tightened zero-torque prior applies (overrides the config and detection).
+    pub zero_torque_from_s: Option<f64>,
+    /// Window overrides.
+    pub window: Window,
+}
+
+/// Everything an `estimate` job produced.
+#[derive(Debug)]
+pub struct Outcome {
+    /// The parsed config.
+    pub config: kinefuse_config::Config,
+    /// Built setup (after release-time resolution).
+    pub built: kinefuse_config::Built,
+    /// Inputs read.
+    pub inputs: Inputs,
+    /// Epoch statistics.
+    pub stats: EpochStats,
+    /// Reference series.
+    pub reference: Reference,
+    /// Estimates.
+    pub result: RunResult,
+    /// RMSD (when a reference exists).
+    pub rmsd: Option<Rmsd>,
+    /// Initial state used.
+    pub x0: Vec<f64>,
+    /// Zero-torque tightening time used, if any.
+    pub release_s: Option<f64>,
+}
+
+/// The `kinefuse estimate` job: config + options → estimates and RMSD.
+pub fn estimate(
+    config_path: &Path,
+    opts: &EstimateOptions,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Outcome, BatchError> {
+    let config = kinefuse_config::load(config_path)?;
+    let inputs = crate::inputs::load(&config, &opts.overrides)?;
+    let names = inputs.markers.as_ref().map(|m| m.marker_names.clone());
+    let mut built = kinefuse_config::build(&config, names.as_deref())?;
+    let window = Window {
+        start_s: opts.window.start_s.or(config.filter.start_s),
+        end_s: opts.window.end_s.or(config.filter.end_s),
+    };
+    // Release (zero-torque tightening) time: flag > config > detection rule.
+    if let Some(t) = opts.zero_torque_from_s {
+        built.set_release_time(t);
+    } else if built.release_s.is_none() {
+        if let Some(rule) = built.release_detect.clone() {
+            if let Some(t) = crate::epochs::detect_release(&inputs, &rule, window)? {
+                built.set_release_time(t);
+            }
+        }
+    }
+    let assoc = config.filter.association_window_s.unwrap_or(0.5 * config.filter.dt_s);
+    let (epochs, stats) = crate::epochs::build(&built, &inputs, window, assoc)?;
+    let Some(first) = epochs.first() else {
+        return Err(BatchError::Data(format!(
+            "{}: no measurements inside the window [{:?}, {:?}] s",
+            inputs.imu_path.display(),
+            window.start_s,
+            window.end_s
+        )));
+    };
+    let t0 = first.t_s - config.filter.dt_s;
+    let reference = crate::reference::build(&config, &built, &inputs.truth)?;
+    let mut x0 = built.initial.x0.clone();
+    if opts.init_from_truth || built.initial.q_from_truth {
+        for (j, s) in reference.q.iter().enumerate() {
+            let Some(s) = s else {
+                return Err(BatchError::Data(format!(
+                    "--init-from-truth: no reference angle for joint '{}' (give --truth with that column)",
+                    built.joint_names[j]
+                )));
+            };
+            x0[j] = s.at_clamped(t0);
+        }
+    }
+    let setup = Arc::new(built.setup.clone());
+    let result = run(setup, &x0, &built.initial.p0, t0, &epochs, progress)?;
+    let rmsd = (!reference.is_empty()).then(|| crate::reference::rmsd(&reference, &result.t_s, &result.x));
+    let release_s = built.release_s;
+    Ok(Outcome { config, built, inputs, stats, reference, result, rmsd, x0: x0.as_slice().to_vec(), release_s })
+}

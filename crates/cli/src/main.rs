@@ -1,0 +1,167 @@
+//! `kinefuse` — joint angles, speeds and torques from IMU signals (and markers, encoders, torque sensors).
+
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand};
+use kinefuse_batch::epochs::Window;
+use kinefuse_batch::inputs::Overrides;
+use kinefuse_batch::run::EstimateOptions;
+
+#[derive(Parser)]
+#[command(
+    name = "kinefuse",
+    version,
+    about = "Tightly coupled IMU / multibody-dynamics estimation of joint angles, speeds and torques"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the IEKF offline on recorded files and write states.csv, states.mot, tau.sto, summary.json.
+    Estimate(EstimateArgs),
+    /// Print a model summary and a short dynamics check (forward then inverse dynamics).
+    Model(ModelArgs),
+}
+
+#[derive(Args)]
+struct EstimateArgs {
+    /// Estimator config (TOML); data paths inside it resolve relative to it.
+    #[arg(long)]
+    config: PathBuf,
+    /// IMU recording: wide CSV (`time_s, <imu>_gx … _az`) or an OpenSense `*gyro*.sto` (its `*accel*.sto` beside it).
+    #[arg(long)]
+    imu: Option<PathBuf>,
+    /// Marker trajectories (TRC).
+    #[arg(long)]
+    markers: Option<PathBuf>,
+    /// Encoders / joint-torque CSV.
+    #[arg(long)]
+    encoders: Option<PathBuf>,
+    /// Reference file(s) for RMSD (`.csv`, `.mot`, `.sto`); repeat for several (e.g. ik.mot and id.sto).
+    #[arg(long)]
+    truth: Vec<PathBuf>,
+    /// Take q0 from the first reference sample.
+    #[arg(long)]
+    init_from_truth: bool,
+    /// Apply the tightened zero-torque prior from this time (s) on.
+    #[arg(long, value_name = "S")]
+    zero_torque_from: Option<f64>,
+    /// First measurement time used (s), overriding the config.
+    #[arg(long, value_name = "S")]
+    start: Option<f64>,
+    /// Last measurement time used (s), overriding the config.
+    #[arg(long, value_name = "S")]
+    end: Option<f64>,
+    /// Output folder (created).
+    #[arg(long)]
+    out: PathBuf,
+    /// No progress bar or table.
+    #[arg(long, short)]
+    quiet: bool,
+}
+
+#[derive(Args)]
+struct ModelArgs {
+    /// URDF file.
+    urdf: PathBuf,
+    /// Gravity in the world frame, m/s² (URDF cannot store it).
+    #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [0.0, 0.0, -9.81], allow_hyphen_values = true)]
+    gravity: Vec<f64>,
+}
+
+fn estimate(a: &EstimateArgs) -> Result<()> {
+    let opts = EstimateOptions {
+        overrides: Overrides {
+            imu: a.imu.clone(),
+            markers: a.markers.clone(),
+            encoders: a.encoders.clone(),
+            truth: a.truth.clone(),
+        },
+        init_from_truth: a.init_from_truth,
+        zero_torque_from_s: a.zero_torque_from,
+        window: Window { start_s: a.start, end_s: a.end },
+    };
+    let show = !a.quiet && std::io::stderr().is_terminal();
+    let bar = indicatif::ProgressBar::hidden();
+    if show {
+        bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+        bar.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{spinner} estimating [{bar:40}] {pos}/{len} steps ({per_sec}, eta {eta})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
+        );
+    }
+    let mut progress = |done: usize, total: usize| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    };
+    let outcome = kinefuse_batch::run::estimate(&a.config, &opts, &mut progress)
+        .with_context(|| format!("estimate with {}", a.config.display()))?;
+    bar.finish_and_clear();
+    let s = kinefuse_batch::output::write(&a.out, &outcome).with_context(|| format!("writing {}", a.out.display()))?;
+    if !a.quiet {
+        println!(
+            "{} steps over {:.2} s in {:.2} s wall ({:.1}x real time, {:.0} µs/step) -> {}",
+            s.steps,
+            s.duration_s,
+            s.wall_time_s,
+            s.real_time_factor,
+            s.mean_step_us,
+            a.out.join("states.csv").display()
+        );
+        if !s.rmsd.is_empty() {
+            println!("{:<16} {:>12} {:>12}", "joint", "RMSD q [deg]", "RMSD tau [N m]");
+            let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
+            for j in &s.rmsd {
+                println!("{:<16} {:>12} {:>12}", j.joint, f(j.q_deg), f(j.tau_nm));
+            }
+        }
+        if let Some(t) = s.zero_torque_tightened_from_s {
+            println!("zero-torque prior tightened from t = {t:.4} s");
+        }
+    }
+    Ok(())
+}
+
+fn model(a: &ModelArgs) -> Result<()> {
+    use kinefuse_model::*;
+    let g = Vec3::new(a.gravity[0], a.gravity[1], a.gravity[2]);
+    let m = load_urdf(&a.urdf).with_context(|| format!("loading {}", a.urdf.display()))?.with_gravity(g);
+    print!("{}", m.summary());
+    for w in &m.warnings {
+        println!("  warning: {w}");
+    }
+    let mut d = Data::new(&m);
+    let q: Vec<f64> = (0..m.nq).map(|i| 0.1 * (i as f64 + 1.0)).collect();
+    let qd: Vec<f64> = (0..m.nv).map(|i| 0.2 - 0.05 * i as f64).collect();
+    let tau = generalized_gravity(&m, &mut d, &q)?.clone();
+    let qdd = aba(&m, &mut d, &q, &qd, tau.as_slice())?.clone();
+    let back = rnea(&m, &mut d, &q, &qd, qdd.as_slice())?.clone();
+    println!("dynamics check at q = {q:?} rad, qd = {qd:?} rad/s, tau = g(q):");
+    println!("  qdd = aba(q, qd, g(q)) = {:?} rad/s^2", qdd.as_slice());
+    println!("  |rnea(q, qd, qdd) - tau| = {:.2e} N m", (back - tau).amax());
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let r = match &cli.command {
+        Command::Estimate(a) => estimate(a),
+        Command::Model(a) => model(a),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}

@@ -1,0 +1,299 @@
+//! Config → validated estimator setup, initial state and the maps from data names to sensors.
+
+use kinefuse_estimator::{CovarianceUpdate, FilterOptions, FilterSetup, SensorKind, SensorSpec};
+use kinefuse_model::{Mat3, Model, Se3, Vec3, load_urdf};
+use nalgebra::{DMatrix, DVector};
+
+use crate::ConfigError;
+use crate::schema::{Config, Cov3, CovarianceUpdateName, PerJoint};
+
+/// Initial state `(q, q̇, τ)` and covariance.
+#[derive(Clone, Debug)]
+pub struct InitialState {
+    /// State (3·nv).
+    pub x0: DVector<f64>,
+    /// Covariance (3nv × 3nv, diagonal).
+    pub p0: DMatrix<f64>,
+    /// q0 must come from the first reference sample.
+    pub q_from_truth: bool,
+}
+
+/// Release detection rule (see `[zero-torque.tighten.detect]`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReleaseDetect {
+    /// IMU name.
+    pub imu: String,
+    /// Accelerometer axis.
+    pub axis: usize,
+    /// Threshold fraction of the maximum.
+    pub peak_fraction: f64,
+}
+
+/// Everything a runner needs, built from a config.
+#[derive(Clone, Debug)]
+pub struct Built {
+    /// Filter setup (zero-torque tightening time still adjustable with [`Built::set_release_time`]).
+    pub setup: FilterSetup,
+    /// Initial state.
+    pub initial: InitialState,
+    /// `(imu name, gyro sensor index, accel sensor index)`.
+    pub imus: Vec<(String, Option<usize>, Option<usize>)>,
+    /// `(marker name in the data, sensor index)`.
+    pub markers: Vec<(String, usize)>,
+    /// `(encoders-file column, sensor index)` for encoders and torque sensors.
+    pub joint_sensors: Vec<(String, usize)>,
+    /// Zero-torque sensors and their post-release variances.
+    pub zero_torque: Vec<(usize, f64)>,
+    /// Release time from the config, if given.
+    pub release_s: Option<f64>,
+    /// Release detection rule, if given.
+    pub release_detect: Option<ReleaseDetect>,
+    /// Joint names in state order.
+    pub joint_names: Vec<String>,
+}
+
+impl Built {
+    /// Applies the tightened zero-torque variances from `t_s` on.
+    pub fn set_release_time(&mut self, t_s: f64) {
+        for &(i, var) in &self.zero_torque {
+            if let Some(s) = self.setup.sensors.get_mut(i) {
+                s.schedule = vec![(t_s, DMatrix::from_element(1, 1, var))];
+            }
+        }
+        self.release_s = Some(t_s);
+    }
+}
+
+fn per_joint(cfg: &Config, what: &str, v: &PerJoint, n: usize) -> Result<Vec<f64>, ConfigError> {
+    match v {
+        PerJoint::All(x) => Ok(vec![*x; n]),
+        PerJoint::Each(xs) if xs.len() == n => Ok(xs.clone()),
+        PerJoint::Each(xs) => Err(ConfigError::new(
+            &cfg.source,
+            format!("{what}: expected one value or {n} (one per joint), got {}", xs.len()),
+        )),
+    }
+}
+
+fn cov3(c: &Cov3, scale: f64) -> DMatrix<f64> {
+    let m = match c {
+        Cov3::Scalar(v) => Mat3::identity() * *v,
+        Cov3::Diagonal(d) => Mat3::from_diagonal(&Vec3::new(d[0], d[1], d[2])),
+        Cov3::Full(r) => Mat3::new(r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2]),
+    };
+    DMatrix::from_iterator(3, 3, (m * scale).iter().copied())
+}
+
+fn vec_len(cfg: &Config, what: &str, v: &[f64], n: usize) -> Result<Vec<f64>, ConfigError> {
+    if v.len() == n {
+        Ok(v.to_vec())
+    } else {
+        Err(ConfigError::new(&cfg.source, format!("{what}: expected {n} values (one per joint), got {}", v.len())))
+    }
+}
+
+/// Loads the model, maps every configured sensor to model frames/joints and checks the numbers.
+/// `available_markers`: marker names in the data, used when `[markers] names` is absent.
+pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built, ConfigError> {
+    let src = &cfg.source;
+    let urdf = cfg.resolve(&cfg.model.urdf);
+    let g = cfg.model.gravity_mps2;
+    let model: Model = load_urdf(&urdf)
+        .map_err(|e| ConfigError::new(src, format!("[model] urdf = {}: {e}", urdf.display())))?
+        .with_gravity(Vec3::new(g[0], g[1], g[2]));
+    let n = model.nv;
+    let joint_names = model.velocity_names();
+    let joint_index = |what: &str, name: &str| -> Result<usize, ConfigError> {
+        model.joint_id(name).map(|j| model.idx_v[j]).map_err(|e| ConfigError::new(src, format!("{what}: {e}")))
+    };
+    let frame_index = |what: &str, name: &str| -> Result<usize, ConfigError> {
+        model.frame_id(name).map_err(|e| ConfigError::new(src, format!("{what}: {e}")))
+    };
+
+    let mut sensors = Vec::new();
+    let mut imus = Vec::new();
+    for imu in &cfg.imus {
+        let frame_name = imu.frame.as_deref().unwrap_or(&imu.name);
+        let frame = frame_index(&format!("[[imu]] '{}'", imu.name), frame_name)?;
+        let mut gi = None;
+        let mut ai = None;
+        if imu.gyro {
+            gi = Some(sensors.len());
+            sensors.push(SensorSpec::new(
+                format!("{}.gyro", imu.name),
+                SensorKind::Gyroscope { frame },
+                cov3(&imu.gyro_covariance, imu.gyro_scale),
+            ));
+        }
+        if imu.accel {
+            ai = Some(sensors.len());
+            sensors.push(SensorSpec::new(
+                format!("{}.accel", imu.name),
+                SensorKind::Accelerometer { frame },
+                cov3(&imu.accel_covariance, imu.accel_scale),
+            ));
+        }
+        imus.push((imu.name.clone(), gi, ai));
+    }
+
+    let mut markers = Vec::new();
+    if let Some(ms) = &cfg.markers {
+        let camera_m_world = match &ms.camera_in_world {
+            Some(p) => Se3::from_xyz_rpy(p.xyz, p.rpy).inverse(),
+            None => Se3::IDENTITY,
+        };
+        let names: Vec<String> = match (&ms.names, available_markers) {
+            (Some(n), _) => n.clone(),
+            (None, Some(av)) => av
+                .iter()
+                .filter(|m| ms.frames.contains_key(*m) || model.frame_id(&format!("{}{m}", ms.frame_prefix)).is_ok())
+                .cloned()
+                .collect(),
+            (None, None) => Vec::new(),
+        };
+        for name in names {
+            let frame_name = ms.frames.get(&name).cloned().unwrap_or_else(|| format!("{}{name}", ms.frame_prefix));
+            let frame = frame_index(&format!("[markers] marker '{name}'"), &frame_name)?;
+            markers.push((name.clone(), sensors.len()));
+            sensors.push(SensorSpec::new(
+                format!("marker.{name}"),
+                SensorKind::Marker { frame, camera_m_world },
+                cov3(&ms.covariance, ms.scale),
+            ));
+        }
+    }
+
+    let mut zero_torque = Vec::new();
+    let mut release_detect = None;
+    let mut release_s = None;
+    if let Some(zt) = &cfg.zero_torque {
+        let joints: Vec<String> = zt.joints.clone().unwrap_or_else(|| joint_names.clone());
+        let var = match &zt.variance {
+            PerJoint::All(v) => vec![*v; joints.len()],
+            PerJoint::Each(v) => vec_len(cfg, "[zero-torque] variance", v, joints.len())?,
+        };
+        let after = match &zt.tighten {
+            Some(t) => Some(match &t.variance {
+                PerJoint::All(v) => vec![*v; joints.len()],
+                PerJoint::Each(v) => vec_len(cfg, "[zero-torque.tighten] variance", v, joints.len())?,
+            }),
+            None => None,
+        };
+        if let Some(t) = &zt.tighten {
+            release_s = t.from_s;
+            release_detect = t.detect.as_ref().map(|d| ReleaseDetect {
+                imu: d.imu.clone(),
+                axis: d.axis,
+                peak_fraction: d.peak_fraction,
+            });
+            if let Some(d) = &t.detect {
+                if d.axis > 2 || !cfg.imus.iter().any(|i| i.name == d.imu) {
+                    return Err(ConfigError::new(
+                        src,
+                        format!(
+                            "[zero-torque.tighten.detect]: imu '{}' axis {} is not a configured IMU axis (0-2)",
+                            d.imu, d.axis
+                        ),
+                    ));
+                }
+            }
+        }
+        for (k, j) in joints.iter().enumerate() {
+            let joint = joint_index("[zero-torque] joints", j)?;
+            if let Some(a) = &after {
+                zero_torque.push((sensors.len(), a[k]));
+            }
+            sensors.push(SensorSpec::new(
+                format!("zero_torque.{j}"),
+                SensorKind::ZeroTorque { joint, from_s: zt.from_s.unwrap_or(f64::NEG_INFINITY) },
+                DMatrix::from_element(1, 1, var[k]),
+            ));
+        }
+    }
+
+    let mut joint_sensors = Vec::new();
+    for e in &cfg.encoders {
+        let joint = joint_index("[[encoder]] joint", &e.joint)?;
+        joint_sensors.push((e.column.clone(), sensors.len()));
+        sensors.push(SensorSpec::new(
+            format!("encoder.{}", e.joint),
+            SensorKind::Encoder { joint },
+            DMatrix::from_element(1, 1, e.variance),
+        ));
+    }
+    for e in &cfg.torque_sensors {
+        let joint = joint_index("[[torque-sensor]] joint", &e.joint)?;
+        joint_sensors.push((e.column.clone(), sensors.len()));
+        sensors.push(SensorSpec::new(
+            format!("torque.{}", e.joint),
+            SensorKind::TorqueSensor { joint, sign: e.sign },
+            DMatrix::from_element(1, 1, e.variance),
+        ));
+    }
+
+    // Options.
+    let f = &cfg.filter;
+    let mut opts = FilterOptions::new(n, f.dt_s);
+    opts.max_iterations = f.iterations;
+    opts.tolerance = f.tolerance;
+    opts.substeps = f.substeps;
+    opts.threads = f.threads;
+    opts.joint_damping = f.joint_damping;
+    opts.jacobian_step = f.jacobian_step;
+    opts.covariance_update = match f.covariance_update {
+        CovarianceUpdateName::Joseph => CovarianceUpdate::Joseph,
+        CovarianceUpdateName::Simple => CovarianceUpdate::Simple,
+    };
+    let pn = &cfg.process_noise;
+    let mut q = per_joint(cfg, "[process-noise] q", &pn.q, n)?;
+    q.extend(per_joint(cfg, "[process-noise] qd", &pn.qd, n)?);
+    q.extend(per_joint(cfg, "[process-noise] tau", &pn.tau, n)?);
+    opts.process_noise = DVector::from_vec(q);
+
+    // Initial state.
+    let init = &cfg.initial;
+    let q0 = match (&init.q_rad, init.q_from_truth) {
+        (Some(q), _) => vec_len(cfg, "[initial] q-rad", q, n)?,
+        (None, true) => vec![0.0; n],
+        (None, false) => {
+            return Err(ConfigError::new(src, "[initial]: give q-rad or set q-from-truth = true"));
+        }
+    };
+    let qd0 = match &init.qd_radps {
+        Some(v) => vec_len(cfg, "[initial] qd-radps", v, n)?,
+        None => vec![0.0; n],
+    };
+    let tau0 = match &init.tau_nm {
+        Some(v) => vec_len(cfg, "[initial] tau-nm", v, n)?,
+        None => vec![0.0; n],
+    };
+    let mut x0 = q0;
+    x0.extend(qd0);
+    x0.extend(tau0);
+    let mut p0 = per_joint(cfg, "[initial.p0] q", &init.p0.q, n)?;
+    p0.extend(per_joint(cfg, "[initial.p0] qd", &init.p0.qd, n)?);
+    p0.extend(per_joint(cfg, "[initial.p0] tau", &init.p0.tau, n)?);
+    if p0.iter().any(|v| !(*v > 0.0 && v.is_finite())) {
+        return Err(ConfigError::new(src, "[initial.p0]: every variance must be finite and > 0"));
+    }
+    let setup = FilterSetup::new(model, sensors, opts).map_err(|e| ConfigError::new(src, e.to_string()))?;
+    let mut built = Built {
+        setup,
+        initial: InitialState {
+            x0: DVector::from_vec(x0),
+            p0: DMatrix::from_diagonal(&DVector::from_vec(p0)),
+            q_from_truth: init.q_from_truth,
+        },
+        imus,
+        markers,
+        joint_sensors,
+        zero_torque,
+        release_s: None,
+        release_detect,
+        joint_names,
+    };
+    if let Some(t) = release_s {
+        built.set_release_time(t);
+    }
+    Ok(built)
+}

@@ -1,0 +1,360 @@
+//! The TOML schema. Field docs are the reference; `docs/config.md` shows them with examples.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+/// A whole estimator config.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Config {
+    /// Free text shown in summaries.
+    #[serde(default)]
+    pub description: String,
+    /// The multibody model.
+    pub model: ModelSection,
+    /// Default input files (command-line flags override them).
+    #[serde(default)]
+    pub data: DataSection,
+    /// Filter options.
+    pub filter: FilterSection,
+    /// Initial state and covariance.
+    pub initial: InitialSection,
+    /// Process noise per nominal step.
+    #[serde(default)]
+    pub process_noise: BlockScalars,
+    /// IMUs (`[[imu]]`).
+    #[serde(default, rename = "imu")]
+    pub imus: Vec<ImuSection>,
+    /// Optical markers.
+    #[serde(default)]
+    pub markers: Option<MarkerSection>,
+    /// Virtual zero-torque measurements.
+    #[serde(default)]
+    pub zero_torque: Option<ZeroTorqueSection>,
+    /// Joint encoders (`[[encoder]]`), read from the encoders file.
+    #[serde(default, rename = "encoder")]
+    pub encoders: Vec<JointSensorSection>,
+    /// Joint torque sensors (`[[torque-sensor]]`), read from the encoders file.
+    #[serde(default, rename = "torque-sensor")]
+    pub torque_sensors: Vec<JointSensorSection>,
+    /// How reference (truth) files map onto the state.
+    #[serde(default)]
+    pub truth: TruthSection,
+    /// The file this config was read from (set by the loader).
+    #[serde(skip)]
+    pub source: PathBuf,
+    /// Folder relative paths resolve against (set by the loader).
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+}
+
+impl Config {
+    /// Resolves a path written in this config.
+    #[must_use]
+    pub fn resolve(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() { p.to_path_buf() } else { self.base_dir.join(p) }
+    }
+}
+
+/// `[model]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct ModelSection {
+    /// URDF file.
+    pub urdf: PathBuf,
+    /// Gravity in the world frame, m/s² (URDF cannot store it). Default `[0, 0, -9.81]` (ROS, Z up).
+    #[serde(default = "default_gravity")]
+    pub gravity_mps2: [f64; 3],
+}
+
+fn default_gravity() -> [f64; 3] {
+    [0.0, 0.0, -9.81]
+}
+
+/// `[data]`: default inputs.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct DataSection {
+    /// Wide IMU CSV (`time_s, <imu>_gx … <imu>_az`).
+    pub imu: Option<PathBuf>,
+    /// OpenSense gyroscope table (`imu_gyro.sto`), used with `imu-accel-sto` instead of `imu`.
+    pub imu_gyro_sto: Option<PathBuf>,
+    /// OpenSense accelerometer table (`imu_accel.sto`).
+    pub imu_accel_sto: Option<PathBuf>,
+    /// Marker trajectories (TRC, metres or millimetres, in the model world frame unless
+    /// `markers.camera-from-world` is given).
+    pub markers: Option<PathBuf>,
+    /// Encoder / joint-torque CSV (`time_s` + columns named in `[[encoder]]` / `[[torque-sensor]]`).
+    pub encoders: Option<PathBuf>,
+    /// Reference files (`.mot`/`.sto`/`.csv`) for RMSD and `--init-from-truth`.
+    #[serde(default)]
+    pub truth: Vec<PathBuf>,
+}
+
+/// `[filter]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct FilterSection {
+    /// Nominal sample period, s (the IMU period).
+    pub dt_s: f64,
+    /// First measurement time used, s (default: the first sample).
+    pub start_s: Option<f64>,
+    /// Last measurement time used, s (default: the last sample).
+    pub end_s: Option<f64>,
+    /// Maximum Gauss–Newton iterations per update.
+    #[serde(default = "two")]
+    pub iterations: usize,
+    /// Relative step below which iterating stops (0: always run `iterations`).
+    #[serde(default)]
+    pub tolerance: f64,
+    /// RK4 sub-steps per prediction.
+    #[serde(default = "one")]
+    pub substeps: usize,
+    /// Threads for Jacobian columns (1 = sequential).
+    #[serde(default = "one")]
+    pub threads: usize,
+    /// `joseph` (default) or `simple` (`(I − KH) P̌`, as the published code).
+    #[serde(default)]
+    pub covariance_update: CovarianceUpdateName,
+    /// Apply URDF `<dynamics damping>` in the process model.
+    #[serde(default)]
+    pub joint_damping: bool,
+    /// Relative central-difference step.
+    #[serde(default = "default_jac_step")]
+    pub jacobian_step: f64,
+    /// Measurements from other streams (markers, encoders) within this many seconds of an IMU sample are
+    /// fused at that sample's time; farther ones get their own step. Default: half of `dt-s`.
+    pub association_window_s: Option<f64>,
+}
+
+fn two() -> usize {
+    2
+}
+fn one() -> usize {
+    1
+}
+fn default_jac_step() -> f64 {
+    6e-6
+}
+
+/// Covariance update form.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum CovarianceUpdateName {
+    /// Joseph form.
+    #[default]
+    Joseph,
+    /// `(I − KH) P̌`.
+    Simple,
+}
+
+/// One value for every joint, or one per joint (in model joint order).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(untagged)]
+pub enum PerJoint {
+    /// Same for every joint.
+    All(f64),
+    /// Per joint.
+    Each(Vec<f64>),
+}
+
+impl Default for PerJoint {
+    fn default() -> Self {
+        PerJoint::All(0.0)
+    }
+}
+
+/// Per-block values for the state `(q, q̇, τ)`.
+#[derive(Clone, Debug, Default, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct BlockScalars {
+    /// Joint angles block (rad², or rad for a state).
+    #[serde(default)]
+    pub q: PerJoint,
+    /// Joint speeds block.
+    #[serde(default)]
+    pub qd: PerJoint,
+    /// Joint torques block.
+    #[serde(default)]
+    pub tau: PerJoint,
+}
+
+/// `[initial]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct InitialSection {
+    /// Initial joint angles, rad (required unless `q-from-truth`).
+    pub q_rad: Option<Vec<f64>>,
+    /// Initial joint speeds, rad/s (default 0).
+    pub qd_radps: Option<Vec<f64>>,
+    /// Initial joint torques, N m (default 0).
+    pub tau_nm: Option<Vec<f64>>,
+    /// Take q0 from the first reference (truth) sample, as the paper did for the KUKA.
+    #[serde(default)]
+    pub q_from_truth: bool,
+    /// Diagonal of P0 per block.
+    pub p0: BlockScalars,
+}
+
+/// A 3×3 covariance: a variance (× identity), a diagonal, or a full symmetric matrix.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(untagged)]
+pub enum Cov3 {
+    /// `σ² I`.
+    Scalar(f64),
+    /// Diagonal.
+    Diagonal([f64; 3]),
+    /// Full, row-major.
+    Full([[f64; 3]; 3]),
+}
+
+/// `[[imu]]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct ImuSection {
+    /// Name in the data (column prefix in imu.csv, label in .sto).
+    pub name: String,
+    /// URDF frame of the sensor (default: `name`).
+    pub frame: Option<String>,
+    /// Use the gyroscope.
+    #[serde(default = "yes")]
+    pub gyro: bool,
+    /// Use the accelerometer.
+    #[serde(default = "yes")]
+    pub accel: bool,
+    /// Gyroscope noise covariance, (rad/s)².
+    pub gyro_covariance: Cov3,
+    /// Accelerometer noise covariance, (m/s²)².
+    pub accel_covariance: Cov3,
+    /// Factor on the gyroscope covariance (the paper's R scale).
+    #[serde(default = "unit")]
+    pub gyro_scale: f64,
+    /// Factor on the accelerometer covariance.
+    #[serde(default = "unit")]
+    pub accel_scale: f64,
+}
+
+fn yes() -> bool {
+    true
+}
+fn unit() -> f64 {
+    1.0
+}
+
+/// A pose `xyz` (m) + URDF `rpy` (rad).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct Pose {
+    /// Translation, m.
+    pub xyz: [f64; 3],
+    /// Roll, pitch, yaw (fixed axes), rad.
+    #[serde(default)]
+    pub rpy: [f64; 3],
+}
+
+/// `[markers]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct MarkerSection {
+    /// Markers to use (default: every marker of the data with a frame `<frame-prefix><name>` in the model).
+    pub names: Option<Vec<String>>,
+    /// Prefix of marker frames in the URDF.
+    #[serde(default = "marker_prefix")]
+    pub frame_prefix: String,
+    /// Explicit marker → frame pairs (override the prefix rule).
+    #[serde(default)]
+    pub frames: BTreeMap<String, String>,
+    /// Position noise covariance, m².
+    pub covariance: Cov3,
+    /// Factor on the covariance.
+    #[serde(default = "unit")]
+    pub scale: f64,
+    /// Pose of the camera frame the data is in, expressed in the model world (`world_M_camera`).
+    pub camera_in_world: Option<Pose>,
+}
+
+fn marker_prefix() -> String {
+    "marker_".to_string()
+}
+
+/// `[zero-torque]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct ZeroTorqueSection {
+    /// Joints with a zero-torque prior (default: all).
+    pub joints: Option<Vec<String>>,
+    /// Variance of the virtual measurement, (N m)².
+    pub variance: PerJoint,
+    /// Apply only from this time on, s (default: always).
+    pub from_s: Option<f64>,
+    /// Tighter variance after a release (the pendulum's 0T variant).
+    pub tighten: Option<TightenSection>,
+}
+
+/// `[zero-torque.tighten]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct TightenSection {
+    /// Variance after the release, (N m)².
+    pub variance: PerJoint,
+    /// Release time, s (or detect it, or pass `--zero-torque-from`).
+    pub from_s: Option<f64>,
+    /// Detect the release from an accelerometer signal.
+    pub detect: Option<DetectSection>,
+}
+
+/// `[zero-torque.tighten.detect]`: the published script's rule — the first zero crossing of an
+/// accelerometer axis after its first sample above `peak-fraction` × its maximum.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct DetectSection {
+    /// IMU name.
+    pub imu: String,
+    /// Accelerometer axis: 0, 1, 2 = x, y, z.
+    pub axis: usize,
+    /// Threshold as a fraction of the maximum.
+    #[serde(default = "peak_fraction")]
+    pub peak_fraction: f64,
+}
+
+fn peak_fraction() -> f64 {
+    0.75
+}
+
+/// `[[encoder]]` / `[[torque-sensor]]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct JointSensorSection {
+    /// Model joint.
+    pub joint: String,
+    /// Column in the encoders file.
+    pub column: String,
+    /// Noise variance (rad² or (N m)²).
+    pub variance: f64,
+    /// Reading = sign × model value (torque sensors; the KUKA reports −τ).
+    #[serde(default = "unit")]
+    pub sign: f64,
+}
+
+/// `[truth]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct TruthSection {
+    /// Joint → column of the reference angle (default: the joint's name).
+    #[serde(default)]
+    pub q_columns: BTreeMap<String, String>,
+    /// Joint → column of the reference torque (default: `<joint>_moment`, then `<joint>_force`).
+    #[serde(default)]
+    pub tau_columns: BTreeMap<String, String>,
+    /// Model torque = sign × reference column (the KUKA's torque sensors: −1).
+    #[serde(default = "unit")]
+    pub tau_sign: f64,
+}
+
+impl Default for TruthSection {
+    fn default() -> Self {
+        Self { q_columns: BTreeMap::new(), tau_columns: BTreeMap::new(), tau_sign: 1.0 }
+    }
+}
