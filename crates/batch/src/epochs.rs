@@ -69,6 +69,9 @@ fn check_increasing(what: &str, t: &[f64]) -> Result<(), BatchError> {
     Ok(())
 }
 
+/// One sample of a secondary stream: time and its observations.
+type Sample = (f64, Vec<Observation>);
+
 /// Builds the epochs for `built`'s sensors from `inputs`.
 pub fn build(
     built: &Built,
@@ -112,7 +115,8 @@ pub fn build(
     let imu_times: Vec<f64> = epochs.iter().map(|e| e.t_s).collect();
 
     // Secondary streams: (time, observations) per sample.
-    let mut streams: Vec<(bool, Vec<(f64, Vec<Observation>)>)> = Vec::new();
+    // (is a marker stream, samples as (time, observations)).
+    let mut streams: Vec<(bool, Vec<Sample>)> = Vec::new();
     if let (Some(trial), false) = (&inputs.markers, built.markers.is_empty()) {
         check_increasing(&format!("{}", trial.source.display()), &trial.time_s)?;
         let mut cols = Vec::new();

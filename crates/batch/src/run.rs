@@ -107,12 +107,11 @@ pub fn estimate(
     // Release (zero-torque tightening) time: flag > config > detection rule.
     if let Some(t) = opts.zero_torque_from_s {
         built.set_release_time(t);
-    } else if built.release_s.is_none() {
-        if let Some(rule) = built.release_detect.clone() {
-            if let Some(t) = crate::epochs::detect_release(&inputs, &rule, window)? {
-                built.set_release_time(t);
-            }
-        }
+    } else if built.release_s.is_none()
+        && let Some(rule) = built.release_detect.clone()
+        && let Some(t) = crate::epochs::detect_release(&inputs, &rule, window)?
+    {
+        built.set_release_time(t);
     }
     let assoc = config.filter.association_window_s.unwrap_or(0.5 * config.filter.dt_s);
     let (epochs, stats) = crate::epochs::build(&built, &inputs, window, assoc)?;

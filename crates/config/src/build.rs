@@ -186,8 +186,10 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
                 axis: d.axis,
                 peak_fraction: d.peak_fraction,
             });
-            if let Some(d) = &t.detect {
-                if d.axis > 2 || !cfg.imus.iter().any(|i| i.name == d.imu) {
+            if let Some(d) = &t.detect
+                && (d.axis > 2 || !cfg.imus.iter().any(|i| i.name == d.imu))
+            {
+                {
                     return Err(ConfigError::new(
                         src,
                         format!(

@@ -348,10 +348,10 @@ impl Iekf {
             push(ws, o.sensor, vals, &mut m);
         }
         for (i, s) in setup.sensors.iter().enumerate() {
-            if let SensorKind::ZeroTorque { from_s, .. } = s.kind {
-                if t_s >= from_s {
-                    push(ws, i, &[0.0], &mut m);
-                }
+            if let SensorKind::ZeroTorque { from_s, .. } = s.kind
+                && t_s >= from_s
+            {
+                push(ws, i, &[0.0], &mut m);
             }
         }
         for r in &ws.rows {

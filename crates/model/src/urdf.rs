@@ -122,10 +122,8 @@ impl TryFrom<&urdf_rs::Robot> for Model {
         }
         let roots: Vec<usize> = (0..robot.links.len()).filter(|&l| parent_joint[l].is_none()).collect();
         if roots.len() != 1 {
-            if roots.is_empty() {
-                if let Some(l) = robot.links.first() {
-                    return Err(ModelError::Cycle { link: l.name.clone() });
-                }
+            if let (true, Some(l)) = (roots.is_empty(), robot.links.first()) {
+                return Err(ModelError::Cycle { link: l.name.clone() });
             }
             return Err(ModelError::Roots { found: roots.iter().map(|&l| robot.links[l].name.clone()).collect() });
         }
