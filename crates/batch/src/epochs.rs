@@ -231,8 +231,10 @@ fn nearest(sorted: &[f64], t: f64) -> Option<usize> {
 }
 
 /// The published script's release rule on the IMU samples inside `window`: the first zero crossing of
-/// the accelerometer axis after its first sample above `peak_fraction` × its maximum. Returns the time of
-/// the sample after the crossing (the first step with the tightened prior), or `None` if none is found.
+/// the accelerometer axis after its first sample above `peak_fraction` × its maximum. With `z` the first
+/// sample of changed sign, the script tightens the prior for steps after `Zero_T_update`, which in its
+/// (zero-padded) indexing is the sample `z + 1`: the first tightened sample is `z + 2`, and this returns
+/// its time (the dataset's `meta.json: release.zero_torque_R_from_time_s`). `None` if no crossing exists.
 pub fn detect_release(inputs: &Inputs, rule: &ReleaseDetect, window: Window) -> Result<Option<f64>, BatchError> {
     let ch = inputs.imu.imu(&rule.imu).ok_or_else(|| {
         BatchError::Data(format!("{}: release detection: no IMU '{}'", inputs.imu_path.display(), rule.imu))
@@ -242,6 +244,6 @@ pub fn detect_release(inputs: &Inputs, rule: &ReleaseDetect, window: Window) -> 
     let max = a.iter().copied().filter(|v| v.is_finite()).fold(f64::NEG_INFINITY, f64::max);
     let Some(p) = a.iter().position(|&v| v > rule.peak_fraction * max) else { return Ok(None) };
     let sign = a[p].signum();
-    let Some(z) = (p + 1..a.len()).find(|&i| a[i].signum() != sign) else { return Ok(None) };
-    Ok(rows.get(z + 1).map(|&r| inputs.imu.time_s[r]))
+    let Some(z) = (p + 1..a.len()).find(|&i| a[i].is_finite() && a[i].signum() != sign) else { return Ok(None) };
+    Ok(rows.get(z + 2).map(|&r| inputs.imu.time_s[r]))
 }

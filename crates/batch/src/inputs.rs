@@ -107,6 +107,12 @@ pub fn load(cfg: &Config, ov: &Overrides) -> Result<Inputs, BatchError> {
     let markers = match (&ov.markers, &d.markers, &cfg.markers) {
         (Some(p), _, _) => Some(kinefuse_io::read_trc(p)?),
         (None, Some(p), Some(_)) => Some(kinefuse_io::read_trc(&cfg.resolve(p))?),
+        (None, Some(_), None) => {
+            return Err(BatchError::Data(format!(
+                "{}: [data] markers is set but the config has no [markers] section (noise, names)",
+                cfg.source.display()
+            )));
+        }
         _ => None,
     };
     if markers.is_some() && cfg.markers.is_none() {

@@ -4,7 +4,8 @@
 //!   `sd_q_<joint>`, `sd_qd_<joint>`, `sd_tau_<joint>` (one standard deviation), then `rows` (measurement
 //!   rows used), `nis` and `status` (bit flags of [`kinefuse_estimator::StepStatus`]). Joints in model order.
 //! * `states.mot` — OpenSim motion: the joint angles in degrees (coordinate = joint name).
-//! * `tau.sto` — OpenSim storage of the joint torques, `<joint>_moment` (N m), as Inverse Dynamics writes.
+//! * `tau.sto` — OpenSim storage of the joint torques, `<joint>_moment` (N m; `<joint>_force` in N for prismatic
+//!   joints), as Inverse Dynamics writes.
 //! * `summary.json` — steps, wall time, real-time factor, RMSD per joint when a reference was given.
 
 use std::path::Path;
@@ -31,6 +32,10 @@ pub struct JointRmsd {
 pub struct Summary {
     /// Config file.
     pub config: String,
+    /// The config's description.
+    pub description: String,
+    /// Warnings of the run.
+    pub warnings: Vec<String>,
     /// IMU input.
     pub imu: String,
     /// Filter steps.
@@ -103,6 +108,8 @@ pub fn summary(o: &Outcome) -> Summary {
     let max = |f: &dyn Fn(&JointRmsd) -> Option<f64>| rmsd.iter().filter_map(f).reduce(f64::max);
     Summary {
         config: o.config.source.display().to_string(),
+        description: o.config.description.clone(),
+        warnings: o.warnings.clone(),
         imu: o.inputs.imu_path.display().to_string(),
         steps,
         duration_s: duration,
@@ -174,7 +181,8 @@ pub fn write(dir: &Path, o: &Outcome) -> Result<Summary, BatchError> {
     let mut cols = vec!["time".to_string()];
     let mut data = vec![r.t_s.clone()];
     for (j, name) in names.iter().enumerate() {
-        cols.push(format!("{name}_moment"));
+        let revolute = matches!(model.joints.get(j + 1), Some(kinefuse_model::JointModel::Revolute { .. }));
+        cols.push(format!("{name}_{}", if revolute { "moment" } else { "force" }));
         data.push(r.x.iter().map(|x| x[2 * n + j]).collect());
     }
     let sto = dir.join("tau.sto");

@@ -55,6 +55,8 @@ pub struct Reference {
     pub q: Vec<Option<Series>>,
     /// Joint torques in the model's sign, N m.
     pub tau: Vec<Option<Series>>,
+    /// Per joint: revolute (angle RMSD reported in degrees) or not (metres).
+    pub revolute: Vec<bool>,
 }
 
 impl Reference {
@@ -80,6 +82,7 @@ pub fn build(cfg: &Config, built: &Built, files: &[TruthFile]) -> Result<Referen
     for (k, joint) in built.joint_names.iter().enumerate() {
         let jid = k + 1;
         let rotational = matches!(model.joints.get(jid), Some(JointModel::Revolute { .. }));
+        r.revolute.push(rotational);
         let explicit = cfg.truth.q_columns.get(joint);
         let col = explicit.cloned().unwrap_or_else(|| joint.clone());
         r.q.push(match find(files, &col) {
@@ -124,7 +127,7 @@ pub fn build(cfg: &Config, built: &Built, files: &[TruthFile]) -> Result<Referen
 /// Root-mean-square differences per joint.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct Rmsd {
-    /// Joint angle RMSD, degrees (revolute) — `None` without a reference.
+    /// Joint angle RMSD, degrees (revolute joints; metres for prismatic) — `None` without a reference.
     pub q_deg: Vec<Option<f64>>,
     /// Joint torque RMSD, N m.
     pub tau_nm: Vec<Option<f64>>,
@@ -152,7 +155,8 @@ pub fn rmsd(reference: &Reference, t_s: &[f64], x: &[Vec<f64>]) -> Rmsd {
     };
     let mut out = Rmsd::default();
     for j in 0..n {
-        let (q, qn) = one(&reference.q[j], j, 180.0 / std::f64::consts::PI);
+        let scale = if reference.revolute.get(j).copied().unwrap_or(true) { 180.0 / std::f64::consts::PI } else { 1.0 };
+        let (q, qn) = one(&reference.q[j], j, scale);
         let (tau, tn) = one(&reference.tau[j], 2 * n + j, 1.0);
         out.q_deg.push(q);
         out.q_samples.push(qn);

@@ -88,6 +88,8 @@ pub struct Outcome {
     pub x0: Vec<f64>,
     /// Zero-torque tightening time used, if any.
     pub release_s: Option<f64>,
+    /// Things the user should know (also in `summary.json`).
+    pub warnings: Vec<String>,
 }
 
 /// The `kinefuse estimate` job: config + options → estimates and RMSD.
@@ -105,6 +107,13 @@ pub fn estimate(
         end_s: opts.window.end_s.or(config.filter.end_s),
     };
     // Release (zero-torque tightening) time: flag > config > detection rule.
+    let mut warnings = Vec::new();
+    if opts.zero_torque_from_s.is_some() && built.zero_torque.is_empty() {
+        return Err(BatchError::Data(format!(
+            "--zero-torque-from: {} has no [zero-torque.tighten] section (the variance to apply after release)",
+            config.source.display()
+        )));
+    }
     if let Some(t) = opts.zero_torque_from_s {
         built.set_release_time(t);
     } else if built.release_s.is_none()
@@ -112,6 +121,12 @@ pub fn estimate(
         && let Some(t) = crate::epochs::detect_release(&inputs, &rule, window)?
     {
         built.set_release_time(t);
+    }
+    if !built.zero_torque.is_empty() && built.release_s.is_none() {
+        warnings.push(
+            "[zero-torque.tighten] is configured but no release time was given or detected: the prior was never tightened"
+                .to_string(),
+        );
     }
     let assoc = config.filter.association_window_s.unwrap_or(0.5 * config.filter.dt_s);
     let (epochs, stats) = crate::epochs::build(&built, &inputs, window, assoc)?;
@@ -141,5 +156,16 @@ pub fn estimate(
     let result = run(setup, &x0, &built.initial.p0, t0, &epochs, progress)?;
     let rmsd = (!reference.is_empty()).then(|| crate::reference::rmsd(&reference, &result.t_s, &result.x));
     let release_s = built.release_s;
-    Ok(Outcome { config, built, inputs, stats, reference, result, rmsd, x0: x0.as_slice().to_vec(), release_s })
+    Ok(Outcome {
+        config,
+        built,
+        inputs,
+        stats,
+        reference,
+        result,
+        rmsd,
+        x0: x0.as_slice().to_vec(),
+        release_s,
+        warnings,
+    })
 }

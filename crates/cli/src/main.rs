@@ -71,8 +71,16 @@ struct ModelArgs {
     /// URDF file.
     urdf: PathBuf,
     /// Gravity in the world frame, m/s² (URDF cannot store it).
-    #[arg(long, value_delimiter = ',', num_args = 3, default_values_t = [0.0, 0.0, -9.81], allow_hyphen_values = true)]
-    gravity: Vec<f64>,
+    #[arg(long, value_name = "GX,GY,GZ", default_value = "0,0,-9.81", allow_hyphen_values = true, value_parser = parse_vec3)]
+    gravity: [f64; 3],
+}
+
+fn parse_vec3(s: &str) -> std::result::Result<[f64; 3], String> {
+    let v: Vec<f64> = s
+        .split(',')
+        .map(|x| x.trim().parse::<f64>().map_err(|e| format!("'{x}': {e}")))
+        .collect::<std::result::Result<_, _>>()?;
+    <[f64; 3]>::try_from(v).map_err(|v| format!("expected three comma-separated numbers, got {}", v.len()))
 }
 
 fn estimate(a: &EstimateArgs) -> Result<()> {
@@ -126,6 +134,9 @@ fn estimate(a: &EstimateArgs) -> Result<()> {
         }
         if let Some(t) = s.zero_torque_tightened_from_s {
             println!("zero-torque prior tightened from t = {t:.4} s");
+        }
+        for w in &s.warnings {
+            eprintln!("warning: {w}");
         }
     }
     Ok(())

@@ -1,11 +1,11 @@
 //! Config → validated estimator setup, initial state and the maps from data names to sensors.
 
-use kinefuse_estimator::{CovarianceUpdate, FilterOptions, FilterSetup, SensorKind, SensorSpec};
+use kinefuse_estimator::{CovarianceUpdate, FilterOptions, FilterSetup, ProcessJacobian, SensorKind, SensorSpec};
 use kinefuse_model::{Mat3, Model, Se3, Vec3, load_urdf};
 use nalgebra::{DMatrix, DVector};
 
 use crate::ConfigError;
-use crate::schema::{Config, Cov3, CovarianceUpdateName, PerJoint};
+use crate::schema::{Config, Cov3, CovarianceUpdateName, PerJoint, ProcessJacobianName};
 
 /// Initial state `(q, q̇, τ)` and covariance.
 #[derive(Clone, Debug)]
@@ -216,6 +216,15 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     let mut joint_sensors = Vec::new();
     for e in &cfg.encoders {
         let joint = joint_index("[[encoder]] joint", &e.joint)?;
+        if e.sign.is_some() {
+            return Err(ConfigError::new(
+                src,
+                format!("[[encoder]] '{}': `sign` applies to torque sensors only", e.joint),
+            ));
+        }
+        if !(e.variance > 0.0 && e.variance.is_finite()) {
+            return Err(ConfigError::new(src, format!("[[encoder]] '{}': variance must be > 0", e.joint)));
+        }
         joint_sensors.push((e.column.clone(), sensors.len()));
         sensors.push(SensorSpec::new(
             format!("encoder.{}", e.joint),
@@ -225,16 +234,36 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     }
     for e in &cfg.torque_sensors {
         let joint = joint_index("[[torque-sensor]] joint", &e.joint)?;
+        let sign = e.sign.unwrap_or(1.0);
+        if !(sign.is_finite() && sign != 0.0) || !(e.variance > 0.0 && e.variance.is_finite()) {
+            return Err(ConfigError::new(
+                src,
+                format!("[[torque-sensor]] '{}': sign must be non-zero and variance > 0", e.joint),
+            ));
+        }
         joint_sensors.push((e.column.clone(), sensors.len()));
         sensors.push(SensorSpec::new(
             format!("torque.{}", e.joint),
-            SensorKind::TorqueSensor { joint, sign: e.sign },
+            SensorKind::TorqueSensor { joint, sign },
             DMatrix::from_element(1, 1, e.variance),
         ));
     }
 
-    // Options.
+    // Options, checked with the config's own key names.
     let f = &cfg.filter;
+    let bad = |key: &str, why: &str| Err(ConfigError::new(src, format!("[filter] {key}: {why}")));
+    if !(f.dt_s > 0.0 && f.dt_s.is_finite()) {
+        return bad("dt-s", "must be a positive number of seconds");
+    }
+    if f.iterations == 0 || f.substeps == 0 || f.threads == 0 {
+        return bad("iterations / substeps / threads", "must be at least 1");
+    }
+    if !(f.jacobian_step > 0.0 && f.jacobian_step < 1e-2) {
+        return bad("jacobian-step", "must be in (0, 0.01)");
+    }
+    if !(f.tolerance >= 0.0) {
+        return bad("tolerance", "must be >= 0");
+    }
     let mut opts = FilterOptions::new(n, f.dt_s);
     opts.max_iterations = f.iterations;
     opts.tolerance = f.tolerance;
@@ -246,10 +275,17 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         CovarianceUpdateName::Joseph => CovarianceUpdate::Joseph,
         CovarianceUpdateName::Simple => CovarianceUpdate::Simple,
     };
+    opts.process_jacobian = match f.process_jacobian {
+        ProcessJacobianName::Flow => ProcessJacobian::Flow,
+        ProcessJacobianName::Linearised => ProcessJacobian::Linearised,
+    };
     let pn = &cfg.process_noise;
     let mut q = per_joint(cfg, "[process-noise] q", &pn.q, n)?;
     q.extend(per_joint(cfg, "[process-noise] qd", &pn.qd, n)?);
     q.extend(per_joint(cfg, "[process-noise] tau", &pn.tau, n)?);
+    if q.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+        return Err(ConfigError::new(src, "[process-noise]: variances must be finite and >= 0"));
+    }
     opts.process_noise = DVector::from_vec(q);
 
     // Initial state.

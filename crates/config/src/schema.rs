@@ -84,7 +84,7 @@ pub struct DataSection {
     /// OpenSense accelerometer table (`imu_accel.sto`).
     pub imu_accel_sto: Option<PathBuf>,
     /// Marker trajectories (TRC, metres or millimetres, in the model world frame unless
-    /// `markers.camera-from-world` is given).
+    /// `[markers] camera-in-world` is given).
     pub markers: Option<PathBuf>,
     /// Encoder / joint-torque CSV (`time_s` + columns named in `[[encoder]]` / `[[torque-sensor]]`).
     pub encoders: Option<PathBuf>,
@@ -118,6 +118,10 @@ pub struct FilterSection {
     /// `joseph` (default) or `simple` (`(I − KH) P̌`, as the published code).
     #[serde(default)]
     pub covariance_update: CovarianceUpdateName,
+    /// Process Jacobian: `flow` (central differences of the RK4 step, default) or `linearised`
+    /// (central differences of the dynamics, then RK4 on the linearisation: the paper's expm(J dt)).
+    #[serde(default)]
+    pub process_jacobian: ProcessJacobianName,
     /// Apply URDF `<dynamics damping>` in the process model.
     #[serde(default)]
     pub joint_damping: bool,
@@ -148,6 +152,17 @@ pub enum CovarianceUpdateName {
     Joseph,
     /// `(I − KH) P̌`.
     Simple,
+}
+
+/// Process Jacobian form.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum ProcessJacobianName {
+    /// Central differences of the RK4 step.
+    #[default]
+    Flow,
+    /// RK4 on the linearised dynamics.
+    Linearised,
 }
 
 /// One value for every joint, or one per joint (in model joint order).
@@ -333,9 +348,8 @@ pub struct JointSensorSection {
     pub column: String,
     /// Noise variance (rad² or (N m)²).
     pub variance: f64,
-    /// Reading = sign × model value (torque sensors; the KUKA reports −τ).
-    #[serde(default = "unit")]
-    pub sign: f64,
+    /// Torque sensors only: reading = sign × model torque (the KUKA reports −τ: −1). Default 1.
+    pub sign: Option<f64>,
 }
 
 /// `[truth]`.

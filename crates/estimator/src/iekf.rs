@@ -16,12 +16,12 @@
 
 use std::sync::Arc;
 
-use nalgebra::{DMatrix, DVector, DVectorView, DVectorViewMut};
+use nalgebra::{DMatrix, DVector, DVectorView};
 
 use crate::error::EstimatorError;
 use crate::jacobian::{KinLevel, Row, Target, Worker, evaluate, jacobian};
 use crate::sensor::SensorKind;
-use crate::setup::{CovarianceUpdate, FilterSetup};
+use crate::setup::{CovarianceUpdate, FilterSetup, ProcessJacobian};
 
 /// A measurement of one sensor at the step's time. Only the first `dim` values are read; any non-finite
 /// value (e.g. an occluded marker's NaN) makes the whole block absent.
@@ -155,45 +155,55 @@ pub struct Iekf {
     steps: u64,
 }
 
-/// In-place lower Cholesky of the leading `m × m` block of `s`. `false` when not positive definite.
+/// In-place lower Cholesky of the leading `m × m` block of `s` (column-major, leading dimension
+/// `s.nrows()`), right-looking so the inner loops run down contiguous columns. `false` when not positive
+/// definite.
 fn cholesky_leading(s: &mut DMatrix<f64>, m: usize) -> bool {
+    let ld = s.nrows();
+    let a = s.as_mut_slice();
     for j in 0..m {
-        let mut d = s[(j, j)];
-        for k in 0..j {
-            d -= s[(j, k)] * s[(j, k)];
-        }
+        let d = a[j * ld + j];
         if !(d > 0.0 && d.is_finite()) {
             return false;
         }
         let d = d.sqrt();
-        s[(j, j)] = d;
+        a[j * ld + j] = d;
         let inv = 1.0 / d;
-        for i in (j + 1)..m {
-            let mut v = s[(i, j)];
-            for k in 0..j {
-                v -= s[(i, k)] * s[(j, k)];
+        for v in &mut a[j * ld + j + 1..j * ld + m] {
+            *v *= inv;
+        }
+        // Update the trailing columns k > j with column j.
+        let (head, tail) = a.split_at_mut((j + 1) * ld);
+        let col_j = &head[j * ld..j * ld + m];
+        for k in (j + 1)..m {
+            let ljk = col_j[k];
+            if ljk != 0.0 {
+                let col_k = &mut tail[(k - j - 1) * ld..(k - j - 1) * ld + m];
+                for (dst, src) in col_k[k..m].iter_mut().zip(&col_j[k..m]) {
+                    *dst -= src * ljk;
+                }
             }
-            s[(i, j)] = v * inv;
         }
     }
     true
 }
 
-/// Solves `L Lᵀ z = b` for the leading `m` entries of `b` with the factor from [`cholesky_leading`].
-fn cholesky_solve(l: &DMatrix<f64>, m: usize, mut b: DVectorViewMut<'_, f64>) {
-    for i in 0..m {
-        let mut v = b[i];
-        for k in 0..i {
-            v -= l[(i, k)] * b[k];
+/// Solves `L Lᵀ z = b` in place for the leading `m` entries of `b`, with `L` from [`cholesky_leading`].
+fn cholesky_solve(l: &DMatrix<f64>, m: usize, b: &mut [f64]) {
+    let ld = l.nrows();
+    let a = l.as_slice();
+    for k in 0..m {
+        let col = &a[k * ld..k * ld + m];
+        let zk = b[k] / col[k];
+        b[k] = zk;
+        for (dst, lik) in b[k + 1..m].iter_mut().zip(&col[k + 1..m]) {
+            *dst -= lik * zk;
         }
-        b[i] = v / l[(i, i)];
     }
     for i in (0..m).rev() {
-        let mut v = b[i];
-        for k in (i + 1)..m {
-            v -= l[(k, i)] * b[k];
-        }
-        b[i] = v / l[(i, i)];
+        let col = &a[i * ld..i * ld + m];
+        let dot: f64 = col[i + 1..m].iter().zip(&b[i + 1..m]).map(|(x, y)| x * y).sum();
+        b[i] = (b[i] - dot) / col[i];
     }
 }
 
@@ -229,7 +239,7 @@ impl Iekf {
         let pool = if setup.options.threads > 1 {
             Some(
                 rayon::ThreadPoolBuilder::new()
-                    .num_threads(setup.options.threads)
+                    .num_threads(setup.options.threads - 1)
                     .thread_name(|i| format!("kinefuse-jac-{i}"))
                     .build()
                     .map_err(|e| EstimatorError::Setup(format!("cannot start Jacobian threads: {e}")))?,
@@ -297,15 +307,30 @@ impl Iekf {
             if ws.x_pred.iter().any(|v| !v.is_finite()) {
                 return Err(EstimatorError::NonFiniteState { t_s });
             }
-            jacobian(
-                &setup,
-                &mut ws.workers,
-                self.pool.as_ref(),
-                Target::Process { dt },
-                self.x.as_slice(),
-                n,
-                &mut ws.g,
-            );
+            let pool = self.pool.as_ref();
+            match setup.options.process_jacobian {
+                ProcessJacobian::Flow => {
+                    jacobian(&setup, &mut ws.workers, pool, Target::Process { dt }, self.x.as_slice(), n, &mut ws.g);
+                }
+                ProcessJacobian::Linearised => {
+                    // J = ∂f/∂x into g, then G = I + A(I + A/2(I + A/3(I + A/4))), A = J dt (Horner).
+                    jacobian(&setup, &mut ws.workers, pool, Target::Dynamics, self.x.as_slice(), n, &mut ws.g);
+                    ws.g *= dt;
+                    ws.a.copy_from(&ws.g);
+                    ws.a /= 4.0;
+                    for i in 0..n {
+                        ws.a[(i, i)] += 1.0;
+                    }
+                    for div in [3.0, 2.0, 1.0] {
+                        ws.tmp_nn.gemm(1.0 / div, &ws.g, &ws.a, 0.0);
+                        for i in 0..n {
+                            ws.tmp_nn[(i, i)] += 1.0;
+                        }
+                        std::mem::swap(&mut ws.a, &mut ws.tmp_nn);
+                    }
+                    std::mem::swap(&mut ws.g, &mut ws.a);
+                }
+            }
             ws.tmp_nn.gemm(1.0, &ws.g, &self.p, 0.0);
             ws.g.transpose_to(&mut ws.at);
             ws.p_pred.gemm(1.0, &ws.tmp_nn, &ws.at, 0.0);
@@ -420,8 +445,9 @@ impl Iekf {
             }
             // Kᵀ = S⁻¹ (P̌Hᵀ)ᵀ, column by column.
             phtm.transpose_to(&mut ws.kt.view_mut((0, 0), (m, n)));
-            for c in 0..n {
-                cholesky_solve(&ws.s, m, ws.kt.view_mut((0, c), (m, 1)).column_mut(0));
+            let ld_kt = ws.kt.nrows();
+            for col in ws.kt.as_mut_slice().chunks_mut(ld_kt).take(n) {
+                cholesky_solve(&ws.s, m, &mut col[..m]);
             }
             ws.kt.view((0, 0), (m, n)).transpose_to(&mut ws.k.view_mut((0, 0), (n, m)));
             ws.x_new.copy_from(&ws.x_pred);

@@ -5,7 +5,6 @@
 
 use kinefuse_model::{Data, forward_kinematics, forward_kinematics_vel};
 use nalgebra::DMatrix;
-use rayon::prelude::*;
 
 use crate::process::{Rk4Scratch, dynamics_pass, propagate};
 use crate::setup::FilterSetup;
@@ -33,6 +32,8 @@ pub(crate) enum KinLevel {
 pub(crate) enum Target<'a> {
     /// `Φ(x)`: one prediction of length `dt` (s).
     Process { dt: f64 },
+    /// The continuous dynamics `f(x) = (q̇, q̈(q, q̇, τ), 0)`.
+    Dynamics,
     /// `h(x)` for the present rows.
     Measure { rows: &'a [Row], level: KinLevel },
 }
@@ -77,6 +78,12 @@ pub(crate) fn evaluate(
     match target {
         Target::Process { dt } => {
             propagate(model, data, rk, setup.damping(), x, dt, setup.options.substeps, &mut out[..3 * n]);
+        }
+        Target::Dynamics => {
+            dynamics_pass(model, data, x, setup.damping(), tau);
+            out[..n].copy_from_slice(&x[n..2 * n]);
+            out[n..2 * n].copy_from_slice(data.ddq.as_slice());
+            out[2 * n..3 * n].fill(0.0);
         }
         Target::Measure { rows, level } => {
             let (q, rest) = x.split_at(n);
@@ -138,15 +145,23 @@ pub(crate) fn jacobian(
     let step = setup.options.jacobian_step;
     match pool {
         Some(pool) if workers.len() > 1 => {
+            // The caller computes the first chunk of columns itself while the pool's threads take the
+            // others: no hand-off of the whole job, and one wake-up per extra thread.
             let per = ncols.div_ceil(workers.len());
-            pool.install(|| {
-                out.as_mut_slice().par_chunks_mut(ld * per).zip(workers.par_iter_mut()).enumerate().for_each(
-                    |(c, (chunk, w))| {
+            let (first_w, rest_w) = workers.split_at_mut(1);
+            let (first_cols, rest_cols) = out.as_mut_slice().split_at_mut((ld * per).min(ld * ncols));
+            pool.in_place_scope(|scope| {
+                for (c, (chunk, w)) in rest_cols.chunks_mut(ld * per).zip(rest_w.iter_mut()).enumerate() {
+                    scope.spawn(move |_| {
                         for (k, col) in chunk.chunks_mut(ld).enumerate() {
-                            column(setup, w, target, x, c * per + k, step, m, col);
+                            column(setup, w, target, x, (c + 1) * per + k, step, m, col);
                         }
-                    },
-                );
+                    });
+                }
+                let w = &mut first_w[0];
+                for (k, col) in first_cols.chunks_mut(ld).enumerate() {
+                    column(setup, w, target, x, k, step, m, col);
+                }
             });
         }
         _ => {

@@ -16,6 +16,18 @@ pub enum CovarianceUpdate {
     Simple,
 }
 
+/// How the process Jacobian `G = ∂Φ/∂x` is formed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum ProcessJacobian {
+    /// Central differences of the discrete RK4 step `Φ` itself (the reference; 2·3nv propagations).
+    #[default]
+    Flow,
+    /// Central differences of the continuous dynamics `J = ∂f/∂x` at the prior, then RK4 applied to the
+    /// linearisation: `G = I + A + A²/2 + A³/6 + A⁴/24`, `A = J dt` — the paper's `F = expm(J dt)` to fourth
+    /// order, at a quarter of the dynamics evaluations.
+    Linearised,
+}
+
 /// Numeric options of the filter.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FilterOptions {
@@ -37,6 +49,8 @@ pub struct FilterOptions {
     pub joint_damping: bool,
     /// Posterior covariance form.
     pub covariance_update: CovarianceUpdate,
+    /// Process Jacobian form.
+    pub process_jacobian: ProcessJacobian,
 }
 
 impl FilterOptions {
@@ -56,6 +70,7 @@ impl FilterOptions {
             threads: 1,
             joint_damping: false,
             covariance_update: CovarianceUpdate::Joseph,
+            process_jacobian: ProcessJacobian::Flow,
         }
     }
 }

@@ -1,0 +1,81 @@
+//! One IEKF step (predict + update with the configured iterations) on real TCMA data: the pendulum
+//! (3 IMUs), the KUKA with 6 IMUs, and the KUKA with 6 IMUs + 24 markers — sequential and with the
+//! Jacobian columns on 2 threads. Filters are rebuilt and advanced to epoch 200 outside the timed region.
+#![allow(clippy::unwrap_used, missing_docs)]
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use kinefuse_batch::epochs::{Epoch, Window};
+use kinefuse_batch::inputs::{Overrides, load};
+use kinefuse_estimator::{FilterSetup, Iekf};
+
+struct Case {
+    setup: Arc<FilterSetup>,
+    x0: Vec<f64>,
+    p0: nalgebra::DMatrix<f64>,
+    epochs: Vec<Epoch>,
+    t0: f64,
+}
+
+fn case(config: &str, threads: usize) -> Case {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let cfg = kinefuse_config::load(root.join(config)).unwrap();
+    let inputs = load(&cfg, &Overrides::default()).unwrap();
+    let names = inputs.markers.as_ref().map(|m| m.marker_names.clone());
+    let mut built = kinefuse_config::build(&cfg, names.as_deref()).unwrap();
+    built.setup.options.threads = threads;
+    let w = Window { start_s: cfg.filter.start_s, end_s: cfg.filter.end_s };
+    let (epochs, _) = kinefuse_batch::epochs::build(&built, &inputs, w, 0.5 * cfg.filter.dt_s).unwrap();
+    let reference = kinefuse_batch::reference::build(&cfg, &built, &inputs.truth).unwrap();
+    let t0 = epochs[0].t_s - cfg.filter.dt_s;
+    let mut x0 = built.initial.x0.as_slice().to_vec();
+    if built.initial.q_from_truth {
+        for (j, s) in reference.q.iter().enumerate() {
+            x0[j] = s.as_ref().unwrap().at_clamped(t0);
+        }
+    }
+    Case { setup: Arc::new(built.setup), x0, p0: built.initial.p0, epochs, t0 }
+}
+
+fn time_steps(c: &Case, iters: u64) -> Duration {
+    const START: usize = 200;
+    let mut total = Duration::ZERO;
+    let mut left = iters as usize;
+    while left > 0 {
+        let mut f = Iekf::new(Arc::clone(&c.setup), &c.x0, &c.p0, c.t0).unwrap();
+        for e in &c.epochs[..START] {
+            f.step(e.t_s, &e.obs).unwrap();
+        }
+        let n = left.min(c.epochs.len() - START);
+        let t = Instant::now();
+        for e in &c.epochs[START..START + n] {
+            std::hint::black_box(f.step(e.t_s, &e.obs).unwrap());
+        }
+        total += t.elapsed();
+        left -= n;
+    }
+    total
+}
+
+fn bench(cr: &mut Criterion) {
+    let shared = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared");
+    assert!(shared.is_dir(), "the benchmark needs ../shared beside the checkout");
+    let mut g = cr.benchmark_group("iekf_step");
+    for (name, config) in [
+        ("pendulum_imu", "config/tcma/pendulum-imu.toml"),
+        ("kuka_imu", "config/tcma/kuka-imu.toml"),
+        ("kuka_imu_24_markers", "config/tcma/kuka-imu-markers.toml"),
+    ] {
+        for threads in [1, 2] {
+            let c = case(config, threads);
+            g.bench_function(format!("{name}/threads_{threads}"), |b| b.iter_custom(|iters| time_steps(&c, iters)));
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
