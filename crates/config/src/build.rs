@@ -235,7 +235,7 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     for e in &cfg.torque_sensors {
         let joint = joint_index("[[torque-sensor]] joint", &e.joint)?;
         let sign = e.sign.unwrap_or(1.0);
-        if !(sign.is_finite() && sign != 0.0) || !(e.variance > 0.0 && e.variance.is_finite()) {
+        if !(sign.is_finite() && sign != 0.0 && e.variance > 0.0 && e.variance.is_finite()) {
             return Err(ConfigError::new(
                 src,
                 format!("[[torque-sensor]] '{}': sign must be non-zero and variance > 0", e.joint),
