@@ -27,6 +27,15 @@ enum Command {
     Estimate(EstimateArgs),
     /// Print a model summary and a short dynamics check (forward then inverse dynamics).
     Model(ModelArgs),
+    /// Tabulate the RMSDs of several runs (their summary.json files) as a Markdown table.
+    Report(ReportArgs),
+}
+
+#[derive(Args)]
+struct ReportArgs {
+    /// summary.json files written by `kinefuse estimate`.
+    #[arg(required = true)]
+    summaries: Vec<PathBuf>,
 }
 
 #[derive(Args)]
@@ -162,11 +171,41 @@ fn model(a: &ModelArgs) -> Result<()> {
     Ok(())
 }
 
+fn report(a: &ReportArgs) -> Result<()> {
+    let mut rows = Vec::new();
+    for p in &a.summaries {
+        let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+        let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
+        let run = p.parent().map_or_else(|| p.display().to_string(), |d| d.display().to_string());
+        let rmsd = v["rmsd"].as_array().cloned().unwrap_or_default();
+        let joints: Vec<String> = rmsd.iter().map(|j| j["joint"].as_str().unwrap_or("?").to_string()).collect();
+        let fmt = |x: &serde_json::Value| x.as_f64().map_or("-".to_string(), |v| format!("{v:.2}"));
+        let q: Vec<String> = rmsd.iter().map(|j| fmt(&j["q_deg"])).collect();
+        let t: Vec<String> = rmsd.iter().map(|j| fmt(&j["tau_nm"])).collect();
+        let us = v["mean_step_us"].as_f64().unwrap_or(f64::NAN);
+        rows.push((run, joints, q, t, us));
+    }
+    let mut last_joints: Option<Vec<String>> = None;
+    for (run, joints, q, t, us) in rows {
+        if last_joints.as_ref() != Some(&joints) {
+            println!();
+            let head: Vec<String> = joints.iter().map(|j| format!("{j} q° / τ N m")).collect();
+            println!("| run | {} | µs/step |", head.join(" | "));
+            println!("|---|{}---|", "---|".repeat(joints.len()));
+            last_joints = Some(joints.clone());
+        }
+        let cells: Vec<String> = q.iter().zip(&t).map(|(a, b)| format!("{a} / {b}")).collect();
+        println!("| {run} | {} | {us:.0} |", cells.join(" | "));
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match &cli.command {
         Command::Estimate(a) => estimate(a),
         Command::Model(a) => model(a),
+        Command::Report(a) => report(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,11 +1,13 @@
 //! Config → validated estimator setup, initial state and the maps from data names to sensors.
 
-use kinefuse_estimator::{CovarianceUpdate, FilterOptions, FilterSetup, ProcessJacobian, SensorKind, SensorSpec};
+use kinefuse_estimator::{
+    CovarianceUpdate, FilterOptions, FilterSetup, MeasurementJacobian, ProcessJacobian, SensorKind, SensorSpec,
+};
 use kinefuse_model::{Mat3, Model, Se3, Vec3, load_urdf};
 use nalgebra::{DMatrix, DVector};
 
 use crate::ConfigError;
-use crate::schema::{Config, Cov3, CovarianceUpdateName, PerJoint, ProcessJacobianName};
+use crate::schema::{Config, Cov3, CovarianceUpdateName, MeasurementJacobianName, PerJoint, ProcessJacobianName};
 
 /// Initial state `(q, q̇, τ)` and covariance.
 #[derive(Clone, Debug)]
@@ -278,6 +280,10 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     opts.process_jacobian = match f.process_jacobian {
         ProcessJacobianName::Flow => ProcessJacobian::Flow,
         ProcessJacobianName::Linearised => ProcessJacobian::Linearised,
+    };
+    opts.measurement_jacobian = match f.measurement_jacobian {
+        MeasurementJacobianName::Numeric => MeasurementJacobian::Numeric,
+        MeasurementJacobianName::ExactTorque => MeasurementJacobian::ExactTorque,
     };
     let pn = &cfg.process_noise;
     let mut q = per_joint(cfg, "[process-noise] q", &pn.q, n)?;

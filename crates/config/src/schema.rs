@@ -122,6 +122,10 @@ pub struct FilterSection {
     /// (central differences of the dynamics, then RK4 on the linearisation: the paper's expm(J dt)).
     #[serde(default)]
     pub process_jacobian: ProcessJacobianName,
+    /// Measurement Jacobian: `numeric` (central differences everywhere, default) or `exact-torque`
+    /// (τ columns exactly: measurements are affine in τ at fixed q, q̇).
+    #[serde(default)]
+    pub measurement_jacobian: MeasurementJacobianName,
     /// Apply URDF `<dynamics damping>` in the process model.
     #[serde(default)]
     pub joint_damping: bool,
@@ -163,6 +167,17 @@ pub enum ProcessJacobianName {
     Flow,
     /// RK4 on the linearised dynamics.
     Linearised,
+}
+
+/// Measurement Jacobian form.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum MeasurementJacobianName {
+    /// Central differences in every column.
+    #[default]
+    Numeric,
+    /// Exact τ columns.
+    ExactTorque,
 }
 
 /// One value for every joint, or one per joint (in model joint order).

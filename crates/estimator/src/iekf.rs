@@ -19,9 +19,9 @@ use std::sync::Arc;
 use nalgebra::{DMatrix, DVector, DVectorView};
 
 use crate::error::EstimatorError;
-use crate::jacobian::{KinLevel, Row, Target, Worker, evaluate, jacobian};
+use crate::jacobian::{KinLevel, Row, Target, Worker, evaluate, jacobian, torque_columns};
 use crate::sensor::SensorKind;
-use crate::setup::{CovarianceUpdate, FilterSetup, ProcessJacobian};
+use crate::setup::{CovarianceUpdate, FilterSetup, MeasurementJacobian, ProcessJacobian};
 
 /// A measurement of one sensor at the step's time. Only the first `dim` values are read; any non-finite
 /// value (e.g. an occluded marker's NaN) makes the whole block absent.
@@ -310,11 +310,11 @@ impl Iekf {
             let pool = self.pool.as_ref();
             match setup.options.process_jacobian {
                 ProcessJacobian::Flow => {
-                    jacobian(&setup, &mut ws.workers, pool, Target::Process { dt }, self.x.as_slice(), n, &mut ws.g);
+                    jacobian(&setup, &mut ws.workers, pool, Target::Process { dt }, self.x.as_slice(), n, n, &mut ws.g);
                 }
                 ProcessJacobian::Linearised => {
                     // J = ∂f/∂x into g, then G = I + A(I + A/2(I + A/3(I + A/4))), A = J dt (Horner).
-                    jacobian(&setup, &mut ws.workers, pool, Target::Dynamics, self.x.as_slice(), n, &mut ws.g);
+                    jacobian(&setup, &mut ws.workers, pool, Target::Dynamics, self.x.as_slice(), n, n, &mut ws.g);
                     ws.g *= dt;
                     ws.a.copy_from(&ws.g);
                     ws.a /= 4.0;
@@ -421,7 +421,36 @@ impl Iekf {
                 evaluate(&setup, &mut w.data, &mut w.rk, &mut w.tau, target, ws.x_it.as_slice(), &mut w.plus);
                 ws.hx.rows_mut(0, m).copy_from_slice(&w.plus[..m]);
             }
-            jacobian(&setup, &mut ws.workers, self.pool.as_ref(), target, ws.x_it.as_slice(), m, &mut ws.h);
+            match setup.options.measurement_jacobian {
+                MeasurementJacobian::Numeric => {
+                    jacobian(&setup, &mut ws.workers, self.pool.as_ref(), target, ws.x_it.as_slice(), m, n, &mut ws.h);
+                }
+                MeasurementJacobian::ExactTorque => {
+                    let nv = setup.nv();
+                    jacobian(
+                        &setup,
+                        &mut ws.workers,
+                        self.pool.as_ref(),
+                        target,
+                        ws.x_it.as_slice(),
+                        m,
+                        2 * nv,
+                        &mut ws.h,
+                    );
+                    if !torque_columns(&setup, &mut ws.workers[0], &ws.rows, ws.x_it.as_slice(), m, &mut ws.h) {
+                        jacobian(
+                            &setup,
+                            &mut ws.workers,
+                            self.pool.as_ref(),
+                            target,
+                            ws.x_it.as_slice(),
+                            m,
+                            n,
+                            &mut ws.h,
+                        );
+                    }
+                }
+            }
             let hm = ws.h.view((0, 0), (m, n));
             hm.transpose_to(&mut ws.ht.view_mut((0, 0), (n, m)));
             let htm = ws.ht.view((0, 0), (n, m));

@@ -7,6 +7,7 @@ use kinefuse_model::{Data, forward_kinematics, forward_kinematics_vel};
 use nalgebra::DMatrix;
 
 use crate::process::{Rk4Scratch, dynamics_pass, propagate};
+use crate::sensor::SensorKind;
 use crate::setup::FilterSetup;
 
 /// One present measurement block: sensor index and its first row in the stacked vector.
@@ -47,6 +48,8 @@ pub(crate) struct Worker {
     pub plus: Vec<f64>,
     pub minus: Vec<f64>,
     pub tau: Vec<f64>,
+    pub jac: nalgebra::Matrix6xX<f64>,
+    pub z: nalgebra::DVector<f64>,
 }
 
 impl Worker {
@@ -59,6 +62,8 @@ impl Worker {
             plus: vec![0.0; out_len.max(3 * n)],
             minus: vec![0.0; out_len.max(3 * n)],
             tau: vec![0.0; n],
+            jac: nalgebra::Matrix6xX::zeros(n),
+            z: nalgebra::DVector::zeros(n),
         }
     }
 }
@@ -138,10 +143,11 @@ pub(crate) fn jacobian(
     target: Target<'_>,
     x: &[f64],
     m: usize,
+    ncols: usize,
     out: &mut DMatrix<f64>,
 ) {
     let ld = out.nrows();
-    let ncols = out.ncols();
+    let ncols = ncols.min(out.ncols());
     let step = setup.options.jacobian_step;
     match pool {
         Some(pool) if workers.len() > 1 => {
@@ -149,7 +155,8 @@ pub(crate) fn jacobian(
             // others: no hand-off of the whole job, and one wake-up per extra thread.
             let per = ncols.div_ceil(workers.len());
             let (first_w, rest_w) = workers.split_at_mut(1);
-            let (first_cols, rest_cols) = out.as_mut_slice().split_at_mut((ld * per).min(ld * ncols));
+            let used = &mut out.as_mut_slice()[..ld * ncols];
+            let (first_cols, rest_cols) = used.split_at_mut((ld * per).min(ld * ncols));
             pool.in_place_scope(|scope| {
                 for (c, (chunk, w)) in rest_cols.chunks_mut(ld * per).zip(rest_w.iter_mut()).enumerate() {
                     scope.spawn(move |_| {
@@ -166,9 +173,107 @@ pub(crate) fn jacobian(
         }
         _ => {
             let Some(w) = workers.first_mut() else { return };
-            for (j, col) in out.as_mut_slice().chunks_mut(ld).enumerate() {
+            for (j, col) in out.as_mut_slice().chunks_mut(ld).take(ncols).enumerate() {
                 column(setup, w, target, x, j, step, m, col);
             }
+        }
+    }
+}
+
+/// Exact τ-columns of the measurement Jacobian. For fixed `(q, q̇)` every measurement is affine in τ:
+/// the accelerometer through `q̈ = M⁻¹(τ − …)` with `∂f/∂q̈ = J_lin,local(frame)`, the torque rows
+/// directly; gyroscopes, markers and encoders do not depend on τ. So `∂h/∂τ = J_lin,local M(q)⁻¹` for
+/// accelerometer blocks, `±e_j` for zero-torque and torque-sensor rows, 0 otherwise. Written into
+/// columns `2n..3n` of `out` (first `m` rows). Returns `false` (nothing usable written) when `M(q)` is not
+/// positive definite, so the caller can take numeric columns instead.
+pub(crate) fn torque_columns(
+    setup: &FilterSetup,
+    w: &mut Worker,
+    rows: &[Row],
+    x: &[f64],
+    m: usize,
+    out: &mut DMatrix<f64>,
+) -> bool {
+    use kinefuse_model::{ReferenceFrame, cholesky_in_place, cholesky_solve_in_place, crba, frame_jacobian};
+    let model = &setup.model;
+    let n = model.nv;
+    out.view_mut((0, 2 * n), (m, n)).fill(0.0);
+    let needs_m = rows.iter().any(|r| setup.sensors[r.sensor].kind.needs_acceleration());
+    if needs_m {
+        // Placements and M at q; the Cholesky factor goes to data.mass_chol.
+        let _ = crba(model, &mut w.data, &x[..n]);
+        if cholesky_in_place(&w.data.mass_matrix, &mut w.data.mass_chol).is_err() {
+            return false;
+        }
+    }
+    for r in rows {
+        let s = &setup.sensors[r.sensor];
+        match &s.kind {
+            SensorKind::Accelerometer { frame } => {
+                let _ = frame_jacobian(model, &w.data, *frame, ReferenceFrame::Local, &mut w.jac);
+                for row in 0..3 {
+                    for k in 0..n {
+                        w.z[k] = w.jac[(row, k)];
+                    }
+                    cholesky_solve_in_place(&w.data.mass_chol, &mut w.z);
+                    for k in 0..n {
+                        out[(r.offset + row, 2 * n + k)] = w.z[k];
+                    }
+                }
+            }
+            SensorKind::ZeroTorque { joint, .. } => out[(r.offset, 2 * n + joint)] = 1.0,
+            SensorKind::TorqueSensor { joint, sign } => out[(r.offset, 2 * n + joint)] = *sign,
+            _ => {}
+        }
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::sensor::SensorSpec;
+    use crate::setup::FilterOptions;
+    use kinefuse_model::{Vec3, load_urdf};
+
+    /// The exact τ-columns agree with central differences on the TCMA pendulum (IMUs + zero torque).
+    #[test]
+    fn exact_torque_columns_match_central_differences() {
+        let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tcma/models/pendulum.urdf");
+        let model = load_urdf(p).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
+        let mut sensors = vec![];
+        for name in ["imu_upper", "imu_middle", "imu_lower"] {
+            let frame = model.frame_id(name).unwrap();
+            sensors.push(SensorSpec::new("g", SensorKind::Gyroscope { frame }, DMatrix::identity(3, 3)));
+            sensors.push(SensorSpec::new("a", SensorKind::Accelerometer { frame }, DMatrix::identity(3, 3)));
+        }
+        for joint in 0..3 {
+            sensors.push(SensorSpec::new("z", SensorKind::ZeroTorque { joint, from_s: 0.0 }, DMatrix::identity(1, 1)));
+        }
+        sensors.push(SensorSpec::new("t", SensorKind::TorqueSensor { joint: 1, sign: -1.0 }, DMatrix::identity(1, 1)));
+        let setup = FilterSetup::new(model, sensors, FilterOptions::new(3, 0.01)).unwrap();
+        let mut rows = vec![];
+        let mut m = 0;
+        for (i, s) in setup.sensors.iter().enumerate() {
+            rows.push(Row { sensor: i, offset: m });
+            m += s.kind.dim();
+        }
+        let mut workers = vec![Worker::new(&setup, m)];
+        let target = Target::Measure { rows: &rows, level: KinLevel::Dynamics };
+        for x in [
+            vec![0.3, -0.5, 0.9, 1.0, -2.0, 0.5, 2.0, -1.0, 0.3],
+            vec![-1.2, 0.4, 0.1, -0.3, 0.8, 3.0, -5.0, 4.0, -0.7],
+        ] {
+            let mut numeric = DMatrix::zeros(m, 9);
+            jacobian(&setup, &mut workers, None, target, &x, m, 9, &mut numeric);
+            let mut exact = numeric.clone();
+            assert!(torque_columns(&setup, &mut workers[0], &rows, &x, m, &mut exact));
+            let diff = (exact.columns(6, 3) - numeric.columns(6, 3)).amax();
+            let scale = numeric.columns(6, 3).amax();
+            // Central differences of an affine function are exact up to rounding: ε·|h|/step ≈ 1e-10.
+            assert!(diff < 1e-8 * scale.max(1.0), "max |exact - numeric| = {diff:e} (scale {scale})");
+            assert!(scale > 0.1, "the accelerometers must depend on tau");
         }
     }
 }

@@ -20,4 +20,4 @@ pub use error::EstimatorError;
 pub use iekf::{Iekf, Observation, StepReport, StepStatus};
 pub use jacobian::Row;
 pub use sensor::{SensorKind, SensorSpec};
-pub use setup::{CovarianceUpdate, FilterOptions, FilterSetup, ProcessJacobian};
+pub use setup::{CovarianceUpdate, FilterOptions, FilterSetup, MeasurementJacobian, ProcessJacobian};

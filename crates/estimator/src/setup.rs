@@ -28,6 +28,17 @@ pub enum ProcessJacobian {
     Linearised,
 }
 
+/// How the measurement Jacobian `H = ∂h/∂x` is formed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum MeasurementJacobian {
+    /// Central differences in every column (the reference).
+    #[default]
+    Numeric,
+    /// Central differences for the q and q̇ columns; the τ columns exactly (`J_lin M⁻¹` for
+    /// accelerometers, `±e_j` for torque rows): measurements are affine in τ at fixed (q, q̇).
+    ExactTorque,
+}
+
 /// Numeric options of the filter.
 #[derive(Clone, Debug, PartialEq)]
 pub struct FilterOptions {
@@ -51,6 +62,8 @@ pub struct FilterOptions {
     pub covariance_update: CovarianceUpdate,
     /// Process Jacobian form.
     pub process_jacobian: ProcessJacobian,
+    /// Measurement Jacobian form.
+    pub measurement_jacobian: MeasurementJacobian,
 }
 
 impl FilterOptions {
@@ -71,6 +84,7 @@ impl FilterOptions {
             joint_damping: false,
             covariance_update: CovarianceUpdate::Joseph,
             process_jacobian: ProcessJacobian::Flow,
+            measurement_jacobian: MeasurementJacobian::Numeric,
         }
     }
 }
