@@ -1,0 +1,226 @@
+//! One iceoryx2 node per service, topics `<prefix>/<topic>` with one set of QoS settings, and a shared
+//! wake-up event `<prefix>/notify` that every publisher signals after sending, so a consumer of several
+//! topics waits on one listener (never busy-spins) and drains all its subscribers when woken.
+//!
+//! QoS: whoever creates a service first fixes its settings and openers must ask for the same, so every
+//! process calls [`Bus::publisher`] / [`Bus::subscriber`] with the pipeline's mode and buffer size:
+//! * [`Mode::Lossless`]: no safe overflow, publishers block (`RetryUntilDelivered`) while a subscriber's
+//!   buffer is full — nothing is lost, slow consumers slow the producer;
+//! * [`Mode::Live`]: safe overflow — a full buffer drops its oldest sample; gaps show in sequence numbers.
+
+use std::fmt::Debug;
+use std::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use kinefuse_msgs::topic;
+
+use crate::PipelineError;
+use crate::config::Mode;
+
+/// The transport used by every kinefuse process.
+pub type Ipc = ipc::Service;
+
+/// A service's connection to the pipeline.
+pub struct Bus {
+    node: Node<Ipc>,
+    prefix: String,
+    mode: Mode,
+    buffer: usize,
+    notifier: Notifier<Ipc>,
+    listener: Listener<Ipc>,
+}
+
+impl std::fmt::Debug for Bus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Bus").field("prefix", &self.prefix).field("mode", &self.mode).finish_non_exhaustive()
+    }
+}
+
+fn service_name(s: &str) -> Result<ServiceName, PipelineError> {
+    ServiceName::new(s).map_err(|e| PipelineError::ipc(&format!("service name '{s}'"), e))
+}
+
+impl Bus {
+    /// Creates the node `node_name` and joins the pipeline `prefix`.
+    pub fn open(node_name: &str, prefix: &str, mode: Mode, buffer: usize) -> Result<Self, PipelineError> {
+        // A default config: no lookup of ./config/iceoryx2.toml relative to the working directory.
+        let cfg = iceoryx2::config::Config::default();
+        let name = NodeName::new(node_name).map_err(|e| PipelineError::ipc("node name", e))?;
+        let node = NodeBuilder::new()
+            .name(&name)
+            .config(&cfg)
+            .create::<Ipc>()
+            .map_err(|e| PipelineError::ipc("create node", e))?;
+        let ev = node
+            .service_builder(&service_name(&topic::service_name(prefix, "notify"))?)
+            .event()
+            .max_notifiers(64)
+            .max_listeners(64)
+            .open_or_create()
+            .map_err(|e| PipelineError::ipc("open the notify event", e))?;
+        let notifier = ev.notifier_builder().create().map_err(|e| PipelineError::ipc("create notifier", e))?;
+        let listener = ev.listener_builder().create().map_err(|e| PipelineError::ipc("create listener", e))?;
+        Ok(Self { node, prefix: prefix.to_string(), mode, buffer, notifier, listener })
+    }
+
+    /// The pipeline prefix.
+    #[must_use]
+    pub fn prefix(&self) -> &str {
+        &self.prefix
+    }
+
+    /// The node.
+    #[must_use]
+    pub fn node(&self) -> &Node<Ipc> {
+        &self.node
+    }
+
+    /// A publisher of `T` on `<prefix>/<topic>`.
+    pub fn publisher<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic_name: &str,
+    ) -> Result<Publisher<Ipc, T, ()>, PipelineError> {
+        let svc = self
+            .node
+            .service_builder(&service_name(&topic::service_name(&self.prefix, topic_name))?)
+            .publish_subscribe::<T>()
+            .enable_safe_overflow(self.mode == Mode::Live)
+            .subscriber_max_buffer_size(self.buffer)
+            .history_size(0)
+            .max_subscribers(16)
+            .max_publishers(4)
+            .open_or_create()
+            .map_err(|e| PipelineError::ipc(&format!("topic {topic_name}"), e))?;
+        let strategy = match self.mode {
+            Mode::Lossless => BackpressureStrategy::RetryUntilDelivered,
+            Mode::Live => BackpressureStrategy::DiscardData,
+        };
+        svc.publisher_builder()
+            .backpressure_strategy(strategy)
+            .create()
+            .map_err(|e| PipelineError::ipc(&format!("publisher on {topic_name}"), e))
+    }
+
+    /// A slice publisher of `[T]` with header `H` on `<prefix>/<topic>` (marker frames).
+    pub fn slice_publisher<T: Debug + ZeroCopySend + Copy + 'static, H: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic_name: &str,
+        max_len: usize,
+    ) -> Result<Publisher<Ipc, [T], H>, PipelineError> {
+        let svc = self
+            .node
+            .service_builder(&service_name(&topic::service_name(&self.prefix, topic_name))?)
+            .publish_subscribe::<[T]>()
+            .user_header::<H>()
+            .enable_safe_overflow(self.mode == Mode::Live)
+            .subscriber_max_buffer_size(self.buffer)
+            .history_size(0)
+            .max_subscribers(16)
+            .max_publishers(4)
+            .open_or_create()
+            .map_err(|e| PipelineError::ipc(&format!("topic {topic_name}"), e))?;
+        let strategy = match self.mode {
+            Mode::Lossless => BackpressureStrategy::RetryUntilDelivered,
+            Mode::Live => BackpressureStrategy::DiscardData,
+        };
+        svc.publisher_builder()
+            .backpressure_strategy(strategy)
+            .initial_max_slice_len(max_len.max(1))
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .create()
+            .map_err(|e| PipelineError::ipc(&format!("publisher on {topic_name}"), e))
+    }
+
+    /// A subscriber of `T` on `<prefix>/<topic>`.
+    pub fn subscriber<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic_name: &str,
+    ) -> Result<Subscriber<Ipc, T, ()>, PipelineError> {
+        let svc = self
+            .node
+            .service_builder(&service_name(&topic::service_name(&self.prefix, topic_name))?)
+            .publish_subscribe::<T>()
+            .enable_safe_overflow(self.mode == Mode::Live)
+            .subscriber_max_buffer_size(self.buffer)
+            .history_size(0)
+            .max_subscribers(16)
+            .max_publishers(4)
+            .open_or_create()
+            .map_err(|e| PipelineError::ipc(&format!("topic {topic_name}"), e))?;
+        svc.subscriber_builder()
+            .buffer_size(self.buffer)
+            .create()
+            .map_err(|e| PipelineError::ipc(&format!("subscriber on {topic_name}"), e))
+    }
+
+    /// A subscriber of `[T]` with header `H` on `<prefix>/<topic>`.
+    pub fn slice_subscriber<T: Debug + ZeroCopySend + Copy + 'static, H: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic_name: &str,
+    ) -> Result<Subscriber<Ipc, [T], H>, PipelineError> {
+        let svc = self
+            .node
+            .service_builder(&service_name(&topic::service_name(&self.prefix, topic_name))?)
+            .publish_subscribe::<[T]>()
+            .user_header::<H>()
+            .enable_safe_overflow(self.mode == Mode::Live)
+            .subscriber_max_buffer_size(self.buffer)
+            .history_size(0)
+            .max_subscribers(16)
+            .max_publishers(4)
+            .open_or_create()
+            .map_err(|e| PipelineError::ipc(&format!("topic {topic_name}"), e))?;
+        svc.subscriber_builder()
+            .buffer_size(self.buffer)
+            .create()
+            .map_err(|e| PipelineError::ipc(&format!("subscriber on {topic_name}"), e))
+    }
+
+    /// Number of subscribers connected to `<prefix>/<topic>` (0 if the service does not exist yet).
+    #[must_use]
+    pub fn subscriber_count<T: Debug + ZeroCopySend + 'static>(&self, topic_name: &str) -> usize {
+        let Ok(name) = service_name(&topic::service_name(&self.prefix, topic_name)) else { return 0 };
+        match self.node.service_builder(&name).publish_subscribe::<T>().open() {
+            Ok(svc) => svc.dynamic_config().number_of_subscribers(),
+            Err(_) => 0,
+        }
+    }
+
+    /// Number of subscribers connected to the slice topic `<prefix>/<topic>` of `[T]` with header `H`.
+    #[must_use]
+    pub fn slice_subscriber_count<T: Debug + ZeroCopySend + 'static, H: Debug + ZeroCopySend + 'static>(
+        &self,
+        topic_name: &str,
+    ) -> usize {
+        let Ok(name) = service_name(&topic::service_name(&self.prefix, topic_name)) else { return 0 };
+        match self.node.service_builder(&name).publish_subscribe::<[T]>().user_header::<H>().open() {
+            Ok(svc) => svc.dynamic_config().number_of_subscribers(),
+            Err(_) => 0,
+        }
+    }
+
+    /// Signals `<prefix>/notify` (call after sending).
+    pub fn notify(&self) {
+        let _ = self.notifier.notify();
+    }
+
+    /// Waits up to `timeout` for a notification (drains all pending ones). `Ok(false)` when the process was
+    /// asked to terminate (SIGINT/SIGTERM).
+    pub fn wait(&self, timeout: Duration) -> Result<bool, PipelineError> {
+        if self.node.wait(Duration::ZERO).is_err() {
+            return Ok(false);
+        }
+        self.listener.timed_wait(|_| {}, timeout).map_err(|e| PipelineError::ipc("wait", e))?;
+        let _ = self.listener.try_wait(|_| {});
+        Ok(self.node.wait(Duration::ZERO).is_ok())
+    }
+
+    /// Cleans up the resources of dead nodes (after a kill −9).
+    pub fn cleanup_dead_nodes(&self) {
+        let _ = self.node.try_cleanup_dead_nodes();
+    }
+}

@@ -1,0 +1,163 @@
+//! The pipeline config (`config/pipeline/*.toml`): the topic prefix, the delivery mode and one section per
+//! service. Paths resolve relative to the file; unknown keys are errors.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use crate::PipelineError;
+
+/// Delivery mode of every topic of the pipeline.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum Mode {
+    /// Nothing is ever dropped: publishers wait for slow subscribers (back-pressure). For replays and tests.
+    #[default]
+    Lossless,
+    /// Sensors never wait: a full subscriber buffer loses its oldest samples (counted by sequence gaps).
+    Live,
+}
+
+/// How a replay paces its samples.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq)]
+#[serde(rename_all = "kebab-case")]
+pub enum Timing {
+    /// As fast as the consumers take it (lossless mode makes this deterministic).
+    #[default]
+    AsFastAsPossible,
+    /// At the recording's own rate.
+    Realtime,
+    /// At `factor` × the recording's rate.
+    Speed(f64),
+}
+
+/// A recorded file to publish.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct ReplaySource {
+    /// The file (imu: wide CSV or OpenSense gyro .sto; mocap: TRC; joints: CSV).
+    pub file: PathBuf,
+    /// Pacing.
+    #[serde(default)]
+    pub timing: Timing,
+    /// Start publishing only once this many subscribers are connected (lossless start-up).
+    #[serde(default)]
+    pub wait_for_subscribers: usize,
+}
+
+/// `[imu]` / `[mocap]` / `[joints]`: a source of samples.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", tag = "source")]
+pub enum SourceSection {
+    /// Replay of a recorded file.
+    Replay(ReplaySource),
+}
+
+/// `[estimator]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct EstimatorSection {
+    /// The estimator config (same file as `kinefuse estimate --config`).
+    pub config: PathBuf,
+    /// Longest wait for a late stream before an epoch is processed without it, s (live mode).
+    #[serde(default = "default_max_wait")]
+    pub max_wait_s: f64,
+    /// Reference files for q0 (`q-from-truth`) as in `kinefuse estimate --truth`.
+    #[serde(default)]
+    pub truth: Vec<PathBuf>,
+}
+
+fn default_max_wait() -> f64 {
+    0.05
+}
+
+/// `[recorder]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct RecorderSection {
+    /// Topics to record (default: all).
+    #[serde(default = "all_topics")]
+    pub topics: Vec<String>,
+    /// Output folder (overridden by `kinefuse run --out`).
+    #[serde(default = "default_out")]
+    pub out: PathBuf,
+    /// Longest time between flushes, s.
+    #[serde(default = "default_flush")]
+    pub flush_interval_s: f64,
+}
+
+fn all_topics() -> Vec<String> {
+    use kinefuse_msgs::topic;
+    [topic::IMU, topic::MOCAP, topic::JOINTS, topic::ESTIMATE, topic::EVENTS].iter().map(|s| s.to_string()).collect()
+}
+fn default_out() -> PathBuf {
+    PathBuf::from("out/pipeline")
+}
+fn default_flush() -> f64 {
+    0.1
+}
+
+/// A whole pipeline.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct PipelineConfig {
+    /// Prefix of every service name (two pipelines on one machine must differ).
+    pub prefix: String,
+    /// Delivery mode.
+    #[serde(default)]
+    pub mode: Mode,
+    /// Subscriber buffer size (samples per topic).
+    #[serde(default = "default_buffer")]
+    pub buffer: usize,
+    /// IMU acquisition.
+    pub imu: Option<SourceSection>,
+    /// Mocap ingestion.
+    pub mocap: Option<SourceSection>,
+    /// Estimator.
+    pub estimator: Option<EstimatorSection>,
+    /// Recorder.
+    pub recorder: Option<RecorderSection>,
+    /// Folder relative paths resolve against (set by the loader).
+    #[serde(skip)]
+    pub base_dir: PathBuf,
+    /// The file (set by the loader).
+    #[serde(skip)]
+    pub source: PathBuf,
+}
+
+fn default_buffer() -> usize {
+    1024
+}
+
+impl PipelineConfig {
+    /// Reads and parses a pipeline config.
+    pub fn load(path: &Path) -> Result<Self, PipelineError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| PipelineError::Config { path: path.to_path_buf(), message: format!("cannot read: {e}") })?;
+        Self::parse(&text, path)
+    }
+
+    /// Parses config text (`path` names it in errors and anchors relative paths).
+    pub fn parse(text: &str, path: &Path) -> Result<Self, PipelineError> {
+        let mut c: PipelineConfig = toml::from_str(text)
+            .map_err(|e| PipelineError::Config { path: path.to_path_buf(), message: e.to_string() })?;
+        if c.prefix.is_empty() || c.prefix.contains(char::is_whitespace) {
+            return Err(PipelineError::Config {
+                path: path.to_path_buf(),
+                message: format!("prefix '{}' must be non-empty and without spaces", c.prefix),
+            });
+        }
+        if c.buffer == 0 {
+            return Err(PipelineError::Config { path: path.to_path_buf(), message: "buffer must be ≥ 1".into() });
+        }
+        c.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        c.source = path.to_path_buf();
+        Ok(c)
+    }
+
+    /// Resolves a path written in this config.
+    #[must_use]
+    pub fn resolve(&self, p: &Path) -> PathBuf {
+        if p.is_absolute() { p.to_path_buf() } else { self.base_dir.join(p) }
+    }
+}
