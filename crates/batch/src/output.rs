@@ -126,33 +126,62 @@ pub fn summary(o: &Outcome) -> Summary {
     }
 }
 
-/// The `states.csv` table.
+/// One row of `states.csv`: time, state `(q, q̇, τ)`, standard deviations, rows used, NIS, status bits.
+#[derive(Clone, Copy, Debug)]
+pub struct StateRow<'a> {
+    /// Time, s.
+    pub t_s: f64,
+    /// `(q, q̇, τ)`, 3n values.
+    pub x: &'a [f64],
+    /// Standard deviations, 3n values.
+    pub sd: &'a [f64],
+    /// Measurement rows used.
+    pub rows: usize,
+    /// Normalised innovation squared.
+    pub nis: f64,
+    /// Status bits.
+    pub status: u32,
+}
+
+/// The `states.csv` table from rows (shared by `kinefuse estimate` and the pipeline recorder, so both
+/// write the same columns).
 #[must_use]
-pub fn states_table(o: &Outcome, path: &Path) -> Table {
-    let r = &o.result;
-    let names = &o.built.joint_names;
-    let n = names.len();
+pub fn states_table_from_rows(joint_names: &[String], rows: &[StateRow<'_>], path: &Path) -> Table {
+    let n = joint_names.len();
     let mut cols = vec!["time_s".to_string()];
-    let mut data = vec![r.t_s.clone()];
-    for (prefix, off) in [("q", 0), ("qd", n), ("tau", 2 * n)] {
-        for (j, name) in names.iter().enumerate() {
+    let mut data = vec![rows.iter().map(|r| r.t_s).collect::<Vec<f64>>()];
+    for (prefix, off, sd) in
+        [("q", 0, false), ("qd", n, false), ("tau", 2 * n, false), ("sd_q", 0, true), ("sd_qd", n, true), ("sd_tau", 2 * n, true)]
+    {
+        for (j, name) in joint_names.iter().enumerate() {
             cols.push(format!("{prefix}_{name}"));
-            data.push(r.x.iter().map(|x| x[off + j]).collect());
-        }
-    }
-    for (prefix, off) in [("sd_q", 0), ("sd_qd", n), ("sd_tau", 2 * n)] {
-        for (j, name) in names.iter().enumerate() {
-            cols.push(format!("{prefix}_{name}"));
-            data.push(r.sd.iter().map(|x| x[off + j]).collect());
+            data.push(rows.iter().map(|r| if sd { r.sd[off + j] } else { r.x[off + j] }).collect());
         }
     }
     cols.push("rows".into());
-    data.push(r.reports.iter().map(|p| p.rows as f64).collect());
+    data.push(rows.iter().map(|r| r.rows as f64).collect());
     cols.push("nis".into());
-    data.push(r.reports.iter().map(|p| p.nis).collect());
+    data.push(rows.iter().map(|r| r.nis).collect());
     cols.push("status".into());
-    data.push(r.reports.iter().map(|p| f64::from(p.status.0)).collect());
+    data.push(rows.iter().map(|r| f64::from(r.status)).collect());
     Table { names: cols, columns: data, source: path.to_path_buf() }
+}
+
+/// The `states.csv` table of an `estimate` job.
+#[must_use]
+pub fn states_table(o: &Outcome, path: &Path) -> Table {
+    let r = &o.result;
+    let rows: Vec<StateRow<'_>> = (0..r.t_s.len())
+        .map(|k| StateRow {
+            t_s: r.t_s[k],
+            x: &r.x[k],
+            sd: &r.sd[k],
+            rows: r.reports[k].rows,
+            nis: r.reports[k].nis,
+            status: r.reports[k].status.0,
+        })
+        .collect();
+    states_table_from_rows(&o.built.joint_names, &rows, path)
 }
 
 /// Writes `states.csv`, `states.mot`, `tau.sto` and `summary.json` into `dir` (created if needed).
