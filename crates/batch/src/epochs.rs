@@ -50,7 +50,9 @@ pub struct Window {
 }
 
 impl Window {
-    fn contains(&self, t: f64) -> bool {
+    /// Whether `t` is inside the window.
+    #[must_use]
+    pub fn contains(&self, t: f64) -> bool {
         self.start_s.is_none_or(|s| t >= s) && self.end_s.is_none_or(|e| t <= e)
     }
 }
@@ -70,7 +72,7 @@ fn check_increasing(what: &str, t: &[f64]) -> Result<(), BatchError> {
 }
 
 /// One sample of a secondary stream: time and its observations.
-type Sample = (f64, Vec<Observation>);
+pub type Sample = (f64, Vec<Observation>);
 
 /// Builds the epochs for `built`'s sensors from `inputs`.
 pub fn build(
@@ -112,8 +114,6 @@ pub fn build(
         stats.imu_rows += 1;
         epochs.push(Epoch { t_s: t, obs });
     }
-    let imu_times: Vec<f64> = epochs.iter().map(|e| e.t_s).collect();
-
     // Secondary streams: (time, observations) per sample.
     // (is a marker stream, samples as (time, observations)).
     let mut streams: Vec<(bool, Vec<Sample>)> = Vec::new();
@@ -155,45 +155,73 @@ pub fn build(
         streams.push((false, samples));
     }
 
+    let (merged, _) = associate(epochs, &streams, association_window_s, &mut stats);
+    Ok((merged, stats))
+}
+
+/// What became of a secondary-stream sample.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fate {
+    /// Fused at IMU epoch `k` (index into the IMU epochs given to [`associate`]).
+    Fused(usize),
+    /// Not used: a nearer sample of the same stream was fused at IMU epoch `k`.
+    Unused(usize),
+    /// An epoch of its own.
+    Own,
+}
+
+/// The association rule shared by offline runs and the live estimator: IMU `epochs` (time-ordered) plus
+/// secondary `streams` (`(is_marker, samples)`, each time-ordered) → merged, time-ordered epochs, and the
+/// fate of every sample. Observation order inside an epoch: the IMU's, then fused samples stream by
+/// stream, then own-epoch samples merged at equal times.
+pub fn associate(
+    mut epochs: Vec<Epoch>,
+    streams: &[(bool, Vec<Sample>)],
+    association_window_s: f64,
+    stats: &mut EpochStats,
+) -> (Vec<Epoch>, Vec<Vec<Fate>>) {
+    let imu_times: Vec<f64> = epochs.iter().map(|e| e.t_s).collect();
     let mut own: Vec<Epoch> = Vec::new();
+    let mut fates = Vec::with_capacity(streams.len());
     for (is_marker, samples) in streams {
         // Nearest sample per IMU epoch.
         let mut best: Vec<Option<(f64, usize)>> = vec![None; imu_times.len()];
-        let mut leftovers = Vec::new();
+        let mut fate = vec![Fate::Own; samples.len()];
         for (i, (t, _)) in samples.iter().enumerate() {
             if let Some(k) = nearest(&imu_times, *t) {
                 let d = (imu_times[k] - t).abs();
                 // A window of 0 fuses only samples taken at exactly an IMU time.
                 if d <= association_window_s.max(0.0) {
                     match best[k] {
-                        Some((bd, _)) if bd <= d => leftovers.push((i, false)),
+                        Some((bd, _)) if bd <= d => fate[i] = Fate::Unused(k),
                         Some((_, bi)) => {
-                            leftovers.push((bi, false));
+                            fate[bi] = Fate::Unused(k);
                             best[k] = Some((d, i));
                         }
                         None => best[k] = Some((d, i)),
                     }
-                    continue;
                 }
             }
-            leftovers.push((i, true));
         }
         let (mut fused, mut own_n, mut unused) = (0, 0, 0);
         for (k, b) in best.iter().enumerate() {
             if let Some((_, i)) = b {
                 epochs[k].obs.extend_from_slice(&samples[*i].1);
+                fate[*i] = Fate::Fused(k);
                 fused += 1;
             }
         }
-        for (i, becomes_epoch) in leftovers {
-            if becomes_epoch {
-                own.push(Epoch { t_s: samples[i].0, obs: samples[i].1.clone() });
-                own_n += 1;
-            } else {
-                unused += 1;
+        for (i, f) in fate.iter().enumerate() {
+            match f {
+                Fate::Own => {
+                    own.push(Epoch { t_s: samples[i].0, obs: samples[i].1.clone() });
+                    own_n += 1;
+                }
+                Fate::Unused(_) => unused += 1,
+                Fate::Fused(_) => {}
             }
         }
-        if is_marker {
+        if *is_marker {
             stats.marker_frames_fused += fused;
             stats.marker_frames_own_epoch += own_n;
             stats.marker_frames_unused += unused;
@@ -202,6 +230,7 @@ pub fn build(
             stats.encoder_rows_own_epoch += own_n;
             stats.encoder_rows_unused += unused;
         }
+        fates.push(fate);
     }
     epochs.extend(own);
     epochs.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
@@ -213,7 +242,7 @@ pub fn build(
             _ => merged.push(e),
         }
     }
-    Ok((merged, stats))
+    (merged, fates)
 }
 
 fn nearest(sorted: &[f64], t: f64) -> Option<usize> {

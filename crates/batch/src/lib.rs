@@ -6,6 +6,7 @@
 //! [`reference`] compares against ground truth (RMSD) and [`output`] writes `states.csv`, `states.mot`,
 //! `tau.sto` and `summary.json`.
 
+pub mod assembler;
 pub mod epochs;
 pub mod inputs;
 pub mod output;

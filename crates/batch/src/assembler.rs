@@ -1,0 +1,263 @@
+//! Online epoch assembly for the live estimator: samples arrive one by one (IMU rows, marker frames,
+//! joint rows), and epochs are released as soon as no later sample can change them. The association is
+//! [`crate::epochs::associate`] itself, run on the buffered samples, so a lossless live run produces
+//! exactly the epochs — and therefore exactly the estimates — of `kinefuse estimate` on the same files.
+//!
+//! An epoch at time `t` is final when (a) the IMU epoch after it is known (or the IMU stream ended), so
+//! every sample's nearest IMU epoch is decided, and (b) every other stream that has not ended has
+//! delivered a sample later than `t + w` (`w` = association window), so every candidate is known.
+
+use std::collections::HashMap;
+
+use kinefuse_config::Built;
+use kinefuse_estimator::Observation;
+
+use crate::epochs::{Epoch, EpochStats, Fate, Sample, Window, associate};
+
+#[derive(Debug, Default)]
+struct Stream {
+    is_marker: bool,
+    samples: Vec<Sample>,
+    last_t: Option<f64>,
+    ended: bool,
+}
+
+/// Buffers samples and releases final epochs in time order.
+#[derive(Debug)]
+pub struct Assembler {
+    w: f64,
+    window: Window,
+    imus: Vec<(String, Option<usize>, Option<usize>)>,
+    imu_index: HashMap<String, usize>,
+    markers: Vec<(String, usize)>,
+    joint_columns: Vec<(String, usize)>,
+    /// Complete IMU rows not yet released.
+    imu_epochs: Vec<Epoch>,
+    /// The row being received: (row id, time, per configured IMU: (gyro, accel)).
+    current: Option<(u64, f64, Vec<Option<([f64; 3], [f64; 3])>>)>,
+    imu_ended: bool,
+    closed_row: Option<u64>,
+    late_imu_samples: usize,
+    /// Secondary streams in the batch order: markers, then joints.
+    streams: Vec<Stream>,
+    marker_stream: Option<usize>,
+    joint_stream: Option<usize>,
+    stats: EpochStats,
+}
+
+impl Assembler {
+    /// An assembler for `built`'s sensors. `marker_stream` / `joint_stream`: whether those streams exist
+    /// in this pipeline (the assembler waits for every stream that exists).
+    #[must_use]
+    pub fn new(built: &Built, window: Window, association_window_s: f64, marker_stream: bool, joint_stream: bool) -> Self {
+        let mut streams = Vec::new();
+        let mut ms = None;
+        let mut js = None;
+        if marker_stream && !built.markers.is_empty() {
+            ms = Some(streams.len());
+            streams.push(Stream { is_marker: true, ..Stream::default() });
+        }
+        if joint_stream && !built.joint_sensors.is_empty() {
+            js = Some(streams.len());
+            streams.push(Stream { is_marker: false, ..Stream::default() });
+        }
+        Self {
+            w: association_window_s,
+            window,
+            imu_index: built.imus.iter().enumerate().map(|(i, (n, _, _))| (n.clone(), i)).collect(),
+            imus: built.imus.clone(),
+            markers: built.markers.clone(),
+            joint_columns: built.joint_sensors.clone(),
+            imu_epochs: Vec::new(),
+            current: None,
+            imu_ended: false,
+            closed_row: None,
+            late_imu_samples: 0,
+            streams,
+            marker_stream: ms,
+            joint_stream: js,
+            stats: EpochStats::default(),
+        }
+    }
+
+    fn close_row(&mut self) {
+        if let Some((row, t, vals)) = self.current.take() {
+            self.closed_row = Some(row);
+            if !self.window.contains(t) {
+                return;
+            }
+            let mut obs = Vec::with_capacity(2 * self.imus.len());
+            for ((_, gi, ai), v) in self.imus.iter().zip(&vals) {
+                let (g, a) = v.unwrap_or(([f64::NAN; 3], [f64::NAN; 3]));
+                if let Some(gi) = gi {
+                    obs.push(Observation::vec3(*gi, g));
+                }
+                if let Some(ai) = ai {
+                    obs.push(Observation::vec3(*ai, a));
+                }
+            }
+            self.stats.imu_rows += 1;
+            self.imu_epochs.push(Epoch { t_s: t, obs });
+        }
+    }
+
+    /// One IMU reading of row `row` (all IMUs of a row share it and its time). IMUs the config does not
+    /// use are ignored.
+    pub fn push_imu(&mut self, row: u64, t_s: f64, sensor: &str, gyro: [f64; 3], accel: [f64; 3]) {
+        let Some(&i) = self.imu_index.get(sensor) else { return };
+        if self.closed_row.is_some_and(|r| row <= r) {
+            // A reading of a row already released (duplicate or late): it cannot be used any more.
+            self.late_imu_samples += 1;
+            return;
+        }
+        if matches!(self.current, Some((r, _, _)) if r != row) {
+            self.close_row();
+        }
+        let n = self.imus.len();
+        let cur = self.current.get_or_insert_with(|| (row, t_s, vec![None; n]));
+        cur.2[i] = Some((gyro, accel));
+        if cur.2.iter().all(Option::is_some) {
+            self.close_row();
+        }
+    }
+
+    /// The IMU stream ended.
+    pub fn end_imu(&mut self) {
+        self.close_row();
+        self.imu_ended = true;
+    }
+
+    /// One marker frame: `(label, position in m)` pairs (NaN = occluded).
+    pub fn push_markers<'a>(&mut self, t_s: f64, markers: impl IntoIterator<Item = (&'a str, [f64; 3])>) {
+        let Some(si) = self.marker_stream else { return };
+        let frame: HashMap<&str, [f64; 3]> = markers.into_iter().collect();
+        let obs =
+            self.markers.iter().map(|(n, s)| Observation::vec3(*s, frame.get(n.as_str()).copied().unwrap_or([f64::NAN; 3]))).collect();
+        let st = &mut self.streams[si];
+        st.last_t = Some(t_s);
+        if self.window.contains(t_s) {
+            st.samples.push((t_s, obs));
+        }
+    }
+
+    /// One joint-sensor row: `(column, value)` pairs.
+    pub fn push_joints<'a>(&mut self, t_s: f64, values: impl IntoIterator<Item = (&'a str, f64)>) {
+        let Some(si) = self.joint_stream else { return };
+        let row: HashMap<&str, f64> = values.into_iter().collect();
+        let obs = self
+            .joint_columns
+            .iter()
+            .map(|(c, s)| Observation::scalar(*s, row.get(c.as_str()).copied().unwrap_or(f64::NAN)))
+            .collect();
+        let st = &mut self.streams[si];
+        st.last_t = Some(t_s);
+        if self.window.contains(t_s) {
+            st.samples.push((t_s, obs));
+        }
+    }
+
+    /// The marker stream ended.
+    pub fn end_markers(&mut self) {
+        if let Some(si) = self.marker_stream {
+            self.streams[si].ended = true;
+        }
+    }
+
+    /// The joint stream ended.
+    pub fn end_joints(&mut self) {
+        if let Some(si) = self.joint_stream {
+            self.streams[si].ended = true;
+        }
+    }
+
+    /// Gives up waiting for stream `is_marker` (live mode: a stream later than the wait bound). Its
+    /// samples that arrive later than the released epochs are dropped.
+    pub fn give_up_on(&mut self, is_marker: bool) {
+        let si = if is_marker { self.marker_stream } else { self.joint_stream };
+        if let Some(si) = si {
+            self.streams[si].ended = true;
+        }
+    }
+
+    /// Whether every stream ended and nothing is buffered.
+    #[must_use]
+    pub fn is_drained(&self) -> bool {
+        self.imu_ended
+            && self.current.is_none()
+            && self.imu_epochs.is_empty()
+            && self.streams.iter().all(|s| s.ended && s.samples.is_empty())
+    }
+
+    /// IMU readings that arrived for a row already released (not used).
+    #[must_use]
+    pub fn late_imu_samples(&self) -> usize {
+        self.late_imu_samples
+    }
+
+    /// Input bookkeeping of the epochs released so far.
+    #[must_use]
+    pub fn stats(&self) -> &EpochStats {
+        &self.stats
+    }
+
+    /// Releases every epoch that is final, in time order.
+    pub fn pop_ready(&mut self) -> Vec<Epoch> {
+        // (a) IMU bound: epochs strictly before the first unknown IMU epoch.
+        let imu_bound = if self.imu_ended {
+            f64::INFINITY
+        } else if let Some((_, t, _)) = &self.current {
+            *t
+        } else {
+            self.imu_epochs.last().map_or(f64::NEG_INFINITY, |e| e.t_s)
+        };
+        let w = self.w.max(0.0);
+        let is_final = |t: f64, streams: &[Stream]| {
+            t < imu_bound && streams.iter().all(|s| s.ended || s.last_t.is_some_and(|l| t + w < l))
+        };
+        if self.imu_epochs.is_empty() && self.streams.iter().all(|s| s.samples.is_empty()) {
+            return Vec::new();
+        }
+        let streams: Vec<(bool, Vec<Sample>)> = self.streams.iter().map(|s| (s.is_marker, s.samples.clone())).collect();
+        let mut scratch = EpochStats::default();
+        let (merged, fates) = associate(self.imu_epochs.clone(), &streams, self.w, &mut scratch);
+        let ready: Vec<Epoch> = merged.into_iter().take_while(|e| is_final(e.t_s, &self.streams)).collect();
+        let Some(last) = ready.last().map(|e| e.t_s) else { return Vec::new() };
+        // Drop what was released: IMU epochs up to `last`, and the samples whose fate is settled by them.
+        let n_imu = self.imu_epochs.iter().take_while(|e| e.t_s <= last).count();
+        let mut fused_m = 0;
+        let mut own_m = 0;
+        let mut unused_m = 0;
+        for (si, st) in self.streams.iter_mut().enumerate() {
+            let fate = &fates[si];
+            let mut keep = Vec::new();
+            for (i, smp) in st.samples.drain(..).enumerate() {
+                let done = match fate[i] {
+                    Fate::Fused(k) | Fate::Unused(k) => k < n_imu,
+                    Fate::Own => smp.0 <= last,
+                };
+                if done {
+                    match fate[i] {
+                        Fate::Fused(_) => fused_m += 1,
+                        Fate::Unused(_) => unused_m += 1,
+                        Fate::Own => own_m += 1,
+                    }
+                } else {
+                    keep.push(smp);
+                }
+            }
+            st.samples = keep;
+            if st.is_marker {
+                self.stats.marker_frames_fused += fused_m;
+                self.stats.marker_frames_own_epoch += own_m;
+                self.stats.marker_frames_unused += unused_m;
+            } else {
+                self.stats.encoder_rows_fused += fused_m;
+                self.stats.encoder_rows_own_epoch += own_m;
+                self.stats.encoder_rows_unused += unused_m;
+            }
+            (fused_m, own_m, unused_m) = (0, 0, 0);
+        }
+        self.imu_epochs.drain(..n_imu);
+        ready
+    }
+}

@@ -1,0 +1,74 @@
+//! The live estimator's online epoch assembly releases exactly the epochs of the offline run, whatever the
+//! interleaving of the streams, so lossless live runs reproduce `kinefuse estimate` bit for bit.
+#![allow(clippy::unwrap_used)]
+
+use std::path::PathBuf;
+
+use kinefuse_batch::assembler::Assembler;
+use kinefuse_batch::epochs::{Epoch, Window, build};
+use kinefuse_batch::inputs::{Overrides, load};
+
+fn setup() -> (kinefuse_config::Built, kinefuse_batch::inputs::Inputs, Window, f64) {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let cfg = kinefuse_config::load(root.join("config/pipeline/pendulum-estimator.toml")).unwrap();
+    let inputs = load(&cfg, &Overrides::default()).unwrap();
+    let built = kinefuse_config::build(&cfg, None).unwrap();
+    let w = Window { start_s: cfg.filter.start_s, end_s: cfg.filter.end_s };
+    (built, inputs, w, 0.5 * cfg.filter.dt_s)
+}
+
+/// Feeds IMU rows and marker frames in time order, the marker stream lagging by `lag` samples, draining
+/// after every push.
+fn online(built: &kinefuse_config::Built, inputs: &kinefuse_batch::inputs::Inputs, w: Window, assoc: f64, lag: usize) -> Vec<Epoch> {
+    let mut a = Assembler::new(built, w, assoc, true, false);
+    let imu = &inputs.imu;
+    let trc = inputs.markers.as_ref().unwrap();
+    let mut out = Vec::new();
+    let (mut i, mut f) = (0usize, 0usize);
+    let (ni, nf) = (imu.time_s.len(), trc.time_s.len());
+    while i < ni || f < nf {
+        // The marker stream runs `lag` frames behind the IMU stream's time.
+        let imu_next = i < ni && (f >= nf || imu.time_s[i] <= trc.time_s[(f + lag).min(nf - 1)]);
+        if imu_next {
+            for ch in &imu.imus {
+                a.push_imu(i as u64, imu.time_s[i], &ch.name, ch.gyro_radps[i], ch.accel_mps2[i]);
+            }
+            i += 1;
+            if i == ni {
+                a.end_imu();
+            }
+        } else {
+            let names = trc.marker_names.iter().map(String::as_str);
+            a.push_markers(trc.time_s[f], names.zip(trc.positions_m[f].iter().copied()));
+            f += 1;
+            if f == nf {
+                a.end_markers();
+            }
+        }
+        out.extend(a.pop_ready());
+    }
+    out.extend(a.pop_ready());
+    assert!(a.is_drained());
+    out
+}
+
+#[test]
+fn online_assembly_equals_batch_epochs() {
+    let (built, inputs, w, assoc) = setup();
+    let (batch, stats) = build(&built, &inputs, w, assoc).unwrap();
+    assert!(stats.marker_frames_fused > 900, "{stats:?}");
+    for lag in [0, 3, 50] {
+        let live = online(&built, &inputs, w, assoc, lag);
+        assert_eq!(live.len(), batch.len(), "lag {lag}");
+        for (k, (a, b)) in live.iter().zip(&batch).enumerate() {
+            assert_eq!(a.t_s.to_bits(), b.t_s.to_bits(), "lag {lag} epoch {k}");
+            assert_eq!(a.obs.len(), b.obs.len(), "lag {lag} epoch {k} at {}", a.t_s);
+            for (x, y) in a.obs.iter().zip(&b.obs) {
+                assert_eq!(x.sensor, y.sensor, "lag {lag} epoch {k}");
+                for c in 0..3 {
+                    assert_eq!(x.values[c].to_bits(), y.values[c].to_bits(), "lag {lag} epoch {k}");
+                }
+            }
+        }
+    }
+}

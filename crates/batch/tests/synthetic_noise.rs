@@ -1,0 +1,178 @@
+//! A synthetic trial with realistic IMU noise, end to end through the files: kinefuse-sim drives the TCMA
+//! pendulum (gravity −Y) with known torques and samples three IMUs at 100 Hz with Xsens-like white noise
+//! (gyroscope 0.002 rad/s, accelerometer 0.015 m/s² per axis and sample); the trial is written as
+//! `imu.csv` + `truth.csv`, a config is written for it, and `run::estimate` must recover q to a few
+//! tenths of a degree and τ to a few hundredths of a N m.
+//!
+//! Torques: zero-order hold at the IMU rate. The filter holds τ constant over each step (t_{k−1}, t_k]
+//! and the accelerometer at t_k sees that τ; the simulated torque is built the same way
+//! (`TorqueProfile::Samples` with a jump 1 ns after each sample time), so the process model is exact
+//! and every τ error is estimation error, not model error. (With the smooth torques themselves the
+//! filter's τ would lag by ≈ τ̇·dt/2 ≈ 0.015 N m, comparable to the bound.) The ZOH values are samples
+//! of smooth sines, so the step-to-step change is ≤ A·ω·dt ≈ 0.03 N m: the process noise is set to
+//! Q_τ = 1e-3 (N m)² per step, about that change squared.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use common::{TempDir, shared, toml_path};
+use kinefuse_batch::run::{EstimateOptions, estimate};
+use kinefuse_model::{Vec3, load_urdf};
+use kinefuse_sim::{ImuSpec, SimConfig, TorqueProfile, simulate};
+
+const RATE: f64 = 100.0;
+const DURATION: f64 = 6.0;
+const GYRO_SD: f64 = 0.002;
+const ACCEL_SD: f64 = 0.015;
+
+fn smooth_torque(t: f64) -> Vec<f64> {
+    vec![1.5 * (2.0 * t).sin(), 0.8 * (3.1 * t + 0.5).sin(), 0.3 * (4.3 * t + 1.0).sin()]
+}
+
+/// τ(t) = smooth(t_k) for t in (t_{k−1}, t_k], t_k = k / RATE.
+fn zoh_torque() -> TorqueProfile {
+    let n = (DURATION * RATE).round() as usize;
+    let (mut time_s, mut tau) = (vec![0.0], vec![smooth_torque(0.0)]);
+    for k in 1..=n {
+        let (prev, t) = ((k - 1) as f64 / RATE, k as f64 / RATE);
+        time_s.push(prev + 1e-9);
+        tau.push(smooth_torque(t));
+        time_s.push(t);
+        tau.push(smooth_torque(t));
+    }
+    TorqueProfile::Samples { time_s, tau }
+}
+
+#[test]
+fn noisy_imus_recover_q_and_tau() {
+    let urdf = shared("tcma/models/pendulum.urdf");
+    let model = load_urdf(&urdf).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
+    let q0 = [0.3, -0.2, 0.4];
+    let imu = |name: &str| ImuSpec {
+        gyro_noise_sd_radps: GYRO_SD,
+        accel_noise_sd_mps2: ACCEL_SD,
+        ..ImuSpec::ideal(name, name, RATE)
+    };
+    let cfg = SimConfig {
+        integration_dt_s: 2.5e-4,
+        torque: zoh_torque(),
+        imus: vec![imu("imu_upper"), imu("imu_middle"), imu("imu_lower")],
+        seed: 20_250_512,
+        ..SimConfig::new(DURATION, q0.to_vec(), vec![0.0; 3])
+    };
+    let trial = simulate(&model, &cfg).unwrap();
+    // The torque really is held: the truth at t_k is smooth(t_k).
+    for k in [1usize, 250, 600] {
+        assert_eq!(trial.truth.tau[k], smooth_torque(k as f64 / RATE), "ZOH torque at sample {k}");
+    }
+    // The motion is not small (else a bound in degrees would say little).
+    let span = |j: usize| {
+        let v: Vec<f64> = trial.truth.q.iter().map(|q| q[j]).collect();
+        v.iter().copied().fold(f64::NEG_INFINITY, f64::max) - v.iter().copied().fold(f64::INFINITY, f64::min)
+    };
+    for j in 0..3 {
+        assert!(span(j).to_degrees() > 20.0, "joint {j} moves only {:.1}°", span(j).to_degrees());
+    }
+
+    let dir = TempDir::new("synthetic_noise");
+    trial.write_dir(&*dir).unwrap();
+    // The filter starts at t0 = first epoch − dt = 0 (start-s = 0.01): x0 is the simulation's initial
+    // q and q̇ (a lab would have a static pose); τ0 = 0 with a large variance (unknown).
+    let imus: String = ["imu_upper", "imu_middle", "imu_lower"]
+        .iter()
+        .map(|n| {
+            format!(
+                "[[imu]]\nname = \"{n}\"\ngyro-covariance = {}\naccel-covariance = {}\n\n",
+                GYRO_SD * GYRO_SD,
+                ACCEL_SD * ACCEL_SD
+            )
+        })
+        .collect();
+    let text = format!(
+        r#"description = "kinefuse-sim: TCMA pendulum, ZOH torques, Xsens-like IMU noise"
+[model]
+urdf = {urdf}
+gravity-mps2 = [0.0, -9.81, 0.0]
+
+[data]
+imu = "imu.csv"
+truth = ["truth.csv"]
+
+[filter]
+dt-s = 0.01
+start-s = 0.01
+iterations = 2
+
+[initial]
+q-rad = [{q0}]
+p0 = {{ q = 1e-4, qd = 1e-4, tau = 1.0 }}
+
+[process-noise]
+tau = 1e-3
+
+{imus}
+[truth]
+q-columns = {{ q1 = "q_q1", q2 = "q_q2", q3 = "q_q3" }}
+tau-columns = {{ q1 = "tau_q1", q2 = "tau_q2", q3 = "tau_q3" }}
+"#,
+        urdf = toml_path(&urdf),
+        q0 = q0.map(|v| v.to_string()).join(", "),
+    );
+    let config = dir.write("sim.toml", &text);
+    let o = estimate(&config, &EstimateOptions::default(), &mut |_, _| {}).unwrap();
+    let r = &o.result;
+    assert_eq!(r.t_s.len(), 600, "100 Hz over (0, 6] s");
+    assert!(r.reports.iter().all(|p| p.rows == 18 && p.status.0 == 0));
+
+    // RMSD from the batch crate (all epochs, including the first steps while τ converges from 0).
+    let m = o.rmsd.as_ref().unwrap();
+    let q_all: Vec<f64> = m.q_deg.iter().map(|v| v.unwrap()).collect();
+    let tau_all: Vec<f64> = m.tau_nm.iter().map(|v| v.unwrap()).collect();
+
+    // The same after a 0.5 s burn-in, against the exact truth (epoch k ↔ truth sample k), with the
+    // filter's own mean standard deviations for comparison.
+    let burn = 50;
+    let n = (r.t_s.len() - burn) as f64;
+    let mut q_rmsd = [0.0; 3];
+    let mut tau_rmsd = [0.0; 3];
+    let mut tau_sd = [0.0; 3];
+    for k in burn..r.t_s.len() {
+        let tk = k + 1; // truth sample at the same time
+        assert!((trial.truth.time_s[tk] - r.t_s[k]).abs() < 1e-12);
+        for j in 0..3 {
+            q_rmsd[j] += (r.x[k][j] - trial.truth.q[tk][j]).to_degrees().powi(2) / n;
+            tau_rmsd[j] += (r.x[k][6 + j] - trial.truth.tau[tk][j]).powi(2) / n;
+            tau_sd[j] += r.sd[k][6 + j] / n;
+        }
+    }
+    let q_rmsd = q_rmsd.map(f64::sqrt);
+    let tau_rmsd = tau_rmsd.map(f64::sqrt);
+    let mean_nis: f64 = r.reports[burn..].iter().map(|p| p.nis).sum::<f64>() / n;
+    println!("all epochs: q RMSD {q_all:.4?}°, τ RMSD {tau_all:.4?} N m");
+    println!("after {burn} steps: q RMSD {q_rmsd:.4?}°, τ RMSD {tau_rmsd:.4?} N m, mean sd_τ {tau_sd:.4?} N m");
+    println!("mean NIS {mean_nis:.2} over 18 rows");
+
+    // q: the brief's bound (a few tenths of a degree), on every epoch.
+    for j in 0..3 {
+        assert!(q_all[j] < 0.5, "joint {j}: q RMSD {}°", q_all[j]);
+    }
+    // τ bound. One accelerometer axis with 0.015 m/s² noise on a lever of ≈ 0.5 m gives q̈ to ≈ 0.03
+    // rad/s², i.e. τ = M q̈ + … to ≈ 0.03·(0.1…0.6 kg m²) ≈ 0.003–0.02 N m per sample before the random-walk
+    // smoothing, which averages over a few samples. So a few 1e-2 N m at most; 0.05 N m is used after
+    // the burn-in and on every epoch (where the first steps from τ0 = 0 add their share).
+    for j in 0..3 {
+        assert!(tau_rmsd[j] < 0.05, "joint {j}: τ RMSD {} N m after the burn-in", tau_rmsd[j]);
+        assert!(tau_all[j] < 0.05, "joint {j}: τ RMSD {} N m over all epochs", tau_all[j]);
+        // Consistency: the filter's own uncertainty describes its error (within a factor of 2 both ways;
+        // a consistent filter gives RMSD ≈ sd).
+        assert!(
+            tau_rmsd[j] < 2.0 * tau_sd[j] && tau_rmsd[j] > 0.5 * tau_sd[j],
+            "joint {j}: τ RMSD {} vs mean sd {}",
+            tau_rmsd[j],
+            tau_sd[j]
+        );
+    }
+    // With R equal to the true noise, the NIS averages ≈ rows = 18 (χ²₁₈); Q_τ is a modelling choice,
+    // so a wide band.
+    assert!((9.0..36.0).contains(&mean_nis), "mean NIS {mean_nis} for 18 rows");
+}
