@@ -4,6 +4,8 @@ use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+mod launcher;
+
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
 use kinefuse_batch::epochs::Window;
@@ -27,8 +29,22 @@ enum Command {
     Estimate(EstimateArgs),
     /// Print a model summary and a short dynamics check (forward then inverse dynamics).
     Model(ModelArgs),
+    /// Run a pipeline: start its services (acquisition, mocap ingestion, estimator, recorder) as processes.
+    Run(RunArgs),
     /// Tabulate the RMSDs of several runs (their summary.json files) as a Markdown table.
     Report(ReportArgs),
+}
+
+#[derive(Args)]
+struct RunArgs {
+    /// Pipeline config (TOML), e.g. config/pipeline/pendulum-replay.toml.
+    pipeline: PathBuf,
+    /// Output folder of the recorder (log and states.csv); overrides [recorder] out.
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Less output.
+    #[arg(long, short)]
+    quiet: bool,
 }
 
 #[derive(Args)]
@@ -200,12 +216,29 @@ fn report(a: &ReportArgs) -> Result<()> {
     Ok(())
 }
 
+fn run_pipeline(a: &RunArgs) -> Result<()> {
+    let out = launcher::run(&a.pipeline, a.out.as_deref(), a.quiet)?;
+    if let Some(dir) = out {
+        println!("pipeline finished; recorded estimates in {}", dir.join("states.csv").display());
+        let rows = launcher::rmsd_of_recording(&a.pipeline, &dir)?;
+        if rows.iter().any(|(_, q, t)| q.is_some() || t.is_some()) {
+            println!("{:<16} {:>12} {:>12}", "joint", "RMSD q [deg]", "RMSD tau [N m]");
+            let f = |v: &Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
+            for (j, q, t) in &rows {
+                println!("{j:<16} {:>12} {:>12}", f(q), f(t));
+            }
+        }
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match &cli.command {
         Command::Estimate(a) => estimate(a),
         Command::Model(a) => model(a),
         Command::Report(a) => report(a),
+        Command::Run(a) => run_pipeline(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
