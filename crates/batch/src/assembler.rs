@@ -14,6 +14,9 @@ use kinefuse_estimator::Observation;
 
 use crate::epochs::{Epoch, EpochStats, Fate, Sample, Window, associate};
 
+/// A row being received: (row id, time, per configured IMU: (gyro, accel) once it arrived).
+type PendingRow = (u64, f64, Vec<Option<([f64; 3], [f64; 3])>>);
+
 #[derive(Debug, Default)]
 struct Stream {
     is_marker: bool,
@@ -33,8 +36,8 @@ pub struct Assembler {
     joint_columns: Vec<(String, usize)>,
     /// Complete IMU rows not yet released.
     imu_epochs: Vec<Epoch>,
-    /// The row being received: (row id, time, per configured IMU: (gyro, accel)).
-    current: Option<(u64, f64, Vec<Option<([f64; 3], [f64; 3])>>)>,
+    /// The row being received.
+    current: Option<PendingRow>,
     imu_ended: bool,
     closed_row: Option<u64>,
     late_imu_samples: usize,
@@ -49,7 +52,13 @@ impl Assembler {
     /// An assembler for `built`'s sensors. `marker_stream` / `joint_stream`: whether those streams exist
     /// in this pipeline (the assembler waits for every stream that exists).
     #[must_use]
-    pub fn new(built: &Built, window: Window, association_window_s: f64, marker_stream: bool, joint_stream: bool) -> Self {
+    pub fn new(
+        built: &Built,
+        window: Window,
+        association_window_s: f64,
+        marker_stream: bool,
+        joint_stream: bool,
+    ) -> Self {
         let mut streams = Vec::new();
         let mut ms = None;
         let mut js = None;
@@ -131,8 +140,11 @@ impl Assembler {
     pub fn push_markers<'a>(&mut self, t_s: f64, markers: impl IntoIterator<Item = (&'a str, [f64; 3])>) {
         let Some(si) = self.marker_stream else { return };
         let frame: HashMap<&str, [f64; 3]> = markers.into_iter().collect();
-        let obs =
-            self.markers.iter().map(|(n, s)| Observation::vec3(*s, frame.get(n.as_str()).copied().unwrap_or([f64::NAN; 3]))).collect();
+        let obs = self
+            .markers
+            .iter()
+            .map(|(n, s)| Observation::vec3(*s, frame.get(n.as_str()).copied().unwrap_or([f64::NAN; 3])))
+            .collect();
         let st = &mut self.streams[si];
         st.last_t = Some(t_s);
         if self.window.contains(t_s) {

@@ -150,9 +150,14 @@ pub fn states_table_from_rows(joint_names: &[String], rows: &[StateRow<'_>], pat
     let n = joint_names.len();
     let mut cols = vec!["time_s".to_string()];
     let mut data = vec![rows.iter().map(|r| r.t_s).collect::<Vec<f64>>()];
-    for (prefix, off, sd) in
-        [("q", 0, false), ("qd", n, false), ("tau", 2 * n, false), ("sd_q", 0, true), ("sd_qd", n, true), ("sd_tau", 2 * n, true)]
-    {
+    for (prefix, off, sd) in [
+        ("q", 0, false),
+        ("qd", n, false),
+        ("tau", 2 * n, false),
+        ("sd_q", 0, true),
+        ("sd_qd", n, true),
+        ("sd_tau", 2 * n, true),
+    ] {
         for (j, name) in joint_names.iter().enumerate() {
             cols.push(format!("{prefix}_{name}"));
             data.push(rows.iter().map(|r| if sd { r.sd[off + j] } else { r.x[off + j] }).collect());

@@ -19,7 +19,13 @@ fn setup() -> (kinefuse_config::Built, kinefuse_batch::inputs::Inputs, Window, f
 
 /// Feeds IMU rows and marker frames in time order, the marker stream lagging by `lag` samples, draining
 /// after every push.
-fn online(built: &kinefuse_config::Built, inputs: &kinefuse_batch::inputs::Inputs, w: Window, assoc: f64, lag: usize) -> Vec<Epoch> {
+fn online(
+    built: &kinefuse_config::Built,
+    inputs: &kinefuse_batch::inputs::Inputs,
+    w: Window,
+    assoc: f64,
+    lag: usize,
+) -> Vec<Epoch> {
     let mut a = Assembler::new(built, w, assoc, true, false);
     let imu = &inputs.imu;
     let trc = inputs.markers.as_ref().unwrap();

@@ -92,7 +92,8 @@ fn typo_key_names_the_key_the_file_and_the_line() {
     let dir = TempDir::new("typo");
     let imus = IMUS.replacen("gyro-covariance", "gyro-covarance", 1);
     let cfg = dir.write("typo.toml", &config(&pendulum_imu(), &imus, ""));
-    let line = std::fs::read_to_string(&cfg).unwrap().lines().position(|l| l.starts_with("gyro-covarance")).unwrap() + 1;
+    let line =
+        std::fs::read_to_string(&cfg).unwrap().lines().position(|l| l.starts_with("gyro-covarance")).unwrap() + 1;
     let msg = err(&cfg, &EstimateOptions::default());
     has(&msg, &["typo.toml", "gyro-covarance", "gyro-covariance", &format!("line {line}")]);
     // A snake_case spelling is an unknown key too.
@@ -123,12 +124,13 @@ fn unknown_frame_suggests_the_close_name() {
     let msg = err(&cfg, &EstimateOptions::default());
     has(&msg, &["frame.toml", "imu_midle", "did you mean", "imu_middle"]);
     // The same for a marker whose frame comes from a wrong prefix.
-    let markers = format!(
-        "[data]\nmarkers = {}\n",
-        toml_path(&shared("tcma/trials/pendulum_T1/markers.trc"))
-    );
-    let text = config(&pendulum_imu(), IMUS, "[markers]\nnames = [\"UpperO\"]\nframe-prefix = \"markr_\"\ncovariance = 4e-5\n")
-        .replacen("[data]\n", &markers, 1);
+    let markers = format!("[data]\nmarkers = {}\n", toml_path(&shared("tcma/trials/pendulum_T1/markers.trc")));
+    let text = config(
+        &pendulum_imu(),
+        IMUS,
+        "[markers]\nnames = [\"UpperO\"]\nframe-prefix = \"markr_\"\ncovariance = 4e-5\n",
+    )
+    .replacen("[data]\n", &markers, 1);
     let cfg = dir.write("marker_frame.toml", &text);
     let msg = err(&cfg, &EstimateOptions::default());
     has(&msg, &["marker_frame.toml", "UpperO", "markr_UpperO", "did you mean", "marker_UpperO"]);

@@ -55,7 +55,8 @@ fn opensim_pendulum_estimate_and_outputs() {
         col[i - 1] * (1.0 - w) + col[i] * w
     };
     for j in 0..3 {
-        let (qc, tc) = (truth.require(&format!("q{}", j + 1)).unwrap(), truth.require(&format!("tau{}", j + 1)).unwrap());
+        let (qc, tc) =
+            (truth.require(&format!("q{}", j + 1)).unwrap(), truth.require(&format!("tau{}", j + 1)).unwrap());
         let (mut sq, mut st) = (0.0, 0.0);
         for (t, x) in r.t_s.iter().zip(&r.x) {
             sq += (x[j] - interp(qc, *t)).to_degrees().powi(2);
@@ -120,7 +121,10 @@ fn opensim_pendulum_estimate_and_outputs() {
     assert!(!sto.in_degrees);
     assert_eq!(sto.table.names, ["time", "joint1_moment", "joint2_moment", "joint3_moment"]);
     for name in JOINTS {
-        assert!(same_bits(sto.table.require(&format!("{name}_moment")).unwrap(), csv.require(&format!("tau_{name}")).unwrap()));
+        assert!(same_bits(
+            sto.table.require(&format!("{name}_moment")).unwrap(),
+            csv.require(&format!("tau_{name}")).unwrap()
+        ));
     }
 
     // summary.json: the RMSD fields (and the bookkeeping) as computed. serde_json writes the shortest
@@ -131,7 +135,8 @@ fn opensim_pendulum_estimate_and_outputs() {
         (None, None) => v.is_null(),
         _ => false,
     };
-    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(json["steps"], 501);
     let list = json["rmsd"].as_array().expect("rmsd is a list");
     assert_eq!(list.len(), 3);

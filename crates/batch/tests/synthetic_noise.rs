@@ -4,13 +4,18 @@
 //! `imu.csv` + `truth.csv`, a config is written for it, and `run::estimate` must recover q to a few
 //! tenths of a degree and τ to a few hundredths of a N m.
 //!
-//! Torques: zero-order hold at the IMU rate. The filter holds τ constant over each step (t_{k−1}, t_k]
-//! and the accelerometer at t_k sees that τ; the simulated torque is built the same way
-//! (`TorqueProfile::Samples` with a jump 1 ns after each sample time), so the process model is exact
-//! and every τ error is estimation error, not model error. (With the smooth torques themselves the
-//! filter's τ would lag by ≈ τ̇·dt/2 ≈ 0.015 N m, comparable to the bound.) The ZOH values are samples
-//! of smooth sines, so the step-to-step change is ≤ A·ω·dt ≈ 0.03 N m: the process noise is set to
-//! Q_τ = 1e-3 (N m)² per step, about that change squared.
+//! Torques: zero-order hold at the IMU rate, τ(t) = τ_k on [t_k, t_{k+1}), built with
+//! `TorqueProfile::Samples` (the jump 1 ns before each sample time). That is the filter's own model: the
+//! prediction from t_{k−1} to t_k integrates with the previous posterior τ (the state's τ is the torque
+//! of the interval that starts at its time), the random walk is added at t_k, and the accelerometer at
+//! t_k sees the new τ_k. With this ZOH the process model is exact up to the simulator's RK4 meeting
+//! the jump at the last stage of a grid step (≈ h/6·M⁻¹Δτ ≈ 1e-4 rad/s per sample at h = 2.5e-4 s, 20×
+//! below the gyroscope noise) and the filter is consistent (τ RMSD ≈ its own sd, NIS ≈ rows). Measured
+//! alternatives: the smooth sines themselves give q 0.06–0.09° and τ 0.03 N m (the τ-constant
+//! assumption costs ≈ τ̇·dt/2); a ZOH held backwards, τ = τ_k on (t_{k−1}, t_k], is a half-sample
+//! mismatch and gives q 0.12–0.17°, τ 0.05 N m, NIS ≈ 40 (an overconfident filter).
+//! The ZOH values are samples of smooth sines, so the step-to-step change is ≤ A·ω·dt ≈ 0.03 N m: the
+//! process noise is Q_τ = 1e-3 (N m)² per step, about that change squared.
 #![allow(clippy::unwrap_used)]
 
 mod common;
@@ -29,17 +34,17 @@ fn smooth_torque(t: f64) -> Vec<f64> {
     vec![1.5 * (2.0 * t).sin(), 0.8 * (3.1 * t + 0.5).sin(), 0.3 * (4.3 * t + 1.0).sin()]
 }
 
-/// τ(t) = smooth(t_k) for t in (t_{k−1}, t_k], t_k = k / RATE.
+/// τ(t) = smooth(t_k) for t in [t_k, t_{k+1}), t_k = k / RATE (the jump 1 ns before each sample time).
 fn zoh_torque() -> TorqueProfile {
     let n = (DURATION * RATE).round() as usize;
-    let (mut time_s, mut tau) = (vec![0.0], vec![smooth_torque(0.0)]);
-    for k in 1..=n {
-        let (prev, t) = ((k - 1) as f64 / RATE, k as f64 / RATE);
-        time_s.push(prev + 1e-9);
-        tau.push(smooth_torque(t));
-        time_s.push(t);
-        tau.push(smooth_torque(t));
+    let (mut time_s, mut tau) = (Vec::new(), Vec::new());
+    for k in 0..n {
+        let (t, next) = (k as f64 / RATE, (k + 1) as f64 / RATE);
+        time_s.extend([t, next - 1e-9]);
+        tau.extend([smooth_torque(t), smooth_torque(t)]);
     }
+    time_s.push(n as f64 / RATE);
+    tau.push(smooth_torque(n as f64 / RATE));
     TorqueProfile::Samples { time_s, tau }
 }
 
@@ -152,14 +157,17 @@ tau-columns = {{ q1 = "tau_q1", q2 = "tau_q2", q3 = "tau_q3" }}
     println!("after {burn} steps: q RMSD {q_rmsd:.4?}°, τ RMSD {tau_rmsd:.4?} N m, mean sd_τ {tau_sd:.4?} N m");
     println!("mean NIS {mean_nis:.2} over 18 rows");
 
-    // q: the brief's bound (a few tenths of a degree), on every epoch.
+    // q: the brief's bound (a few tenths of a degree), on every epoch; and a regression bound. Observed
+    // 0.012–0.021°; 0.1° is 5× that and still below the 0.06–0.17° of the mismatched torque models above.
     for j in 0..3 {
         assert!(q_all[j] < 0.5, "joint {j}: q RMSD {}°", q_all[j]);
+        assert!(q_all[j] < 0.1, "joint {j}: q RMSD {}° (was ≈ 0.02°)", q_all[j]);
     }
     // τ bound. One accelerometer axis with 0.015 m/s² noise on a lever of ≈ 0.5 m gives q̈ to ≈ 0.03
-    // rad/s², i.e. τ = M q̈ + … to ≈ 0.03·(0.1…0.6 kg m²) ≈ 0.003–0.02 N m per sample before the random-walk
-    // smoothing, which averages over a few samples. So a few 1e-2 N m at most; 0.05 N m is used after
-    // the burn-in and on every epoch (where the first steps from τ0 = 0 add their share).
+    // rad/s², i.e. τ = M q̈ + … to ≈ 0.03·(0.1…0.9 kg m²) ≈ 0.003–0.03 N m per sample, before the
+    // random-walk smoothing over a few samples; the filter's own mean sd (from R = the true noise and Q_τ)
+    // is 0.023 / 0.012 / 0.004 N m and the observed RMSD equals it. 0.05 N m is about twice the largest,
+    // after the burn-in and on every epoch (the first steps from τ0 = 0 add little).
     for j in 0..3 {
         assert!(tau_rmsd[j] < 0.05, "joint {j}: τ RMSD {} N m after the burn-in", tau_rmsd[j]);
         assert!(tau_all[j] < 0.05, "joint {j}: τ RMSD {} N m over all epochs", tau_all[j]);
@@ -172,7 +180,7 @@ tau-columns = {{ q1 = "tau_q1", q2 = "tau_q2", q3 = "tau_q3" }}
             tau_sd[j]
         );
     }
-    // With R equal to the true noise, the NIS averages ≈ rows = 18 (χ²₁₈); Q_τ is a modelling choice,
-    // so a wide band.
-    assert!((9.0..36.0).contains(&mean_nis), "mean NIS {mean_nis} for 18 rows");
+    // With R equal to the true noise, the NIS averages ≈ rows = 18 (χ²₁₈; observed 16.6). Q_τ is a
+    // modelling choice, so a band of 1.5× either way (the backward-held ZOH gives ≈ 40).
+    assert!((12.0..27.0).contains(&mean_nis), "mean NIS {mean_nis} for 18 rows");
 }

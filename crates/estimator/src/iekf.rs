@@ -288,6 +288,20 @@ impl Iekf {
         let dt = t_s - self.t_s;
         let mut report = StepReport { t_s, ..StepReport::default() };
 
+        // Rows this step can carry at most: grow the workspace now, before anything is computed in it
+        // (only when one step repeats a sensor; never in the hot path otherwise).
+        let mut needed = 0usize;
+        for o in observations {
+            let Some(spec) = setup.sensors.get(o.sensor) else {
+                return Err(EstimatorError::UnknownSensor { index: o.sensor, count: setup.sensors.len() });
+            };
+            needed += spec.kind.dim();
+        }
+        needed += setup.sensors.iter().filter(|s| s.kind.is_virtual()).count();
+        if needed > self.ws.capacity() {
+            self.ws = Workspace::new(&setup, needed.max(2 * self.ws.capacity()));
+        }
+
         // 1. Predict.
         let ws = &mut self.ws;
         if dt > 0.0 {
@@ -349,13 +363,6 @@ impl Iekf {
         let mut level = KinLevel::None;
         let push = |ws: &mut Workspace, sensor: usize, vals: &[f64], m: &mut usize| {
             let d = vals.len();
-            if *m + d > ws.capacity() {
-                let cap = (*m + d).max(2 * ws.capacity());
-                let mut bigger = Workspace::new(&setup, cap);
-                bigger.rows = std::mem::take(&mut ws.rows);
-                bigger.y.rows_mut(0, *m).copy_from(&ws.y.rows(0, *m));
-                *ws = bigger;
-            }
             ws.rows.push(Row { sensor, offset: *m });
             ws.y.rows_mut(*m, d).copy_from_slice(vals);
             *m += d;
