@@ -54,13 +54,18 @@ pub fn run(pipeline: &Path, out: Option<&Path>, quiet: bool) -> Result<Option<Pa
         bail!("{}: no services configured ([imu], [mocap], [estimator], [recorder])", pipeline.display());
     }
     let mut services = Vec::new();
+    let me = std::env::current_exe().context("locating the kinefuse binary")?;
     for (name, args) in plan {
+        // The service binary beside `kinefuse` if installed, else `kinefuse service <name>`.
         let bin = dir.join(name);
-        if !bin.exists() {
-            stop_all(&mut services);
-            bail!("{} not found (build the workspace: cargo build --release --workspace)", bin.display());
-        }
-        let child = Command::new(&bin).args(&args).spawn().with_context(|| format!("starting {}", bin.display()))?;
+        let mut cmd = if bin.exists() {
+            Command::new(&bin)
+        } else {
+            let mut c = Command::new(&me);
+            c.args(["service", name.trim_start_matches("kinefuse-")]);
+            c
+        };
+        let child = cmd.args(&args).spawn().with_context(|| format!("starting {name}"))?;
         if !quiet {
             eprintln!("kinefuse run: started {name} (pid {})", child.id());
         }

@@ -31,6 +31,12 @@ enum Command {
     Model(ModelArgs),
     /// Run a pipeline: start its services (acquisition, mocap ingestion, estimator, recorder) as processes.
     Run(RunArgs),
+    /// Run one pipeline service in this process (what `kinefuse run` starts when the separate service
+    /// binaries are not installed beside `kinefuse`).
+    Service(ServiceArgs),
+    /// Print the samples of a pipeline topic as they arrive (an extra subscriber; changes nothing for the
+    /// others).
+    Echo(EchoArgs),
     /// Tabulate the RMSDs of several runs (their summary.json files) as a Markdown table.
     Report(ReportArgs),
 }
@@ -45,6 +51,39 @@ struct RunArgs {
     /// Less output.
     #[arg(long, short)]
     quiet: bool,
+}
+
+#[derive(Args)]
+struct ServiceArgs {
+    /// Which service.
+    #[arg(value_enum)]
+    name: ServiceName,
+    /// Pipeline config (TOML).
+    #[arg(long)]
+    pipeline: PathBuf,
+    /// Recorder output folder (overrides [recorder] out).
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum ServiceName {
+    ImuAcquisition,
+    MocapIngest,
+    Estimator,
+    Recorder,
+}
+
+#[derive(Args)]
+struct EchoArgs {
+    /// Topic: imu, mocap, joints, estimate or events.
+    topic: String,
+    /// Pipeline config (for its prefix and mode).
+    #[arg(long)]
+    pipeline: PathBuf,
+    /// Stop after this many samples.
+    #[arg(long, short = 'n')]
+    count: Option<usize>,
 }
 
 #[derive(Args)]
@@ -232,6 +271,39 @@ fn run_pipeline(a: &RunArgs) -> Result<()> {
     Ok(())
 }
 
+fn service(a: &ServiceArgs) -> Result<()> {
+    let cfg = kinefuse_pipeline::config::PipelineConfig::load(&a.pipeline)?;
+    match a.name {
+        ServiceName::ImuAcquisition => {
+            let s = kinefuse_imu_acquisition::run(&cfg, &|| false)?;
+            eprintln!("{s}");
+        }
+        ServiceName::MocapIngest => {
+            let s = kinefuse_mocap_ingest::run(&cfg, &|| false)?;
+            eprintln!("{s}");
+        }
+        ServiceName::Estimator => {
+            let s = kinefuse_estimator_service::run(&cfg, &|| false)?;
+            eprintln!(
+                "kinefuse-estimator: {} estimates from {} IMU samples and {} marker frames, {} input gaps, {:.0} µs/step",
+                s.estimates, s.imu_samples, s.marker_frames, s.input_gaps, s.mean_step_us
+            );
+        }
+        ServiceName::Recorder => {
+            let out = kinefuse_recorder::out_dir(&cfg, a.out.as_deref());
+            kinefuse_recorder::run(&cfg, &out, &|| false)?;
+        }
+    }
+    Ok(())
+}
+
+fn echo(a: &EchoArgs) -> Result<()> {
+    let cfg = kinefuse_pipeline::config::PipelineConfig::load(&a.pipeline)?;
+    let mut out = std::io::stdout().lock();
+    kinefuse_recorder::echo_with_buffer(&cfg.prefix, cfg.mode, cfg.buffer, &a.topic, a.count, &mut out, &|| false)?;
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match &cli.command {
@@ -239,6 +311,8 @@ fn main() -> ExitCode {
         Command::Model(a) => model(a),
         Command::Report(a) => report(a),
         Command::Run(a) => run_pipeline(a),
+        Command::Service(a) => service(a),
+        Command::Echo(a) => echo(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

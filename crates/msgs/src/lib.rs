@@ -103,7 +103,7 @@ pub struct ImuSample {
 
 /// Header of a marker frame; the payload is a slice of [`Marker`].
 #[repr(C)]
-#[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[type_name("kinefuse::MarkerFrameHeader/1")]
 pub struct MarkerFrameHeader {
     /// [`SCHEMA_VERSION`].

@@ -1,0 +1,186 @@
+//! Publishing plumbing of a replaying service: stop requests, sleeping, lossless start-up, pacing,
+//! lingering after the end of stream. (mocap-ingest has the same module; it could move to
+//! kinefuse-pipeline.)
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use kinefuse_pipeline::bus::Bus;
+use kinefuse_pipeline::config::Timing;
+use kinefuse_pipeline::pace::Pacer;
+
+use crate::Error;
+
+/// Longest single sleep, so the caller's stop flag is seen promptly.
+const SLICE: Duration = Duration::from_millis(50);
+/// Poll interval while waiting for subscribers to come or go.
+const POLL: Duration = Duration::from_millis(5);
+/// How often (at most) the process' termination state is asked between samples.
+const SIGNAL_CHECK: Duration = Duration::from_millis(2);
+/// Recording spans beyond this (s, after the speed factor) are not paced (they would overflow `Duration`).
+const MAX_SPAN_S: f64 = 1e12;
+
+/// Stop requests: the caller's flag and SIGINT/SIGTERM (iceoryx2 reports those through `node.wait`).
+pub(crate) struct Control<'a> {
+    bus: &'a Bus,
+    stop: &'a dyn Fn() -> bool,
+    last_signal_check: Option<Instant>,
+}
+
+impl<'a> Control<'a> {
+    pub(crate) fn new(bus: &'a Bus, stop: &'a dyn Fn() -> bool) -> Self {
+        // The first `node.wait` installs iceoryx2's SIGINT/SIGTERM handling: from now on Ctrl-C is a stop
+        // request instead of killing the process with its node left behind.
+        let _ = bus.node().wait(Duration::ZERO);
+        Self { bus, stop, last_signal_check: None }
+    }
+
+    fn signalled(&self) -> bool {
+        self.bus.node().wait(Duration::ZERO).is_err()
+    }
+
+    /// True when a stop was requested. Cheap enough to call between samples: the flag every time, the
+    /// signal state at most every [`SIGNAL_CHECK`].
+    pub(crate) fn stop_requested(&mut self) -> bool {
+        if (self.stop)() {
+            return true;
+        }
+        let now = Instant::now();
+        if self.last_signal_check.is_some_and(|t| now.duration_since(t) < SIGNAL_CHECK) {
+            return false;
+        }
+        self.last_signal_check = Some(now);
+        self.signalled()
+    }
+
+    /// Sleeps `d` (in slices, never spinning); false when a stop was requested meanwhile.
+    pub(crate) fn sleep(&mut self, d: Duration) -> bool {
+        let end = Instant::now() + d;
+        loop {
+            if (self.stop)() {
+                return false;
+            }
+            let left = end.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return true;
+            }
+            if self.bus.node().wait(left.min(SLICE)).is_err() {
+                return false;
+            }
+        }
+    }
+
+    /// Lossless start-up: waits until `count()` ≥ `wanted`. `Ok(true)` when they are there, `Ok(false)` on
+    /// a stop request, an error after `timeout`.
+    pub(crate) fn wait_for_subscribers(
+        &mut self,
+        service: &str,
+        wanted: usize,
+        timeout: Duration,
+        count: &dyn Fn() -> usize,
+    ) -> Result<bool, Error> {
+        let start = Instant::now();
+        loop {
+            let connected = count();
+            if connected >= wanted {
+                return Ok(true);
+            }
+            if (self.stop)() || self.signalled() {
+                return Ok(false);
+            }
+            let waited = start.elapsed();
+            if waited >= timeout {
+                return Err(Error::NoSubscribers { service: service.to_string(), wanted, connected, waited });
+            }
+            if !self.sleep(POLL.min(timeout - waited)) {
+                return Ok(false);
+            }
+        }
+    }
+
+    /// After the end of stream: keeps the publishers (and so the samples not yet taken by a subscriber
+    /// that has not connected to them yet) alive until `count()` is 0, at most `max`, or a stop request.
+    pub(crate) fn linger(&mut self, max: Duration, count: &dyn Fn() -> usize) {
+        let start = Instant::now();
+        while count() > 0 {
+            let waited = start.elapsed();
+            if waited >= max || !self.sleep(POLL.min(max - waited)) {
+                return;
+            }
+        }
+    }
+}
+
+/// The pacing of a replay: [`Pacer`] plus guards for times it cannot represent.
+#[derive(Debug)]
+pub(crate) struct Pace {
+    pacer: Pacer,
+    factor: Option<f64>,
+    t0: Option<f64>,
+}
+
+impl Pace {
+    pub(crate) fn new(timing: Timing) -> Self {
+        let factor = match timing {
+            Timing::AsFastAsPossible => None,
+            Timing::Realtime => Some(1.0),
+            Timing::Speed(f) => Some(f),
+        };
+        Self { pacer: Pacer::new(timing), factor, t0: None }
+    }
+
+    /// How long to sleep before publishing the epoch stamped `t_s`. Non-finite times, and times so far
+    /// from the first that the wait would overflow, are published without waiting.
+    pub(crate) fn delay(&mut self, t_s: f64) -> Duration {
+        let Some(factor) = self.factor else { return Duration::ZERO };
+        if !t_s.is_finite() {
+            return Duration::ZERO;
+        }
+        let t0 = *self.t0.get_or_insert(t_s);
+        let span = (t_s - t0) / factor;
+        if !(span.abs() < MAX_SPAN_S) {
+            return Duration::ZERO;
+        }
+        self.pacer.delay(t_s)
+    }
+}
+
+/// Rejects timings the pacer cannot follow (`speed` must be a positive, finite factor).
+pub(crate) fn check_timing(timing: Timing, config: &Path, section: &str) -> Result<(), Error> {
+    match timing {
+        Timing::Speed(f) if !(f.is_finite() && f > 0.0 && f < 1e9) => Err(Error::Config {
+            path: config.to_path_buf(),
+            message: format!("[{section}] timing: speed must be a positive factor, found {f}"),
+        }),
+        _ => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pace_guards_non_finite_and_huge_times() {
+        let mut p = Pace::new(Timing::Realtime);
+        assert_eq!(p.delay(f64::NAN), Duration::ZERO);
+        assert_eq!(p.delay(0.0), Duration::ZERO);
+        assert_eq!(p.delay(f64::INFINITY), Duration::ZERO);
+        assert_eq!(p.delay(1e300), Duration::ZERO);
+        assert!(p.delay(10.0) > Duration::from_secs(9));
+        let mut fast = Pace::new(Timing::AsFastAsPossible);
+        assert_eq!(fast.delay(0.0), Duration::ZERO);
+        assert_eq!(fast.delay(100.0), Duration::ZERO);
+    }
+
+    #[test]
+    fn speed_must_be_positive() {
+        let p = Path::new("p.toml");
+        assert!(check_timing(Timing::Speed(2.0), p, "imu").is_ok());
+        assert!(check_timing(Timing::Realtime, p, "imu").is_ok());
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            let e = check_timing(Timing::Speed(bad), p, "imu").err().map(|e| e.to_string()).unwrap_or_default();
+            assert!(e.starts_with("p.toml: [imu] timing: speed"), "{e}");
+        }
+    }
+}

@@ -1,0 +1,341 @@
+//! # kinefuse-mocap-ingest
+//!
+//! The service that publishes marker frames on `<prefix>/mocap`: one
+//! [`kinefuse_msgs::MarkerFrameHeader`] + `[`[`kinefuse_msgs::Marker`]`]` slice per frame, and a
+//! notification of `<prefix>/notify` after each. Frames come from a [`FrameSource`]: today the replay of
+//! a TRC file ([`TrcReplay`]), later NatNet/QTM clients.
+//!
+//! A run ([`run`], [`run_with`], [`run_source`]) works like imu-acquisition's:
+//! 1. reads the TRC (errors name the file and line), opens the bus and the publishers, notifies;
+//! 2. waits until `wait-for-subscribers` subscribers are connected to `<prefix>/mocap` (bounded by
+//!    [`Options::subscriber_timeout`]), then leaves them [`Options::connect_grace`] to connect;
+//! 3. publishes frame after frame paced by `timing` (sleeping, never spinning); `sequence` consecutive
+//!    from 0, `frame_number` = the TRC `Frame#`, `time_s` = the TRC `Time` bit for bit, positions in m,
+//!    NaN with `valid = 0` for occluded markers;
+//! 4. publishes `END_OF_STREAM` (`stream = "mocap"`) on `<prefix>/events`, notifies, and keeps its ports
+//!    open until the `mocap` subscribers have gone (at most [`Options::linger`]).
+//!
+//! A stop request (the `stop` callback, SIGINT, SIGTERM) ends the run between frames; `END_OF_STREAM`
+//! is still sent with the `count`/`last_sequence` actually published ([`RunStats::stopped`] is set).
+
+mod driver;
+mod source;
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::publisher::Publisher;
+use kinefuse_msgs::{Marker, MarkerFrameHeader, Name, SCHEMA_VERSION, StreamEvent, monotonic_ns, stream_event, topic};
+use kinefuse_pipeline::PipelineError;
+use kinefuse_pipeline::bus::{Bus, Ipc};
+use kinefuse_pipeline::config::{PipelineConfig, SourceSection, Timing};
+
+pub use source::{Frame, FrameSource, Next, TrcReplay, marker};
+
+use driver::{Control, Pace, check_timing};
+
+/// The iceoryx2 node name of the service.
+pub const NODE_NAME: &str = "kinefuse-mocap-ingest";
+
+/// Errors of the mocap ingestion service.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum Error {
+    /// The pipeline config does not describe a usable mocap source.
+    #[error("{}: {message}", path.display())]
+    Config {
+        /// The pipeline config file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// The recording cannot be read (the message names the file and line).
+    #[error(transparent)]
+    Io(#[from] kinefuse_io::IoError),
+    /// The recording was read but cannot be published as it is.
+    #[error("{}: {message}", path.display())]
+    Recording {
+        /// The recording.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// Opening the bus or a topic failed.
+    #[error(transparent)]
+    Pipeline(#[from] PipelineError),
+    /// Loaning or sending a frame failed.
+    #[error("iceoryx2: {0}")]
+    Ipc(String),
+    /// Lossless start-up: the subscribers did not come.
+    #[error(
+        "timed out after {:.1} s waiting for {wanted} subscriber(s) on `{service}` ({connected} connected); \
+         start the consumers first or lower `wait-for-subscribers`",
+        waited.as_secs_f64()
+    )]
+    NoSubscribers {
+        /// The service waited on.
+        service: String,
+        /// `wait-for-subscribers`.
+        wanted: usize,
+        /// Subscribers connected at the timeout.
+        connected: usize,
+        /// How long it waited.
+        waited: Duration,
+    },
+    /// A live source (mocap server client) failed.
+    #[error("{device}: {message}")]
+    Device {
+        /// The server or stream.
+        device: String,
+        /// What went wrong.
+        message: String,
+    },
+}
+
+/// Run-time knobs that are not part of the pipeline config.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Options {
+    /// Longest wait for `wait-for-subscribers` subscribers (default 30 s).
+    pub subscriber_timeout: Duration,
+    /// Longest time the ports stay open after `END_OF_STREAM` while subscribers remain (default 2 s).
+    pub linger: Duration,
+    /// Lossless start-up: time left to the subscribers to connect to the new publisher before the first
+    /// frame (default 200 ms; see the imu-acquisition docs: iceoryx2 discards samples that find the
+    /// buffer of a not-yet-connected subscriber full).
+    pub connect_grace: Duration,
+    /// Progress messages on stderr.
+    pub verbose: bool,
+}
+
+impl Default for Options {
+    fn default() -> Self {
+        Self {
+            subscriber_timeout: Duration::from_secs(30),
+            linger: Duration::from_secs(2),
+            connect_grace: Duration::from_millis(200),
+            verbose: false,
+        }
+    }
+}
+
+/// How to publish a source.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Plan {
+    /// Pacing (replays only).
+    pub timing: Timing,
+    /// Subscribers to wait for before the first frame.
+    pub wait_for_subscribers: usize,
+}
+
+/// What a run did.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RunStats {
+    /// The source ([`FrameSource::describe`]).
+    pub source: String,
+    /// Frames published (`last_sequence + 1`).
+    pub frames: u64,
+    /// Markers per frame (the largest).
+    pub markers: usize,
+    /// Marker observations published with `valid = 0`.
+    pub occluded: u64,
+    /// Subscribers of `<prefix>/mocap` when publication started.
+    pub subscribers: usize,
+    /// Time spent waiting for subscribers.
+    pub waited: Duration,
+    /// From the first frame to `END_OF_STREAM`.
+    pub duration: Duration,
+    /// Stopped (stop callback, SIGINT, SIGTERM) before the source ended.
+    pub stopped: bool,
+    /// Frames that reached fewer subscribers than were connected at the start (0 in a healthy run).
+    pub short_deliveries: u64,
+}
+
+impl RunStats {
+    /// Frames per second of publication.
+    #[must_use]
+    pub fn frame_rate_hz(&self) -> f64 {
+        let s = self.duration.as_secs_f64();
+        if self.frames == 0 || s <= 0.0 { 0.0 } else { self.frames as f64 / s }
+    }
+}
+
+impl std::fmt::Display for RunStats {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "mocap-ingest: {} {} frames ({} markers, {} occluded marker observations) from {} in {:.3} s \
+             ({:.1} frames/s); waited {:.3} s for {} subscriber(s); END_OF_STREAM sent",
+            if self.stopped { "stopped on request after" } else { "published" },
+            self.frames,
+            self.markers,
+            self.occluded,
+            self.source,
+            self.duration.as_secs_f64(),
+            self.frame_rate_hz(),
+            self.waited.as_secs_f64(),
+            self.subscribers,
+        )?;
+        if self.frames > 0 {
+            write!(f, " (last sequence {})", self.frames - 1)?;
+        }
+        if self.short_deliveries > 0 {
+            write!(
+                f,
+                "; WARNING: {} frames reached fewer than the {} subscriber(s) present at the start",
+                self.short_deliveries, self.subscribers
+            )?;
+        }
+        Ok(())
+    }
+}
+
+/// Runs the `[mocap]` section of `cfg` with default [`Options`].
+pub fn run(cfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<RunStats, Error> {
+    run_with(cfg, &Options::default(), stop)
+}
+
+/// [`run`] with explicit options.
+pub fn run_with(cfg: &PipelineConfig, opts: &Options, stop: &dyn Fn() -> bool) -> Result<RunStats, Error> {
+    let (mut source, plan) = open_source(cfg)?;
+    run_source(cfg, &mut source, &plan, opts, stop)
+}
+
+/// The source and plan the `[mocap]` section of `cfg` describes (reads the TRC).
+pub fn open_source(cfg: &PipelineConfig) -> Result<(TrcReplay, Plan), Error> {
+    let section = cfg.mocap.as_ref().ok_or_else(|| Error::Config {
+        path: cfg.source.clone(),
+        message: "no [mocap] section: nothing for mocap-ingest to publish".into(),
+    })?;
+    match section {
+        SourceSection::Replay(r) => {
+            check_timing(r.timing, &cfg.source, "mocap")?;
+            let file = cfg.resolve(&r.file);
+            let is_trc = file.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("trc"));
+            if !is_trc {
+                return Err(Error::Recording { path: file, message: "expected a TRC marker file (`*.trc`)".into() });
+            }
+            let source = TrcReplay::open(&file)?;
+            Ok((source, Plan { timing: r.timing, wait_for_subscribers: r.wait_for_subscribers }))
+        }
+    }
+}
+
+/// Publishes `source` on the pipeline of `cfg` (prefix, mode, buffer) following `plan`.
+pub fn run_source(
+    cfg: &PipelineConfig,
+    source: &mut dyn FrameSource,
+    plan: &Plan,
+    opts: &Options,
+    stop: &dyn Fn() -> bool,
+) -> Result<RunStats, Error> {
+    let bus = Bus::open(NODE_NAME, &cfg.prefix, cfg.mode, cfg.buffer)?;
+    let mut ctl = Control::new(&bus, stop);
+    let publisher = bus.slice_publisher::<Marker, MarkerFrameHeader>(topic::MOCAP, source.max_markers())?;
+    let events = bus.publisher::<StreamEvent>(topic::EVENTS)?;
+    let service = topic::service_name(&cfg.prefix, topic::MOCAP);
+    let count = || bus.slice_subscriber_count::<Marker, MarkerFrameHeader>(topic::MOCAP);
+    // Consumers waiting on `<prefix>/notify` wake up and, draining their subscribers, connect.
+    bus.notify();
+
+    let mut stats = RunStats { source: source.describe(), markers: source.max_markers(), ..RunStats::default() };
+    if opts.verbose && plan.wait_for_subscribers > 0 {
+        eprintln!("mocap-ingest: waiting for {} subscriber(s) on {service}", plan.wait_for_subscribers);
+    }
+    let wait_start = Instant::now();
+    let mut ready = ctl.wait_for_subscribers(&service, plan.wait_for_subscribers, opts.subscriber_timeout, &count)?;
+    if ready && plan.wait_for_subscribers > 0 {
+        bus.notify();
+        ready = ctl.sleep(opts.connect_grace);
+    }
+    stats.waited = wait_start.elapsed();
+    stats.subscribers = count();
+    if opts.verbose && ready {
+        eprintln!("mocap-ingest: publishing {} on {service} ({} subscriber(s))", stats.source, stats.subscribers);
+    }
+
+    let start = Instant::now();
+    stats.stopped = !ready;
+    let published = if ready {
+        let mut pace = Pace::new(if source.is_replay() { plan.timing } else { Timing::AsFastAsPossible });
+        publish_frames(source, &publisher, &bus, &mut ctl, &mut pace, opts, &service, &mut stats)
+    } else {
+        Ok(())
+    };
+
+    // END_OF_STREAM also after a stop request or a failing source, so consumers do not wait forever.
+    let end = StreamEvent {
+        schema_version: SCHEMA_VERSION,
+        kind: stream_event::END_OF_STREAM,
+        stream: Name::new(topic::MOCAP).unwrap_or(Name::EMPTY),
+        last_sequence: stats.frames.saturating_sub(1),
+        count: stats.frames,
+    };
+    let sent = events.send_copy(end);
+    bus.notify();
+    stats.duration = start.elapsed();
+    published?;
+    sent.map_err(|e| {
+        Error::Ipc(format!("send END_OF_STREAM on {}: {e:?}", topic::service_name(&cfg.prefix, topic::EVENTS)))
+    })?;
+    ctl.linger(opts.linger, &count);
+    Ok(stats)
+}
+
+/// Publishes frames until the source ends (`Ok`, `stats.stopped` set on a stop request).
+fn publish_frames(
+    source: &mut dyn FrameSource,
+    publisher: &Publisher<Ipc, [Marker], MarkerFrameHeader>,
+    bus: &Bus,
+    ctl: &mut Control<'_>,
+    pace: &mut Pace,
+    opts: &Options,
+    service: &str,
+    stats: &mut RunStats,
+) -> Result<(), Error> {
+    let mut frame = Frame::default();
+    loop {
+        if ctl.stop_requested() {
+            stats.stopped = true;
+            return Ok(());
+        }
+        match source.next_frame(&mut frame)? {
+            Next::End => return Ok(()),
+            Next::Pending => continue,
+            Next::Frame => {}
+        }
+        let delay = pace.delay(frame.time_s);
+        if !delay.is_zero() && !ctl.sleep(delay) {
+            stats.stopped = true;
+            return Ok(());
+        }
+        let header = MarkerFrameHeader {
+            schema_version: SCHEMA_VERSION,
+            n_markers: u32::try_from(frame.markers.len()).unwrap_or(u32::MAX),
+            sequence: stats.frames,
+            frame_number: frame.frame_number,
+            time_s: frame.time_s,
+            host_receive_ns: frame.host_receive_ns.unwrap_or_else(monotonic_ns),
+        };
+        let mut loaned = publisher
+            .loan_slice_uninit(frame.markers.len())
+            .map_err(|e| Error::Ipc(format!("loan on {service}: {e:?}")))?;
+        *loaned.user_header_mut() = header;
+        let reached = loaned
+            .write_from_slice(&frame.markers)
+            .send()
+            .map_err(|e| Error::Ipc(format!("send on {service}: {e:?}")))?;
+        if reached < stats.subscribers {
+            if stats.short_deliveries == 0 && opts.verbose {
+                eprintln!(
+                    "mocap-ingest: WARNING: frame {} reached {reached} of {} subscriber(s)",
+                    stats.frames, stats.subscribers
+                );
+            }
+            stats.short_deliveries += 1;
+        }
+        stats.frames += 1;
+        stats.markers = stats.markers.max(frame.markers.len());
+        stats.occluded += frame.markers.iter().filter(|m| m.valid == 0).count() as u64;
+        bus.notify();
+    }
+}

@@ -1,0 +1,77 @@
+//! Bad input: errors name the file and line, never panic, and the binary exits non-zero.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use std::process::Command;
+use std::time::Duration;
+
+use common::*;
+use kinefuse_mocap_ingest::{Error, Options, run, run_with};
+use kinefuse_pipeline::config::PipelineConfig;
+
+/// The bundled TRC cut in the middle of its 10th line (6 header lines, 3 frames, half a frame).
+fn truncated_trc(dir: &std::path::Path) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(bundled("markers.trc")).unwrap();
+    let lines: Vec<&str> = text.lines().take(10).collect();
+    let cut = format!("{}\n{}", lines[..9].join("\n"), &lines[9][..lines[9].len() / 2]);
+    let path = dir.join("markers.trc");
+    std::fs::write(&path, cut).unwrap();
+    path
+}
+
+#[test]
+fn truncated_trc_is_an_error_naming_file_and_line() {
+    let test = "truncated";
+    let dir = scratch(test);
+    let file = truncated_trc(&dir);
+    let (_, cfg) = config(&dir, test, &file, "\"as-fast-as-possible\"", 0);
+    let err = run(&cfg, &|| false).unwrap_err();
+    assert!(matches!(err, Error::Io(_)), "{err:?}");
+    let msg = err.to_string();
+    assert!(msg.starts_with(&format!("{}:10: ", file.display())), "{msg}");
+}
+
+#[test]
+fn binary_reports_a_truncated_trc_and_exits_non_zero() {
+    let test = "truncated_bin";
+    let dir = scratch(test);
+    let file = truncated_trc(&dir);
+    let (path, _) = config(&dir, test, &file, "\"as-fast-as-possible\"", 0);
+    let out = Command::new(env!("CARGO_BIN_EXE_kinefuse-mocap-ingest")).arg("--pipeline").arg(&path).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains(&format!("{}:10: ", file.display())), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+#[test]
+fn config_errors_name_the_pipeline_file() {
+    let dir = scratch("config_errors");
+    let path = dir.join("pipeline.toml");
+    let none = PipelineConfig::parse("prefix = \"kinefuse-test/x\"\n", &path).unwrap();
+    let msg = run(&none, &|| false).unwrap_err().to_string();
+    assert!(msg.starts_with(&format!("{}: no [mocap] section", path.display())), "{msg}");
+
+    let text = config_text("config_errors", &bundled("markers.trc"), "{ speed = -2.0 }", 0);
+    let msg = run(&PipelineConfig::parse(&text, &path).unwrap(), &|| false).unwrap_err().to_string();
+    assert!(msg.starts_with(&format!("{}: [mocap] timing: speed must be a positive factor", path.display())), "{msg}");
+
+    let csv = bundled("imu.csv");
+    let text = config_text("config_errors", &csv, "\"realtime\"", 0);
+    let msg = run(&PipelineConfig::parse(&text, &path).unwrap(), &|| false).unwrap_err().to_string();
+    assert!(msg.starts_with(&format!("{}: expected a TRC", csv.display())), "{msg}");
+}
+
+#[test]
+fn without_subscribers_the_start_times_out_with_a_clear_error() {
+    let test = "no_subscribers";
+    let dir = scratch(test);
+    let file = dir.join("markers.trc");
+    write_trc(&file, 5, 100.0, None);
+    let (_, cfg) = config(&dir, test, &file, "\"as-fast-as-possible\"", 1);
+    let opts = Options { subscriber_timeout: Duration::from_millis(200), ..Options::default() };
+    let err = run_with(&cfg, &opts, &|| false).unwrap_err();
+    assert!(matches!(err, Error::NoSubscribers { wanted: 1, connected: 0, .. }), "{err:?}");
+    assert!(err.to_string().contains(&format!("{}/mocap", cfg.prefix)), "{err}");
+}
