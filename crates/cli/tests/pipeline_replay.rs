@@ -2,23 +2,23 @@
 //! pendulum trial in lossless mode: the recorded estimates equal `kinefuse estimate` on the same data bit
 //! for bit, and no sample is lost. A second subscriber (`kinefuse echo`) attached mid-run changes nothing.
 //!
-//! The binaries come from the same `cargo test --workspace` build (target/<profile>/).
+//! `kinefuse run` starts every service as `kinefuse service <name>` here (KINEFUSE_BIN_DIR points at an
+//! empty folder), so the processes are exactly the binary cargo built for this test.
 #![allow(clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").canonicalize().unwrap()
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
 }
 
-fn bin(name: &str) -> PathBuf {
-    // target/<profile>/deps/<this test> → target/<profile>/<name>
-    let exe = std::env::current_exe().unwrap();
-    let dir = exe.parent().unwrap().parent().unwrap();
-    let p = dir.join(name);
-    assert!(p.exists(), "{} not built: run the tests with `cargo test --workspace`", p.display());
-    p
+fn kinefuse(dir: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_kinefuse"));
+    let empty = dir.join("no-service-binaries");
+    std::fs::create_dir_all(&empty).unwrap();
+    c.env("KINEFUSE_BIN_DIR", empty);
+    c
 }
 
 fn temp_dir(tag: &str) -> PathBuf {
@@ -84,20 +84,52 @@ fn lossless_replay_equals_offline_estimate_and_loses_nothing() {
     let pipeline = write_pipeline(&dir, &prefix, 2);
     let out = dir.join("rec");
     let status =
-        Command::new(bin("kinefuse")).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&out).status().unwrap();
+        kinefuse(&dir).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&out).status().unwrap();
     assert!(status.success(), "kinefuse run failed: {status}");
     let live = kinefuse_io::read_csv_table(&out.join("states.csv")).unwrap();
     assert_tables_bitwise_equal(&live, &offline_states(&dir));
     // Nothing lost: the recorder saw every sample, without sequence gaps.
-    let rec: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("recorder.json")).unwrap()).unwrap();
-    let text = rec.to_string();
-    assert!(text.contains("imu") && text.contains("mocap") && text.contains("estimate"), "{text}");
+    let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("recorder.json")).unwrap()).unwrap();
     let imu = kinefuse_io::read_imu_csv(&repo().join("data/tcma_pendulum_T1/imu.csv")).unwrap();
-    let expected_imu = (imu.n_samples() * imu.imus.len()) as u64;
-    assert!(
-        text.contains(&expected_imu.to_string()),
-        "recorder.json does not report {expected_imu} IMU samples: {text}"
+    let trc = kinefuse_io::read_trc(&repo().join("data/tcma_pendulum_T1/markers.trc")).unwrap();
+    let expect = [
+        ("imu", (imu.n_samples() * imu.imus.len()) as u64),
+        ("mocap", trc.n_frames() as u64),
+        ("estimate", live.n_rows() as u64),
+    ];
+    for (topic, n) in expect {
+        let t = &rec["topics"][topic];
+        assert_eq!(t["count"].as_u64(), Some(n), "{topic}: {t}");
+        assert_eq!(t["gaps"]["missing"].as_u64(), Some(0), "{topic}: {t}");
+        assert_eq!(t["last_sequence"].as_u64(), Some(n - 1), "{topic}: {t}");
+    }
+    assert_eq!(rec["ended_by"].as_str(), Some("end-of-stream"));
+}
+
+#[test]
+fn a_second_subscriber_attached_mid_run_changes_nothing() {
+    let dir = temp_dir("echo");
+    let prefix = format!("kinefuse/test-echo-{}", std::process::id());
+    // Paced at 4x real time so the echo attaches while estimates are flowing.
+    let pipeline = write_pipeline(&dir, &prefix, 2);
+    let text = std::fs::read_to_string(&pipeline).unwrap().replace(
+        "wait-for-subscribers = 2\n[mocap]",
+        "wait-for-subscribers = 2\ntiming = { speed = 4.0 }\n[mocap]",
     );
-    assert!(text.contains("3201"), "recorder.json does not report 3201 marker frames: {text}");
+    let text = text.replacen("wait-for-subscribers = 2\n[estimator]", "wait-for-subscribers = 2\ntiming = { speed = 4.0 }\n[estimator]", 1);
+    std::fs::write(&pipeline, text).unwrap();
+    let out = dir.join("rec");
+    let mut run = kinefuse(&dir).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&out).spawn().unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(700));
+    let echo = kinefuse(&dir)
+        .args(["echo", "estimate", "-n", "20", "--pipeline"])
+        .arg(&pipeline)
+        .output()
+        .unwrap();
+    assert!(run.wait().unwrap().success());
+    assert!(echo.status.success(), "echo failed: {}", String::from_utf8_lossy(&echo.stderr));
+    let lines = String::from_utf8_lossy(&echo.stdout).lines().filter(|l| !l.trim().is_empty()).count();
+    assert!(lines >= 20, "echo printed {lines} lines:\n{}", String::from_utf8_lossy(&echo.stdout));
+    let live = kinefuse_io::read_csv_table(&out.join("states.csv")).unwrap();
+    assert_tables_bitwise_equal(&live, &offline_states(&dir));
 }
