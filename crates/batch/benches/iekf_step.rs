@@ -1,6 +1,8 @@
 //! One IEKF step (predict + update with the configured iterations) on real TCMA data: the pendulum
-//! (3 IMUs), the KUKA with 6 IMUs, and the KUKA with 6 IMUs + 24 markers — sequential and with the
-//! Jacobian columns on 2 threads. Filters are rebuilt and advanced to epoch 200 outside the timed region.
+//! (3 IMUs), the KUKA with 6 IMUs, and the KUKA with 6 IMUs + 24 markers — the reference Jacobians
+//! (central differences of the RK4 step and of h) sequential and with the columns on 2 threads, and the fast
+//! path (RK4 on the linearised dynamics, exact τ columns). Filters are rebuilt and advanced to epoch 200
+//! outside the timed region.
 #![allow(clippy::unwrap_used, missing_docs)]
 
 use std::path::{Path, PathBuf};
@@ -20,13 +22,17 @@ struct Case {
     t0: f64,
 }
 
-fn case(config: &str, threads: usize) -> Case {
+fn case(config: &str, threads: usize, fast: bool) -> Case {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let cfg = kinefuse_config::load(root.join(config)).unwrap();
     let inputs = load(&cfg, &Overrides::default()).unwrap();
     let names = inputs.markers.as_ref().map(|m| m.marker_names.clone());
     let mut built = kinefuse_config::build(&cfg, names.as_deref()).unwrap();
     built.setup.options.threads = threads;
+    if fast {
+        built.setup.options.process_jacobian = kinefuse_estimator::ProcessJacobian::Linearised;
+        built.setup.options.measurement_jacobian = kinefuse_estimator::MeasurementJacobian::ExactTorque;
+    }
     let w = Window { start_s: cfg.filter.start_s, end_s: cfg.filter.end_s };
     let (epochs, _) = kinefuse_batch::epochs::build(&built, &inputs, w, 0.5 * cfg.filter.dt_s).unwrap();
     let reference = kinefuse_batch::reference::build(&cfg, &built, &inputs.truth).unwrap();
@@ -69,9 +75,11 @@ fn bench(cr: &mut Criterion) {
         ("kuka_imu", "config/tcma/kuka-imu.toml"),
         ("kuka_imu_24_markers", "config/tcma/kuka-imu-markers.toml"),
     ] {
-        for threads in [1, 2] {
-            let c = case(config, threads);
-            g.bench_function(format!("{name}/threads_{threads}"), |b| b.iter_custom(|iters| time_steps(&c, iters)));
+        for (variant, threads, fast) in [("reference", 1, false), ("reference", 2, false), ("fast", 1, true)] {
+            let c = case(config, threads, fast);
+            g.bench_function(format!("{name}/{variant}/threads_{threads}"), |b| {
+                b.iter_custom(|iters| time_steps(&c, iters))
+            });
         }
     }
     g.finish();

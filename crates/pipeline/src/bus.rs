@@ -32,6 +32,7 @@ pub struct Bus {
     buffer: usize,
     notifier: Notifier<Ipc>,
     listener: Listener<Ipc>,
+    last_signal_check: std::cell::Cell<std::time::Instant>,
 }
 
 impl std::fmt::Debug for Bus {
@@ -64,7 +65,15 @@ impl Bus {
             .map_err(|e| PipelineError::ipc("open the notify event", e))?;
         let notifier = ev.notifier_builder().create().map_err(|e| PipelineError::ipc("create notifier", e))?;
         let listener = ev.listener_builder().create().map_err(|e| PipelineError::ipc("create listener", e))?;
-        Ok(Self { node, prefix: prefix.to_string(), mode, buffer, notifier, listener })
+        Ok(Self {
+            node,
+            prefix: prefix.to_string(),
+            mode,
+            buffer,
+            notifier,
+            listener,
+            last_signal_check: std::cell::Cell::new(std::time::Instant::now()),
+        })
     }
 
     /// The pipeline prefix.
@@ -209,14 +218,17 @@ impl Bus {
     }
 
     /// Waits up to `timeout` for a notification (drains all pending ones). `Ok(false)` when the process was
-    /// asked to terminate (SIGINT/SIGTERM).
+    /// asked to terminate (SIGINT/SIGTERM). Termination is checked when the wait times out and at least
+    /// every 100 ms otherwise (the check costs a system call, so it stays out of the wake-up path).
     pub fn wait(&self, timeout: Duration) -> Result<bool, PipelineError> {
-        if self.node.wait(Duration::ZERO).is_err() {
-            return Ok(false);
-        }
-        self.listener.timed_wait(|_| {}, timeout).map_err(|e| PipelineError::ipc("wait", e))?;
+        let woken = self.listener.timed_wait(|_| {}, timeout).map_err(|e| PipelineError::ipc("wait", e))?;
         let _ = self.listener.try_wait(|_| {});
-        Ok(self.node.wait(Duration::ZERO).is_ok())
+        let now = std::time::Instant::now();
+        if woken == 0 || now.duration_since(self.last_signal_check.get()) > Duration::from_millis(100) {
+            self.last_signal_check.set(now);
+            return Ok(self.node.wait(Duration::ZERO).is_ok());
+        }
+        Ok(true)
     }
 
     /// Cleans up the resources of dead nodes (after a kill −9).
