@@ -120,8 +120,11 @@ fn stop_all(services: &mut [Service]) {
     }
 }
 
+/// Per joint: name, angle RMSD (deg), torque RMSD (N m).
+pub type JointRmsd = (String, Option<f64>, Option<f64>);
+
 /// RMSD of a recorded `states.csv` against the references of the pipeline's estimator config.
-pub fn rmsd_of_recording(pipeline: &Path, out_dir: &Path) -> Result<Vec<(String, Option<f64>, Option<f64>)>> {
+pub fn rmsd_of_recording(pipeline: &Path, out_dir: &Path) -> Result<Vec<JointRmsd>> {
     let pcfg = PipelineConfig::load(pipeline)?;
     let Some(est) = &pcfg.estimator else { return Ok(Vec::new()) };
     let cfg = kinefuse_config::load(pcfg.resolve(&est.config))?;
