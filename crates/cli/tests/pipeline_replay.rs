@@ -83,13 +83,13 @@ fn lossless_replay_equals_offline_estimate_and_loses_nothing() {
     let prefix = format!("kinefuse/test-e2e-{}", std::process::id());
     let pipeline = write_pipeline(&dir, &prefix, 2);
     let out = dir.join("rec");
-    let status =
-        kinefuse(&dir).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&out).status().unwrap();
+    let status = kinefuse(&dir).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&out).status().unwrap();
     assert!(status.success(), "kinefuse run failed: {status}");
     let live = kinefuse_io::read_csv_table(&out.join("states.csv")).unwrap();
     assert_tables_bitwise_equal(&live, &offline_states(&dir));
     // Nothing lost: the recorder saw every sample, without sequence gaps.
-    let rec: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("recorder.json")).unwrap()).unwrap();
+    let rec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("recorder.json")).unwrap()).unwrap();
     let imu = kinefuse_io::read_imu_csv(&repo().join("data/tcma_pendulum_T1/imu.csv")).unwrap();
     let trc = kinefuse_io::read_trc(&repo().join("data/tcma_pendulum_T1/markers.trc")).unwrap();
     let expect = [
@@ -112,20 +112,19 @@ fn a_second_subscriber_attached_mid_run_changes_nothing() {
     let prefix = format!("kinefuse/test-echo-{}", std::process::id());
     // Paced at 4x real time so the echo attaches while estimates are flowing.
     let pipeline = write_pipeline(&dir, &prefix, 2);
-    let text = std::fs::read_to_string(&pipeline).unwrap().replace(
-        "wait-for-subscribers = 2\n[mocap]",
-        "wait-for-subscribers = 2\ntiming = { speed = 4.0 }\n[mocap]",
+    let text = std::fs::read_to_string(&pipeline)
+        .unwrap()
+        .replace("wait-for-subscribers = 2\n[mocap]", "wait-for-subscribers = 2\ntiming = { speed = 4.0 }\n[mocap]");
+    let text = text.replacen(
+        "wait-for-subscribers = 2\n[estimator]",
+        "wait-for-subscribers = 2\ntiming = { speed = 4.0 }\n[estimator]",
+        1,
     );
-    let text = text.replacen("wait-for-subscribers = 2\n[estimator]", "wait-for-subscribers = 2\ntiming = { speed = 4.0 }\n[estimator]", 1);
     std::fs::write(&pipeline, text).unwrap();
     let out = dir.join("rec");
     let mut run = kinefuse(&dir).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&out).spawn().unwrap();
     std::thread::sleep(std::time::Duration::from_millis(700));
-    let echo = kinefuse(&dir)
-        .args(["echo", "estimate", "-n", "20", "--pipeline"])
-        .arg(&pipeline)
-        .output()
-        .unwrap();
+    let echo = kinefuse(&dir).args(["echo", "estimate", "-n", "20", "--pipeline"]).arg(&pipeline).output().unwrap();
     assert!(run.wait().unwrap().success());
     assert!(echo.status.success(), "echo failed: {}", String::from_utf8_lossy(&echo.stderr));
     let lines = String::from_utf8_lossy(&echo.stdout).lines().filter(|l| !l.trim().is_empty()).count();

@@ -221,7 +221,18 @@ impl Bus {
     /// asked to terminate (SIGINT/SIGTERM). Termination is checked when the wait times out and at least
     /// every 100 ms otherwise (the check costs a system call, so it stays out of the wake-up path).
     pub fn wait(&self, timeout: Duration) -> Result<bool, PipelineError> {
-        let woken = self.listener.timed_wait(|_| {}, timeout).map_err(|e| PipelineError::ipc("wait", e))?;
+        // A zero timeout would mean "no timeout" to the socket layer: poll instead.
+        let waited = if timeout < Duration::from_micros(1) {
+            self.listener.try_wait(|_| {})
+        } else {
+            self.listener.timed_wait(|_| {}, timeout)
+        };
+        let woken = match waited {
+            Ok(n) => n,
+            // SIGINT/SIGTERM arrive as an interrupted wait: a request to terminate, not a failure.
+            Err(_) if self.node.wait(Duration::ZERO).is_err() => return Ok(false),
+            Err(e) => return Err(PipelineError::ipc("wait", e)),
+        };
         let _ = self.listener.try_wait(|_| {});
         let now = std::time::Instant::now();
         if woken == 0 || now.duration_since(self.last_signal_check.get()) > Duration::from_millis(100) {

@@ -1,0 +1,757 @@
+//! # kinefuse-recorder
+//!
+//! The pipeline's recorder: subscribes to the configured topics under the pipeline prefix and writes
+//!
+//! * `pipeline.mcap` — a self-describing, append-only [MCAP](https://mcap.dev) log: one channel per topic
+//!   (MCAP topic = the pipeline topic, e.g. `imu`; channel metadata `service` = `<prefix>/<topic>`,
+//!   `type_name` = the iceoryx2 payload type name), a JSON Schema per channel (schema encoding
+//!   `jsonschema`), messages as JSON (message encoding `json`, see [`json`]), log time = host
+//!   `CLOCK_MONOTONIC` at reception by the recorder (ns), publish time = the message's `time_s` in ns
+//!   (0 when negative or not finite; events: the log time), MCAP sequence = the message's `sequence`
+//!   (low 32 bits; events: a counter). A metadata record `kinefuse.pipeline` holds the prefix, mode,
+//!   buffer, config file and payload schema version. Chunks are zstd-compressed and buffered in memory
+//!   until complete; the recorder closes the open chunk and flushes the file at least every
+//!   `[recorder] flush-interval-s`, so the file on disk is always a readable prefix (complete records) up
+//!   to the last flush, even if the process dies before `finish` (read it with a lenient linear reader,
+//!   e.g. `mcap::io::MessageReader` with `skip_end_magic`, or `mcap recover`);
+//! * `states.csv` — the received estimates with exactly the columns of `kinefuse estimate`
+//!   ([`kinefuse_batch::output::states_table_from_rows`], joints in the estimator config's order), and
+//!   `states.mot` (joint angles, degrees for revolute joints), when the pipeline has an `[estimator]` and
+//!   the `estimate` topic is recorded;
+//! * `recorder.json` — [`RecorderStats`]: per-topic counts, first/last time, sequence gaps, end-of-stream
+//!   bookkeeping.
+//!
+//! The recorder ends when every producer it records has sent END_OF_STREAM on `events` (producers: `imu`
+//! if `[imu]`, `mocap` if `[mocap]`, `estimate` if `[estimator]`), when `stop()` returns true, or on
+//! SIGINT/SIGTERM (after the first wait), always draining its subscribers first.
+//!
+//! [`echo()`] is the `kinefuse echo <topic>` consumer: one text line per sample.
+
+mod echo;
+pub mod json;
+pub mod stats;
+
+pub use echo::{DEFAULT_BUFFER, EchoEnd, EchoStats, echo, echo_with_buffer};
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use iceoryx2::port::subscriber::Subscriber;
+use kinefuse_batch::output::{StateRow, states_table_from_rows};
+use kinefuse_msgs::{
+    ImuSample, JointSample, Marker, MarkerFrameHeader, SCHEMA_VERSION, StateEstimate, StreamEvent, monotonic_ns,
+    stream_event, topic,
+};
+use kinefuse_pipeline::bus::{Bus, Ipc};
+use kinefuse_pipeline::config::{Mode, PipelineConfig};
+use serde::Serialize;
+
+use crate::stats::{SequenceTracker, TopicMap, TopicStats};
+
+/// The MCAP log's file name.
+pub const MCAP_FILE: &str = "pipeline.mcap";
+/// The estimates table.
+pub const STATES_CSV: &str = "states.csv";
+/// The joint angles as an OpenSim motion.
+pub const STATES_MOT: &str = "states.mot";
+/// The recording's summary ([`RecorderStats`]).
+pub const SUMMARY_JSON: &str = "recorder.json";
+
+/// Topics the recorder knows, in drain order (events last, so the data an END_OF_STREAM closes is taken
+/// first).
+pub const TOPICS: [&str; 5] = [topic::IMU, topic::MOCAP, topic::JOINTS, topic::ESTIMATE, topic::EVENTS];
+
+/// Longest single wait, so `stop()` is polled at least this often.
+const MAX_WAIT: Duration = Duration::from_millis(100);
+
+/// Why the recording ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EndReason {
+    /// Every expected producer sent END_OF_STREAM.
+    EndOfStream,
+    /// `stop()` returned true.
+    Stop,
+    /// SIGINT / SIGTERM.
+    Signal,
+}
+
+/// The files written, relative to the output folder.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Files {
+    /// The MCAP log.
+    pub mcap: String,
+    /// `states.csv`, if written.
+    pub states_csv: Option<String>,
+    /// `states.mot`, if written.
+    pub states_mot: Option<String>,
+}
+
+/// The estimates table.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct StatesStats {
+    /// Joint names (the estimator config's order).
+    pub joint_names: Vec<String>,
+    /// Rows written.
+    pub rows: usize,
+    /// Estimates left out because their `n_joints` differs from the config's joint count.
+    pub skipped: u64,
+}
+
+/// What a recording did (also written as `recorder.json`).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RecorderStats {
+    /// Pipeline prefix.
+    pub prefix: String,
+    /// Delivery mode (`lossless` / `live`).
+    pub mode: String,
+    /// The pipeline config file.
+    pub pipeline_config: String,
+    /// Output folder.
+    pub out_dir: String,
+    /// Why it ended.
+    pub ended_by: EndReason,
+    /// Wall time from subscription to the end, s.
+    pub wall_time_s: f64,
+    /// Flushes of the MCAP log (each closes a chunk).
+    pub flushes: u64,
+    /// Streams whose END_OF_STREAM ends the recording.
+    pub expected_end_of_stream: Vec<String>,
+    /// Streams whose END_OF_STREAM was received (any stream).
+    pub received_end_of_stream: Vec<String>,
+    /// Per topic.
+    pub topics: TopicMap,
+    /// The estimates table, if written.
+    pub states: Option<StatesStats>,
+    /// Files written.
+    pub files: Files,
+    /// Anomalies (malformed frames, unexpected events, …).
+    pub warnings: Vec<String>,
+}
+
+fn mode_name(m: Mode) -> &'static str {
+    match m {
+        Mode::Lossless => "lossless",
+        Mode::Live => "live",
+    }
+}
+
+fn type_name(t: &str) -> &'static str {
+    match t {
+        topic::IMU => "kinefuse::ImuSample/1",
+        topic::MOCAP => "kinefuse::MarkerFrameHeader/1 + [kinefuse::Marker/1]",
+        topic::JOINTS => "kinefuse::JointSample/1",
+        topic::ESTIMATE => "kinefuse::StateEstimate/1",
+        _ => "kinefuse::StreamEvent/1",
+    }
+}
+
+fn schema_of(t: &str) -> serde_json::Value {
+    match t {
+        topic::IMU => json::schema::imu(),
+        topic::MOCAP => json::schema::mocap(),
+        topic::JOINTS => json::schema::joints_sample(),
+        topic::ESTIMATE => json::schema::estimate(),
+        _ => json::schema::events(),
+    }
+}
+
+/// `time_s` as MCAP nanoseconds (0 when negative or not finite).
+fn time_ns(t_s: f64) -> u64 {
+    let ns = (t_s * 1e9).round();
+    if ns.is_finite() && ns >= 0.0 { ns as u64 } else { 0 }
+}
+
+/// The MCAP log being written.
+struct Log {
+    w: mcap::Writer<BufWriter<File>>,
+    buf: Vec<u8>,
+    dirty: bool,
+    last_flush: Instant,
+    interval: Duration,
+    flushes: u64,
+}
+
+impl Log {
+    fn create(path: &Path, interval: Duration) -> anyhow::Result<Self> {
+        let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        let w = mcap::WriteOptions::new()
+            .library(format!("kinefuse-recorder/{} ({})", env!("CARGO_PKG_VERSION"), mcap::LIBRARY_IDENTIFIER))
+            .compression(Some(mcap::Compression::Zstd))
+            // The machine is shared: no compression worker threads.
+            .compression_threads(0)
+            // Buffer each chunk in memory and write it whole when it is closed: the file never holds a
+            // half-written chunk with a placeholder header, only complete records up to the last flush.
+            .disable_seeking(true)
+            .create(BufWriter::new(file))
+            .with_context(|| format!("{}: cannot start the MCAP log", path.display()))?;
+        Ok(Self { w, buf: Vec::with_capacity(4096), dirty: false, last_flush: Instant::now(), interval, flushes: 0 })
+    }
+
+    fn write<T: Serialize>(
+        &mut self,
+        channel: u16,
+        sequence: u32,
+        log_ns: u64,
+        pub_ns: u64,
+        v: &T,
+    ) -> anyhow::Result<()> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, v).context("JSON encoding")?;
+        let header =
+            mcap::records::MessageHeader { channel_id: channel, sequence, log_time: log_ns, publish_time: pub_ns };
+        self.w.write_to_known_channel(&header, &self.buf).context("writing the MCAP log")?;
+        self.dirty = true;
+        Ok(())
+    }
+
+    fn flush(&mut self) -> anyhow::Result<()> {
+        self.w.flush().context("flushing the MCAP log")?;
+        self.dirty = false;
+        self.last_flush = Instant::now();
+        self.flushes += 1;
+        Ok(())
+    }
+
+    fn flush_if_due(&mut self) -> anyhow::Result<()> {
+        if self.dirty && self.last_flush.elapsed() >= self.interval { self.flush() } else { Ok(()) }
+    }
+
+    /// How long the next wait may last (at least 1 ms: see the note in [`run`]).
+    fn wait_budget(&self) -> Duration {
+        let budget = if self.dirty { self.interval.saturating_sub(self.last_flush.elapsed()) } else { self.interval };
+        budget.clamp(Duration::from_millis(1), MAX_WAIT)
+    }
+
+    fn finish(mut self, path: &Path) -> anyhow::Result<()> {
+        self.w.finish().with_context(|| format!("{}: finishing the MCAP log", path.display()))?;
+        let file =
+            self.w.into_inner().into_inner().map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.error()))?;
+        file.sync_all().with_context(|| format!("{}: sync", path.display()))?;
+        Ok(())
+    }
+}
+
+/// The received estimates (only the entries in use, to keep long recordings small).
+struct States {
+    names: Vec<String>,
+    revolute: Vec<bool>,
+    t: Vec<f64>,
+    x: Vec<f64>,
+    sd: Vec<f64>,
+    rows: Vec<usize>,
+    nis: Vec<f64>,
+    status: Vec<u32>,
+    skipped: u64,
+}
+
+impl States {
+    fn push(&mut self, e: &StateEstimate) -> bool {
+        let n = self.names.len();
+        if e.n_joints as usize != n {
+            self.skipped += 1;
+            return false;
+        }
+        self.t.push(e.time_s);
+        for a in [&e.q_rad, &e.qd_radps, &e.tau_nm] {
+            self.x.extend_from_slice(&a[..n]);
+        }
+        for a in [&e.sd_q_rad, &e.sd_qd_radps, &e.sd_tau_nm] {
+            self.sd.extend_from_slice(&a[..n]);
+        }
+        self.rows.push(e.rows as usize);
+        self.nis.push(e.nis);
+        self.status.push(e.status);
+        true
+    }
+
+    /// Writes `states.csv` and `states.mot` like `kinefuse estimate` does.
+    fn write(&self, dir: &Path) -> anyhow::Result<()> {
+        let n3 = 3 * self.names.len();
+        let rows: Vec<StateRow<'_>> = (0..self.t.len())
+            .map(|k| StateRow {
+                t_s: self.t[k],
+                x: &self.x[k * n3..(k + 1) * n3],
+                sd: &self.sd[k * n3..(k + 1) * n3],
+                rows: self.rows[k],
+                nis: self.nis[k],
+                status: self.status[k],
+            })
+            .collect();
+        let csv = dir.join(STATES_CSV);
+        kinefuse_io::write_csv_table(&csv, &states_table_from_rows(&self.names, &rows, &csv))?;
+        // As kinefuse_batch::output::write: angles of revolute joints in degrees, others as they are.
+        let mut cols = vec!["time".to_string()];
+        let mut data = vec![self.t.clone()];
+        for (j, name) in self.names.iter().enumerate() {
+            cols.push(name.clone());
+            let rev = self.revolute[j];
+            data.push(rows.iter().map(|r| if rev { r.x[j].to_degrees() } else { r.x[j] }).collect());
+        }
+        let mot = dir.join(STATES_MOT);
+        kinefuse_io::write_mot(
+            &mot,
+            "kinefuse estimate",
+            &kinefuse_io::Table { names: cols, columns: data, source: mot.clone() },
+            true,
+        )?;
+        Ok(())
+    }
+}
+
+enum Port {
+    Imu(Subscriber<Ipc, ImuSample, ()>),
+    Mocap(Subscriber<Ipc, [Marker], MarkerFrameHeader>),
+    Joints(Subscriber<Ipc, JointSample, ()>),
+    Estimate(Subscriber<Ipc, StateEstimate, ()>),
+    Events(Subscriber<Ipc, StreamEvent, ()>),
+}
+
+struct Topic {
+    name: &'static str,
+    port: Port,
+    /// MCAP channel; `None` = subscribed only for end-of-stream events.
+    channel: Option<u16>,
+    tracker: SequenceTracker,
+}
+
+/// Everything a received message updates.
+struct Sink {
+    log: Log,
+    stats: TopicMap,
+    states: Option<States>,
+    eos: BTreeMap<String, StreamEvent>,
+    event_counter: u32,
+    warnings: Vec<String>,
+}
+
+fn recv_err(t: &str, e: impl std::fmt::Debug) -> anyhow::Error {
+    anyhow::anyhow!("receiving on topic {t}: {e:?}")
+}
+
+impl Sink {
+    fn stats(&mut self, t: &str) -> &mut TopicStats {
+        self.stats.entry(t.to_string()).or_default()
+    }
+
+    /// Takes up to `cap` samples from every subscriber; `true` when one had more.
+    fn drain(&mut self, topics: &mut [Topic], cap: usize) -> anyhow::Result<bool> {
+        let mut more = false;
+        for t in topics.iter_mut() {
+            let mut k = 0;
+            while k < cap {
+                if !self.receive_one(t)? {
+                    break;
+                }
+                k += 1;
+            }
+            more |= k == cap;
+        }
+        Ok(more)
+    }
+
+    /// Receives and handles one sample of `t`; `false` when there was none.
+    fn receive_one(&mut self, t: &mut Topic) -> anyhow::Result<bool> {
+        let name = t.name;
+        match &t.port {
+            Port::Imu(s) => {
+                let Some(sample) = s.receive().map_err(|e| recv_err(name, e))? else { return Ok(false) };
+                let now = monotonic_ns();
+                let m = *sample.payload();
+                let pid = sample.header().publisher_id().value();
+                drop(sample);
+                self.sequenced(t, pid, m.sequence, m.time_s, now, &json::ImuSampleJson::from(&m))?;
+            }
+            Port::Mocap(s) => {
+                let Some(sample) = s.receive().map_err(|e| recv_err(name, e))? else { return Ok(false) };
+                let now = monotonic_ns();
+                let h = *sample.user_header();
+                let frame = json::MarkerFrameJson::new(&h, sample.payload());
+                let pid = sample.header().publisher_id().value();
+                drop(sample);
+                if frame.markers.len() != h.n_markers as usize {
+                    self.warn(format!(
+                        "mocap frame {} (sequence {}): header says {} markers, slice holds {}",
+                        h.frame_number,
+                        h.sequence,
+                        h.n_markers,
+                        frame.markers.len()
+                    ));
+                }
+                self.sequenced(t, pid, h.sequence, h.time_s, now, &frame)?;
+            }
+            Port::Joints(s) => {
+                let Some(sample) = s.receive().map_err(|e| recv_err(name, e))? else { return Ok(false) };
+                let now = monotonic_ns();
+                let m = *sample.payload();
+                let pid = sample.header().publisher_id().value();
+                drop(sample);
+                self.sequenced(t, pid, m.sequence, m.time_s, now, &json::JointSampleJson::from(&m))?;
+            }
+            Port::Estimate(s) => {
+                let Some(sample) = s.receive().map_err(|e| recv_err(name, e))? else { return Ok(false) };
+                let now = monotonic_ns();
+                let m = *sample.payload();
+                let pid = sample.header().publisher_id().value();
+                drop(sample);
+                if let Some(st) = &mut self.states
+                    && !st.push(&m)
+                    && st.skipped == 1
+                {
+                    let n = st.names.len();
+                    self.warn(format!(
+                        "estimate sequence {}: n_joints = {}, the estimator config has {n} joints (left out of {STATES_CSV})",
+                        m.sequence, m.n_joints
+                    ));
+                }
+                self.sequenced(t, pid, m.sequence, m.time_s, now, &json::StateEstimateJson::from(&m))?;
+            }
+            Port::Events(s) => {
+                let Some(sample) = s.receive().map_err(|e| recv_err(name, e))? else { return Ok(false) };
+                let now = monotonic_ns();
+                let ev = *sample.payload();
+                drop(sample);
+                self.stats(name).message(None, now);
+                if ev.kind == stream_event::END_OF_STREAM {
+                    if self.eos.insert(ev.stream.as_str().to_string(), ev).is_some() {
+                        self.warn(format!("second END_OF_STREAM for stream '{}'", ev.stream));
+                    }
+                } else {
+                    self.warn(format!("unknown stream event kind {} (stream '{}')", ev.kind, ev.stream));
+                }
+                if let Some(ch) = t.channel {
+                    let seq = self.event_counter;
+                    self.event_counter = self.event_counter.wrapping_add(1);
+                    let ns = now.max(0) as u64;
+                    self.log.write(ch, seq, ns, ns, &json::StreamEventJson::from(&ev))?;
+                }
+            }
+        }
+        Ok(true)
+    }
+
+    fn sequenced<T: Serialize>(
+        &mut self,
+        t: &mut Topic,
+        publisher: u128,
+        sequence: u64,
+        time_s: f64,
+        now: i64,
+        v: &T,
+    ) -> anyhow::Result<()> {
+        let st = self.stats.entry(t.name.to_string()).or_default();
+        st.message(Some(time_s), now);
+        t.tracker.observe(publisher, sequence, st);
+        if let Some(ch) = t.channel {
+            self.log.write(ch, sequence as u32, now.max(0) as u64, time_ns(time_s), v)?;
+        }
+        Ok(())
+    }
+
+    fn warn(&mut self, w: String) {
+        // Bounded: a stream of malformed samples must not grow the summary without limit.
+        if self.warnings.len() < 100 {
+            self.warnings.push(w);
+        } else if self.warnings.len() == 100 {
+            self.warnings.push("… further warnings left out".into());
+        }
+    }
+}
+
+/// Joint names and revolute flags of the estimator config.
+fn joints_of(cfg: &PipelineConfig) -> anyhow::Result<Option<(Vec<String>, Vec<bool>)>> {
+    let Some(est) = &cfg.estimator else { return Ok(None) };
+    let path = cfg.resolve(&est.config);
+    let ecfg =
+        kinefuse_config::load(&path).with_context(|| format!("[estimator] config = {}", est.config.display()))?;
+    let built = kinefuse_config::build(&ecfg, None)?;
+    let model = &built.setup.model;
+    let revolute = (0..built.joint_names.len())
+        .map(|j| matches!(model.joints.get(j + 1), Some(kinefuse_model::JointModel::Revolute { .. })))
+        .collect();
+    Ok(Some((built.joint_names, revolute)))
+}
+
+/// The topics to record and their flush interval, checked.
+fn recorder_settings(cfg: &PipelineConfig) -> anyhow::Result<(Vec<&'static str>, Duration)> {
+    let (topics, flush): (Vec<String>, f64) = match &cfg.recorder {
+        Some(r) => (r.topics.clone(), r.flush_interval_s),
+        None => (TOPICS.iter().map(|s| s.to_string()).collect(), 0.1),
+    };
+    let mut out = Vec::new();
+    for t in &topics {
+        let Some(k) = TOPICS.iter().find(|k| **k == t.as_str()) else {
+            bail!("{}: [recorder] topics: unknown topic '{t}' (known: {})", cfg.source.display(), TOPICS.join(", "));
+        };
+        if !out.contains(k) {
+            out.push(*k);
+        }
+    }
+    if !(flush > 0.0) || !flush.is_finite() {
+        bail!("{}: [recorder] flush-interval-s = {flush} must be a positive number of seconds", cfg.source.display());
+    }
+    Ok((out, Duration::from_secs_f64(flush)))
+}
+
+/// The streams whose END_OF_STREAM ends the recording: the configured producers among the recorded topics.
+#[must_use]
+pub fn expected_producers(cfg: &PipelineConfig, recorded: &[&str]) -> Vec<String> {
+    let mut p = Vec::new();
+    for (present, t) in [
+        (cfg.imu.is_some(), topic::IMU),
+        (cfg.mocap.is_some(), topic::MOCAP),
+        (cfg.estimator.is_some(), topic::ESTIMATE),
+    ] {
+        if present && recorded.contains(&t) {
+            p.push(t.to_string());
+        }
+    }
+    p
+}
+
+/// Records the pipeline `cfg` into `out_dir` (created if needed) until every producer has ended, `stop()`
+/// returns true, or the process is asked to terminate. The iceoryx2 ports are created in, and stay on,
+/// the calling thread.
+pub fn run(cfg: &PipelineConfig, out_dir: &Path, stop: &dyn Fn() -> bool) -> anyhow::Result<RecorderStats> {
+    let (recorded, interval) = recorder_settings(cfg)?;
+    let expected = expected_producers(cfg, &recorded);
+    let joints = if recorded.contains(&topic::ESTIMATE) { joints_of(cfg)? } else { None };
+    std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
+
+    let bus = Bus::open("kinefuse-recorder", &cfg.prefix, cfg.mode, cfg.buffer)?;
+    let mcap_path = out_dir.join(MCAP_FILE);
+    let mut log = Log::create(&mcap_path, interval)?;
+    let meta: BTreeMap<String, String> = [
+        ("prefix", cfg.prefix.clone()),
+        ("mode", mode_name(cfg.mode).to_string()),
+        ("buffer", cfg.buffer.to_string()),
+        ("pipeline_config", cfg.source.display().to_string()),
+        ("schema_version", SCHEMA_VERSION.to_string()),
+        ("topics", recorded.join(",")),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    log.w
+        .write_metadata(&mcap::records::Metadata { name: "kinefuse.pipeline".into(), metadata: meta })
+        .context("writing the MCAP metadata")?;
+
+    let mut stats = TopicMap::new();
+    let mut topics = Vec::new();
+    // Events are subscribed to whenever a producer's end is awaited, recorded or not.
+    let subscribed: Vec<&'static str> = TOPICS
+        .iter()
+        .copied()
+        .filter(|t| recorded.contains(t) || (*t == topic::EVENTS && !expected.is_empty()))
+        .collect();
+    for name in subscribed {
+        let port = match name {
+            topic::IMU => Port::Imu(bus.subscriber(name)?),
+            topic::MOCAP => Port::Mocap(bus.slice_subscriber(name)?),
+            topic::JOINTS => Port::Joints(bus.subscriber(name)?),
+            topic::ESTIMATE => Port::Estimate(bus.subscriber(name)?),
+            _ => Port::Events(bus.subscriber(name)?),
+        };
+        let channel = if recorded.contains(&name) {
+            let schema = serde_json::to_vec_pretty(&schema_of(name))?;
+            let title = schema_of(name)["title"].as_str().unwrap_or(name).to_string();
+            let sid = log.w.add_schema(&title, "jsonschema", &schema).context("MCAP schema")?;
+            let service = topic::service_name(&cfg.prefix, name);
+            let meta: BTreeMap<String, String> =
+                [("service".to_string(), service), ("type_name".to_string(), type_name(name).to_string())].into();
+            Some(log.w.add_channel(sid, name, "json", &meta).context("MCAP channel")?)
+        } else {
+            None
+        };
+        stats.insert(
+            name.to_string(),
+            TopicStats {
+                service: topic::service_name(&cfg.prefix, name),
+                recorded: channel.is_some(),
+                ..TopicStats::default()
+            },
+        );
+        topics.push(Topic { name, port, channel, tracker: SequenceTracker::default() });
+    }
+    // The header, schemas and channels reach the disk before the first message.
+    log.flush()?;
+
+    let states = joints.map(|(names, revolute)| States {
+        names,
+        revolute,
+        t: Vec::new(),
+        x: Vec::new(),
+        sd: Vec::new(),
+        rows: Vec::new(),
+        nis: Vec::new(),
+        status: Vec::new(),
+        skipped: 0,
+    });
+    let mut sink = Sink { log, stats, states, eos: BTreeMap::new(), event_counter: 0, warnings: Vec::new() };
+    let cap = cfg.buffer.max(1);
+    let started = Instant::now();
+    let all_ended = |sink: &Sink| !expected.is_empty() && expected.iter().all(|s| sink.eos.contains_key(s));
+
+    let ended_by = loop {
+        let more = sink.drain(&mut topics, cap)?;
+        sink.log.flush_if_due()?;
+        if all_ended(&sink) {
+            break EndReason::EndOfStream;
+        }
+        if stop() {
+            break EndReason::Stop;
+        }
+        // More pending: go round again without waiting, but still see SIGINT/SIGTERM. (Never
+        // `bus.wait(Duration::ZERO)`: a zero timeout on the listener's socket means "no timeout", it
+        // blocks until the next notification.)
+        let awake = if more { bus.node().wait(Duration::ZERO).is_ok() } else { wait(&bus, sink.log.wait_budget())? };
+        if !awake {
+            break EndReason::Signal;
+        }
+    };
+    // In lossless mode a producer's samples are in our buffers before its END_OF_STREAM is sent: take
+    // everything that is left.
+    while sink.drain(&mut topics, cap)? {}
+    drop(topics);
+    drop(bus);
+    let wall = started.elapsed().as_secs_f64();
+
+    finish(cfg, out_dir, sink, expected, ended_by, wall)
+}
+
+/// [`Bus::wait`], with SIGINT/SIGTERM during the wait reported as `Ok(false)`: the signal interrupts the
+/// listener's wait, which `Bus::wait` returns as an error.
+pub(crate) fn wait(bus: &Bus, timeout: Duration) -> anyhow::Result<bool> {
+    match bus.wait(timeout) {
+        Ok(awake) => Ok(awake),
+        Err(_) if bus.node().wait(Duration::ZERO).is_err() => Ok(false),
+        Err(e) => Err(e.into()),
+    }
+}
+
+fn finish(
+    cfg: &PipelineConfig,
+    out_dir: &Path,
+    mut sink: Sink,
+    expected: Vec<String>,
+    ended_by: EndReason,
+    wall_time_s: f64,
+) -> anyhow::Result<RecorderStats> {
+    let eos: Vec<(String, StreamEvent)> = sink.eos.iter().map(|(k, v)| (k.clone(), *v)).collect();
+    for (stream, ev) in &eos {
+        match sink.stats.get_mut(stream) {
+            Some(st) => st.end_of_stream(ev.last_sequence, ev.count),
+            None if !TOPICS.contains(&stream.as_str()) => {
+                sink.warn(format!("END_OF_STREAM for unknown stream '{stream}'"));
+            }
+            None => {}
+        }
+    }
+    for s in &expected {
+        if !sink.eos.contains_key(s) {
+            sink.warn(format!("no END_OF_STREAM from stream '{s}'"));
+        }
+    }
+    let mut files = Files { mcap: MCAP_FILE.into(), states_csv: None, states_mot: None };
+    let states = match &sink.states {
+        Some(st) => {
+            st.write(out_dir)?;
+            files.states_csv = Some(STATES_CSV.into());
+            files.states_mot = Some(STATES_MOT.into());
+            Some(StatesStats { joint_names: st.names.clone(), rows: st.t.len(), skipped: st.skipped })
+        }
+        None => None,
+    };
+    let flushes = sink.log.flushes;
+    sink.log.finish(&out_dir.join(MCAP_FILE))?;
+    let stats = RecorderStats {
+        prefix: cfg.prefix.clone(),
+        mode: mode_name(cfg.mode).into(),
+        pipeline_config: cfg.source.display().to_string(),
+        out_dir: out_dir.display().to_string(),
+        ended_by,
+        wall_time_s,
+        flushes,
+        expected_end_of_stream: expected,
+        received_end_of_stream: sink.eos.keys().cloned().collect(),
+        topics: sink.stats,
+        states,
+        files,
+        warnings: sink.warnings,
+    };
+    let path = out_dir.join(SUMMARY_JSON);
+    let text = serde_json::to_string_pretty(&stats)?;
+    std::fs::write(&path, text + "\n").with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(stats)
+}
+
+/// The output folder: `out` if given, else `[recorder] out` resolved against the config file
+/// (default `out/pipeline`).
+#[must_use]
+pub fn out_dir(cfg: &PipelineConfig, out: Option<&Path>) -> PathBuf {
+    match (out, &cfg.recorder) {
+        (Some(o), _) => o.to_path_buf(),
+        (None, Some(r)) => cfg.resolve(&r.out),
+        (None, None) => cfg.resolve(Path::new("out/pipeline")),
+    }
+}
+
+/// Checks the recorder settings of `cfg` without subscribing (unknown topics, flush interval, the
+/// estimator config when `estimate` is recorded).
+pub fn check(cfg: &PipelineConfig) -> anyhow::Result<()> {
+    let (recorded, _) = recorder_settings(cfg)?;
+    if recorded.contains(&topic::ESTIMATE) {
+        joints_of(cfg)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn cfg(text: &str) -> PipelineConfig {
+        PipelineConfig::parse(text, Path::new("/nonexistent/p.toml")).unwrap()
+    }
+
+    #[test]
+    fn settings_are_checked() {
+        let c = cfg("prefix = \"p\"\n[recorder]\ntopics = [\"imu\", \"bogus\"]\n");
+        let e = recorder_settings(&c).unwrap_err().to_string();
+        assert!(e.contains("unknown topic 'bogus'"), "{e}");
+        let c = cfg("prefix = \"p\"\n[recorder]\nflush-interval-s = 0.0\n");
+        assert!(recorder_settings(&c).unwrap_err().to_string().contains("flush-interval-s"));
+        let c = cfg("prefix = \"p\"\n");
+        let (t, d) = recorder_settings(&c).unwrap();
+        assert_eq!(t, TOPICS.to_vec());
+        assert_eq!(d, Duration::from_millis(100));
+    }
+
+    #[test]
+    fn producers_are_the_configured_recorded_sources() {
+        let c = cfg("prefix = \"p\"\n[imu]\nsource = \"replay\"\nfile = \"x.csv\"\n[estimator]\nconfig = \"e.toml\"\n");
+        assert_eq!(expected_producers(&c, &TOPICS), vec!["imu", "estimate"]);
+        assert_eq!(expected_producers(&c, &["estimate", "events"]), vec!["estimate"]);
+        assert!(expected_producers(&c, &["joints"]).is_empty());
+    }
+
+    #[test]
+    fn time_to_ns() {
+        assert_eq!(time_ns(0.1), 100_000_000);
+        assert_eq!(time_ns(7.995), 7_995_000_000);
+        assert_eq!(time_ns(-1.0), 0);
+        assert_eq!(time_ns(f64::NAN), 0);
+    }
+
+    #[test]
+    fn out_dir_prefers_the_command_line() {
+        let c = cfg("prefix = \"p\"\n[recorder]\nout = \"o\"\n");
+        assert_eq!(out_dir(&c, Some(Path::new("x"))), PathBuf::from("x"));
+        assert_eq!(out_dir(&c, None), PathBuf::from("/nonexistent/o"));
+    }
+}
