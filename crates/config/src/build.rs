@@ -3,7 +3,7 @@
 use kinefuse_estimator::{
     CovarianceUpdate, FilterOptions, FilterSetup, MeasurementJacobian, ProcessJacobian, SensorKind, SensorSpec,
 };
-use kinefuse_model::{Mat3, Model, Se3, Vec3, load_urdf};
+use kinefuse_model::{Mat3, Model, Se3, Vec3, load_urdf, load_urdf_locked};
 use nalgebra::{DMatrix, DVector};
 
 use crate::ConfigError;
@@ -100,9 +100,39 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     let src = &cfg.source;
     let urdf = cfg.resolve(&cfg.model.urdf);
     let g = cfg.model.gravity_mps2;
-    let model: Model = load_urdf(&urdf)
-        .map_err(|e| ConfigError::new(src, format!("[model] urdf = {}: {e}", urdf.display())))?
-        .with_gravity(Vec3::new(g[0], g[1], g[2]));
+    let urdf_err =
+        |e: kinefuse_model::ModelError| ConfigError::new(src, format!("[model] urdf = {}: {e}", urdf.display()));
+    let full: Model = load_urdf(&urdf).map_err(urdf_err)?;
+    let all_joints = full.velocity_names();
+    let mut locked: Vec<(String, f64)> = Vec::new();
+    if let Some(keep) = &cfg.model.joints {
+        for j in keep {
+            if !all_joints.contains(j) {
+                return Err(ConfigError::new(
+                    src,
+                    format!(
+                        "[model] joints: '{j}' is not a movable joint of the URDF (it has: {})",
+                        all_joints.join(", ")
+                    ),
+                ));
+            }
+        }
+        for j in &all_joints {
+            if !keep.contains(j) {
+                locked.push((j.clone(), cfg.model.locked.get(j).copied().unwrap_or(0.0)));
+            }
+        }
+    }
+    for j in cfg.model.locked.keys() {
+        if !locked.iter().any(|(n, _)| n == j) {
+            return Err(ConfigError::new(
+                src,
+                format!("[model] locked: '{j}' is not a locked joint (not left out of [model] joints)"),
+            ));
+        }
+    }
+    let model = if locked.is_empty() { full } else { load_urdf_locked(&urdf, &locked).map_err(urdf_err)? };
+    let model = model.with_gravity(Vec3::new(g[0], g[1], g[2]));
     let n = model.nv;
     let joint_names = model.velocity_names();
     let joint_index = |what: &str, name: &str| -> Result<usize, ConfigError> {

@@ -67,6 +67,11 @@ pub struct ModelSection {
     /// Gravity in the world frame, m/s² (URDF cannot store it). Default `[0, 0, -9.81]` (ROS, Z up).
     #[serde(default = "default_gravity")]
     pub gravity_mps2: [f64; 3],
+    /// Joints to estimate, in URDF order (default: every movable joint). The others are locked.
+    pub joints: Option<Vec<String>>,
+    /// Positions of locked joints, rad or m (default 0 for each locked joint).
+    #[serde(default)]
+    pub locked: BTreeMap<String, f64>,
 }
 
 fn default_gravity() -> [f64; 3] {

@@ -37,6 +37,9 @@ mod rnea;
 pub mod spatial;
 mod urdf;
 
+/// urdf-rs, re-exported for [`lock_joints`].
+pub use urdf_rs;
+
 pub use aba::{aba, cholesky_in_place, cholesky_solve_in_place, forward_dynamics_cholesky};
 pub use crba::crba;
 pub use data::Data;
@@ -51,4 +54,4 @@ pub use model::{
 };
 pub use rnea::{generalized_gravity, nonlinear_effects, rnea};
 pub use spatial::{Force, Inertia, Mat3, Motion, Se3, Vec3};
-pub use urdf::{load_urdf, parse_urdf};
+pub use urdf::{load_urdf, load_urdf_locked, lock_joints, parse_urdf};

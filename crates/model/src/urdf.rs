@@ -34,6 +34,57 @@ pub fn parse_urdf(text: &str) -> Result<Model, ModelError> {
     Model::try_from(&robot)
 }
 
+/// Loads a URDF file with some movable joints **locked**: each `(joint, q)` becomes a fixed joint at
+/// position `q` (rad or m), its child merged into the parent body like any fixed link. The remaining
+/// movable joints are the model's degrees of freedom (e.g. estimate 6 of a robot's 7 joints).
+pub fn load_urdf_locked(path: impl AsRef<Path>, locked: &[(String, f64)]) -> Result<Model, ModelError> {
+    let path = path.as_ref();
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| ModelError::UrdfParse { path: path.to_path_buf(), message: e.to_string() })?;
+    let mut robot = urdf_rs::read_from_string(&text)
+        .map_err(|e| ModelError::UrdfParse { path: path.to_path_buf(), message: e.to_string() })?;
+    lock_joints(&mut robot, locked)?;
+    Model::try_from(&robot)
+}
+
+/// Turns the named movable joints of a parsed URDF into fixed joints at the given positions.
+pub fn lock_joints(robot: &mut urdf_rs::Robot, locked: &[(String, f64)]) -> Result<(), ModelError> {
+    for (name, q) in locked {
+        let movable: Vec<String> = robot
+            .joints
+            .iter()
+            .filter(|j| !matches!(j.joint_type, urdf_rs::JointType::Fixed))
+            .map(|j| j.name.clone())
+            .collect();
+        let Some(j) = robot.joints.iter_mut().find(|j| &j.name == name) else {
+            return Err(ModelError::UnknownJoint {
+                name: name.clone(),
+                candidates: crate::error::close_names(name, movable.iter().map(String::as_str)),
+            });
+        };
+        let axis = Vec3::new(j.axis.xyz.0[0], j.axis.xyz.0[1], j.axis.xyz.0[2]);
+        let motion = match j.joint_type {
+            urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous if axis.norm() > 1e-12 => {
+                JointModel::revolute(axis).transform(*q)
+            }
+            urdf_rs::JointType::Prismatic if axis.norm() > 1e-12 => JointModel::prismatic(axis).transform(*q),
+            urdf_rs::JointType::Fixed => continue,
+            _ => {
+                return Err(ModelError::UnsupportedJoint {
+                    joint: j.name.clone(),
+                    kind: format!("{:?} (cannot be locked)", j.joint_type).to_lowercase(),
+                });
+            }
+        };
+        let origin = pose_to_se3(&format!("joint '{}'", j.name), &j.origin)?.compose(&motion);
+        let (r, p, y) = nalgebra::Rotation3::from_matrix_unchecked(origin.rotation).euler_angles();
+        j.origin.xyz = urdf_rs::Vec3([origin.translation.x, origin.translation.y, origin.translation.z]);
+        j.origin.rpy = urdf_rs::Vec3([r, p, y]);
+        j.joint_type = urdf_rs::JointType::Fixed;
+    }
+    Ok(())
+}
+
 fn pose_to_se3(element: &str, pose: &urdf_rs::Pose) -> Result<Se3, ModelError> {
     let (xyz, rpy) = (pose.xyz.0, pose.rpy.0);
     if xyz.iter().chain(rpy.iter()).any(|v| !v.is_finite()) {

@@ -127,3 +127,32 @@ fn wrong_argument_lengths_are_errors() {
     assert!(aba(&m, &mut d, &[0.0], &[0.0], &[]).is_err());
     assert!(frame_placement(&m, &d, 99).is_err());
 }
+
+#[test]
+fn locked_joints_become_fixed_at_their_position() {
+    let urdf = robot(&format!(
+        r#"<link name="w"/>{}{}{}{}"#,
+        link("a"),
+        link("b"),
+        joint("j1", "revolute", "w", "a"),
+        joint("j2", "revolute", "a", "b")
+    ));
+    let full = parse_urdf(&urdf).unwrap();
+    let mut r = urdf_rs::read_from_string(&urdf).unwrap();
+    lock_joints(&mut r, &[("j2".to_string(), 0.7)]).unwrap();
+    let locked = Model::try_from(&r).unwrap();
+    assert_eq!(locked.velocity_names(), ["j1"]);
+    // Same kinematics and dynamics as the full model with q2 = 0.7, q̇2 = q̈2 = 0.
+    let mut d_full = Data::new(&full);
+    let mut d_lock = Data::new(&locked);
+    forward_kinematics(&full, &mut d_full, &[0.3, 0.7]).unwrap();
+    forward_kinematics(&locked, &mut d_lock, &[0.3]).unwrap();
+    let fb = frame_placement(&full, &d_full, full.frame_id("b").unwrap()).unwrap();
+    let lb = frame_placement(&locked, &d_lock, locked.frame_id("b").unwrap()).unwrap();
+    assert!((fb.translation - lb.translation).norm() < 1e-12 && (fb.rotation - lb.rotation).norm() < 1e-12);
+    let tf = rnea(&full, &mut d_full, &[0.3, 0.7], &[0.5, 0.0], &[1.0, 0.0]).unwrap()[0];
+    let tl = rnea(&locked, &mut d_lock, &[0.3], &[0.5], &[1.0]).unwrap()[0];
+    assert!((tf - tl).abs() < 1e-12, "{tf} vs {tl}");
+    let e = lock_joints(&mut r, &[("j9".to_string(), 0.0)]).unwrap_err().to_string();
+    assert!(e.contains("'j9'"), "{e}");
+}
