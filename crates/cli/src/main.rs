@@ -37,6 +37,8 @@ enum Command {
     /// Print the samples of a pipeline topic as they arrive (an extra subscriber; changes nothing for the
     /// others).
     Echo(EchoArgs),
+    /// List the live iceoryx2 services of a pipeline (or of every pipeline with --all).
+    Topics(TopicsArgs),
     /// Tabulate the RMSDs of several runs (their summary.json files) as a Markdown table.
     Report(ReportArgs),
 }
@@ -84,6 +86,13 @@ struct EchoArgs {
     /// Stop after this many samples.
     #[arg(long, short = 'n')]
     count: Option<usize>,
+}
+
+#[derive(Args)]
+struct TopicsArgs {
+    /// Pipeline config (for its prefix); without it, every service whose name starts with `kinefuse`.
+    #[arg(long)]
+    pipeline: Option<PathBuf>,
 }
 
 #[derive(Args)]
@@ -304,6 +313,21 @@ fn echo(a: &EchoArgs) -> Result<()> {
     Ok(())
 }
 
+fn topics(a: &TopicsArgs) -> Result<()> {
+    let prefix = match &a.pipeline {
+        Some(p) => kinefuse_pipeline::config::PipelineConfig::load(p)?.prefix,
+        None => "kinefuse".to_string(),
+    };
+    let list = kinefuse_pipeline::bus::list_services(&prefix)?;
+    if list.is_empty() {
+        println!("no live services under '{prefix}'");
+    }
+    for s in list {
+        println!("{:<48} {}", s.name, s.pattern);
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match &cli.command {
@@ -313,6 +337,7 @@ fn main() -> ExitCode {
         Command::Run(a) => run_pipeline(a),
         Command::Service(a) => service(a),
         Command::Echo(a) => echo(a),
+        Command::Topics(a) => topics(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

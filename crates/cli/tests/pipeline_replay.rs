@@ -124,6 +124,11 @@ fn a_second_subscriber_attached_mid_run_changes_nothing() {
     let out = dir.join("rec");
     let mut run = kinefuse(&dir).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&out).spawn().unwrap();
     std::thread::sleep(std::time::Duration::from_millis(700));
+    let topics = kinefuse(&dir).args(["topics", "--pipeline"]).arg(&pipeline).output().unwrap();
+    let listing = String::from_utf8_lossy(&topics.stdout).to_string();
+    for t in ["imu", "mocap", "estimate", "events", "notify"] {
+        assert!(listing.contains(&format!("{prefix}/{t}")), "`kinefuse topics` misses {t}:\n{listing}");
+    }
     let echo = kinefuse(&dir).args(["echo", "estimate", "-n", "20", "--pipeline"]).arg(&pipeline).output().unwrap();
     assert!(run.wait().unwrap().success());
     assert!(echo.status.success(), "echo failed: {}", String::from_utf8_lossy(&echo.stderr));

@@ -247,3 +247,29 @@ impl Bus {
         let _ = self.node.try_cleanup_dead_nodes();
     }
 }
+
+/// A live iceoryx2 service (as listed by [`list_services`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ServiceInfo {
+    /// Service name (`<prefix>/<topic>`).
+    pub name: String,
+    /// Messaging pattern (publish-subscribe, event, …).
+    pub pattern: String,
+}
+
+/// Every iceoryx2 service on this machine whose name starts with `prefix` (all when empty), sorted.
+pub fn list_services(prefix: &str) -> Result<Vec<ServiceInfo>, PipelineError> {
+    use iceoryx2::service::Service as _;
+    let cfg = iceoryx2::config::Config::default();
+    let mut out = Vec::new();
+    Ipc::list(&cfg, |s| {
+        let name = s.static_details.name().as_str().to_string();
+        if name.starts_with(prefix) {
+            out.push(ServiceInfo { name, pattern: format!("{:?}", s.static_details.messaging_pattern()) });
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| PipelineError::ipc("list services", e))?;
+    out.sort_by(|a, b| a.name.cmp(&b.name));
+    Ok(out)
+}
