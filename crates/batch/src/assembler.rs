@@ -3,9 +3,11 @@
 //! [`crate::epochs::associate`] itself, run on the buffered samples, so a lossless live run produces
 //! exactly the epochs — and therefore exactly the estimates — of `kinefuse estimate` on the same files.
 //!
-//! An epoch at time `t` is final when (a) the IMU epoch after it is known (or the IMU stream ended), so
-//! every sample's nearest IMU epoch is decided, and (b) every other stream that has not ended has
-//! delivered a sample later than `t + w` (`w` = association window), so every candidate is known.
+//! An epoch at time `t` is final when (a) every IMU epoch up to `t + 2w` is complete and known (`w` =
+//! association window; the next IMU epoch after that, or the end of the IMU stream, has been seen), so every
+//! sample within `w` of `t` has its nearest IMU epoch decided, and (b) every other stream that has not ended
+//! has delivered a sample later than `t + w`, so every candidate is known. The price is a latency of about
+//! one IMU period plus `w`.
 
 use std::collections::HashMap;
 
@@ -214,7 +216,8 @@ impl Assembler {
 
     /// Releases every epoch that is final, in time order.
     pub fn pop_ready(&mut self) -> Vec<Epoch> {
-        // (a) IMU bound: epochs strictly before the first unknown IMU epoch.
+        // (a) IMU bound: the first IMU epoch that is not (completely) known. Every epoch before it is in
+        // `imu_epochs` (or was released).
         let imu_bound = if self.imu_ended {
             f64::INFINITY
         } else if let Some((_, t, _)) = &self.current {
@@ -224,7 +227,7 @@ impl Assembler {
         };
         let w = self.w.max(0.0);
         let is_final = |t: f64, streams: &[Stream]| {
-            t < imu_bound && streams.iter().all(|s| s.ended || s.last_t.is_some_and(|l| t + w < l))
+            t + 2.0 * w < imu_bound && streams.iter().all(|s| s.ended || s.last_t.is_some_and(|l| t + w < l))
         };
         if self.imu_epochs.is_empty() && self.streams.iter().all(|s| s.samples.is_empty()) {
             return Vec::new();

@@ -17,14 +17,14 @@ fn setup() -> (kinefuse_config::Built, kinefuse_batch::inputs::Inputs, Window, f
     (built, inputs, w, 0.5 * cfg.filter.dt_s)
 }
 
-/// Feeds IMU rows and marker frames in time order, the marker stream lagging by `lag` samples, draining
-/// after every push.
+/// Feeds IMU rows and marker frames in time order, the marker stream lagging by `lag` samples (negative:
+/// the IMU stream lags by `-lag` rows), draining after every push.
 fn online(
     built: &kinefuse_config::Built,
     inputs: &kinefuse_batch::inputs::Inputs,
     w: Window,
     assoc: f64,
-    lag: usize,
+    lag: i64,
 ) -> Vec<Epoch> {
     let mut a = Assembler::new(built, w, assoc, true, false);
     let imu = &inputs.imu;
@@ -34,10 +34,16 @@ fn online(
     let (ni, nf) = (imu.time_s.len(), trc.time_s.len());
     while i < ni || f < nf {
         // The marker stream runs `lag` frames behind the IMU stream's time.
-        let imu_next = i < ni && (f >= nf || imu.time_s[i] <= trc.time_s[(f + lag).min(nf - 1)]);
+        let imu_next = if lag >= 0 {
+            i < ni && (f >= nf || imu.time_s[i] <= trc.time_s[(f + lag as usize).min(nf - 1)])
+        } else {
+            f >= nf || (i < ni && imu.time_s[(i + (-lag) as usize).min(ni - 1)] <= trc.time_s[f])
+        };
         if imu_next {
             for ch in &imu.imus {
                 a.push_imu(i as u64, imu.time_s[i], &ch.name, ch.gyro_radps[i], ch.accel_mps2[i]);
+                // Drain between the IMUs of a row too: epochs must not be released past an incomplete row.
+                out.extend(a.pop_ready());
             }
             i += 1;
             if i == ni {
@@ -63,7 +69,7 @@ fn online_assembly_equals_batch_epochs() {
     let (built, inputs, w, assoc) = setup();
     let (batch, stats) = build(&built, &inputs, w, assoc).unwrap();
     assert!(stats.marker_frames_fused > 900, "{stats:?}");
-    for lag in [0, 3, 50] {
+    for lag in [0, 3, 50, -1, -4, -40] {
         let live = online(&built, &inputs, w, assoc, lag);
         assert_eq!(live.len(), batch.len(), "lag {lag}");
         for (k, (a, b)) in live.iter().zip(&batch).enumerate() {

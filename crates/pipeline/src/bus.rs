@@ -41,6 +41,26 @@ impl std::fmt::Debug for Bus {
     }
 }
 
+/// Runs `f` until it succeeds, retrying for up to 2 s while the error is one of the transient states of
+/// concurrent service creation (several processes of a pipeline open the same services at start-up).
+fn retry_transient<R, E: Debug>(what: &str, mut f: impl FnMut() -> Result<R, E>) -> Result<R, PipelineError> {
+    const TRANSIENT: [&str; 5] = ["BeingCreated", "Corrupted", "HangsInCreation", "DoesNotExist", "InternalFailure"];
+    let mut attempt = 0;
+    loop {
+        match f() {
+            Ok(r) => return Ok(r),
+            Err(e) => {
+                let text = format!("{e:?}");
+                if attempt >= 200 || !TRANSIENT.iter().any(|t| text.contains(t)) {
+                    return Err(PipelineError::ipc(what, e));
+                }
+                attempt += 1;
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+    }
+}
+
 fn service_name(s: &str) -> Result<ServiceName, PipelineError> {
     ServiceName::new(s).map_err(|e| PipelineError::ipc(&format!("service name '{s}'"), e))
 }
@@ -56,13 +76,10 @@ impl Bus {
             .config(&cfg)
             .create::<Ipc>()
             .map_err(|e| PipelineError::ipc("create node", e))?;
-        let ev = node
-            .service_builder(&service_name(&topic::service_name(prefix, "notify"))?)
-            .event()
-            .max_notifiers(64)
-            .max_listeners(64)
-            .open_or_create()
-            .map_err(|e| PipelineError::ipc("open the notify event", e))?;
+        let notify = service_name(&topic::service_name(prefix, "notify"))?;
+        let ev = retry_transient("open the notify event", || {
+            node.service_builder(&notify).event().max_notifiers(64).max_listeners(64).open_or_create()
+        })?;
         let notifier = ev.notifier_builder().create().map_err(|e| PipelineError::ipc("create notifier", e))?;
         let listener = ev.listener_builder().create().map_err(|e| PipelineError::ipc("create listener", e))?;
         Ok(Self {
@@ -93,17 +110,18 @@ impl Bus {
         &self,
         topic_name: &str,
     ) -> Result<Publisher<Ipc, T, ()>, PipelineError> {
-        let svc = self
-            .node
-            .service_builder(&service_name(&topic::service_name(&self.prefix, topic_name))?)
-            .publish_subscribe::<T>()
-            .enable_safe_overflow(self.mode == Mode::Live)
-            .subscriber_max_buffer_size(self.buffer)
-            .history_size(0)
-            .max_subscribers(16)
-            .max_publishers(4)
-            .open_or_create()
-            .map_err(|e| PipelineError::ipc(&format!("topic {topic_name}"), e))?;
+        let name = service_name(&topic::service_name(&self.prefix, topic_name))?;
+        let svc = retry_transient(&format!("topic {topic_name}"), || {
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<T>()
+                .enable_safe_overflow(self.mode == Mode::Live)
+                .subscriber_max_buffer_size(self.buffer)
+                .history_size(0)
+                .max_subscribers(16)
+                .max_publishers(8)
+                .open_or_create()
+        })?;
         let strategy = match self.mode {
             Mode::Lossless => BackpressureStrategy::RetryUntilDelivered,
             Mode::Live => BackpressureStrategy::DiscardData,
@@ -120,18 +138,19 @@ impl Bus {
         topic_name: &str,
         max_len: usize,
     ) -> Result<Publisher<Ipc, [T], H>, PipelineError> {
-        let svc = self
-            .node
-            .service_builder(&service_name(&topic::service_name(&self.prefix, topic_name))?)
-            .publish_subscribe::<[T]>()
-            .user_header::<H>()
-            .enable_safe_overflow(self.mode == Mode::Live)
-            .subscriber_max_buffer_size(self.buffer)
-            .history_size(0)
-            .max_subscribers(16)
-            .max_publishers(4)
-            .open_or_create()
-            .map_err(|e| PipelineError::ipc(&format!("topic {topic_name}"), e))?;
+        let name = service_name(&topic::service_name(&self.prefix, topic_name))?;
+        let svc = retry_transient(&format!("topic {topic_name}"), || {
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<[T]>()
+                .user_header::<H>()
+                .enable_safe_overflow(self.mode == Mode::Live)
+                .subscriber_max_buffer_size(self.buffer)
+                .history_size(0)
+                .max_subscribers(16)
+                .max_publishers(8)
+                .open_or_create()
+        })?;
         let strategy = match self.mode {
             Mode::Lossless => BackpressureStrategy::RetryUntilDelivered,
             Mode::Live => BackpressureStrategy::DiscardData,
@@ -149,17 +168,18 @@ impl Bus {
         &self,
         topic_name: &str,
     ) -> Result<Subscriber<Ipc, T, ()>, PipelineError> {
-        let svc = self
-            .node
-            .service_builder(&service_name(&topic::service_name(&self.prefix, topic_name))?)
-            .publish_subscribe::<T>()
-            .enable_safe_overflow(self.mode == Mode::Live)
-            .subscriber_max_buffer_size(self.buffer)
-            .history_size(0)
-            .max_subscribers(16)
-            .max_publishers(4)
-            .open_or_create()
-            .map_err(|e| PipelineError::ipc(&format!("topic {topic_name}"), e))?;
+        let name = service_name(&topic::service_name(&self.prefix, topic_name))?;
+        let svc = retry_transient(&format!("topic {topic_name}"), || {
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<T>()
+                .enable_safe_overflow(self.mode == Mode::Live)
+                .subscriber_max_buffer_size(self.buffer)
+                .history_size(0)
+                .max_subscribers(16)
+                .max_publishers(8)
+                .open_or_create()
+        })?;
         svc.subscriber_builder()
             .buffer_size(self.buffer)
             .create()
@@ -171,18 +191,19 @@ impl Bus {
         &self,
         topic_name: &str,
     ) -> Result<Subscriber<Ipc, [T], H>, PipelineError> {
-        let svc = self
-            .node
-            .service_builder(&service_name(&topic::service_name(&self.prefix, topic_name))?)
-            .publish_subscribe::<[T]>()
-            .user_header::<H>()
-            .enable_safe_overflow(self.mode == Mode::Live)
-            .subscriber_max_buffer_size(self.buffer)
-            .history_size(0)
-            .max_subscribers(16)
-            .max_publishers(4)
-            .open_or_create()
-            .map_err(|e| PipelineError::ipc(&format!("topic {topic_name}"), e))?;
+        let name = service_name(&topic::service_name(&self.prefix, topic_name))?;
+        let svc = retry_transient(&format!("topic {topic_name}"), || {
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<[T]>()
+                .user_header::<H>()
+                .enable_safe_overflow(self.mode == Mode::Live)
+                .subscriber_max_buffer_size(self.buffer)
+                .history_size(0)
+                .max_subscribers(16)
+                .max_publishers(8)
+                .open_or_create()
+        })?;
         svc.subscriber_builder()
             .buffer_size(self.buffer)
             .create()
