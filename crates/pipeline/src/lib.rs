@@ -6,6 +6,7 @@
 
 pub mod bus;
 pub mod config;
+pub mod driver;
 pub mod pace;
 
 /// Errors of the shared plumbing.

@@ -24,7 +24,6 @@
 //! Consumers should open their `<prefix>/events` subscriber no later than their `<prefix>/imu`
 //! subscriber: only the latter is waited for.
 
-mod driver;
 mod replay;
 mod source;
 
@@ -40,7 +39,7 @@ use kinefuse_pipeline::config::{PipelineConfig, SourceSection, Timing};
 pub use replay::{ReplaySource, accel_sibling, read_recording};
 pub use source::{Epoch, Next, Reading, Source, seconds_to_ns};
 
-use driver::{Control, Pace, check_timing};
+use kinefuse_pipeline::driver::{Control, DriverError, Pace, check_timing};
 
 /// The iceoryx2 node name of the service.
 pub const NODE_NAME: &str = "kinefuse-imu-acquisition";
@@ -361,5 +360,16 @@ fn publish_epochs(
         }
         bus.notify();
         stats.rows += 1;
+    }
+}
+
+impl From<DriverError> for Error {
+    fn from(e: DriverError) -> Self {
+        match e {
+            DriverError::Config { path, message } => Error::Config { path, message },
+            DriverError::NoSubscribers { service, wanted, connected, waited } => {
+                Error::NoSubscribers { service, wanted, connected, waited }
+            }
+        }
     }
 }

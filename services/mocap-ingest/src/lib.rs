@@ -18,7 +18,6 @@
 //! A stop request (the `stop` callback, SIGINT, SIGTERM) ends the run between frames; `END_OF_STREAM`
 //! is still sent with the `count`/`last_sequence` actually published ([`RunStats::stopped`] is set).
 
-mod driver;
 mod source;
 
 use std::path::PathBuf;
@@ -32,7 +31,7 @@ use kinefuse_pipeline::config::{PipelineConfig, SourceSection, Timing};
 
 pub use source::{Frame, FrameSource, Next, TrcReplay, marker};
 
-use driver::{Control, Pace, check_timing};
+use kinefuse_pipeline::driver::{Control, DriverError, Pace, check_timing};
 
 /// The iceoryx2 node name of the service.
 pub const NODE_NAME: &str = "kinefuse-mocap-ingest";
@@ -337,5 +336,16 @@ fn publish_frames(
         stats.markers = stats.markers.max(frame.markers.len());
         stats.occluded += frame.markers.iter().filter(|m| m.valid == 0).count() as u64;
         bus.notify();
+    }
+}
+
+impl From<DriverError> for Error {
+    fn from(e: DriverError) -> Self {
+        match e {
+            DriverError::Config { path, message } => Error::Config { path, message },
+            DriverError::NoSubscribers { service, wanted, connected, waited } => {
+                Error::NoSubscribers { service, wanted, connected, waited }
+            }
+        }
     }
 }

@@ -1,15 +1,44 @@
-//! Publishing plumbing of a replaying service: stop requests, sleeping, lossless start-up, pacing,
-//! lingering after the end of stream. (mocap-ingest has the same module; it could move to
-//! kinefuse-pipeline.)
+//! Publishing plumbing shared by the producing services (imu-acquisition, mocap-ingest): stop requests,
+//! sleeping in slices, lossless start-up (waiting for subscribers), pacing, lingering after the end of
+//! stream.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-use kinefuse_pipeline::bus::Bus;
-use kinefuse_pipeline::config::Timing;
-use kinefuse_pipeline::pace::Pacer;
+use crate::bus::Bus;
+use crate::config::Timing;
+use crate::pace::Pacer;
 
-use crate::Error;
+/// Failures of the shared producer plumbing (each service maps them into its own error type).
+#[derive(Debug, thiserror::Error)]
+pub enum DriverError {
+    /// A setting of the pipeline config is unusable.
+    #[error("{}: {message}", path.display())]
+    Config {
+        /// The pipeline config file.
+        path: std::path::PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// Lossless start-up: the subscribers did not come.
+    #[error(
+        "timed out after {:.1} s waiting for {wanted} subscriber(s) on `{service}` ({connected} connected); \
+         start the consumers first or lower `wait-for-subscribers`",
+        waited.as_secs_f64()
+    )]
+    NoSubscribers {
+        /// The service waited on.
+        service: String,
+        /// `wait-for-subscribers`.
+        wanted: usize,
+        /// Subscribers connected at the timeout.
+        connected: usize,
+        /// How long it waited.
+        waited: Duration,
+    },
+}
+
+type Error = DriverError;
 
 /// Longest single sleep, so the caller's stop flag is seen promptly.
 const SLICE: Duration = Duration::from_millis(50);
@@ -21,14 +50,20 @@ const SIGNAL_CHECK: Duration = Duration::from_millis(2);
 const MAX_SPAN_S: f64 = 1e12;
 
 /// Stop requests: the caller's flag and SIGINT/SIGTERM (iceoryx2 reports those through `node.wait`).
-pub(crate) struct Control<'a> {
+pub struct Control<'a> {
     bus: &'a Bus,
     stop: &'a dyn Fn() -> bool,
     last_signal_check: Option<Instant>,
 }
 
+impl std::fmt::Debug for Control<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Control").field("bus", self.bus).finish_non_exhaustive()
+    }
+}
+
 impl<'a> Control<'a> {
-    pub(crate) fn new(bus: &'a Bus, stop: &'a dyn Fn() -> bool) -> Self {
+    pub fn new(bus: &'a Bus, stop: &'a dyn Fn() -> bool) -> Self {
         // The first `node.wait` installs iceoryx2's SIGINT/SIGTERM handling: from now on Ctrl-C is a stop
         // request instead of killing the process with its node left behind.
         let _ = bus.node().wait(Duration::ZERO);
@@ -41,7 +76,7 @@ impl<'a> Control<'a> {
 
     /// True when a stop was requested. Cheap enough to call between samples: the flag every time, the
     /// signal state at most every [`SIGNAL_CHECK`].
-    pub(crate) fn stop_requested(&mut self) -> bool {
+    pub fn stop_requested(&mut self) -> bool {
         if (self.stop)() {
             return true;
         }
@@ -54,7 +89,7 @@ impl<'a> Control<'a> {
     }
 
     /// Sleeps `d` (in slices, never spinning); false when a stop was requested meanwhile.
-    pub(crate) fn sleep(&mut self, d: Duration) -> bool {
+    pub fn sleep(&mut self, d: Duration) -> bool {
         let end = Instant::now() + d;
         loop {
             if (self.stop)() {
@@ -72,7 +107,7 @@ impl<'a> Control<'a> {
 
     /// Lossless start-up: waits until `count()` ≥ `wanted`. `Ok(true)` when they are there, `Ok(false)` on
     /// a stop request, an error after `timeout`.
-    pub(crate) fn wait_for_subscribers(
+    pub fn wait_for_subscribers(
         &mut self,
         service: &str,
         wanted: usize,
@@ -100,7 +135,7 @@ impl<'a> Control<'a> {
 
     /// After the end of stream: keeps the publishers (and so the samples not yet taken by a subscriber
     /// that has not connected to them yet) alive until `count()` is 0, at most `max`, or a stop request.
-    pub(crate) fn linger(&mut self, max: Duration, count: &dyn Fn() -> usize) {
+    pub fn linger(&mut self, max: Duration, count: &dyn Fn() -> usize) {
         let start = Instant::now();
         while count() > 0 {
             let waited = start.elapsed();
@@ -113,14 +148,14 @@ impl<'a> Control<'a> {
 
 /// The pacing of a replay: [`Pacer`] plus guards for times it cannot represent.
 #[derive(Debug)]
-pub(crate) struct Pace {
+pub struct Pace {
     pacer: Pacer,
     factor: Option<f64>,
     t0: Option<f64>,
 }
 
 impl Pace {
-    pub(crate) fn new(timing: Timing) -> Self {
+    pub fn new(timing: Timing) -> Self {
         let factor = match timing {
             Timing::AsFastAsPossible => None,
             Timing::Realtime => Some(1.0),
@@ -131,7 +166,7 @@ impl Pace {
 
     /// How long to sleep before publishing the epoch stamped `t_s`. Non-finite times, and times so far
     /// from the first that the wait would overflow, are published without waiting.
-    pub(crate) fn delay(&mut self, t_s: f64) -> Duration {
+    pub fn delay(&mut self, t_s: f64) -> Duration {
         let Some(factor) = self.factor else { return Duration::ZERO };
         if !t_s.is_finite() {
             return Duration::ZERO;
@@ -146,7 +181,7 @@ impl Pace {
 }
 
 /// Rejects timings the pacer cannot follow (`speed` must be a positive, finite factor).
-pub(crate) fn check_timing(timing: Timing, config: &Path, section: &str) -> Result<(), Error> {
+pub fn check_timing(timing: Timing, config: &Path, section: &str) -> Result<(), Error> {
     match timing {
         Timing::Speed(f) if !(f.is_finite() && f > 0.0 && f < 1e9) => Err(Error::Config {
             path: config.to_path_buf(),
