@@ -61,6 +61,23 @@ fn retry_transient<R, E: Debug>(what: &str, mut f: impl FnMut() -> Result<R, E>)
     }
 }
 
+/// Opens (or creates) the publish–subscribe service `<prefix>/<topic>` from `$builder` (a closure from the
+/// service name to a typed builder) with the pipeline's one QoS: every process must ask for the same.
+macro_rules! open_pubsub {
+    ($bus:expr, $topic:expr, $builder:expr) => {{
+        let name = service_name(&topic::service_name(&$bus.prefix, $topic))?;
+        retry_transient(&format!("topic {}", $topic), || {
+            ($builder)(&name)
+                .enable_safe_overflow($bus.mode == Mode::Live)
+                .subscriber_max_buffer_size($bus.buffer)
+                .history_size(0)
+                .max_subscribers(16)
+                .max_publishers(8)
+                .open_or_create()
+        })?
+    }};
+}
+
 fn service_name(s: &str) -> Result<ServiceName, PipelineError> {
     ServiceName::new(s).map_err(|e| PipelineError::ipc(&format!("service name '{s}'"), e))
 }
@@ -110,18 +127,7 @@ impl Bus {
         &self,
         topic_name: &str,
     ) -> Result<Publisher<Ipc, T, ()>, PipelineError> {
-        let name = service_name(&topic::service_name(&self.prefix, topic_name))?;
-        let svc = retry_transient(&format!("topic {topic_name}"), || {
-            self.node
-                .service_builder(&name)
-                .publish_subscribe::<T>()
-                .enable_safe_overflow(self.mode == Mode::Live)
-                .subscriber_max_buffer_size(self.buffer)
-                .history_size(0)
-                .max_subscribers(16)
-                .max_publishers(8)
-                .open_or_create()
-        })?;
+        let svc = open_pubsub!(self, topic_name, |n| self.node.service_builder(n).publish_subscribe::<T>());
         let strategy = match self.mode {
             Mode::Lossless => BackpressureStrategy::RetryUntilDelivered,
             Mode::Live => BackpressureStrategy::DiscardData,
@@ -138,19 +144,11 @@ impl Bus {
         topic_name: &str,
         max_len: usize,
     ) -> Result<Publisher<Ipc, [T], H>, PipelineError> {
-        let name = service_name(&topic::service_name(&self.prefix, topic_name))?;
-        let svc = retry_transient(&format!("topic {topic_name}"), || {
-            self.node
-                .service_builder(&name)
-                .publish_subscribe::<[T]>()
-                .user_header::<H>()
-                .enable_safe_overflow(self.mode == Mode::Live)
-                .subscriber_max_buffer_size(self.buffer)
-                .history_size(0)
-                .max_subscribers(16)
-                .max_publishers(8)
-                .open_or_create()
-        })?;
+        let svc = open_pubsub!(self, topic_name, |n| self
+            .node
+            .service_builder(n)
+            .publish_subscribe::<[T]>()
+            .user_header::<H>());
         let strategy = match self.mode {
             Mode::Lossless => BackpressureStrategy::RetryUntilDelivered,
             Mode::Live => BackpressureStrategy::DiscardData,
@@ -168,18 +166,7 @@ impl Bus {
         &self,
         topic_name: &str,
     ) -> Result<Subscriber<Ipc, T, ()>, PipelineError> {
-        let name = service_name(&topic::service_name(&self.prefix, topic_name))?;
-        let svc = retry_transient(&format!("topic {topic_name}"), || {
-            self.node
-                .service_builder(&name)
-                .publish_subscribe::<T>()
-                .enable_safe_overflow(self.mode == Mode::Live)
-                .subscriber_max_buffer_size(self.buffer)
-                .history_size(0)
-                .max_subscribers(16)
-                .max_publishers(8)
-                .open_or_create()
-        })?;
+        let svc = open_pubsub!(self, topic_name, |n| self.node.service_builder(n).publish_subscribe::<T>());
         svc.subscriber_builder()
             .buffer_size(self.buffer)
             .create()
@@ -191,19 +178,11 @@ impl Bus {
         &self,
         topic_name: &str,
     ) -> Result<Subscriber<Ipc, [T], H>, PipelineError> {
-        let name = service_name(&topic::service_name(&self.prefix, topic_name))?;
-        let svc = retry_transient(&format!("topic {topic_name}"), || {
-            self.node
-                .service_builder(&name)
-                .publish_subscribe::<[T]>()
-                .user_header::<H>()
-                .enable_safe_overflow(self.mode == Mode::Live)
-                .subscriber_max_buffer_size(self.buffer)
-                .history_size(0)
-                .max_subscribers(16)
-                .max_publishers(8)
-                .open_or_create()
-        })?;
+        let svc = open_pubsub!(self, topic_name, |n| self
+            .node
+            .service_builder(n)
+            .publish_subscribe::<[T]>()
+            .user_header::<H>());
         svc.subscriber_builder()
             .buffer_size(self.buffer)
             .create()
