@@ -256,15 +256,24 @@ impl Se3 {
         let r = &self.rotation;
         let t = &self.translation;
         let h = r * y.h;
-        let io = r * y.inertia_origin * r.transpose();
+        // R I Rᵀ for a symmetric I: A = R I, then only the upper triangle of A Rᵀ.
+        let a = r * y.inertia_origin;
         let th = t.dot(&h);
         let tt = t.dot(t);
-        // I_a = R I_o Rᵀ − (t hᵀ + h tᵀ − 2 (h·t) 1) − m (t tᵀ − |t|² 1)
-        let mut ia = io - (t * h.transpose() + h * t.transpose()) - (t * t.transpose()) * y.mass;
         let diag = 2.0 * th + y.mass * tt;
-        ia[(0, 0)] += diag;
-        ia[(1, 1)] += diag;
-        ia[(2, 2)] += diag;
+        // I_a = R I_o Rᵀ − (t hᵀ + h tᵀ − 2 (h·t) 1) − m (t tᵀ − |t|² 1)
+        let mut ia = Mat3::zeros();
+        for i in 0..3 {
+            for j in i..3 {
+                let rot = a[(i, 0)] * r[(j, 0)] + a[(i, 1)] * r[(j, 1)] + a[(i, 2)] * r[(j, 2)];
+                let mut v = rot - (t[i] * h[j] + h[i] * t[j]) - y.mass * t[i] * t[j];
+                if i == j {
+                    v += diag;
+                }
+                ia[(i, j)] = v;
+                ia[(j, i)] = v;
+            }
+        }
         Inertia { mass: y.mass, h: h + t * y.mass, inertia_origin: ia }
     }
 
