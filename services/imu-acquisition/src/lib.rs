@@ -99,44 +99,7 @@ pub enum Error {
     },
 }
 
-/// Run-time knobs that are not part of the pipeline config.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Options {
-    /// Longest wait for `wait-for-subscribers` subscribers before giving up with
-    /// [`Error::NoSubscribers`] (default 30 s).
-    pub subscriber_timeout: Duration,
-    /// Longest time the ports stay open after `END_OF_STREAM` while subscribers are still connected
-    /// (default 2 s).
-    pub linger: Duration,
-    /// Lossless start-up: once the subscribers are there, how long to leave them to connect to the new
-    /// publisher before the first sample (default 200 ms). A subscriber created before the publisher
-    /// connects to it only in its next `receive()`; until then iceoryx2 discards, instead of blocking on,
-    /// samples that find its buffer full. The service notifies `<prefix>/notify` first, so consumers
-    /// that wait on it connect at once.
-    pub connect_grace: Duration,
-    /// Progress messages on stderr (waiting for subscribers, start of publication, delivery warnings).
-    pub verbose: bool,
-}
-
-impl Default for Options {
-    fn default() -> Self {
-        Self {
-            subscriber_timeout: Duration::from_secs(30),
-            linger: Duration::from_secs(2),
-            connect_grace: Duration::from_millis(200),
-            verbose: false,
-        }
-    }
-}
-
-/// How to publish a source.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Plan {
-    /// Pacing (replays only; live sources publish as soon as they read).
-    pub timing: Timing,
-    /// Subscribers to wait for before the first sample.
-    pub wait_for_subscribers: usize,
-}
+pub use kinefuse_pipeline::driver::{Options, Plan};
 
 /// What a run did.
 #[derive(Clone, Debug, Default, PartialEq)]

@@ -91,40 +91,7 @@ pub enum Error {
     },
 }
 
-/// Run-time knobs that are not part of the pipeline config.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Options {
-    /// Longest wait for `wait-for-subscribers` subscribers (default 30 s).
-    pub subscriber_timeout: Duration,
-    /// Longest time the ports stay open after `END_OF_STREAM` while subscribers remain (default 2 s).
-    pub linger: Duration,
-    /// Lossless start-up: time left to the subscribers to connect to the new publisher before the first
-    /// frame (default 200 ms; see the imu-acquisition docs: iceoryx2 discards samples that find the
-    /// buffer of a not-yet-connected subscriber full).
-    pub connect_grace: Duration,
-    /// Progress messages on stderr.
-    pub verbose: bool,
-}
-
-impl Default for Options {
-    fn default() -> Self {
-        Self {
-            subscriber_timeout: Duration::from_secs(30),
-            linger: Duration::from_secs(2),
-            connect_grace: Duration::from_millis(200),
-            verbose: false,
-        }
-    }
-}
-
-/// How to publish a source.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Plan {
-    /// Pacing (replays only).
-    pub timing: Timing,
-    /// Subscribers to wait for before the first frame.
-    pub wait_for_subscribers: usize,
-}
+pub use kinefuse_pipeline::driver::{Options, Plan};
 
 /// What a run did.
 #[derive(Clone, Debug, Default, PartialEq)]
