@@ -32,8 +32,10 @@
 //! panics and is never silently dropped: wrong field counts, non-numbers, a last line cut short
 //! (truncated file), row counts that disagree with the header (`nRows`, `NumFrames`) are errors.
 
+pub mod c3d;
 mod error;
 mod imu;
+pub mod mtmanager;
 mod sto;
 mod table;
 mod text;
