@@ -1,5 +1,6 @@
 //! Config → validated estimator setup, initial state and the maps from data names to sensors.
 
+use kinefuse_estimator::so3::exp_so3;
 use kinefuse_estimator::{
     CovarianceUpdate, FilterOptions, FilterSetup, MeasurementJacobian, ProcessJacobian, SensorKind, SensorSpec,
 };
@@ -7,7 +8,9 @@ use kinefuse_model::{Mat3, Model, Se3, Vec3, load_urdf, load_urdf_locked};
 use nalgebra::{DMatrix, DVector};
 
 use crate::ConfigError;
-use crate::schema::{Config, Cov3, CovarianceUpdateName, MeasurementJacobianName, PerJoint, ProcessJacobianName};
+use crate::schema::{
+    Config, Cov3, CovarianceUpdateName, MeasurementJacobianName, PerJoint, ProcessJacobianName, RegistrationFile,
+};
 
 /// Initial state `(q, q̇, τ)` and covariance.
 #[derive(Clone, Debug)]
@@ -52,6 +55,44 @@ pub struct Built {
     pub release_detect: Option<ReleaseDetect>,
     /// Joint names in state order.
     pub joint_names: Vec<String>,
+    /// Augmented states (registrations, biases) after the 3·nv joint states.
+    pub augmented: Vec<AugmentedState>,
+    /// Registration corrections applied to the model's IMU frames (from `[registration] file`).
+    pub registration_applied: Vec<(String, [f64; 3])>,
+}
+
+/// What an augmented 3-state block is.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AugmentKind {
+    /// IMU rotation correction δ (rad): `R_segment_imu = R_model · Exp(δ)`.
+    Rotation,
+    /// Gyroscope bias (rad/s).
+    GyroBias,
+    /// Accelerometer bias (m/s²).
+    AccelBias,
+}
+
+impl AugmentKind {
+    /// Short name for tables and files.
+    #[must_use]
+    pub fn label(self) -> &'static str {
+        match self {
+            AugmentKind::Rotation => "rotation",
+            AugmentKind::GyroBias => "gyro_bias",
+            AugmentKind::AccelBias => "accel_bias",
+        }
+    }
+}
+
+/// One augmented 3-state block.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AugmentedState {
+    /// `[[imu]]` name.
+    pub imu: String,
+    /// What it is.
+    pub kind: AugmentKind,
+    /// Index of its first state.
+    pub state: usize,
 }
 
 impl Built {
@@ -132,7 +173,8 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         }
     }
     let model = if locked.is_empty() { full } else { load_urdf_locked(&urdf, &locked).map_err(urdf_err)? };
-    let model = model.with_gravity(Vec3::new(g[0], g[1], g[2]));
+    let mut model = model.with_gravity(Vec3::new(g[0], g[1], g[2]));
+    let registration_applied = apply_registration_file(cfg, &mut model)?;
     let n = model.nv;
     let joint_names = model.velocity_names();
     let joint_index = |what: &str, name: &str| -> Result<usize, ConfigError> {
@@ -350,6 +392,7 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     if p0.iter().any(|v| !(*v > 0.0 && v.is_finite())) {
         return Err(ConfigError::new(src, "[initial.p0]: every variance must be finite and > 0"));
     }
+    let augmented = augment(cfg, &imus, &mut sensors, &mut opts, &mut x0, &mut p0)?;
     let setup = FilterSetup::new(model, sensors, opts).map_err(|e| ConfigError::new(src, e.to_string()))?;
     let mut built = Built {
         setup,
@@ -365,9 +408,118 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         release_s: None,
         release_detect,
         joint_names,
+        augmented,
+        registration_applied,
     };
     if let Some(t) = release_s {
         built.set_release_time(t);
     }
     Ok(built)
+}
+
+/// Applies `[registration] file` to the IMU frames of `model`; returns what was applied.
+fn apply_registration_file(cfg: &Config, model: &mut Model) -> Result<Vec<(String, [f64; 3])>, ConfigError> {
+    let Some(rel) = &cfg.registration.file else { return Ok(Vec::new()) };
+    let path = cfg.resolve(rel);
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| ConfigError::new(&cfg.source, format!("[registration] file {}: cannot read: {e}", path.display())))?;
+    let file: RegistrationFile = toml::from_str(&text).map_err(|e| ConfigError::new(&path, e.to_string()))?;
+    let mut applied = Vec::new();
+    for e in &file.imus {
+        let Some(imu) = cfg.imus.iter().find(|i| i.name == e.name) else {
+            return Err(ConfigError::new(
+                &path,
+                format!("[[imu]] '{}': not an IMU of {} (its [[imu]] names: {})", e.name, cfg.source.display(), {
+                    let names: Vec<&str> = cfg.imus.iter().map(|i| i.name.as_str()).collect();
+                    names.join(", ")
+                }),
+            ));
+        };
+        if e.rotation_vector_rad.iter().any(|v| !v.is_finite()) {
+            return Err(ConfigError::new(&path, format!("[[imu]] '{}': rotation-vector-rad must be finite", e.name)));
+        }
+        let frame_name = imu.frame.as_deref().unwrap_or(&imu.name);
+        let frame = model.frame_id(frame_name).map_err(|err| ConfigError::new(&path, format!("[[imu]] '{}': {err}", e.name)))?;
+        let d = e.rotation_vector_rad;
+        let r = &mut model.frames[frame].placement.rotation;
+        *r *= exp_so3(&Vec3::new(d[0], d[1], d[2]));
+        applied.push((e.name.clone(), d));
+    }
+    Ok(applied)
+}
+
+/// Adds the augmented states the config asks for (per IMU in config order: rotation, gyro bias, accel
+/// bias) to the sensors, the process noise and the initial state.
+fn augment(
+    cfg: &Config,
+    imus: &[(String, Option<usize>, Option<usize>)],
+    sensors: &mut [SensorSpec],
+    opts: &mut FilterOptions,
+    x0: &mut Vec<f64>,
+    p0: &mut Vec<f64>,
+) -> Result<Vec<AugmentedState>, ConfigError> {
+    let src = &cfg.source;
+    let check_names = |what: &str, names: &Option<Vec<String>>| -> Result<(), ConfigError> {
+        for n in names.iter().flatten() {
+            if !imus.iter().any(|(i, _, _)| i == n) {
+                return Err(ConfigError::new(src, format!("{what} imus: '{n}' is not an [[imu]] name")));
+            }
+        }
+        Ok(())
+    };
+    let reg = &cfg.registration;
+    check_names("[registration]", &reg.imus)?;
+    let rot_sd = reg.sigma0_deg.unwrap_or(10.0).to_radians();
+    let rot_rw = reg.random_walk_deg.to_radians();
+    if !(rot_sd > 0.0 && rot_sd.is_finite() && rot_rw >= 0.0 && rot_rw.is_finite()) {
+        return Err(ConfigError::new(src, "[registration]: sigma0-deg must be > 0 and random-walk-deg >= 0"));
+    }
+    let gb = cfg.gyro_bias.as_ref().filter(|b| b.estimate);
+    let ab = cfg.accel_bias.as_ref().filter(|b| b.estimate);
+    if let Some(b) = gb {
+        check_names("[gyro-bias]", &b.imus)?;
+        if !(b.sigma0_degps > 0.0 && b.sigma0_degps.is_finite() && b.random_walk_degps >= 0.0) {
+            return Err(ConfigError::new(src, "[gyro-bias]: sigma0-degps must be > 0 and random-walk-degps >= 0"));
+        }
+    }
+    if let Some(b) = ab {
+        check_names("[accel-bias]", &b.imus)?;
+        if !(b.sigma0_mps2 > 0.0 && b.sigma0_mps2.is_finite() && b.random_walk_mps2 >= 0.0) {
+            return Err(ConfigError::new(src, "[accel-bias]: sigma0-mps2 must be > 0 and random-walk-mps2 >= 0"));
+        }
+    }
+    let picks = |names: &Option<Vec<String>>, imu: &str| names.as_ref().is_none_or(|v| v.iter().any(|n| n == imu));
+    let mut out = Vec::new();
+    let mut noise: Vec<f64> = opts.process_noise.iter().copied().collect();
+    let mut push = |imu: &str, kind: AugmentKind, sd0: f64, rw: f64, x0: &mut Vec<f64>, p0: &mut Vec<f64>| {
+        let state = x0.len();
+        x0.extend([0.0; 3]);
+        p0.extend([sd0 * sd0; 3]);
+        noise.extend([rw * rw; 3]);
+        out.push(AugmentedState { imu: imu.to_string(), kind, state });
+        state
+    };
+    for (name, gi, ai) in imus {
+        if reg.estimate && picks(&reg.imus, name) && (gi.is_some() || ai.is_some()) {
+            let st = push(name, AugmentKind::Rotation, rot_sd, rot_rw, x0, p0);
+            for i in [gi, ai].into_iter().flatten() {
+                sensors[*i].rotation_state = Some(st);
+            }
+        }
+        if let (Some(b), Some(i)) = (gb, gi)
+            && picks(&b.imus, name)
+        {
+            let st =
+                push(name, AugmentKind::GyroBias, b.sigma0_degps.to_radians(), b.random_walk_degps.to_radians(), x0, p0);
+            sensors[*i].bias_state = Some(st);
+        }
+        if let (Some(b), Some(i)) = (ab, ai)
+            && picks(&b.imus, name)
+        {
+            let st = push(name, AugmentKind::AccelBias, b.sigma0_mps2, b.random_walk_mps2, x0, p0);
+            sensors[*i].bias_state = Some(st);
+        }
+    }
+    opts.process_noise = DVector::from_vec(noise);
+    Ok(out)
 }

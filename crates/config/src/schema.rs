@@ -42,6 +42,18 @@ pub struct Config {
     /// How reference (truth) files map onto the state.
     #[serde(default)]
     pub truth: TruthSection,
+    /// IMU-to-segment registration: corrections to apply, and whether to estimate them.
+    #[serde(default)]
+    pub registration: RegistrationSection,
+    /// Gyroscope biases as slowly varying states.
+    #[serde(default)]
+    pub gyro_bias: Option<GyroBiasSection>,
+    /// Accelerometer biases as slowly varying states.
+    #[serde(default)]
+    pub accel_bias: Option<AccelBiasSection>,
+    /// Measurement-noise adaptation from the innovations.
+    #[serde(default)]
+    pub adaptive_noise: Option<AdaptiveNoiseSection>,
     /// The file this config was read from (set by the loader).
     #[serde(skip)]
     pub source: PathBuf,
@@ -391,4 +403,134 @@ impl Default for TruthSection {
     fn default() -> Self {
         Self { q_columns: BTreeMap::new(), tau_columns: BTreeMap::new(), tau_sign: 1.0 }
     }
+}
+
+/// `[registration]`: the rotation of each IMU relative to its segment. The URDF frame is the a-priori
+/// registration; `file` applies corrections (written by `kinefuse calibrate`), and `estimate = true` adds a
+/// rotation-correction state δ per IMU (`R_segment_imu = R_model · Exp(δ)`) that the filter refines online.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct RegistrationSection {
+    /// Corrections to apply to the IMU frames (a `registration.toml`), relative to this config.
+    pub file: Option<PathBuf>,
+    /// Estimate a rotation correction per IMU as augmented states.
+    #[serde(default)]
+    pub estimate: bool,
+    /// IMUs whose registration is estimated (default: every `[[imu]]`).
+    pub imus: Option<Vec<String>>,
+    /// Prior standard deviation of each correction component, degrees (default 10).
+    pub sigma0_deg: Option<f64>,
+    /// Random-walk standard deviation per nominal step, degrees (default 0: a constant).
+    #[serde(default)]
+    pub random_walk_deg: f64,
+}
+
+/// `[gyro-bias]`: an additive bias per gyroscope, `reading = ω + b`, as a random walk.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct GyroBiasSection {
+    /// Estimate it (default true when the section is present).
+    #[serde(default = "yes")]
+    pub estimate: bool,
+    /// IMUs with a bias state (default: every `[[imu]]` with a gyroscope).
+    pub imus: Option<Vec<String>>,
+    /// Prior standard deviation per axis, °/s (default 2).
+    #[serde(default = "two_f")]
+    pub sigma0_degps: f64,
+    /// Random-walk standard deviation per nominal step, °/s (default 1e-4).
+    #[serde(default = "small_rw")]
+    pub random_walk_degps: f64,
+}
+
+/// `[accel-bias]`: an additive bias per accelerometer, `reading = f + b`, as a random walk.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct AccelBiasSection {
+    /// Estimate it (default true when the section is present).
+    #[serde(default = "yes")]
+    pub estimate: bool,
+    /// IMUs with a bias state (default: every `[[imu]]` with an accelerometer).
+    pub imus: Option<Vec<String>>,
+    /// Prior standard deviation per axis, m/s² (default 0.1).
+    #[serde(default = "tenth")]
+    pub sigma0_mps2: f64,
+    /// Random-walk standard deviation per nominal step, m/s² (default 1e-5).
+    #[serde(default = "tiny_rw")]
+    pub random_walk_mps2: f64,
+}
+
+/// `[adaptive-noise]`: per-axis scale factors on the measurement covariances, estimated from the
+/// innovations by covariance matching with exponential forgetting, and bounded.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct AdaptiveNoiseSection {
+    /// Adapt (default true when the section is present).
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Memory of the estimate in steps (forgetting factor 1 − 1/window; default 200).
+    #[serde(default = "adapt_window")]
+    pub window_steps: f64,
+    /// Scale factors stay within [1/max-ratio, max-ratio] of the configured covariance (default 100).
+    #[serde(default = "adapt_ratio")]
+    pub max_ratio: f64,
+    /// Steps before the scales start to move (default 50).
+    #[serde(default = "adapt_warmup")]
+    pub warmup_steps: u64,
+    /// Which sensor kinds adapt: any of `gyro`, `accel`, `marker` (default all three).
+    pub sensors: Option<Vec<String>>,
+}
+
+fn two_f() -> f64 {
+    2.0
+}
+fn small_rw() -> f64 {
+    1e-4
+}
+fn tenth() -> f64 {
+    0.1
+}
+fn tiny_rw() -> f64 {
+    1e-5
+}
+fn adapt_window() -> f64 {
+    200.0
+}
+fn adapt_ratio() -> f64 {
+    100.0
+}
+fn adapt_warmup() -> u64 {
+    50
+}
+
+/// A registration file (`registration.toml`, written by `kinefuse calibrate`).
+#[derive(Clone, Debug, Default, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct RegistrationFile {
+    /// Free text: how it was obtained.
+    #[serde(default)]
+    pub description: String,
+    /// One entry per IMU.
+    #[serde(default, rename = "imu")]
+    pub imus: Vec<RegistrationEntry>,
+}
+
+/// One IMU's registration correction.
+#[derive(Clone, Debug, Default, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct RegistrationEntry {
+    /// `[[imu]]` name.
+    pub name: String,
+    /// Rotation vector δ (rad) with `R_segment_imu = R_segment_imu,model · Exp(δ)`.
+    pub rotation_vector_rad: [f64; 3],
+    /// Its angle `|δ|`, degrees (information only).
+    #[serde(default)]
+    pub angle_deg: f64,
+    /// One standard deviation of each component, degrees (information only).
+    #[serde(default)]
+    pub sigma_deg: [f64; 3],
+    /// The corrected `R_segment_imu` (row-major; information only: δ is what is applied).
+    #[serde(default)]
+    pub r_segment_imu: Option<[[f64; 3]; 3]>,
+    /// Gyroscope bias estimated with it, rad/s (information only).
+    pub gyro_bias_radps: Option<[f64; 3]>,
 }

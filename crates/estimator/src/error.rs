@@ -34,4 +34,7 @@ pub enum EstimatorError {
         /// Time of the failed step.
         t_s: f64,
     },
+    /// The smoother could not run over the recorded history; the message names the step.
+    #[error("smoother: {0}")]
+    Smoother(String),
 }

@@ -19,7 +19,7 @@ use std::sync::Arc;
 use nalgebra::{DMatrix, DVector, DVectorView};
 
 use crate::error::EstimatorError;
-use crate::jacobian::{KinLevel, Row, Target, Worker, evaluate, jacobian, torque_columns};
+use crate::jacobian::{KinLevel, Row, Target, Worker, augmented_columns, evaluate, jacobian, torque_columns};
 use crate::sensor::SensorKind;
 use crate::setup::{CovarianceUpdate, FilterSetup, MeasurementJacobian, ProcessJacobian};
 
@@ -153,6 +153,37 @@ pub struct Iekf {
     ws: Workspace,
     pool: Option<rayon::ThreadPool>,
     steps: u64,
+    history: Option<History>,
+}
+
+/// What one filter step leaves for a fixed-interval smoother (see [`crate::smoother`]).
+#[derive(Clone, Debug)]
+pub struct HistoryStep {
+    /// Time of the estimate, s.
+    pub t_s: f64,
+    /// Prior mean `x̌ = Φ(x̂_prev)`.
+    pub x_prior: DVector<f64>,
+    /// Posterior mean `x̂`.
+    pub x_post: DVector<f64>,
+    /// Posterior covariance `P̂`.
+    pub p_post: DMatrix<f64>,
+    /// Transition Jacobian `G` from the previous step, with the process-noise scale `dt/dt_nominal` of
+    /// `Q`; `None` when nothing was predicted (`dt = 0`: `G = I`, `Q = 0`).
+    pub transition: Option<(DMatrix<f64>, f64)>,
+}
+
+/// The filter's stored linearisations: the initial `(x₀, P₀)` and one [`HistoryStep`] per step. Memory:
+/// `2·N²+2·N` doubles per step for a state of dimension `N` (KUKA, N = 18: 5.5 kB per step).
+#[derive(Clone, Debug)]
+pub struct History {
+    /// Initial time, s.
+    pub t0_s: f64,
+    /// Initial mean.
+    pub x0: DVector<f64>,
+    /// Initial covariance.
+    pub p0: DMatrix<f64>,
+    /// Steps in order.
+    pub steps: Vec<HistoryStep>,
 }
 
 /// In-place lower Cholesky of the leading `m × m` block of `s` (column-major, leading dimension
@@ -249,7 +280,42 @@ impl Iekf {
         };
         let cap = setup.max_rows().max(1);
         let ws = Workspace::new(&setup, cap);
-        Ok(Self { x: DVector::from_column_slice(x0), p: p0.clone(), t_s: t0_s, ws, pool, setup, steps: 0 })
+        Ok(Self {
+            x: DVector::from_column_slice(x0),
+            p: p0.clone(),
+            t_s: t0_s,
+            ws,
+            pool,
+            setup,
+            steps: 0,
+            history: None,
+        })
+    }
+
+    /// Starts keeping what a smoother needs from every following step ([`History`]), from the current
+    /// estimate on. Off by default (it costs `2·N²` doubles per step).
+    pub fn record_history(&mut self) {
+        self.history = Some(History { t0_s: self.t_s, x0: self.x.clone(), p0: self.p.clone(), steps: Vec::new() });
+    }
+
+    /// The recorded history (`None` unless [`Iekf::record_history`] was called), leaving recording off.
+    pub fn take_history(&mut self) -> Option<History> {
+        self.history.take()
+    }
+
+    fn finish_step(&mut self, t_s: f64, predicted: bool, dt: f64) {
+        self.t_s = t_s;
+        self.steps += 1;
+        if let Some(h) = &mut self.history {
+            let transition = predicted.then(|| (self.ws.g.clone(), dt / self.setup.options.dt_nominal_s));
+            h.steps.push(HistoryStep {
+                t_s,
+                x_prior: self.ws.x_pred.clone(),
+                x_post: self.x.clone(),
+                p_post: self.p.clone(),
+                transition,
+            });
+        }
     }
 
     /// The setup.
@@ -322,13 +388,22 @@ impl Iekf {
                 return Err(EstimatorError::NonFiniteState { t_s });
             }
             let pool = self.pool.as_ref();
+            // Joint-state columns by central differences; the augmented states are random walks, so their
+            // columns are exactly the identity block of Φ (zero in J).
+            let base = setup.joint_state_dim();
+            if n > base {
+                ws.g.columns_mut(base, n - base).fill(0.0);
+            }
             match setup.options.process_jacobian {
                 ProcessJacobian::Flow => {
-                    jacobian(&setup, &mut ws.workers, pool, Target::Process { dt }, self.x.as_slice(), n, n, &mut ws.g);
+                    jacobian(&setup, &mut ws.workers, pool, Target::Process { dt }, self.x.as_slice(), n, base, &mut ws.g);
+                    for i in base..n {
+                        ws.g[(i, i)] = 1.0;
+                    }
                 }
                 ProcessJacobian::Linearised => {
                     // J = ∂f/∂x into g, then G = I + A(I + A/2(I + A/3(I + A/4))), A = J dt (Horner).
-                    jacobian(&setup, &mut ws.workers, pool, Target::Dynamics, self.x.as_slice(), n, n, &mut ws.g);
+                    jacobian(&setup, &mut ws.workers, pool, Target::Dynamics, self.x.as_slice(), n, base, &mut ws.g);
                     ws.g *= dt;
                     ws.a.copy_from(&ws.g);
                     ws.a /= 4.0;
@@ -403,8 +478,7 @@ impl Iekf {
         if m == 0 {
             self.x.copy_from(&ws.x_pred);
             self.p.copy_from(&ws.p_pred);
-            self.t_s = t_s;
-            self.steps += 1;
+            self.finish_step(t_s, dt > 0.0, dt);
             report.status.0 |= StepStatus::PREDICT_ONLY;
             return Ok(report);
         }
@@ -428,9 +502,10 @@ impl Iekf {
                 evaluate(&setup, &mut w.data, &mut w.rk, &mut w.tau, target, ws.x_it.as_slice(), &mut w.plus);
                 ws.hx.rows_mut(0, m).copy_from_slice(&w.plus[..m]);
             }
+            let base = setup.joint_state_dim();
             match setup.options.measurement_jacobian {
                 MeasurementJacobian::Numeric => {
-                    jacobian(&setup, &mut ws.workers, self.pool.as_ref(), target, ws.x_it.as_slice(), m, n, &mut ws.h);
+                    jacobian(&setup, &mut ws.workers, self.pool.as_ref(), target, ws.x_it.as_slice(), m, base, &mut ws.h);
                 }
                 MeasurementJacobian::ExactTorque => {
                     let nv = setup.nv();
@@ -452,12 +527,13 @@ impl Iekf {
                             target,
                             ws.x_it.as_slice(),
                             m,
-                            n,
+                            base,
                             &mut ws.h,
                         );
                     }
                 }
             }
+            augmented_columns(&setup, &ws.rows, ws.x_it.as_slice(), ws.hx.as_slice(), m, &mut ws.h);
             let hm = ws.h.view((0, 0), (m, n));
             hm.transpose_to(&mut ws.ht.view_mut((0, 0), (n, m)));
             let htm = ws.ht.view((0, 0), (n, m));
@@ -503,8 +579,7 @@ impl Iekf {
             report.status.0 |= StepStatus::UPDATE_SKIPPED;
             self.x.copy_from(&ws.x_pred);
             self.p.copy_from(&ws.p_pred);
-            self.t_s = t_s;
-            self.steps += 1;
+            self.finish_step(t_s, dt > 0.0, dt);
             return Ok(report);
         }
 
@@ -532,8 +607,7 @@ impl Iekf {
             }
         }
         self.x.copy_from(&ws.x_it);
-        self.t_s = t_s;
-        self.steps += 1;
+        self.finish_step(t_s, dt > 0.0, dt);
         Ok(report)
     }
 

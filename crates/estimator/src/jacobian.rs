@@ -55,12 +55,13 @@ pub(crate) struct Worker {
 impl Worker {
     pub fn new(setup: &FilterSetup, out_len: usize) -> Self {
         let n = setup.nv();
+        let ns = setup.state_dim();
         Self {
             data: Data::new(&setup.model),
             rk: Rk4Scratch::new(n),
-            x: vec![0.0; 3 * n],
-            plus: vec![0.0; out_len.max(3 * n)],
-            minus: vec![0.0; out_len.max(3 * n)],
+            x: vec![0.0; ns],
+            plus: vec![0.0; out_len.max(ns)],
+            minus: vec![0.0; out_len.max(ns)],
             tau: vec![0.0; n],
             jac: nalgebra::Matrix6xX::zeros(n),
             z: nalgebra::DVector::zeros(n),
@@ -82,13 +83,16 @@ pub(crate) fn evaluate(
     let n = model.nv;
     match target {
         Target::Process { dt } => {
-            propagate(model, data, rk, setup.damping(), x, dt, setup.options.substeps, &mut out[..3 * n]);
+            // The augmented states (biases, registrations) are random walks: carried over.
+            let ns = setup.state_dim();
+            propagate(model, data, rk, setup.damping(), &x[..3 * n], dt, setup.options.substeps, &mut out[..3 * n]);
+            out[3 * n..ns].copy_from_slice(&x[3 * n..ns]);
         }
         Target::Dynamics => {
             dynamics_pass(model, data, x, setup.damping(), tau);
             out[..n].copy_from_slice(&x[n..2 * n]);
             out[n..2 * n].copy_from_slice(data.ddq.as_slice());
-            out[2 * n..3 * n].fill(0.0);
+            out[2 * n..setup.state_dim()].fill(0.0);
         }
         Target::Measure { rows, level } => {
             let (q, rest) = x.split_at(n);
@@ -176,6 +180,24 @@ pub(crate) fn jacobian(
             for (j, col) in out.as_mut_slice().chunks_mut(ld).take(ncols).enumerate() {
                 column(setup, w, target, x, j, step, m, col);
             }
+        }
+    }
+}
+
+/// The columns of the augmented states (biases, registrations) of the measurement Jacobian, exactly:
+/// zero except in the blocks read by the present rows (see [`crate::SensorSpec`]); `hx` holds `h(x)` of the
+/// present rows. Writes columns `3nv..` of the first `m` rows of `out`.
+pub(crate) fn augmented_columns(setup: &FilterSetup, rows: &[Row], x: &[f64], hx: &[f64], m: usize, out: &mut DMatrix<f64>) {
+    let base = setup.joint_state_dim();
+    let ns = setup.state_dim();
+    if ns == base {
+        return;
+    }
+    out.view_mut((0, base), (m, ns - base)).fill(0.0);
+    for r in rows {
+        let s = &setup.sensors[r.sensor];
+        if s.is_augmented() {
+            s.augmented_columns(x, &hx[r.offset..r.offset + 3], r.offset, out);
         }
     }
 }

@@ -42,8 +42,8 @@ pub(crate) fn effective_torque(tau: &[f64], qd: &[f64], damping: Option<&[f64]>,
 pub fn dynamics_pass(model: &Model, data: &mut Data, x: &[f64], damping: Option<&[f64]>, tau_scratch: &mut [f64]) {
     let n = model.nv;
     let (q, rest) = x.split_at(n);
-    let (qd, tau) = rest.split_at(n);
-    effective_torque(tau, qd, damping, tau_scratch);
+    let (qd, rest) = rest.split_at(n);
+    effective_torque(&rest[..n], qd, damping, tau_scratch);
     // Sizes are fixed by construction; an error here is impossible, so it is ignored.
     let _ = aba(model, data, q, qd, tau_scratch);
 }

@@ -1,7 +1,9 @@
 //! Measurement models. Each sensor predicts 3 (gyroscope, accelerometer, marker) or 1 (zero torque,
 //! encoder, torque sensor) rows from the state, after one dynamics pass has filled [`Data`].
 
-use kinefuse_model::{Data, FrameIndex, Model, Se3, imu_reading};
+use kinefuse_model::{Data, FrameIndex, Model, Se3, Vec3, imu_reading};
+
+use crate::so3::{exp_so3, right_jacobian_so3, skew};
 use nalgebra::DMatrix;
 
 /// What a sensor measures.
@@ -92,13 +94,27 @@ pub struct SensorSpec {
     pub covariance: DMatrix<f64>,
     /// Covariance changes: from time `t_s` on, use the matrix (sorted by time; the last one ≤ t wins).
     pub schedule: Vec<(f64, DMatrix<f64>)>,
+    /// State index of an additive bias `b` (3 states, sensor units) estimated with the joint states:
+    /// `reading = h(x) + b` (gyroscope bias rad/s, accelerometer bias m/s²). `None`: no bias.
+    pub bias_state: Option<usize>,
+    /// State index of a registration correction `δ` (3 states, rotation vector, rad) of the IMU frame:
+    /// the sensor axes are `R_segment_imu = R_segment_imu,model · Exp(δ)`, so the reading is
+    /// `Exp(δ)ᵀ h_model(x)`. Gyroscope and accelerometer of one IMU share the same index. `None`: the
+    /// model's registration is taken as exact.
+    pub rotation_state: Option<usize>,
 }
 
 impl SensorSpec {
     /// A sensor with a constant covariance.
     #[must_use]
     pub fn new(name: impl Into<String>, kind: SensorKind, covariance: DMatrix<f64>) -> Self {
-        Self { name: name.into(), kind, covariance, schedule: Vec::new() }
+        Self { name: name.into(), kind, covariance, schedule: Vec::new(), bias_state: None, rotation_state: None }
+    }
+
+    /// Whether the sensor reads augmented states (bias or registration).
+    #[must_use]
+    pub fn is_augmented(&self) -> bool {
+        self.bias_state.is_some() || self.rotation_state.is_some()
     }
 
     /// The covariance in force at time `t_s`.
@@ -115,12 +131,12 @@ impl SensorSpec {
         match &self.kind {
             SensorKind::Gyroscope { frame } => {
                 if let Ok(r) = imu_reading(model, data, *frame) {
-                    out[..3].copy_from_slice(r.gyro_radps.as_slice());
+                    self.write_imu(&r.gyro_radps, x, out);
                 }
             }
             SensorKind::Accelerometer { frame } => {
                 if let Ok(r) = imu_reading(model, data, *frame) {
-                    out[..3].copy_from_slice(r.specific_force_mps2.as_slice());
+                    self.write_imu(&r.specific_force_mps2, x, out);
                 }
             }
             SensorKind::Marker { frame, camera_m_world } => {
@@ -131,6 +147,45 @@ impl SensorSpec {
             SensorKind::ZeroTorque { joint, .. } => out[0] = x[2 * n + joint],
             SensorKind::Encoder { joint } => out[0] = x[*joint],
             SensorKind::TorqueSensor { joint, sign } => out[0] = sign * x[2 * n + joint],
+        }
+    }
+}
+
+impl SensorSpec {
+    /// `Exp(δ)ᵀ v + b` for the augmented states in `x` (just `v` without them).
+    #[inline]
+    fn write_imu(&self, v_model: &Vec3, x: &[f64], out: &mut [f64]) {
+        let mut v = *v_model;
+        if let Some(i) = self.rotation_state {
+            v = exp_so3(&Vec3::new(x[i], x[i + 1], x[i + 2])).transpose() * v;
+        }
+        if let Some(i) = self.bias_state {
+            v += Vec3::new(x[i], x[i + 1], x[i + 2]);
+        }
+        out[..3].copy_from_slice(v.as_slice());
+    }
+
+    /// Writes `∂h/∂(augmented states)` of this (3-row) sensor into the rows `rows` of `out` given its
+    /// prediction `h` (so `Exp(δ)ᵀ v = h − b`): `I` in the bias columns; `[h − b]× J_r(δ)` in the rotation
+    /// columns (from `Exp(δ + ε) ≈ Exp(δ) Exp(J_r(δ) ε)`). Other columns are left untouched.
+    pub(crate) fn augmented_columns(&self, x: &[f64], h: &[f64], row0: usize, out: &mut DMatrix<f64>) {
+        let mut v = Vec3::new(h[0], h[1], h[2]);
+        if let Some(i) = self.bias_state {
+            v -= Vec3::new(x[i], x[i + 1], x[i + 2]);
+            for r in 0..3 {
+                for c in 0..3 {
+                    out[(row0 + r, i + c)] = if r == c { 1.0 } else { 0.0 };
+                }
+            }
+        }
+        if let Some(i) = self.rotation_state {
+            let jr = right_jacobian_so3(&Vec3::new(x[i], x[i + 1], x[i + 2]));
+            let d = skew(&v) * jr;
+            for r in 0..3 {
+                for c in 0..3 {
+                    out[(row0 + r, i + c)] = d[(r, c)];
+                }
+            }
         }
     }
 }

@@ -98,6 +98,65 @@ pub struct FilterSetup {
     pub sensors: Vec<SensorSpec>,
     /// Options.
     pub options: FilterOptions,
+    /// State dimension: `3·nv` joint states, then the augmented blocks (biases, registrations).
+    n_state: usize,
+}
+
+/// Checks the augmented-state blocks of the sensors and returns the state dimension. Every index from
+/// 3·nv on belongs to exactly one 3-state block; a registration block may be shared by the gyroscope and the
+/// accelerometer of one IMU frame, a bias block by nobody.
+fn augmented_layout(nv: usize, sensors: &[SensorSpec]) -> Result<usize, EstimatorError> {
+    #[derive(PartialEq)]
+    enum Owner {
+        Bias(usize),
+        Rotation(usize),
+    }
+    let base = 3 * nv;
+    let mut blocks: Vec<(usize, Owner)> = Vec::new();
+    for (k, s) in sensors.iter().enumerate() {
+        let frame = match s.kind {
+            SensorKind::Gyroscope { frame } | SensorKind::Accelerometer { frame } => Some(frame),
+            _ => None,
+        };
+        if s.is_augmented() && frame.is_none() {
+            return Err(EstimatorError::Setup(format!(
+                "sensor '{}': only gyroscopes and accelerometers can have bias or registration states",
+                s.name
+            )));
+        }
+        for (idx, owner) in [
+            (s.bias_state, Owner::Bias(k)),
+            (s.rotation_state, Owner::Rotation(frame.unwrap_or(usize::MAX))),
+        ] {
+            let Some(i) = idx else { continue };
+            if i < base {
+                return Err(EstimatorError::Setup(format!(
+                    "sensor '{}': augmented state index {i} overlaps the joint states 0..{base}",
+                    s.name
+                )));
+            }
+            match blocks.iter().find(|(j, _)| *j == i) {
+                Some((_, o)) if *o == owner && matches!(owner, Owner::Rotation(_)) => {}
+                Some(_) => {
+                    return Err(EstimatorError::Setup(format!(
+                        "sensor '{}': augmented state block {i} is already used by another sensor or frame",
+                        s.name
+                    )));
+                }
+                None => blocks.push((i, owner)),
+            }
+        }
+    }
+    blocks.sort_by_key(|(i, _)| *i);
+    for (k, (i, _)) in blocks.iter().enumerate() {
+        if *i != base + 3 * k {
+            return Err(EstimatorError::Setup(format!(
+                "augmented state blocks must be contiguous 3-state blocks from {base}: found one at {i}, expected {}",
+                base + 3 * k
+            )));
+        }
+    }
+    Ok(base + 3 * blocks.len())
 }
 
 fn check_cov(name: &str, c: &DMatrix<f64>, dim: usize) -> Result<(), EstimatorError> {
@@ -131,10 +190,13 @@ impl FilterSetup {
         if o.max_iterations == 0 || o.substeps == 0 || o.threads == 0 {
             return Err(EstimatorError::Setup("iterations, substeps and threads must be ≥ 1".into()));
         }
-        if o.process_noise.len() != 3 * n || o.process_noise.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+        let n_state = augmented_layout(n, &sensors)?;
+        if o.process_noise.len() != n_state || o.process_noise.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
             return Err(EstimatorError::Setup(format!(
-                "process noise must have 3·nv = {} finite non-negative entries, got {}",
+                "process noise must have {n_state} finite non-negative entries (3·nv = {} joint states + {} \
+                 augmented), got {}",
                 3 * n,
+                n_state - 3 * n,
                 o.process_noise.len()
             )));
         }
@@ -159,7 +221,7 @@ impl FilterSetup {
                 return Err(EstimatorError::Setup(format!("sensor '{}': frame or joint index out of range", s.name)));
             }
         }
-        Ok(Self { model, sensors, options })
+        Ok(Self { model, sensors, options, n_state })
     }
 
     /// Number of joints (velocity variables).
@@ -168,10 +230,22 @@ impl FilterSetup {
         self.model.nv
     }
 
-    /// State dimension 3·nv.
+    /// State dimension: 3·nv joint states plus the augmented (bias, registration) states.
     #[must_use]
     pub fn state_dim(&self) -> usize {
+        self.n_state
+    }
+
+    /// Number of joint states, 3·nv (the augmented states follow them).
+    #[must_use]
+    pub fn joint_state_dim(&self) -> usize {
         3 * self.model.nv
+    }
+
+    /// Whether any sensor reads augmented states.
+    #[must_use]
+    pub fn is_augmented(&self) -> bool {
+        self.n_state > 3 * self.model.nv
     }
 
     /// Sum of all sensor dimensions (the largest possible measurement vector).

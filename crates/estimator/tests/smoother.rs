@@ -1,0 +1,95 @@
+//! The RTS smoother: on a linear system it equals batch weighted least squares; on the pendulum it beats
+//! the filter; its last step is the filter's.
+#![allow(clippy::unwrap_used)]
+
+use std::sync::Arc;
+
+use kinefuse_estimator::smoother::rts_smooth;
+use kinefuse_estimator::*;
+use kinefuse_model::{Vec3, parse_urdf};
+use nalgebra::{DMatrix, DVector};
+
+/// A 2 kg slider on a prismatic joint along x, gravity along −z: `q̈ = τ / m`, a linear system.
+const SLIDER: &str = r#"<robot name="slider">
+  <link name="base"/>
+  <link name="cart"><inertial><origin xyz="0 0 0"/><mass value="2.0"/>
+    <inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
+  <joint name="x" type="prismatic"><parent link="base"/><child link="cart"/><axis xyz="1 0 0"/>
+    <limit lower="-10" upper="10" effort="100" velocity="10"/></joint>
+</robot>"#;
+
+#[test]
+fn rts_equals_batch_least_squares_on_a_linear_system() {
+    let model = parse_urdf(SLIDER).unwrap().with_gravity(Vec3::new(0.0, 0.0, -9.81));
+    let r_enc = 1e-4;
+    let sensors = vec![SensorSpec::new("enc", SensorKind::Encoder { joint: 0 }, DMatrix::from_element(1, 1, r_enc))];
+    let dt = 0.01;
+    let mut opts = FilterOptions::new(1, dt);
+    opts.process_noise = DVector::from_vec(vec![1e-8, 1e-5, 0.04]);
+    opts.max_iterations = 1;
+    let setup = Arc::new(FilterSetup::new(model, sensors, opts).unwrap());
+    let x0 = [0.1, -0.2, 0.5];
+    let p0 = DMatrix::from_diagonal(&DVector::from_vec(vec![0.01, 0.1, 1.0]));
+    let mut f = Iekf::new(setup.clone(), &x0, &p0, 0.0).unwrap();
+    f.record_history();
+    let k = 60;
+    // Deterministic pseudo-random readings; every third one missing.
+    let y: Vec<Option<f64>> = (1..=k)
+        .map(|i| (i % 3 != 0).then(|| 0.1 + 0.3 * (i as f64 * dt * 5.0).sin() + 0.01 * ((i * 7919) % 13) as f64))
+        .collect();
+    for (i, yi) in y.iter().enumerate() {
+        let t = (i + 1) as f64 * dt;
+        let obs: Vec<Observation> = yi.iter().map(|v| Observation::scalar(0, *v)).collect();
+        f.step(t, &obs).unwrap();
+    }
+    let history = f.take_history().unwrap();
+    assert_eq!(history.steps.len(), k);
+    let smoothed = rts_smooth(&setup, &history).unwrap();
+    assert_eq!(smoothed.len(), k);
+    // The last smoothed estimate is the filter's.
+    assert_eq!(smoothed[k - 1].x, *f.state());
+
+    // Batch: minimise |x0 − μ0|²_P0⁻¹ + Σ |x_i − F x_{i−1}|²_Q⁻¹ + Σ (y_i − x_i[0])² / R over x_0..x_k.
+    let m = 2.0;
+    let fm = DMatrix::from_row_slice(3, 3, &[1.0, dt, 0.5 * dt * dt / m, 0.0, 1.0, dt / m, 0.0, 0.0, 1.0]);
+    let qi = DMatrix::from_diagonal(&setup.options.process_noise.map(|v| 1.0 / v));
+    let dim = 3 * (k + 1);
+    let mut a = DMatrix::zeros(dim, dim);
+    let mut b = DVector::zeros(dim);
+    let p0i = p0.clone().try_inverse().unwrap();
+    a.view_mut((0, 0), (3, 3)).copy_from(&p0i);
+    b.rows_mut(0, 3).copy_from(&(&p0i * DVector::from_column_slice(&x0)));
+    for i in 1..=k {
+        // Residual x_i − F x_{i−1}: blocks [−F, I].
+        let mut d = DMatrix::zeros(3, dim);
+        d.view_mut((0, 3 * (i - 1)), (3, 3)).copy_from(&(-&fm));
+        d.view_mut((0, 3 * i), (3, 3)).copy_from(&DMatrix::identity(3, 3));
+        a += d.transpose() * &qi * &d;
+        if let Some(v) = y[i - 1] {
+            a[(3 * i, 3 * i)] += 1.0 / r_enc;
+            b[3 * i] += v / r_enc;
+        }
+    }
+    let xb = a.clone().cholesky().unwrap().solve(&b);
+    let cov = a.try_inverse().unwrap();
+    for i in 1..=k {
+        let s = &smoothed[i - 1];
+        for j in 0..3 {
+            let want = xb[3 * i + j];
+            assert!((s.x[j] - want).abs() < 1e-7 * want.abs().max(1.0), "step {i} state {j}: {} vs {want}", s.x[j]);
+            let var = cov[(3 * i + j, 3 * i + j)];
+            assert!((s.variance[j] - var).abs() < 1e-6 * var, "step {i} variance {j}: {} vs {var}", s.variance[j]);
+        }
+    }
+}
+
+#[test]
+fn empty_history_smooths_to_nothing() {
+    let model = parse_urdf(SLIDER).unwrap();
+    let sensors = vec![SensorSpec::new("enc", SensorKind::Encoder { joint: 0 }, DMatrix::from_element(1, 1, 1e-4))];
+    let setup = Arc::new(FilterSetup::new(model, sensors, FilterOptions::new(1, 0.01)).unwrap());
+    let mut f = Iekf::new(setup.clone(), &[0.0; 3], &DMatrix::identity(3, 3), 0.0).unwrap();
+    assert!(f.take_history().is_none());
+    f.record_history();
+    assert!(rts_smooth(&setup, &f.take_history().unwrap()).unwrap().is_empty());
+}
