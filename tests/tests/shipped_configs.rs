@@ -39,8 +39,8 @@ fn pipeline_configs_parse_and_point_at_existing_files() {
         let p = kinefuse_pipeline::config::PipelineConfig::load(f).unwrap_or_else(|e| panic!("{e}"));
         let est = p.estimator.as_ref().unwrap();
         assert!(p.resolve(&est.config).is_file(), "{}: estimator config missing", f.display());
-        for s in [&p.imu, &p.mocap].into_iter().flatten() {
-            let kinefuse_pipeline::config::SourceSection::Replay(r) = s;
+        let replays = [p.imu.as_ref().and_then(|s| s.replay()), p.mocap.as_ref().and_then(|s| s.replay())];
+        for r in replays.into_iter().flatten() {
             assert!(p.resolve(&r.file).is_file(), "{}: {} missing", f.display(), r.file.display());
         }
     }

@@ -29,10 +29,11 @@ pub fn read_c3d(path: &Path) -> Result<MarkerTrial, IoError> {
 /// [`read_c3d`] of bytes already in memory (`path` names them in errors).
 pub fn parse_c3d(bytes: &[u8], path: &Path) -> Result<MarkerTrial, IoError> {
     check_blocks(bytes, path)?;
-    let parsed = std::panic::catch_unwind(|| C3d::from_bytes(bytes));
+    // c3dio's error type is large; it is rendered inside the closure.
+    let parsed = std::panic::catch_unwind(|| C3d::from_bytes(bytes).map_err(|e| format!("{e:?}")));
     let c3d = match parsed {
         Ok(Ok(c3d)) => c3d,
-        Ok(Err(e)) => return Err(IoError::format(path, None, format!("c3dio cannot read the file: {e:?}"))),
+        Ok(Err(e)) => return Err(IoError::format(path, None, format!("c3dio cannot read the file: {e}"))),
         Err(_) => {
             return Err(IoError::format(path, None, "c3dio cannot read the file: it panicked on malformed data"));
         }

@@ -35,7 +35,7 @@ pub enum Timing {
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case")]
 pub struct ReplaySource {
-    /// The file (imu: wide CSV or OpenSense gyro .sto; mocap: TRC; joints: CSV).
+    /// The file (imu: wide CSV or OpenSense gyro .sto; mocap: TRC or C3D, chosen by extension; joints: CSV).
     pub file: PathBuf,
     /// Pacing.
     #[serde(default)]
@@ -51,6 +51,85 @@ pub struct ReplaySource {
 pub enum SourceSection {
     /// Replay of a recorded file.
     Replay(ReplaySource),
+}
+
+impl SourceSection {
+    /// The replayed file, when this is a replay.
+    #[must_use]
+    #[allow(unreachable_patterns)]
+    pub fn replay(&self) -> Option<&ReplaySource> {
+        match self {
+            SourceSection::Replay(r) => Some(r),
+            _ => None,
+        }
+    }
+}
+
+/// `[mocap] source = "qtm"`: a live Qualisys QTM real-time server (TCP, little-endian protocol).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct QtmSource {
+    /// Host name or address of the QTM computer.
+    pub host: String,
+    /// TCP port of the little-endian RT protocol (QTM default 22223).
+    #[serde(default = "default_qtm_port")]
+    pub port: u16,
+    /// Longest wait for the server's replies to commands (connect, version, parameters), s.
+    #[serde(default = "default_live_timeout")]
+    pub timeout_s: f64,
+    /// Reconnection attempts after the connection is lost (0 = the run ends with an error naming host:port).
+    #[serde(default)]
+    pub reconnect_attempts: u32,
+}
+
+/// `[mocap] source = "natnet"`: a live OptiTrack Motive NatNet server (UDP unicast).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct NatnetSource {
+    /// Host name or address of the Motive computer.
+    pub host: String,
+    /// UDP command port of the server (Motive default 1510).
+    #[serde(default = "default_natnet_command_port")]
+    pub command_port: u16,
+    /// Local UDP port the frames arrive on (0 = any: the server answers to the command socket).
+    #[serde(default)]
+    pub data_port: u16,
+    /// Longest wait for the server's reply to the connect request, s.
+    #[serde(default = "default_live_timeout")]
+    pub timeout_s: f64,
+}
+
+fn default_qtm_port() -> u16 {
+    22223
+}
+fn default_natnet_command_port() -> u16 {
+    1510
+}
+fn default_live_timeout() -> f64 {
+    5.0
+}
+
+/// `[mocap]`: a source of marker frames (a recorded file or a live mocap server).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case", tag = "source")]
+pub enum MocapSection {
+    /// Replay of a recorded TRC or C3D file.
+    Replay(ReplaySource),
+    /// A Qualisys QTM real-time server.
+    Qtm(QtmSource),
+    /// An OptiTrack NatNet server.
+    Natnet(NatnetSource),
+}
+
+impl MocapSection {
+    /// The replayed file, when this is a replay.
+    #[must_use]
+    pub fn replay(&self) -> Option<&ReplaySource> {
+        match self {
+            MocapSection::Replay(r) => Some(r),
+            _ => None,
+        }
+    }
 }
 
 /// `[estimator]`.
@@ -112,7 +191,7 @@ pub struct PipelineConfig {
     /// IMU acquisition.
     pub imu: Option<SourceSection>,
     /// Mocap ingestion.
-    pub mocap: Option<SourceSection>,
+    pub mocap: Option<MocapSection>,
     /// Estimator.
     pub estimator: Option<EstimatorSection>,
     /// Recorder.

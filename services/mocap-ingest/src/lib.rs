@@ -2,8 +2,9 @@
 //!
 //! The service that publishes marker frames on `<prefix>/mocap`: one
 //! [`kinefuse_msgs::MarkerFrameHeader`] + `[`[`kinefuse_msgs::Marker`]`]` slice per frame, and a
-//! notification of `<prefix>/notify` after each. Frames come from a [`FrameSource`]: today the replay of
-//! a TRC file ([`TrcReplay`]), later NatNet/QTM clients.
+//! notification of `<prefix>/notify` after each. Frames come from a [`FrameSource`]: the replay of a TRC
+//! or C3D file ([`TrcReplay`], chosen by the file extension) or a live Qualisys QTM server
+//! ([`qtm::QtmClient`], `[mocap] source = "qtm"`).
 //!
 //! A run ([`run`], [`run_with`], [`run_source`]) works like imu-acquisition's:
 //! 1. reads the TRC (errors name the file and line), opens the bus and the publishers, notifies;
@@ -18,6 +19,7 @@
 //! A stop request (the `stop` callback, SIGINT, SIGTERM) ends the run between frames; `END_OF_STREAM`
 //! is still sent with the `count`/`last_sequence` actually published ([`RunStats::stopped`] is set).
 
+pub mod qtm;
 mod source;
 
 use std::path::PathBuf;
@@ -27,7 +29,7 @@ use iceoryx2::port::publisher::Publisher;
 use kinefuse_msgs::{Marker, MarkerFrameHeader, Name, SCHEMA_VERSION, StreamEvent, monotonic_ns, stream_event, topic};
 use kinefuse_pipeline::PipelineError;
 use kinefuse_pipeline::bus::{Bus, Ipc};
-use kinefuse_pipeline::config::{PipelineConfig, SourceSection, Timing};
+use kinefuse_pipeline::config::{MocapSection, PipelineConfig, Timing};
 
 pub use source::{Frame, FrameSource, Next, TrcReplay, marker};
 
@@ -163,26 +165,42 @@ pub fn run(cfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<RunStats, Er
 /// [`run`] with explicit options.
 pub fn run_with(cfg: &PipelineConfig, opts: &Options, stop: &dyn Fn() -> bool) -> Result<RunStats, Error> {
     let (mut source, plan) = open_source(cfg)?;
-    run_source(cfg, &mut source, &plan, opts, stop)
+    run_source(cfg, source.as_mut(), &plan, opts, stop)
 }
 
-/// The source and plan the `[mocap]` section of `cfg` describes (reads the TRC).
-pub fn open_source(cfg: &PipelineConfig) -> Result<(TrcReplay, Plan), Error> {
+/// The source and plan the `[mocap]` section of `cfg` describes: a replay reads its TRC or C3D file (by
+/// extension, case-insensitive), a live source connects to its server.
+pub fn open_source(cfg: &PipelineConfig) -> Result<(Box<dyn FrameSource>, Plan), Error> {
     let section = cfg.mocap.as_ref().ok_or_else(|| Error::Config {
         path: cfg.source.clone(),
         message: "no [mocap] section: nothing for mocap-ingest to publish".into(),
     })?;
     match section {
-        SourceSection::Replay(r) => {
+        MocapSection::Replay(r) => {
             check_timing(r.timing, &cfg.source, "mocap")?;
             let file = cfg.resolve(&r.file);
-            let is_trc = file.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("trc"));
-            if !is_trc {
-                return Err(Error::Recording { path: file, message: "expected a TRC marker file (`*.trc`)".into() });
-            }
-            let source = TrcReplay::open(&file)?;
-            Ok((source, Plan { timing: r.timing, wait_for_subscribers: r.wait_for_subscribers }))
+            let source = TrcReplay::open_by_extension(&file)?;
+            Ok((Box::new(source), Plan { timing: r.timing, wait_for_subscribers: r.wait_for_subscribers }))
         }
+        MocapSection::Qtm(q) => {
+            let timeout = Duration::try_from_secs_f64(q.timeout_s).ok().filter(|t| !t.is_zero()).ok_or_else(|| {
+                Error::Config {
+                    path: cfg.source.clone(),
+                    message: format!("[mocap] timeout-s: expected a positive number of seconds, found {}", q.timeout_s),
+                }
+            })?;
+            let opts =
+                qtm::QtmOptions { timeout, reconnect_attempts: q.reconnect_attempts, ..qtm::QtmOptions::default() };
+            let source = qtm::QtmClient::connect(&q.host, q.port, opts)?;
+            Ok((Box::new(source), Plan { timing: Timing::AsFastAsPossible, wait_for_subscribers: 0 }))
+        }
+        MocapSection::Natnet(n) => Err(Error::Config {
+            path: cfg.source.clone(),
+            message: format!(
+                "[mocap] source = \"natnet\" ({}:{}): the NatNet client is not implemented in this version; use \"qtm\" or \"replay\"",
+                n.host, n.command_port
+            ),
+        }),
     }
 }
 

@@ -1,7 +1,8 @@
-//! The [`FrameSource`] trait (TRC replay now; NatNet/QTM streams later) and the TRC replay.
+//! The [`FrameSource`] trait (file replays, live QTM stream) and the TRC/C3D replay.
 
 use std::path::{Path, PathBuf};
 
+use kinefuse_io::c3d::read_c3d;
 use kinefuse_io::{MarkerTrial, read_trc};
 use kinefuse_msgs::{Marker, NAME_LEN, Name};
 
@@ -59,8 +60,9 @@ pub trait FrameSource {
     fn next_frame(&mut self, frame: &mut Frame) -> Result<Next, Error>;
 }
 
-/// A TRC file replayed frame by frame: names in file order, positions in m (as converted by
-/// [`read_trc`]), NaN and `valid = 0` for occluded markers, `time_s` bit for bit.
+/// A TRC (or C3D) file replayed frame by frame: names in file order, positions in m (as converted by
+/// [`read_trc`] / [`read_c3d`]), NaN and `valid = 0` for occluded markers, `time_s` bit for bit (C3D:
+/// `(frame - 1) / rate`).
 #[derive(Debug)]
 pub struct TrcReplay {
     path: PathBuf,
@@ -73,6 +75,23 @@ impl TrcReplay {
     /// Reads `path` with [`read_trc`] (errors name the file and line).
     pub fn open(path: &Path) -> Result<Self, Error> {
         Self::from_trial(read_trc(path)?, path)
+    }
+
+    /// Reads a C3D file with [`read_c3d`] (errors name the file and the c3dio error).
+    pub fn open_c3d(path: &Path) -> Result<Self, Error> {
+        Self::from_trial(read_c3d(path)?, path)
+    }
+
+    /// Reads `path` as TRC (`*.trc`) or C3D (`*.c3d`), by its extension (case-insensitive).
+    pub fn open_by_extension(path: &Path) -> Result<Self, Error> {
+        match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+            Some("trc") => Self::open(path),
+            Some("c3d") => Self::open_c3d(path),
+            _ => Err(Error::Recording {
+                path: path.to_path_buf(),
+                message: "expected a TRC or C3D marker file (`*.trc`, `*.c3d`)".into(),
+            }),
+        }
     }
 
     /// Replays an already-read trial (`path` names it in errors and logs).

@@ -75,3 +75,29 @@ fn without_subscribers_the_start_times_out_with_a_clear_error() {
     assert!(matches!(err, Error::NoSubscribers { wanted: 1, connected: 0, .. }), "{err:?}");
     assert!(err.to_string().contains(&format!("{}/mocap", cfg.prefix)), "{err}");
 }
+
+#[test]
+fn a_c3d_file_is_replayed_and_a_broken_one_names_the_file() {
+    let test = "c3d_replay";
+    let dir = scratch(test);
+    let trc = dir.join("markers.trc");
+    write_trc(&trc, 12, 100.0, Some(2));
+    let trial = kinefuse_io::read_trc(&trc).unwrap();
+    let c3d = dir.join("markers.C3D");
+    kinefuse_io::c3d::write_c3d(&c3d, &trial).unwrap();
+    let (_, cfg) = config(&dir, test, &c3d, "\"as-fast-as-possible\"", 0);
+    let (mut source, _) = kinefuse_mocap_ingest::open_source(&cfg).unwrap();
+    assert_eq!(source.max_markers(), 2);
+    let mut f = kinefuse_mocap_ingest::Frame::default();
+    let mut n = 0;
+    while source.next_frame(&mut f).unwrap() == kinefuse_mocap_ingest::Next::Frame {
+        assert_eq!(f.frame_number, trial.frame[n]);
+        assert_eq!(f.markers[1].valid, u32::from(n != 2));
+        n += 1;
+    }
+    assert_eq!(n, 12);
+
+    std::fs::write(&c3d, vec![0u8; 2048]).unwrap();
+    let msg = run(&cfg, &|| false).unwrap_err().to_string();
+    assert!(msg.starts_with(&c3d.display().to_string()), "{msg}");
+}
