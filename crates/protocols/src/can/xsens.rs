@@ -1,0 +1,215 @@
+//! Xsens MTi CAN output: the shipped default DBC and a sample assembler.
+//!
+//! The MTi sends each sample as a group of messages (SampleTime 0x005 first, then GroupCounter 0x006,
+//! StatusWord 0x011, Quaternion 0x021, RateOfTurn 0x032, Acceleration 0x034, …). The assembler starts a
+//! new sample on every SampleTime message, fills it from the following messages by signal name, emits it
+//! when the next SampleTime arrives (or at [`XsensCanAssembler::finish`]), and counts GroupCounter gaps.
+
+use std::collections::HashMap;
+
+use serde::Deserialize;
+
+use super::CanRecord;
+use super::dbc::{DbcDecoder, DbcLoadError};
+use crate::frame::{DecodeStats, DeviceTime, ImuFrame};
+
+/// The shipped default DBC (`config/can/xsens-mti.dbc`).
+pub const XSENS_MTI_DBC: &str = include_str!("../../../../config/can/xsens-mti.dbc");
+
+/// Which DBC signals fill which [`ImuFrame`] fields.
+#[derive(Clone, Debug, PartialEq, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct CanImuMapping {
+    /// CAN id (11-bit) whose arrival starts a new sample. Default 0x005.
+    pub sample_start_id: u32,
+    /// SampleTimeFine signal (10 kHz ticks). Default `SampleTimeFine`.
+    pub sample_time: String,
+    /// GroupCounter signal (u16). Default `GroupCounter`.
+    pub counter: String,
+    /// StatusWord signal. Default `StatusWord`.
+    pub status: String,
+    /// Rate of turn x, y, z (rad/s after the DBC scale). Default `gyrX`, `gyrY`, `gyrZ`.
+    pub gyro: [String; 3],
+    /// Acceleration x, y, z (m/s² after the DBC scale). Default `accX`, `accY`, `accZ`.
+    pub accel: [String; 3],
+    /// Quaternion w, x, y, z. Default `q0` … `q3`.
+    pub quaternion_wxyz: [String; 4],
+    /// Sensor id written into every frame. Default 0.
+    pub sensor: u32,
+}
+
+impl Default for CanImuMapping {
+    fn default() -> Self {
+        let s = |v: &str| v.to_string();
+        Self {
+            sample_start_id: 0x005,
+            sample_time: s("SampleTimeFine"),
+            counter: s("GroupCounter"),
+            status: s("StatusWord"),
+            gyro: [s("gyrX"), s("gyrY"), s("gyrZ")],
+            accel: [s("accX"), s("accY"), s("accZ")],
+            quaternion_wxyz: [s("q0"), s("q1"), s("q2"), s("q3")],
+            sensor: 0,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug)]
+enum Slot {
+    SampleTime,
+    Counter,
+    Status,
+    Gyro(usize),
+    Accel(usize),
+    Quat(usize),
+}
+
+#[derive(Debug, Default)]
+struct Pending {
+    host_time_us: u64,
+    time: Option<u32>,
+    counter: Option<u16>,
+    status: Option<u32>,
+    gyro: [Option<f64>; 3],
+    accel: [Option<f64>; 3],
+    quat: [Option<f64>; 4],
+}
+
+fn all<const N: usize>(v: [Option<f64>; N]) -> Option<[f64; N]> {
+    if v.iter().all(Option::is_some) { Some(v.map(|x| x.unwrap_or(f64::NAN))) } else { None }
+}
+
+/// One assembled sample with the host time of its SampleTime message.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CanSample {
+    /// Host receive time of the message that started the sample, µs.
+    pub host_time_us: u64,
+    /// The sample.
+    pub frame: ImuFrame,
+}
+
+/// Assembles [`CanSample`]s from CAN records; see the module documentation.
+#[derive(Debug)]
+pub struct XsensCanAssembler {
+    dbc: DbcDecoder,
+    mapping: CanImuMapping,
+    slots: HashMap<String, Slot>,
+    pending: Option<Pending>,
+    last_counter: Option<u16>,
+    stats: DecodeStats,
+    last_error: Option<String>,
+}
+
+impl XsensCanAssembler {
+    /// The Xsens default: shipped DBC, default mapping.
+    ///
+    /// # Errors
+    /// Only if the shipped DBC were broken (it is tested).
+    pub fn xsens_default() -> Result<Self, DbcLoadError> {
+        Ok(Self::new(DbcDecoder::parse(XSENS_MTI_DBC)?, CanImuMapping::default()))
+    }
+
+    /// An assembler over any DBC whose signal names are given by `mapping`.
+    #[must_use]
+    pub fn new(dbc: DbcDecoder, mapping: CanImuMapping) -> Self {
+        let mut slots = HashMap::new();
+        slots.insert(mapping.sample_time.clone(), Slot::SampleTime);
+        slots.insert(mapping.counter.clone(), Slot::Counter);
+        slots.insert(mapping.status.clone(), Slot::Status);
+        for i in 0..3 {
+            slots.insert(mapping.gyro[i].clone(), Slot::Gyro(i));
+            slots.insert(mapping.accel[i].clone(), Slot::Accel(i));
+        }
+        for i in 0..4 {
+            slots.insert(mapping.quaternion_wxyz[i].clone(), Slot::Quat(i));
+        }
+        Self { dbc, mapping, slots, pending: None, last_counter: None, stats: DecodeStats::default(), last_error: None }
+    }
+
+    fn emit(&mut self) -> Option<CanSample> {
+        let p = self.pending.take()?;
+        self.stats.frames += 1;
+        Some(CanSample {
+            host_time_us: p.host_time_us,
+            frame: ImuFrame {
+                device_time: p.time.map(DeviceTime::XsensFine10kHz),
+                counter: p.counter.map(u64::from),
+                sensor: self.mapping.sensor,
+                gyro_radps: all(p.gyro),
+                specific_force_mps2: all(p.accel),
+                free_acceleration_mps2: None,
+                quaternion_wxyz: all(p.quat),
+                status: p.status,
+            },
+        })
+    }
+
+    /// Feeds one record; returns the previous sample when this record starts a new one.
+    pub fn push(&mut self, rec: &CanRecord) -> Option<CanSample> {
+        let values = match self.dbc.decode(&rec.frame) {
+            Ok(Some(v)) => v.iter().filter_map(|v| self.slots.get(v.name).map(|s| (*s, v.value))).collect::<Vec<_>>(),
+            Ok(None) => {
+                self.stats.other_messages += 1;
+                return None;
+            }
+            Err(e) => {
+                self.stats.malformed += 1;
+                self.last_error = Some(e.to_string());
+                return None;
+            }
+        };
+        let starts = !rec.frame.extended && rec.frame.id == self.mapping.sample_start_id;
+        let done = if starts { self.emit() } else { None };
+        if starts {
+            self.pending = Some(Pending { host_time_us: rec.time_us, ..Pending::default() });
+        }
+        let Some(p) = self.pending.as_mut() else {
+            // Data before the first SampleTime belongs to no sample.
+            self.stats.other_messages += 1;
+            return done;
+        };
+        let mut counter = None;
+        for (slot, v) in values {
+            match slot {
+                Slot::SampleTime => p.time = Some(v as u32),
+                Slot::Counter => {
+                    p.counter = Some(v as u16);
+                    counter = p.counter;
+                }
+                Slot::Status => p.status = Some(v as u32),
+                Slot::Gyro(i) => p.gyro[i] = Some(v),
+                Slot::Accel(i) => p.accel[i] = Some(v),
+                Slot::Quat(i) => p.quat[i] = Some(v),
+            }
+        }
+        if let Some(c) = counter {
+            if let Some(last) = self.last_counter {
+                let step = c.wrapping_sub(last);
+                if step > 1 && step < 0x8000 {
+                    self.stats.counter_gaps += u64::from(step - 1);
+                }
+            }
+            self.last_counter = Some(c);
+        }
+        done
+    }
+
+    /// Emits the last sample at the end of the input.
+    pub fn finish(&mut self) -> Option<CanSample> {
+        self.emit()
+    }
+
+    /// Statistics: `frames` = samples emitted, `other_messages` = ids not in the DBC (or before the first
+    /// SampleTime), `malformed` = frames too short for their DBC message, `counter_gaps` = missing
+    /// GroupCounter values.
+    #[must_use]
+    pub fn stats(&self) -> DecodeStats {
+        self.stats
+    }
+
+    /// The last decode error, for a diagnostic.
+    #[must_use]
+    pub fn last_error(&self) -> Option<&str> {
+        self.last_error.as_deref()
+    }
+}
