@@ -7,6 +7,7 @@
 //! `tau.sto` and `summary.json`.
 
 pub mod assembler;
+pub mod calibrate;
 pub mod epochs;
 pub mod inputs;
 pub mod output;

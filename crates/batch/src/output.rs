@@ -56,12 +56,31 @@ pub struct Summary {
     pub zero_torque_tightened_from_s: Option<f64>,
     /// Initial state used.
     pub x0: Vec<f64>,
+    /// Whether the estimates are smoothed (`--smooth`).
+    pub smoothed: bool,
     /// RMSD against the reference.
     pub rmsd: Vec<JointRmsd>,
+    /// RMSD of the filter alone, when the written estimates are smoothed.
+    pub filter_rmsd: Option<Vec<JointRmsd>>,
+    /// Augmented states (registration corrections, biases) at the end of the run.
+    pub augmented: Vec<AugmentedSummary>,
     /// Largest angle RMSD, degrees.
     pub max_q_rmsd_deg: Option<f64>,
     /// Largest torque RMSD, N m.
     pub max_tau_rmsd_nm: Option<f64>,
+}
+
+/// An augmented state block at the end of a run.
+#[derive(Debug, Serialize)]
+pub struct AugmentedSummary {
+    /// `[[imu]]` name.
+    pub imu: String,
+    /// `rotation` (rad), `gyro_bias` (rad/s) or `accel_bias` (m/s²).
+    pub kind: String,
+    /// Final estimate.
+    pub value: [f64; 3],
+    /// Its standard deviation.
+    pub sd: [f64; 3],
 }
 
 /// Counts of steps per status flag.
@@ -95,15 +114,28 @@ pub fn summary(o: &Outcome) -> Summary {
         flags.dropped_non_finite += usize::from(rep.status.has(StepStatus::DROPPED_NON_FINITE));
         flags.update_skipped += usize::from(rep.status.has(StepStatus::UPDATE_SKIPPED));
     }
-    let rmsd: Vec<JointRmsd> = match &o.rmsd {
-        Some(m) => o
-            .built
+    let table = |m: &crate::reference::Rmsd| -> Vec<JointRmsd> {
+        o.built
             .joint_names
             .iter()
             .enumerate()
             .map(|(j, name)| JointRmsd { joint: name.clone(), q_deg: m.q_deg[j], tau_nm: m.tau_nm[j] })
+            .collect()
+    };
+    let rmsd: Vec<JointRmsd> = o.rmsd.as_ref().map(table).unwrap_or_default();
+    let augmented = match (r.x.last(), r.sd.last()) {
+        (Some(x), Some(sd)) => o
+            .built
+            .augmented
+            .iter()
+            .map(|a| AugmentedSummary {
+                imu: a.imu.clone(),
+                kind: a.kind.label().to_string(),
+                value: [x[a.state], x[a.state + 1], x[a.state + 2]],
+                sd: [sd[a.state], sd[a.state + 1], sd[a.state + 2]],
+            })
             .collect(),
-        None => Vec::new(),
+        _ => Vec::new(),
     };
     let max = |f: &dyn Fn(&JointRmsd) -> Option<f64>| rmsd.iter().filter_map(f).reduce(f64::max);
     Summary {
@@ -122,7 +154,10 @@ pub fn summary(o: &Outcome) -> Summary {
         x0: o.x0.clone(),
         max_q_rmsd_deg: max(&|j| j.q_deg),
         max_tau_rmsd_nm: max(&|j| j.tau_nm),
+        smoothed: r.filtered.is_some(),
         rmsd,
+        filter_rmsd: o.filter_rmsd.as_ref().map(table),
+        augmented,
     }
 }
 

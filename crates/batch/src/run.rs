@@ -23,8 +23,10 @@ pub struct RunResult {
     pub sd: Vec<Vec<f64>>,
     /// Per-step reports.
     pub reports: Vec<StepReport>,
-    /// Wall time of the filter loop, s.
+    /// Wall time of the filter loop, s (with the smoother pass when smoothed).
     pub wall_s: f64,
+    /// The filter's own estimates `(x, sd)` when `x`/`sd` above were replaced by the smoother's.
+    pub filtered: Option<(Vec<Vec<f64>>, Vec<Vec<f64>>)>,
 }
 
 /// Runs the filter from `(x0, p0)` at `t0_s` through `epochs`; `progress(done, total)` is called as it goes.
@@ -36,7 +38,24 @@ pub fn run(
     epochs: &[Epoch],
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<RunResult, BatchError> {
-    let mut f = Iekf::new(setup, x0.as_slice(), p0, t0_s)?;
+    run_smoothed(setup, x0, p0, t0_s, epochs, false, progress)
+}
+
+/// [`run`], then (with `smooth`) a Rauch–Tung–Striebel pass over the stored linearisations: the result
+/// holds the smoothed estimates and keeps the filter's in [`RunResult::filtered`].
+pub fn run_smoothed(
+    setup: Arc<FilterSetup>,
+    x0: &DVector<f64>,
+    p0: &DMatrix<f64>,
+    t0_s: f64,
+    epochs: &[Epoch],
+    smooth: bool,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<RunResult, BatchError> {
+    let mut f = Iekf::new(Arc::clone(&setup), x0.as_slice(), p0, t0_s)?;
+    if smooth {
+        f.record_history();
+    }
     let mut out = RunResult::default();
     let start = Instant::now();
     let total = epochs.len();
@@ -49,6 +68,16 @@ pub fn run(
         if i % 64 == 0 || i + 1 == total {
             progress(i + 1, total);
         }
+    }
+    if let Some(history) = f.take_history() {
+        let smoothed = kinefuse_estimator::smoother::rts_smooth(&setup, &history)
+            .map_err(|e| BatchError::Data(format!("--smooth: {e}")))?;
+        drop(history);
+        let x = smoothed.iter().map(|s| s.x.as_slice().to_vec()).collect();
+        let sd = smoothed.iter().map(|s| s.variance.iter().map(|v| v.max(0.0).sqrt()).collect()).collect();
+        let fx = std::mem::replace(&mut out.x, x);
+        let fsd = std::mem::replace(&mut out.sd, sd);
+        out.filtered = Some((fx, fsd));
     }
     out.wall_s = start.elapsed().as_secs_f64();
     Ok(out)
@@ -65,6 +94,8 @@ pub struct EstimateOptions {
     pub zero_torque_from_s: Option<f64>,
     /// Window overrides.
     pub window: Window,
+    /// Smooth the estimates (RTS pass after the filter).
+    pub smooth: bool,
 }
 
 /// Everything an `estimate` job produced.
@@ -82,8 +113,10 @@ pub struct Outcome {
     pub reference: Reference,
     /// Estimates.
     pub result: RunResult,
-    /// RMSD (when a reference exists).
+    /// RMSD (when a reference exists) of the written estimates (smoothed ones with `smooth`).
     pub rmsd: Option<Rmsd>,
+    /// RMSD of the filter's own estimates when they were smoothed.
+    pub filter_rmsd: Option<Rmsd>,
     /// Initial state used.
     pub x0: Vec<f64>,
     /// Zero-torque tightening time used, if any.
@@ -98,7 +131,15 @@ pub fn estimate(
     opts: &EstimateOptions,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Outcome, BatchError> {
-    let config = kinefuse_config::load(config_path)?;
+    estimate_config(kinefuse_config::load(config_path)?, opts, progress)
+}
+
+/// [`estimate`] with a config already loaded (and possibly adjusted in memory, as `calibrate` does).
+pub fn estimate_config(
+    config: kinefuse_config::Config,
+    opts: &EstimateOptions,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<Outcome, BatchError> {
     let inputs = crate::inputs::load(&config, &opts.overrides)?;
     let names = inputs.markers.as_ref().map(|m| m.marker_names.clone());
     let mut built = kinefuse_config::build(&config, names.as_deref())?;
@@ -153,8 +194,12 @@ pub fn estimate(
         }
     }
     let setup = Arc::new(built.setup.clone());
-    let result = run(setup, &x0, &built.initial.p0, t0, &epochs, progress)?;
+    let result = run_smoothed(setup, &x0, &built.initial.p0, t0, &epochs, opts.smooth, progress)?;
     let rmsd = (!reference.is_empty()).then(|| crate::reference::rmsd(&reference, &result.t_s, &result.x));
+    let filter_rmsd = match &result.filtered {
+        Some((fx, _)) if !reference.is_empty() => Some(crate::reference::rmsd(&reference, &result.t_s, fx)),
+        _ => None,
+    };
     let release_s = built.release_s;
     Ok(Outcome {
         config,
@@ -164,6 +209,7 @@ pub fn estimate(
         reference,
         result,
         rmsd,
+        filter_rmsd,
         x0: x0.as_slice().to_vec(),
         release_s,
         warnings,
