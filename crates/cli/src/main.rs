@@ -4,6 +4,7 @@ use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+mod convert;
 mod launcher;
 
 use anyhow::{Context, Result};
@@ -41,6 +42,9 @@ enum Command {
     Topics(TopicsArgs),
     /// Tabulate the RMSDs of several runs (their summary.json files) as a Markdown table.
     Report(ReportArgs),
+    /// Convert a recording: C3D → TRC, TRC → TRC (`--units`), TRC → C3D, Xsens MT Manager .txt or OpenSense
+    /// gyro .sto → wide IMU CSV (chosen by the two file extensions).
+    Convert(convert::ConvertArgs),
 }
 
 #[derive(Args)]
@@ -334,6 +338,7 @@ fn main() -> ExitCode {
         Command::Estimate(a) => estimate(a),
         Command::Model(a) => model(a),
         Command::Report(a) => report(a),
+        Command::Convert(a) => convert::run(a).map(|summary| println!("{summary}")),
         Command::Run(a) => run_pipeline(a),
         Command::Service(a) => service(a),
         Command::Echo(a) => echo(a),
