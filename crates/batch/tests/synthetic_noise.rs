@@ -31,21 +31,11 @@ const GYRO_SD: f64 = 0.002;
 const ACCEL_SD: f64 = 0.015;
 
 fn smooth_torque(t: f64) -> Vec<f64> {
-    vec![1.5 * (2.0 * t).sin(), 0.8 * (3.1 * t + 0.5).sin(), 0.3 * (4.3 * t + 1.0).sin()]
+    common::pendulum_torque(t)
 }
 
-/// τ(t) = smooth(t_k) for t in [t_k, t_{k+1}), t_k = k / RATE (the jump 1 ns before each sample time).
 fn zoh_torque() -> TorqueProfile {
-    let n = (DURATION * RATE).round() as usize;
-    let (mut time_s, mut tau) = (Vec::new(), Vec::new());
-    for k in 0..n {
-        let (t, next) = (k as f64 / RATE, (k + 1) as f64 / RATE);
-        time_s.extend([t, next - 1e-9]);
-        tau.extend([smooth_torque(t), smooth_torque(t)]);
-    }
-    time_s.push(n as f64 / RATE);
-    tau.push(smooth_torque(n as f64 / RATE));
-    TorqueProfile::Samples { time_s, tau }
+    common::zoh_torque(DURATION, RATE)
 }
 
 #[test]

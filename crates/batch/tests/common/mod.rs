@@ -62,3 +62,23 @@ pub fn toml_path(p: &Path) -> String {
 pub fn same_bits(a: &[f64], b: &[f64]) -> bool {
     a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
 }
+
+/// Smooth joint torques for the TCMA pendulum's three joints, N m.
+pub fn pendulum_torque(t: f64) -> Vec<f64> {
+    vec![1.5 * (2.0 * t).sin(), 0.8 * (3.1 * t + 0.5).sin(), 0.3 * (4.3 * t + 1.0).sin()]
+}
+
+/// τ(t) = pendulum_torque(t_k) for t in [t_k, t_{k+1}), t_k = k / rate (the jump 1 ns before each sample
+/// time): a zero-order hold at the IMU rate, which is the filter's own process model.
+pub fn zoh_torque(duration_s: f64, rate_hz: f64) -> kinefuse_sim::TorqueProfile {
+    let n = (duration_s * rate_hz).round() as usize;
+    let (mut time_s, mut tau) = (Vec::new(), Vec::new());
+    for k in 0..n {
+        let (t, next) = (k as f64 / rate_hz, (k + 1) as f64 / rate_hz);
+        time_s.extend([t, next - 1e-9]);
+        tau.extend([pendulum_torque(t), pendulum_torque(t)]);
+    }
+    time_s.push(n as f64 / rate_hz);
+    tau.push(pendulum_torque(n as f64 / rate_hz));
+    kinefuse_sim::TorqueProfile::Samples { time_s, tau }
+}

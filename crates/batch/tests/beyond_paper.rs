@@ -1,0 +1,241 @@
+//! Issue #7 on synthetic trials with known faults: the simulated IMUs are mounted 10–20° away from the
+//! URDF registration and their gyroscopes carry a 0.5–2 °/s bias. The estimator gets the nominal URDF
+//! and must recover the registration (< 1°), the bias (< 0.05 °/s) and the joint angles (back to the
+//! RMSD of the ideal configuration); switched off, each feature must reproduce the plain IEKF bit for bit;
+//! `calibrate` must write a registration that the estimator loads; the RTS smoother must not lose
+//! accuracy on any joint and must gain on average.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use common::{TempDir, same_bits, shared, toml_path, zoh_torque};
+use kinefuse_batch::calibrate::{CalibrateOptions, calibrate, write_registration};
+use kinefuse_batch::run::{EstimateOptions, Outcome, estimate};
+use kinefuse_config::AugmentKind;
+use kinefuse_estimator::so3::{exp_so3, log_so3};
+use kinefuse_model::{Vec3, load_urdf};
+use kinefuse_sim::{ImuSpec, SimConfig, simulate};
+
+const RATE: f64 = 100.0;
+const DURATION: f64 = 6.0;
+const GYRO_SD: f64 = 0.002;
+const ACCEL_SD: f64 = 0.015;
+const IMUS: [&str; 3] = ["imu_upper", "imu_middle", "imu_lower"];
+
+/// True mounting error δ (rad, rotation vector: R_true = R_urdf · Exp(δ)) and gyro bias (rad/s) per IMU.
+fn faults() -> [([f64; 3], [f64; 3]); 3] {
+    let d = |v: [f64; 3]| v.map(f64::to_radians);
+    [
+        (d([8.0, -6.0, 9.0]), d([1.0, -0.5, 0.8])),   // 13.5°
+        (d([-12.0, 10.0, 5.0]), d([-2.0, 0.6, 1.2])), // 16.4°
+        (d([4.0, 7.0, -16.0]), d([0.5, 1.5, -0.7])),  // 17.9°
+    ]
+}
+
+/// Simulates the pendulum with the IMUs mounted as `faults()` says (or ideally), writes the trial.
+fn trial(dir: &TempDir, faulty: bool) -> kinefuse_sim::Trial {
+    let mut model = load_urdf(shared("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
+    let mut imus = Vec::new();
+    for (name, (delta, bias)) in IMUS.iter().zip(faults()) {
+        let mut spec =
+            ImuSpec { gyro_noise_sd_radps: GYRO_SD, accel_noise_sd_mps2: ACCEL_SD, ..ImuSpec::ideal(name, name, RATE) };
+        if faulty {
+            let f = model.frame_id(name).unwrap();
+            model.frames[f].placement.rotation *= exp_so3(&Vec3::from(delta));
+            spec.gyro_bias_radps = bias;
+        }
+        imus.push(spec);
+    }
+    let cfg = SimConfig {
+        integration_dt_s: 2.5e-4,
+        torque: zoh_torque(DURATION, RATE),
+        imus,
+        seed: 7_000_007,
+        ..SimConfig::new(DURATION, vec![0.3, -0.2, 0.4], vec![0.0; 3])
+    };
+    let t = simulate(&model, &cfg).unwrap();
+    t.write_dir(&**dir).unwrap();
+    t
+}
+
+/// The estimator config for the trial in `dir`, plus `extra` sections.
+fn config(dir: &TempDir, name: &str, extra: &str) -> std::path::PathBuf {
+    let imus: String = IMUS
+        .iter()
+        .map(|n| format!("[[imu]]\nname = \"{n}\"\ngyro-covariance = {}\naccel-covariance = {}\n\n", GYRO_SD.powi(2), ACCEL_SD.powi(2)))
+        .collect();
+    let text = format!(
+        r#"[model]
+urdf = {urdf}
+gravity-mps2 = [0.0, -9.81, 0.0]
+[data]
+imu = "imu.csv"
+truth = ["truth.csv"]
+[filter]
+dt-s = 0.01
+start-s = 0.01
+[initial]
+q-rad = [0.3, -0.2, 0.4]
+p0 = {{ q = 1e-4, qd = 1e-4, tau = 1.0 }}
+[process-noise]
+tau = 1e-3
+{imus}
+[truth]
+q-columns = {{ q1 = "q_q1", q2 = "q_q2", q3 = "q_q3" }}
+tau-columns = {{ q1 = "tau_q1", q2 = "tau_q2", q3 = "tau_q3" }}
+{extra}
+"#,
+        urdf = toml_path(&shared("tcma/models/pendulum.urdf")),
+    );
+    dir.write(name, &text)
+}
+
+fn run(path: &std::path::Path, smooth: bool) -> Outcome {
+    estimate(path, &EstimateOptions { smooth, ..EstimateOptions::default() }, &mut |_, _| {}).unwrap()
+}
+
+fn q_rmsd(o: &Outcome) -> Vec<f64> {
+    o.rmsd.as_ref().unwrap().q_deg.iter().map(|v| v.unwrap()).collect()
+}
+
+/// q RMSD (degrees) against the simulated truth after `from_s` (epoch k ↔ truth sample k + 1).
+fn q_rmsd_after(o: &Outcome, truth: &kinefuse_sim::Trial, from_s: f64) -> Vec<f64> {
+    let r = &o.result;
+    let ks: Vec<usize> = (0..r.t_s.len()).filter(|&k| r.t_s[k] >= from_s).collect();
+    (0..3)
+        .map(|j| {
+            let ss: f64 = ks.iter().map(|&k| (r.x[k][j] - truth.truth.q[k + 1][j]).to_degrees().powi(2)).sum();
+            (ss / ks.len() as f64).sqrt()
+        })
+        .collect()
+}
+
+const AUGMENTED: &str = r#"
+[registration]
+estimate = true
+sigma0-deg = 20
+[gyro-bias]
+sigma0-degps = 3
+random-walk-degps = 0.0
+"#;
+
+#[test]
+fn registration_and_gyro_bias_are_recovered_from_the_motion() {
+    let ideal_dir = TempDir::new("beyond_ideal");
+    let ideal_truth = trial(&ideal_dir, false);
+    let ideal_run = run(&config(&ideal_dir, "c.toml", ""), false);
+    let ideal = q_rmsd(&ideal_run);
+
+    let dir = TempDir::new("beyond_faulty");
+    let truth = trial(&dir, true);
+    let plain = q_rmsd(&run(&config(&dir, "plain.toml", ""), false));
+    let o = run(&config(&dir, "aug.toml", AUGMENTED), false);
+    let aug = q_rmsd(&o);
+    // Once the registration has converged (≈ 1 s of motion), the filter is as good as with the truth.
+    let (ideal_late, aug_late) = (q_rmsd_after(&ideal_run, &ideal_truth, 1.0), q_rmsd_after(&o, &truth, 1.0));
+    println!("q RMSD ideal {ideal:.3?}°, mis-registered + biased {plain:.3?}°, estimated {aug:.3?}°");
+    println!("after 1 s: ideal {ideal_late:.4?}°, estimated {aug_late:.4?}°");
+    let x = o.result.x.last().unwrap();
+    let sd = o.result.sd.last().unwrap();
+    for (k, (delta, bias)) in faults().iter().enumerate() {
+        let rot = o.built.augmented.iter().find(|a| a.imu == IMUS[k] && a.kind == AugmentKind::Rotation).unwrap();
+        let est = Vec3::new(x[rot.state], x[rot.state + 1], x[rot.state + 2]);
+        let err_deg = log_so3(&(exp_so3(&Vec3::from(*delta)).transpose() * exp_so3(&est))).norm().to_degrees();
+        let b = o.built.augmented.iter().find(|a| a.imu == IMUS[k] && a.kind == AugmentKind::GyroBias).unwrap();
+        let bias_err: Vec<f64> = (0..3).map(|c| (x[b.state + c] - bias[c]).to_degrees()).collect();
+        let bias_sd: Vec<f64> = (0..3).map(|c| sd[b.state + c].to_degrees()).collect();
+        println!("{}: registration error {err_deg:.3}°, bias error {bias_err:.4?} °/s (sd {bias_sd:.4?})", IMUS[k]);
+        assert!(err_deg < 1.0, "{}: registration error {err_deg}°", IMUS[k]);
+        for c in 0..3 {
+            assert!(bias_err[c].abs() < 0.05, "{} axis {c}: bias error {} °/s", IMUS[k], bias_err[c]);
+        }
+    }
+    for j in 0..3 {
+        // Without the features the faults cost degrees; with them the RMSD is back near the ideal one.
+        assert!(plain[j] > 5.0 * ideal[j] && plain[j] > 0.3, "joint {j}: the faults must matter ({} vs {})", plain[j], ideal[j]);
+        assert!(aug[j] < 0.1, "joint {j}: {}° over the whole trial with estimation", aug[j]);
+        // Observed 0.011 / 0.011 / 0.045° against 0.009 / 0.011 / 0.012°: on this planar pendulum the lower
+        // IMU's gyro bias about the joint axis is separable from q̇3 only through the accelerometer, so q3
+        // keeps a few hundredths of a degree of extra error.
+        assert!(aug_late[j] < ideal_late[j] + 0.05, "joint {j}: {}° vs {}° ideal after 1 s", aug_late[j], ideal_late[j]);
+    }
+}
+
+#[test]
+fn switched_off_features_reproduce_the_plain_filter_bit_for_bit() {
+    let dir = TempDir::new("beyond_off");
+    trial(&dir, true);
+    let plain = run(&config(&dir, "plain.toml", ""), false);
+    let off = run(
+        &config(
+            &dir,
+            "off.toml",
+            "[registration]\nestimate = false\n[gyro-bias]\nestimate = false\n[accel-bias]\nestimate = false\n",
+        ),
+        false,
+    );
+    assert_eq!(plain.result.x.len(), off.result.x.len());
+    assert!(plain.result.x.iter().zip(&off.result.x).all(|(a, b)| same_bits(a, b)));
+    assert!(plain.result.sd.iter().zip(&off.result.sd).all(|(a, b)| same_bits(a, b)));
+    // A registration file of zero corrections is the URDF itself.
+    let zero = kinefuse_config::RegistrationFile {
+        description: String::new(),
+        imus: IMUS
+            .iter()
+            .map(|n| kinefuse_config::RegistrationEntry { name: (*n).into(), ..Default::default() })
+            .collect(),
+    };
+    write_registration(&dir.join("zero.toml"), &zero).unwrap();
+    let z = run(&config(&dir, "zero-reg.toml", "[registration]\nfile = \"zero.toml\"\n"), false);
+    assert!(plain.result.x.iter().zip(&z.result.x).all(|(a, b)| same_bits(a, b)));
+}
+
+#[test]
+fn calibrate_writes_a_registration_the_estimator_loads() {
+    let dir = TempDir::new("beyond_calibrate");
+    trial(&dir, true);
+    let cfg_path = config(&dir, "cal.toml", "[registration]\nsigma0-deg = 20\n[gyro-bias]\nsigma0-degps = 3\n");
+    let cfg = kinefuse_config::load(&cfg_path).unwrap();
+    let opts = CalibrateOptions { estimate: EstimateOptions::default(), passes: 2 };
+    let passes = calibrate(&cfg, &opts, &dir.join("scratch"), &mut |_, _, _| {}).unwrap();
+    assert_eq!(passes.len(), 2);
+    let reg = &passes[1].registration;
+    for (k, (delta, _)) in faults().iter().enumerate() {
+        let e = reg.imus.iter().find(|e| e.name == IMUS[k]).unwrap();
+        let err = log_so3(&(exp_so3(&Vec3::from(*delta)).transpose() * exp_so3(&Vec3::from(e.rotation_vector_rad))));
+        assert!(err.norm().to_degrees() < 1.0, "{}: calibrated registration off by {}°", IMUS[k], err.norm().to_degrees());
+        assert!(e.sigma_deg.iter().all(|s| *s > 0.0 && *s < 1.0), "{}: sd {:?}", IMUS[k], e.sigma_deg);
+    }
+    // Loading it (with the bias still estimated) tracks the joints as well as estimating it online.
+    write_registration(&dir.join("registration.toml"), reg).unwrap();
+    let with_file = q_rmsd(&run(
+        &config(&dir, "file.toml", "[registration]\nfile = \"registration.toml\"\n[gyro-bias]\nsigma0-degps = 3\n"),
+        false,
+    ));
+    let online = q_rmsd(&run(&config(&dir, "aug.toml", AUGMENTED), false));
+    for j in 0..3 {
+        assert!(with_file[j] < online[j] * 1.5 + 0.02, "joint {j}: {}° with the file vs {}° online", with_file[j], online[j]);
+    }
+}
+
+#[test]
+fn smoother_is_at_least_as_good_as_the_filter() {
+    let dir = TempDir::new("beyond_smooth");
+    trial(&dir, false);
+    let path = config(&dir, "c.toml", "");
+    let o = run(&path, true);
+    let smoothed = q_rmsd(&o);
+    let filtered: Vec<f64> = o.filter_rmsd.as_ref().unwrap().q_deg.iter().map(|v| v.unwrap()).collect();
+    let tau_s: Vec<f64> = o.rmsd.as_ref().unwrap().tau_nm.iter().map(|v| v.unwrap()).collect();
+    let tau_f: Vec<f64> = o.filter_rmsd.as_ref().unwrap().tau_nm.iter().map(|v| v.unwrap()).collect();
+    println!("q RMSD filter {filtered:.4?}° → smoothed {smoothed:.4?}°; τ {tau_f:.4?} → {tau_s:.4?} N m");
+    for j in 0..3 {
+        assert!(smoothed[j] <= filtered[j] * 1.02, "joint {j}: smoothed {}° vs filtered {}°", smoothed[j], filtered[j]);
+        assert!(tau_s[j] < tau_f[j], "joint {j}: smoothed τ {} vs filtered {}", tau_s[j], tau_f[j]);
+    }
+    assert!(smoothed.iter().sum::<f64>() < 0.9 * filtered.iter().sum::<f64>());
+    // The last smoothed state is the filter's last state; the filter path itself is unchanged.
+    let plain = run(&path, false);
+    assert!(same_bits(o.result.x.last().unwrap(), plain.result.x.last().unwrap()));
+    assert!(o.result.filtered.as_ref().unwrap().0.iter().zip(&plain.result.x).all(|(a, b)| same_bits(a, b)));
+}
