@@ -122,7 +122,7 @@ impl Default for ClockFitConfig {
 ///
 /// Samples are grouped in buckets of device time; per bucket only the sample closest to the lower
 /// envelope (least `host − b·device`) is kept. A least-squares line through the last
-/// `window_buckets` bucket minima (the open bucket included) is fitted, minima far from it (negative
+/// `window_buckets` closed-bucket minima (the open bucket only during start-up) is fitted, minima far from it (negative
 /// outliers: host-clock glitches) are rejected by a median/MAD test, and the line is refitted. The fit
 /// estimates the clock relation plus the *minimum* latency, which no method can separate without a
 /// hardware sync.
@@ -165,7 +165,9 @@ impl ClockFit {
             Some((i, _, _, best)) if i == index => {
                 if r < best {
                     self.bucket = Some((index, x, y, r));
-                    self.refit();
+                    if self.minima.len() < 2 {
+                        self.refit();
+                    }
                 }
             }
             Some((i, bx, by, _)) if index > i => {
@@ -186,7 +188,11 @@ impl ClockFit {
 
     fn refit(&mut self) {
         let mut pts: Vec<(f64, f64)> = self.minima.iter().copied().collect();
-        if let Some((_, x, y, _)) = self.bucket {
+        // The open bucket's minimum is noisy until the bucket has filled, and it sits at the edge of the
+        // window where it tilts the line most: use it only while fewer than two buckets are closed.
+        if pts.len() < 2
+            && let Some((_, x, y, _)) = self.bucket
+        {
             pts.push((x, y));
         }
         let Some(first) = line_fit(&pts, self.slope) else { return };

@@ -174,7 +174,7 @@ pub fn parse_frame(buf: &[u8]) -> Result<(Frame<'_>, usize), XbusError> {
         return Err(trunc(5));
     }
     let (len, header) = if buf[3] == 0xFF {
-        if buf.len() < 7 {
+        if buf.len() < 6 {
             return Err(trunc(7));
         }
         let len = usize::from(u16::from_be_bytes([buf[4], buf[5]]));
@@ -349,7 +349,8 @@ pub fn decode_mtdata2(payload: &[u8]) -> Result<MtData2, XbusError> {
     Ok(out)
 }
 
-/// The Xbus [`FrameFormat`] for [`StreamFramer`].
+/// The Xbus [`FrameFormat`] for [`StreamFramer`]. Only frames from a directly connected device
+/// (BID 0xFF) are accepted, which halves false synchronisations on `FA` bytes in garbage.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct XbusFormat;
 
@@ -358,6 +359,9 @@ impl FrameFormat for XbusFormat {
     const PREAMBLE: u8 = PREAMBLE;
     const MAX_FRAME_LEN: usize = MAX_FRAME_LEN;
     fn parse(buf: &[u8]) -> Parsed<Message> {
+        if buf.get(1).is_some_and(|&b| b != BID_MASTER) {
+            return Parsed::BadHeader;
+        }
         match parse_frame(buf) {
             Ok((f, len)) => Parsed::Frame { frame: f.to_message(), len },
             Err(XbusError::Truncated { .. }) => Parsed::Incomplete,
