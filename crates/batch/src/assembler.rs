@@ -16,6 +16,41 @@ use kinefuse_estimator::Observation;
 
 use crate::epochs::{Epoch, EpochStats, Fate, Sample, Window, associate};
 
+/// Faults of the input streams the assembler detected (counted since creation). None of them stops the
+/// assembly: the offending sample is dropped (or, for non-finite values, passed on as missing data, which
+/// the filter leaves out of the update).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct StreamFaults {
+    /// Samples with a NaN/±∞ time stamp (dropped).
+    pub non_finite_time: u64,
+    /// Samples of a row / time already seen (dropped).
+    pub duplicate: u64,
+    /// Samples older than the last one of their stream (dropped).
+    pub out_of_order: u64,
+    /// Samples that arrived after the epochs they belong to were released (dropped).
+    pub late: u64,
+    /// Samples with NaN/±∞ values (kept: the non-finite channels are missing data).
+    pub non_finite_values: u64,
+    /// Forward time jumps larger than the clock-jump threshold (kept; the estimator bridges them).
+    pub clock_jumps: u64,
+}
+
+impl StreamFaults {
+    /// Sum of all counts.
+    #[must_use]
+    pub fn total(&self) -> u64 {
+        self.non_finite_time
+            + self.duplicate
+            + self.out_of_order
+            + self.late
+            + self.non_finite_values
+            + self.clock_jumps
+    }
+}
+
+/// Default forward time jump of a stream reported as a clock jump, s.
+pub const DEFAULT_CLOCK_JUMP_S: f64 = 1.0;
+
 /// A row being received: (row id, time, per configured IMU: (gyro, accel) once it arrived).
 type PendingRow = (u64, f64, Vec<Option<([f64; 3], [f64; 3])>>);
 
@@ -48,6 +83,12 @@ pub struct Assembler {
     marker_stream: Option<usize>,
     joint_stream: Option<usize>,
     stats: EpochStats,
+    /// Time of the newest released epoch.
+    released_t: Option<f64>,
+    /// Time of the newest IMU row seen (closed or current).
+    last_imu_t: Option<f64>,
+    faults: StreamFaults,
+    clock_jump_s: f64,
 }
 
 impl Assembler {
@@ -88,7 +129,53 @@ impl Assembler {
             marker_stream: ms,
             joint_stream: js,
             stats: EpochStats::default(),
+            released_t: None,
+            last_imu_t: None,
+            faults: StreamFaults::default(),
+            clock_jump_s: DEFAULT_CLOCK_JUMP_S,
         }
+    }
+
+    /// Sets the forward time step of a stream that counts as a clock jump (default
+    /// [`DEFAULT_CLOCK_JUMP_S`]).
+    #[must_use]
+    pub fn with_clock_jump_s(mut self, s: f64) -> Self {
+        self.clock_jump_s = s;
+        self
+    }
+
+    /// The stream faults detected so far.
+    #[must_use]
+    pub fn faults(&self) -> &StreamFaults {
+        &self.faults
+    }
+
+    /// Checks a secondary-stream sample's time: `false` = drop it (counted).
+    fn accept_secondary(&mut self, si: usize, t_s: f64) -> bool {
+        if !t_s.is_finite() {
+            self.faults.non_finite_time += 1;
+            return false;
+        }
+        let last = self.streams[si].last_t;
+        if let Some(l) = last {
+            if t_s == l {
+                self.faults.duplicate += 1;
+                return false;
+            }
+            if t_s < l {
+                self.faults.out_of_order += 1;
+                return false;
+            }
+            if t_s - l > self.clock_jump_s {
+                self.faults.clock_jumps += 1;
+            }
+        }
+        if self.released_t.is_some_and(|r| t_s <= r) {
+            self.faults.late += 1;
+            self.streams[si].last_t = Some(t_s);
+            return false;
+        }
+        true
     }
 
     fn close_row(&mut self) {
@@ -116,13 +203,40 @@ impl Assembler {
     /// use are ignored.
     pub fn push_imu(&mut self, row: u64, t_s: f64, sensor: &str, gyro: [f64; 3], accel: [f64; 3]) {
         let Some(&i) = self.imu_index.get(sensor) else { return };
+        if !t_s.is_finite() {
+            self.faults.non_finite_time += 1;
+            return;
+        }
         if self.closed_row.is_some_and(|r| row <= r) {
             // A reading of a row already released (duplicate or late): it cannot be used any more.
             self.late_imu_samples += 1;
+            self.faults.duplicate += 1;
             return;
         }
-        if matches!(self.current, Some((r, _, _)) if r != row) {
+        if gyro.iter().chain(&accel).any(|v| !v.is_finite()) && gyro.iter().chain(&accel).any(|v| !v.is_nan()) {
+            // ±∞ (or a mix of NaN and numbers): missing data for the filter, but worth a count. All-NaN is
+            // the normal "not measured" marker of a source and is not counted.
+            self.faults.non_finite_values += 1;
+        }
+        let new_row = !matches!(self.current, Some((r, _, _)) if r == row);
+        if new_row {
+            // A new row must be later than every row before it.
+            if let Some(l) = self.last_imu_t {
+                if t_s <= l {
+                    if t_s == l {
+                        self.faults.duplicate += 1
+                    } else {
+                        self.faults.out_of_order += 1
+                    }
+                    self.late_imu_samples += 1;
+                    return;
+                }
+                if t_s - l > self.clock_jump_s {
+                    self.faults.clock_jumps += 1;
+                }
+            }
             self.close_row();
+            self.last_imu_t = Some(t_s);
         }
         let n = self.imus.len();
         let cur = self.current.get_or_insert_with(|| (row, t_s, vec![None; n]));
@@ -141,6 +255,9 @@ impl Assembler {
     /// One marker frame: `(label, position in m)` pairs (NaN = occluded).
     pub fn push_markers<'a>(&mut self, t_s: f64, markers: impl IntoIterator<Item = (&'a str, [f64; 3])>) {
         let Some(si) = self.marker_stream else { return };
+        if !self.accept_secondary(si, t_s) {
+            return;
+        }
         let frame: HashMap<&str, [f64; 3]> = markers.into_iter().collect();
         let obs = self
             .markers
@@ -157,7 +274,13 @@ impl Assembler {
     /// One joint-sensor row: `(column, value)` pairs.
     pub fn push_joints<'a>(&mut self, t_s: f64, values: impl IntoIterator<Item = (&'a str, f64)>) {
         let Some(si) = self.joint_stream else { return };
+        if !self.accept_secondary(si, t_s) {
+            return;
+        }
         let row: HashMap<&str, f64> = values.into_iter().collect();
+        if self.joint_columns.iter().any(|(c, _)| row.get(c.as_str()).is_some_and(|v| v.is_infinite())) {
+            self.faults.non_finite_values += 1;
+        }
         let obs = self
             .joint_columns
             .iter()
@@ -212,6 +335,24 @@ impl Assembler {
     #[must_use]
     pub fn stats(&self) -> &EpochStats {
         &self.stats
+    }
+
+    /// True when the oldest buffered IMU epoch is final on the IMU side and only a secondary stream (markers,
+    /// joints) that has not ended holds it back — the situation a live run's wait bound is for. False when
+    /// the IMU stream itself is what is missing (a silent IMU must not make the other streams "late").
+    #[must_use]
+    pub fn blocked_by_secondary(&self) -> bool {
+        let Some(first) = self.imu_epochs.first() else { return false };
+        let imu_bound = if self.imu_ended {
+            f64::INFINITY
+        } else if let Some((_, t, _)) = &self.current {
+            *t
+        } else {
+            self.imu_epochs.last().map_or(f64::NEG_INFINITY, |e| e.t_s)
+        };
+        let w = self.w.max(0.0);
+        first.t_s + 2.0 * w < imu_bound
+            && self.streams.iter().any(|s| !s.ended && !s.last_t.is_some_and(|l| first.t_s + w < l))
     }
 
     /// Releases every epoch that is final, in time order.
@@ -273,6 +414,7 @@ impl Assembler {
             (fused_m, own_m, unused_m) = (0, 0, 0);
         }
         self.imu_epochs.drain(..n_imu);
+        self.released_t = Some(last);
         ready
     }
 }

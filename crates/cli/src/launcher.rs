@@ -1,18 +1,39 @@
-//! `kinefuse run <pipeline.toml>`: starts the configured services as child processes, shows their status,
-//! stops the rest when one fails, and summarises the recorded estimates.
+//! `kinefuse run <pipeline.toml>`: starts the configured services as child processes, supervises them and
+//! summarises the recorded estimates.
+//!
+//! * **Signals.** The launcher traps SIGINT/SIGTERM itself. On one it forwards SIGTERM to every child (each
+//!   service treats it as a clean stop: producers send END_OF_STREAM, the recorder closes its files), waits
+//!   up to the largest `stop-timeout-s`, then SIGKILLs what is left, cleans up dead iceoryx2 nodes and
+//!   exits non-zero.
+//! * **Restarts.** `[services.<name>] restart = "on-failure"`: a child that exits non-zero or dies by a
+//!   signal is restarted after `backoff-s · 2^(n−1)` (at most `backoff-max-s`), at most `max-restarts`
+//!   times. Before a restart the stale iceoryx2 resources of dead nodes are removed. A restarted child gets
+//!   `KINEFUSE_RESTART_COUNT` = n, and paced replays resume their clock from `KINEFUSE_RESUME_FILE`
+//!   instead of starting over. Every exit and restart is reported on stderr.
+//! * **Failures.** A failure that is not restarted (policy `never`, or restarts exhausted) stops the other
+//!   services cleanly (as for a signal) and `kinefuse run` exits non-zero naming the service.
 
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command};
+use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
-use kinefuse_pipeline::config::PipelineConfig;
+use iceoryx2_bb_posix::process::{Process, ProcessId};
+use iceoryx2_bb_posix::signal::{Signal, SignalHandler};
+use kinefuse_pipeline::config::{PipelineConfig, Restart, ServiceKind, ServicePolicy};
+
+/// How often the launcher looks at its children and at pending signals.
+const POLL: Duration = Duration::from_millis(50);
 
 struct Service {
-    name: &'static str,
-    child: Child,
+    kind: ServiceKind,
+    args: Vec<String>,
+    policy: ServicePolicy,
+    child: Option<Child>,
     started: Instant,
-    exit: Option<std::process::ExitStatus>,
+    restarts: u32,
+    restart_at: Option<Instant>,
+    finished: bool,
 }
 
 /// Directory of the service binaries: beside the running `kinefuse` (cargo puts them together), or
@@ -25,11 +46,118 @@ fn bin_dir() -> Result<PathBuf> {
     Ok(exe.parent().map(Path::to_path_buf).unwrap_or_default())
 }
 
+struct Launcher {
+    dir: PathBuf,
+    me: PathBuf,
+    run_dir: PathBuf,
+    quiet: bool,
+}
+
+impl Launcher {
+    fn log(&self, msg: std::fmt::Arguments<'_>) {
+        if !self.quiet {
+            eprintln!("kinefuse run: {msg}");
+        }
+    }
+
+    fn spawn(&self, s: &mut Service) -> Result<()> {
+        let name = s.kind.binary();
+        // The service binary beside `kinefuse` if installed, else `kinefuse service <name>`.
+        let bin = self.dir.join(name);
+        let mut cmd = if bin.exists() {
+            Command::new(&bin)
+        } else {
+            let mut c = Command::new(&self.me);
+            c.args(["service", s.kind.key()]);
+            c
+        };
+        cmd.args(&s.args).env("KINEFUSE_RESTART_COUNT", s.restarts.to_string());
+        if matches!(s.kind, ServiceKind::ImuAcquisition | ServiceKind::MocapIngest) {
+            cmd.env(kinefuse_pipeline::driver::RESUME_FILE_ENV, self.run_dir.join(format!("{}.origin", s.kind.key())));
+        }
+        let child = cmd.spawn().with_context(|| format!("starting {name}"))?;
+        if s.restarts == 0 {
+            self.log(format_args!("started {name} (pid {})", child.id()));
+        } else {
+            self.log(format_args!(
+                "restarted {name} (pid {}, restart {} of {})",
+                child.id(),
+                s.restarts,
+                s.policy.max_restarts
+            ));
+        }
+        s.child = Some(child);
+        s.started = Instant::now();
+        Ok(())
+    }
+
+    fn cleanup(&self) {
+        match kinefuse_pipeline::bus::cleanup_dead_nodes() {
+            Ok((0, 0)) => {}
+            Ok((n, 0)) => self.log(format_args!("removed the stale iceoryx2 resources of {n} dead node(s)")),
+            Ok((n, f)) => self.log(format_args!("cleaned {n} dead iceoryx2 node(s), {f} could not be cleaned")),
+            Err(e) => self.log(format_args!("warning: dead-node cleanup failed: {e}")),
+        }
+    }
+
+    /// SIGTERM to every running child, up to `timeout` for them to exit, then SIGKILL.
+    fn stop_all(&self, services: &mut [Service]) {
+        let timeout = services.iter().map(|s| s.policy.stop_timeout_s).fold(0.0, f64::max);
+        for s in services.iter_mut() {
+            s.restart_at = None;
+            if let Some(c) = &s.child {
+                let _ = Process::from_pid(ProcessId::new(c.id() as _)).send_signal(Signal::Terminate);
+            }
+        }
+        let deadline = Instant::now() + Duration::from_secs_f64(timeout);
+        loop {
+            let mut running = 0;
+            for s in services.iter_mut() {
+                if let Some(c) = &mut s.child {
+                    match c.try_wait() {
+                        Ok(Some(st)) => {
+                            self.log(format_args!("{} stopped ({st})", s.kind.binary()));
+                            s.child = None;
+                            s.finished = true;
+                        }
+                        Ok(None) => running += 1,
+                        Err(_) => {
+                            s.child = None;
+                            s.finished = true;
+                        }
+                    }
+                }
+            }
+            if running == 0 {
+                break;
+            }
+            if Instant::now() >= deadline {
+                for s in services.iter_mut() {
+                    if let Some(mut c) = s.child.take() {
+                        self.log(format_args!("{} did not stop within {timeout:.1} s: killed", s.kind.binary()));
+                        let _ = c.kill();
+                        let _ = c.wait();
+                        s.finished = true;
+                    }
+                }
+                self.cleanup();
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+fn failed(st: &ExitStatus) -> bool {
+    !st.success()
+}
+
 /// Runs the pipeline; returns the recorder's output folder.
 pub fn run(pipeline: &Path, out: Option<&Path>, quiet: bool) -> Result<Option<PathBuf>> {
     let cfg = PipelineConfig::load(pipeline)?;
-    let dir = bin_dir()?;
-    let mut plan: Vec<(&'static str, Vec<String>)> = Vec::new();
+    // Trap SIGINT/SIGTERM from here on (reported by `termination_requested`, polled below).
+    let _ = SignalHandler::termination_requested();
+    let mut plan: Vec<(ServiceKind, Vec<String>)> = Vec::new();
     let p = pipeline.display().to_string();
     let out_dir = cfg.recorder.as_ref().map(|r| out.map_or_else(|| cfg.resolve(&r.out), Path::to_path_buf));
     // Consumers first; producers wait for their subscribers.
@@ -39,85 +167,128 @@ pub fn run(pipeline: &Path, out: Option<&Path>, quiet: bool) -> Result<Option<Pa
             a.push("--out".into());
             a.push(o.display().to_string());
         }
-        plan.push(("kinefuse-recorder", a));
+        plan.push((ServiceKind::Recorder, a));
     }
     if cfg.estimator.is_some() {
-        plan.push(("kinefuse-estimator", vec!["--pipeline".into(), p.clone()]));
+        plan.push((ServiceKind::Estimator, vec!["--pipeline".into(), p.clone()]));
     }
     if cfg.mocap.is_some() {
-        plan.push(("kinefuse-mocap-ingest", vec!["--pipeline".into(), p.clone()]));
+        plan.push((ServiceKind::MocapIngest, vec!["--pipeline".into(), p.clone()]));
     }
     if cfg.imu.is_some() {
-        plan.push(("kinefuse-imu-acquisition", vec!["--pipeline".into(), p.clone()]));
+        plan.push((ServiceKind::ImuAcquisition, vec!["--pipeline".into(), p.clone()]));
     }
     if plan.is_empty() {
         bail!("{}: no services configured ([imu], [mocap], [estimator], [recorder])", pipeline.display());
     }
-    let mut services = Vec::new();
-    let me = std::env::current_exe().context("locating the kinefuse binary")?;
-    for (name, args) in plan {
-        // The service binary beside `kinefuse` if installed, else `kinefuse service <name>`.
-        let bin = dir.join(name);
-        let mut cmd = if bin.exists() {
-            Command::new(&bin)
-        } else {
-            let mut c = Command::new(&me);
-            c.args(["service", name.trim_start_matches("kinefuse-")]);
-            c
-        };
-        let child = cmd.args(&args).spawn().with_context(|| format!("starting {name}"))?;
-        if !quiet {
-            eprintln!("kinefuse run: started {name} (pid {})", child.id());
+    let run_dir = std::env::temp_dir().join(format!("kinefuse-run-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&run_dir);
+    std::fs::create_dir_all(&run_dir).with_context(|| format!("cannot create {}", run_dir.display()))?;
+    let l = Launcher {
+        dir: bin_dir()?,
+        me: std::env::current_exe().context("locating the kinefuse binary")?,
+        run_dir: run_dir.clone(),
+        quiet,
+    };
+    // Leftovers of an earlier run that was killed would otherwise hold the services' settings.
+    l.cleanup();
+    let mut services: Vec<Service> = plan
+        .into_iter()
+        .map(|(kind, args)| Service {
+            kind,
+            args,
+            policy: cfg.services.get(&kind).cloned().unwrap_or_default(),
+            child: None,
+            started: Instant::now(),
+            restarts: 0,
+            restart_at: None,
+            finished: false,
+        })
+        .collect();
+    let mut failure: Option<String> = None;
+    for s in &mut services {
+        if let Err(e) = l.spawn(s) {
+            failure = Some(format!("{e:#}"));
+            break;
         }
-        services.push(Service { name, child, started: Instant::now(), exit: None });
     }
-    let mut failed: Option<String> = None;
-    loop {
-        let mut running = 0;
+    let mut interrupted = false;
+    while failure.is_none() {
+        if SignalHandler::termination_requested() {
+            interrupted = true;
+            l.log(format_args!("SIGINT/SIGTERM received: stopping the services"));
+            break;
+        }
+        let now = Instant::now();
         for s in &mut services {
-            if s.exit.is_some() {
-                continue;
-            }
-            match s.child.try_wait() {
-                Ok(Some(st)) => {
-                    s.exit = Some(st);
-                    if !quiet {
-                        eprintln!(
-                            "kinefuse run: {} exited ({st}) after {:.2} s",
-                            s.name,
-                            s.started.elapsed().as_secs_f64()
-                        );
+            if let Some(c) = &mut s.child {
+                let st = match c.try_wait() {
+                    Ok(Some(st)) => st,
+                    Ok(None) => continue,
+                    Err(e) => {
+                        failure.get_or_insert_with(|| format!("{}: {e}", s.kind.binary()));
+                        continue;
                     }
-                    if !st.success() && failed.is_none() {
-                        failed = Some(format!("{} failed ({st})", s.name));
-                    }
+                };
+                s.child = None;
+                l.log(format_args!(
+                    "{} exited ({st}) after {:.2} s",
+                    s.kind.binary(),
+                    s.started.elapsed().as_secs_f64()
+                ));
+                if !failed(&st) {
+                    s.finished = true;
+                    continue;
                 }
-                Ok(None) => running += 1,
-                Err(e) => {
-                    failed.get_or_insert_with(|| format!("{}: {e}", s.name));
+                if st.code().is_none() {
+                    // Killed by a signal: its iceoryx2 node is dead and its ports are stale.
+                    l.cleanup();
+                }
+                if s.policy.restart == Restart::OnFailure && s.restarts < s.policy.max_restarts {
+                    let delay = s.policy.backoff(s.restarts + 1);
+                    l.log(format_args!(
+                        "{} failed; restart {} of {} in {:.2} s",
+                        s.kind.binary(),
+                        s.restarts + 1,
+                        s.policy.max_restarts,
+                        delay.as_secs_f64()
+                    ));
+                    s.restart_at = Some(now + delay);
+                } else {
+                    let why = if s.policy.restart == Restart::OnFailure {
+                        format!(" after {} restart(s)", s.restarts)
+                    } else {
+                        String::new()
+                    };
+                    failure.get_or_insert_with(|| format!("{} failed ({st}){why}", s.kind.binary()));
+                }
+            } else if s.restart_at.is_some_and(|t| t <= now) {
+                s.restart_at = None;
+                s.restarts += 1;
+                if let Err(e) = l.spawn(s) {
+                    failure.get_or_insert_with(|| format!("{e:#}"));
                 }
             }
         }
-        if failed.is_some() {
-            stop_all(&mut services);
+        if failure.is_some() {
             break;
         }
-        if running == 0 {
+        if services.iter().all(|s| s.finished) {
             break;
         }
-        std::thread::sleep(Duration::from_millis(50));
+        std::thread::sleep(POLL);
     }
-    if let Some(f) = failed {
+    if failure.is_some() || interrupted {
+        l.stop_all(&mut services);
+    }
+    let _ = std::fs::remove_dir_all(&run_dir);
+    if let Some(f) = failure {
         bail!("pipeline {}: {f}; the other services were stopped", pipeline.display());
     }
-    Ok(out_dir)
-}
-
-fn stop_all(services: &mut [Service]) {
-    for s in services.iter_mut().filter(|s| s.exit.is_none()) {
-        let _ = s.child.kill();
-        s.exit = s.child.wait().ok();
+    if interrupted {
+        bail!("pipeline {}: interrupted (SIGINT/SIGTERM); the services were stopped", pipeline.display());
     }
+    Ok(out_dir)
 }
 
 /// Per joint: name, angle RMSD (deg), torque RMSD (N m).

@@ -33,6 +33,7 @@ pub struct Bus {
     notifier: Notifier<Ipc>,
     listener: Listener<Ipc>,
     last_signal_check: std::cell::Cell<std::time::Instant>,
+    last_cleanup: std::cell::Cell<std::time::Instant>,
 }
 
 impl std::fmt::Debug for Bus {
@@ -93,6 +94,9 @@ impl Bus {
             .config(&cfg)
             .create::<Ipc>()
             .map_err(|e| PipelineError::ipc("create node", e))?;
+        // Install iceoryx2's SIGINT/SIGTERM handling now: a stop request before the first wait is then
+        // reported through `node.wait` instead of killing the process with its node left behind.
+        let _ = node.wait(Duration::ZERO);
         let notify = service_name(&topic::service_name(prefix, "notify"))?;
         let ev = retry_transient("open the notify event", || {
             node.service_builder(&notify).event().max_notifiers(64).max_listeners(64).open_or_create()
@@ -107,6 +111,7 @@ impl Bus {
             notifier,
             listener,
             last_signal_check: std::cell::Cell::new(std::time::Instant::now()),
+            last_cleanup: std::cell::Cell::new(std::time::Instant::now()),
         })
     }
 
@@ -242,10 +247,57 @@ impl Bus {
         Ok(true)
     }
 
-    /// Cleans up the resources of dead nodes (after a kill −9).
-    pub fn cleanup_dead_nodes(&self) {
-        let _ = self.node.try_cleanup_dead_nodes();
+    /// Cleans up the resources of dead nodes (after a kill −9): their ports leave every service, so a
+    /// publisher no longer waits for a dead subscriber's buffer. Returns the number of nodes removed.
+    pub fn cleanup_dead_nodes(&self) -> u64 {
+        self.last_cleanup.set(std::time::Instant::now());
+        self.node.try_cleanup_dead_nodes().cleanups
     }
+
+    /// [`Bus::cleanup_dead_nodes`] at most once per `every` (cheap to call in a loop).
+    pub fn cleanup_dead_nodes_every(&self, every: Duration) -> u64 {
+        if self.last_cleanup.get().elapsed() < every {
+            return 0;
+        }
+        self.cleanup_dead_nodes()
+    }
+}
+
+/// Names of the nodes on this machine whose process died without cleaning up (kill −9).
+pub fn dead_nodes() -> Result<Vec<String>, PipelineError> {
+    let cfg = iceoryx2::config::Config::default();
+    let mut out = Vec::new();
+    Node::<Ipc>::list(&cfg, |state| {
+        if let NodeState::Dead(view) = &state {
+            let name = iceoryx2::node::NodeView::details(view)
+                .as_ref()
+                .map(|d| d.name().as_str().to_string())
+                .unwrap_or_default();
+            out.push(name);
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| PipelineError::ipc("list nodes", e))?;
+    Ok(out)
+}
+
+/// Removes the stale resources of every dead node on this machine (what a new node does on creation,
+/// without keeping one): returns `(cleaned, failed)`.
+pub fn cleanup_dead_nodes() -> Result<(u64, u64), PipelineError> {
+    let cfg = iceoryx2::config::Config::default();
+    let mut cleaned = 0;
+    let mut failed = 0;
+    Node::<Ipc>::list(&cfg, |state| {
+        if let NodeState::Dead(view) = state {
+            match view.blocking_remove_stale_resources(Duration::from_millis(200)) {
+                Ok(()) => cleaned += 1,
+                Err(_) => failed += 1,
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| PipelineError::ipc("list nodes", e))?;
+    Ok((cleaned, failed))
 }
 
 /// A live iceoryx2 service (as listed by [`list_services`]).

@@ -196,12 +196,118 @@ pub struct PipelineConfig {
     pub estimator: Option<EstimatorSection>,
     /// Recorder.
     pub recorder: Option<RecorderSection>,
+    /// Joint sensors (encoders, torque sensors): `source = "replay"` of an encoders CSV, published by
+    /// imu-acquisition merged with the `[imu]` stream in time order (one clock, one pacer).
+    #[serde(default)]
+    pub joints: Option<SourceSection>,
+    /// `[services.<name>]`: how `kinefuse run` supervises each service (restart policy, stop timeout).
+    #[serde(default)]
+    pub services: std::collections::BTreeMap<ServiceKind, ServicePolicy>,
     /// Folder relative paths resolve against (set by the loader).
     #[serde(skip)]
     pub base_dir: PathBuf,
     /// The file (set by the loader).
     #[serde(skip)]
     pub source: PathBuf,
+}
+
+/// The services `kinefuse run` starts (keys of `[services.<name>]`).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[serde(rename_all = "kebab-case")]
+pub enum ServiceKind {
+    /// `kinefuse-imu-acquisition` (`[imu]` and `[joints]`).
+    ImuAcquisition,
+    /// `kinefuse-mocap-ingest` (`[mocap]`).
+    MocapIngest,
+    /// `kinefuse-estimator`.
+    Estimator,
+    /// `kinefuse-recorder`.
+    Recorder,
+}
+
+impl ServiceKind {
+    /// The binary (and iceoryx2 node) name.
+    #[must_use]
+    pub fn binary(self) -> &'static str {
+        match self {
+            ServiceKind::ImuAcquisition => "kinefuse-imu-acquisition",
+            ServiceKind::MocapIngest => "kinefuse-mocap-ingest",
+            ServiceKind::Estimator => "kinefuse-estimator",
+            ServiceKind::Recorder => "kinefuse-recorder",
+        }
+    }
+
+    /// The `[services.<name>]` key.
+    #[must_use]
+    pub fn key(self) -> &'static str {
+        self.binary().trim_start_matches("kinefuse-")
+    }
+}
+
+/// When `kinefuse run` restarts a service that exited.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum Restart {
+    /// Never: a failure stops the pipeline.
+    #[default]
+    Never,
+    /// After a non-zero exit or a fatal signal (kill −9), up to `max-restarts` times, with exponential backoff.
+    OnFailure,
+}
+
+/// `[services.<name>]`.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct ServicePolicy {
+    /// Restart policy (default `never`).
+    #[serde(default)]
+    pub restart: Restart,
+    /// Most restarts over the whole run (default 3); the next failure stops the pipeline.
+    #[serde(default = "default_max_restarts")]
+    pub max_restarts: u32,
+    /// Delay before the first restart, s (default 0.2); doubles after every restart.
+    #[serde(default = "default_backoff")]
+    pub backoff_s: f64,
+    /// Longest restart delay, s (default 5).
+    #[serde(default = "default_backoff_max")]
+    pub backoff_max_s: f64,
+    /// On a stop: longest wait after SIGTERM before SIGKILL, s (default 5).
+    #[serde(default = "default_stop_timeout")]
+    pub stop_timeout_s: f64,
+}
+
+impl Default for ServicePolicy {
+    fn default() -> Self {
+        Self {
+            restart: Restart::Never,
+            max_restarts: default_max_restarts(),
+            backoff_s: default_backoff(),
+            backoff_max_s: default_backoff_max(),
+            stop_timeout_s: default_stop_timeout(),
+        }
+    }
+}
+
+impl ServicePolicy {
+    /// The delay before restart number `n` (1-based): `backoff-s · 2^(n−1)`, at most `backoff-max-s`.
+    #[must_use]
+    pub fn backoff(&self, n: u32) -> std::time::Duration {
+        let s = self.backoff_s * 2f64.powi(n.saturating_sub(1).min(60) as i32);
+        std::time::Duration::from_secs_f64(s.min(self.backoff_max_s).max(0.0))
+    }
+}
+
+fn default_max_restarts() -> u32 {
+    3
+}
+fn default_backoff() -> f64 {
+    0.2
+}
+fn default_backoff_max() -> f64 {
+    5.0
+}
+fn default_stop_timeout() -> f64 {
+    5.0
 }
 
 fn default_buffer() -> usize {
@@ -228,6 +334,24 @@ impl PipelineConfig {
         }
         if c.buffer == 0 {
             return Err(PipelineError::Config { path: path.to_path_buf(), message: "buffer must be ≥ 1".into() });
+        }
+        for (k, p) in &c.services {
+            let ok = |v: f64| (0.0..1e6).contains(&v);
+            if !(ok(p.backoff_s) && ok(p.backoff_max_s) && ok(p.stop_timeout_s)) {
+                return Err(PipelineError::Config {
+                    path: path.to_path_buf(),
+                    message: format!(
+                        "[services.{}]: backoff-s, backoff-max-s and stop-timeout-s must be seconds in [0, 1e6)",
+                        k.key()
+                    ),
+                });
+            }
+        }
+        if c.joints.is_some() && c.imu.is_none() {
+            return Err(PipelineError::Config {
+                path: path.to_path_buf(),
+                message: "[joints] is published by imu-acquisition together with [imu]: add an [imu] section".into(),
+            });
         }
         c.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         c.source = path.to_path_buf();

@@ -185,22 +185,79 @@ impl<'a> Control<'a> {
     }
 }
 
-/// The pacing of a replay: [`Pacer`] plus guards for times it cannot represent.
+/// Environment variable `kinefuse run` sets for each paced producer: a file that holds the pacing origin
+/// of the service (`<CLOCK_MONOTONIC ns> <recording time s>`). The first run writes it at its first
+/// paced sample; a restarted run reads it and resumes the recording where the wall clock says it should
+/// be instead of starting over ([`Pace::overdue`] tells which samples to skip).
+pub const RESUME_FILE_ENV: &str = "KINEFUSE_RESUME_FILE";
+
+/// The pacing of a replay: [`Pacer`] plus guards for times it cannot represent, and resumption after a
+/// restart (see [`RESUME_FILE_ENV`]).
 #[derive(Debug)]
 pub struct Pace {
     pacer: Pacer,
     factor: Option<f64>,
     t0: Option<f64>,
+    resume_file: Option<std::path::PathBuf>,
+    resumed: bool,
 }
 
 impl Pace {
+    /// Pacing for `timing`; resumes the origin of [`RESUME_FILE_ENV`] when it names an existing file.
     pub fn new(timing: Timing) -> Self {
+        let file = std::env::var_os(RESUME_FILE_ENV).map(std::path::PathBuf::from);
+        Self::with_resume_file(timing, file)
+    }
+
+    /// Pacing for `timing` with an explicit resume file (`None`: never resumes).
+    pub fn with_resume_file(timing: Timing, resume_file: Option<std::path::PathBuf>) -> Self {
         let factor = match timing {
             Timing::AsFastAsPossible => None,
             Timing::Realtime => Some(1.0),
             Timing::Speed(f) => Some(f),
         };
-        Self { pacer: Pacer::new(timing), factor, t0: None }
+        let mut pace = Self { pacer: Pacer::new(timing), factor, t0: None, resume_file: None, resumed: false };
+        if factor.is_none() {
+            return pace;
+        }
+        let origin = resume_file.as_deref().and_then(|f| std::fs::read_to_string(f).ok()).and_then(|text| {
+            let mut it = text.split_whitespace();
+            let ns: i64 = it.next()?.parse().ok()?;
+            let t0: f64 = it.next()?.parse().ok()?;
+            t0.is_finite().then_some((ns, t0))
+        });
+        if let Some((ns, t0)) = origin {
+            let ago = Duration::from_nanos(kinefuse_msgs::monotonic_ns().saturating_sub(ns).max(0) as u64);
+            if let Some(start) = Instant::now().checked_sub(ago) {
+                pace.pacer = Pacer::with_origin(timing, start, t0);
+                pace.t0 = Some(t0);
+                pace.resumed = true;
+            }
+        }
+        pace.resume_file = resume_file;
+        pace
+    }
+
+    /// True when this run resumed the clock of an earlier run of the service.
+    #[must_use]
+    pub fn resumed(&self) -> bool {
+        self.resumed
+    }
+
+    /// A resumed run: true when the sample stamped `t_s` was due before the restart (more than 10 ms
+    /// ago); the caller skips it. Always false for a fresh run.
+    pub fn overdue(&mut self, t_s: f64) -> bool {
+        if !self.resumed || !t_s.is_finite() {
+            return false;
+        }
+        let Some(factor) = self.factor else { return false };
+        let Some((start, t0)) = self.pacer.origin() else { return false };
+        let span = (t_s - t0) / factor;
+        if !(span.abs() < MAX_SPAN_S) {
+            return false;
+        }
+        let due = if span >= 0.0 { start + Duration::from_secs_f64(span) } else { start };
+        due + Duration::from_millis(10) < Instant::now()
     }
 
     /// How long to sleep before publishing the epoch stamped `t_s`. Non-finite times, and times so far
@@ -210,12 +267,19 @@ impl Pace {
         if !t_s.is_finite() {
             return Duration::ZERO;
         }
+        let first = self.t0.is_none();
         let t0 = *self.t0.get_or_insert(t_s);
         let span = (t_s - t0) / factor;
         if !(span.abs() < MAX_SPAN_S) {
             return Duration::ZERO;
         }
-        self.pacer.delay(t_s)
+        let d = self.pacer.delay(t_s);
+        if first && let (Some(f), Some((start, t0))) = (&self.resume_file, self.pacer.origin()) {
+            // Remember the origin for a restarted run (best effort: without it a restart starts over).
+            let ns = kinefuse_msgs::monotonic_ns() - start.elapsed().as_nanos() as i64;
+            let _ = std::fs::write(f, format!("{ns} {t0:?}\n"));
+        }
+        d
     }
 }
 
@@ -245,6 +309,28 @@ mod tests {
         let mut fast = Pace::new(Timing::AsFastAsPossible);
         assert_eq!(fast.delay(0.0), Duration::ZERO);
         assert_eq!(fast.delay(100.0), Duration::ZERO);
+    }
+
+    #[test]
+    fn a_restarted_pace_resumes_the_clock_of_the_first_run() {
+        let f = std::env::temp_dir().join(format!("kinefuse-pace-{}.origin", std::process::id()));
+        let _ = std::fs::remove_file(&f);
+        let mut first = Pace::with_resume_file(Timing::Speed(10.0), Some(f.clone()));
+        assert!(!first.resumed());
+        assert_eq!(first.delay(5.0), Duration::ZERO);
+        assert!(f.exists());
+        std::thread::sleep(Duration::from_millis(120));
+        let mut again = Pace::with_resume_file(Timing::Speed(10.0), Some(f.clone()));
+        assert!(again.resumed());
+        // 120 ms at 10x = 1.2 s of recording have passed since t = 5.0.
+        assert!(again.overdue(5.5));
+        assert!(!again.overdue(7.0));
+        let d = again.delay(7.0);
+        assert!(d > Duration::from_millis(10) && d < Duration::from_millis(100), "{d:?}");
+        // As fast as possible never resumes.
+        let mut afap = Pace::with_resume_file(Timing::AsFastAsPossible, Some(f.clone()));
+        assert!(!afap.resumed() && !afap.overdue(0.0));
+        let _ = std::fs::remove_file(&f);
     }
 
     #[test]

@@ -18,6 +18,19 @@ impl Pacer {
         Self { timing, origin: None }
     }
 
+    /// A pacer whose recording time `t0_s` is due at `start` (a restarted replay resuming the clock of the
+    /// run it replaces).
+    #[must_use]
+    pub fn with_origin(timing: Timing, start: Instant, t0_s: f64) -> Self {
+        Self { timing, origin: Some((start, t0_s)) }
+    }
+
+    /// The origin (wall-clock instant of the first paced sample, its recording time), once set.
+    #[must_use]
+    pub fn origin(&self) -> Option<(Instant, f64)> {
+        self.origin
+    }
+
     /// How long to sleep before publishing the sample at `t_s` (zero when it is due or pacing is off).
     pub fn delay(&mut self, t_s: f64) -> Duration {
         let factor = match self.timing {

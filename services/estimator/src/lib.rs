@@ -3,6 +3,18 @@
 //! [`kinefuse_estimator::Iekf`] and publishes a [`StateEstimate`] per epoch on `<prefix>/estimate`.
 //! It wakes on the pipeline's notify event and never busy-spins. When every producer has sent
 //! END_OF_STREAM and everything is processed, it sends its own END_OF_STREAM and returns.
+//!
+//! Joint sensors: when the estimator config has `[[encoder]]` / `[[torque-sensor]]` entries it also
+//! subscribes to `<prefix>/joints` (the pipeline's `[joints]` source) and waits for that stream like the
+//! others.
+//!
+//! Faults never stop the run: duplicated, out-of-order, late or NaN-stamped samples are dropped and
+//! counted ([`kinefuse_batch::assembler::StreamFaults`]), non-finite values are missing data, and the next
+//! estimate carries [`status::INPUT_FAULT`]; a time gap longer than [`BRIDGE_AFTER_STEPS`] filter periods
+//! (a dropout, a restarted producer, a clock jump) is bridged by prediction-only steps at the filter
+//! period and flagged [`status::BRIDGED`]; a filter step that fails (non-finite prediction) is counted and
+//! skipped, the filter staying where it was. A restarted estimator (`kinefuse run` restart) starts from
+//! the configured initial state and flags its first estimate [`status::RESTARTED`].
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -11,12 +23,35 @@ use anyhow::{Context, Result, bail};
 use kinefuse_batch::assembler::Assembler;
 use kinefuse_batch::epochs::Window;
 use kinefuse_estimator::Iekf;
+use kinefuse_msgs::JointSample;
 use kinefuse_msgs::{
     ImuSample, MAX_JOINTS, Marker, MarkerFrameHeader, Name, SCHEMA_VERSION, StateEstimate, StreamEvent,
     estimate_status, monotonic_ns, stream_event, topic,
 };
 use kinefuse_pipeline::bus::Bus;
 use kinefuse_pipeline::config::{Mode, PipelineConfig};
+
+/// Status bits of [`StateEstimate`] added by this service (above the `kinefuse_msgs::estimate_status`
+/// ones; to move into kinefuse-msgs with the next schema change).
+pub mod status {
+    /// An input sample before this step was rejected (duplicate, out of order, late, NaN time) or carried
+    /// ±∞ values (see the run's fault counts).
+    pub const INPUT_FAULT: u32 = 1 << 18;
+    /// A time gap before this step was bridged by prediction-only steps.
+    pub const BRIDGED: u32 = 1 << 19;
+    /// The first estimate of a restarted estimator process (the filter was re-initialised).
+    pub const RESTARTED: u32 = 1 << 20;
+    /// A filter step failed before this one (its epoch was skipped).
+    pub const STEP_FAILED: u32 = 1 << 21;
+}
+
+/// Environment variable `kinefuse run` sets to the restart count of the service (absent or 0: first run).
+pub const RESTART_COUNT_ENV: &str = "KINEFUSE_RESTART_COUNT";
+
+/// Gaps longer than this many filter periods are bridged by prediction steps at the filter period.
+pub const BRIDGE_AFTER_STEPS: f64 = 2.5;
+/// At most this many bridging steps per gap (longer gaps are predicted in one step from the last of them).
+pub const MAX_BRIDGE_STEPS: usize = 100_000;
 
 /// What a run did.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -27,8 +62,20 @@ pub struct EstimatorStats {
     pub marker_frames: u64,
     /// Estimates published.
     pub estimates: u64,
+    /// Joint-sensor rows received.
+    pub joint_rows: u64,
     /// Sequence gaps seen on the input topics.
     pub input_gaps: u64,
+    /// Stream faults the epoch assembly detected.
+    pub faults: kinefuse_batch::assembler::StreamFaults,
+    /// Gaps bridged by prediction, and the prediction steps they took.
+    pub bridged_gaps: u64,
+    /// Prediction-only steps inserted to bridge gaps (not published).
+    pub bridge_steps: u64,
+    /// Filter steps that failed (epoch skipped).
+    pub failed_steps: u64,
+    /// Dead iceoryx2 nodes cleaned up (killed processes).
+    pub dead_nodes_cleaned: u64,
     /// Mean compute time per step, µs.
     pub mean_step_us: f64,
 }
@@ -88,12 +135,24 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
     }
     let window = Window { start_s: cfg.filter.start_s, end_s: cfg.filter.end_s };
     let assoc = cfg.filter.association_window_s.unwrap_or(0.5 * cfg.filter.dt_s);
-    let mut asm = Assembler::new(&built, window, assoc, pcfg.mocap.is_some(), false);
+    let use_joints = !built.joint_sensors.is_empty();
+    if use_joints && pcfg.joints.is_none() {
+        bail!(
+            "{}: the estimator config {} has [[encoder]]/[[torque-sensor]] sensors but the pipeline has no [joints] source",
+            pcfg.source.display(),
+            cfg_path.display()
+        );
+    }
+    let dt = cfg.filter.dt_s;
+    let mut asm = Assembler::new(&built, window, assoc, pcfg.mocap.is_some(), use_joints)
+        .with_clock_jump_s(kinefuse_batch::assembler::DEFAULT_CLOCK_JUMP_S.max(BRIDGE_AFTER_STEPS * dt));
+    let restarted = std::env::var(RESTART_COUNT_ENV).ok().and_then(|v| v.parse::<u32>().ok()).unwrap_or(0) > 0;
     let setup = Arc::new(built.setup.clone());
 
     let bus = Bus::open("kinefuse-estimator", &pcfg.prefix, pcfg.mode, pcfg.buffer)?;
     let imu_sub = bus.subscriber::<ImuSample>(topic::IMU)?;
     let mocap_sub = bus.slice_subscriber::<Marker, MarkerFrameHeader>(topic::MOCAP)?;
+    let joints_sub = if use_joints { Some(bus.subscriber::<JointSample>(topic::JOINTS)?) } else { None };
     let events_sub = bus.subscriber::<StreamEvent>(topic::EVENTS)?;
     let est_pub = bus.publisher::<StateEstimate>(topic::ESTIMATE)?;
     let events_pub = bus.publisher::<StreamEvent>(topic::EVENTS)?;
@@ -103,6 +162,11 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
     let (mut imu_seq, mut mocap_seq) = (SeqCheck::default(), SeqCheck::default());
     let mut imu_ended = false;
     let mut mocap_ended = pcfg.mocap.is_none();
+    let mut joints_ended = !use_joints;
+    let mut joints_seq = SeqCheck::default();
+    let mut joint_names: Vec<String> = Vec::new();
+    let mut faults_seen = 0u64;
+    let mut pending_flags = if restarted { status::RESTARTED } else { 0 };
     let mut newest_rx = 0i64;
     let mut gap_flag = 0u32;
     let mut compute = Duration::ZERO;
@@ -113,6 +177,8 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
         if !bus.wait(Duration::from_millis(100))? || stop() {
             break;
         }
+        // A killed process leaves its ports behind; cleaning them lets publishers stop waiting for them.
+        stats.dead_nodes_cleaned += bus.cleanup_dead_nodes_every(Duration::from_secs(1));
         while let Some(s) = imu_sub.receive().context("receive imu")? {
             let s = *s;
             stats.imu_samples += 1;
@@ -134,6 +200,20 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
             let payload = f.payload();
             asm.push_markers(h.time_s, names.iter().map(|(i, nm)| (nm.as_str(), payload[*i].position_m)));
         }
+        if let Some(js) = &joints_sub {
+            while let Some(j) = js.receive().context("receive joints")? {
+                let j = *j;
+                stats.joint_rows += 1;
+                if joints_seq.see(j.sequence) {
+                    gap_flag |= estimate_status::INPUT_GAP;
+                }
+                newest_rx = newest_rx.max(j.host_receive_ns);
+                let k = (j.n as usize).min(MAX_JOINTS);
+                joint_names.clear();
+                joint_names.extend(j.names[..k].iter().map(|n| n.as_str().to_string()));
+                asm.push_joints(j.time_s, joint_names.iter().map(String::as_str).zip(j.values[..k].iter().copied()));
+            }
+        }
         while let Some(e) = events_sub.receive().context("receive events")? {
             if e.kind == stream_event::END_OF_STREAM {
                 match e.stream.as_str() {
@@ -145,22 +225,37 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
                         mocap_ended = true;
                         asm.end_markers();
                     }
+                    topic::JOINTS => {
+                        joints_ended = true;
+                        asm.end_joints();
+                    }
                     _ => {}
                 }
             }
         }
         let mut ready = asm.pop_ready();
         // Live mode: a stream that holds the epochs back longer than the wait bound is given up on.
-        if ready.is_empty() && pcfg.mode == Mode::Live && !mocap_ended {
+        if ready.is_empty() && pcfg.mode == Mode::Live && !(mocap_ended && joints_ended) && asm.blocked_by_secondary() {
             let since = *late_since.get_or_insert_with(Instant::now);
             if since.elapsed() > max_wait {
-                asm.give_up_on(true);
-                mocap_ended = true;
+                if !mocap_ended {
+                    asm.give_up_on(true);
+                    mocap_ended = true;
+                }
+                if !joints_ended {
+                    asm.give_up_on(false);
+                    joints_ended = true;
+                }
                 gap_flag |= estimate_status::LATE_STREAM;
                 ready = asm.pop_ready();
             }
         } else {
             late_since = None;
+        }
+        let faults = asm.faults().total();
+        if faults > faults_seen {
+            faults_seen = faults;
+            pending_flags |= status::INPUT_FAULT;
         }
         for epoch in ready {
             let f = match &mut filter {
@@ -178,19 +273,50 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
                     filter.insert(Iekf::new(Arc::clone(&setup), x0.as_slice(), &built.initial.p0, t0)?)
                 }
             };
+            // Bridge a gap (dropout, restarted producer, clock jump) by prediction at the filter period.
+            let gap = epoch.t_s - f.time_s();
+            if gap > BRIDGE_AFTER_STEPS * dt && dt > 0.0 {
+                let steps = ((gap / dt).floor() as usize).saturating_sub(1).min(MAX_BRIDGE_STEPS);
+                let t_start = f.time_s();
+                for k in 1..=steps {
+                    let t = t_start + k as f64 * dt;
+                    if t >= epoch.t_s {
+                        break;
+                    }
+                    if f.step(t, &[]).is_err() {
+                        stats.failed_steps += 1;
+                        pending_flags |= status::STEP_FAILED;
+                        break;
+                    }
+                    stats.bridge_steps += 1;
+                }
+                stats.bridged_gaps += 1;
+                pending_flags |= status::BRIDGED;
+            }
             let start = Instant::now();
-            let report = f.step(epoch.t_s, &epoch.obs)?;
-            let dt = start.elapsed();
-            compute += dt;
+            let report = match f.step(epoch.t_s, &epoch.obs) {
+                Ok(r) => r,
+                Err(e) => {
+                    stats.failed_steps += 1;
+                    pending_flags |= status::STEP_FAILED;
+                    if stats.failed_steps <= 3 {
+                        eprintln!("kinefuse-estimator: warning: step at t = {} s skipped: {e}", epoch.t_s);
+                    }
+                    continue;
+                }
+            };
+            let dt_step = start.elapsed();
+            compute += dt_step;
             let x = f.state();
             let p = f.covariance();
             let mut m = StateEstimate::empty(n);
-            m.status = report.status.0 | gap_flag;
+            m.status = report.status.0 | gap_flag | pending_flags;
             gap_flag = 0;
+            pending_flags = 0;
             m.sequence = stats.estimates;
             m.time_s = epoch.t_s;
             m.input_host_receive_ns = newest_rx;
-            m.compute_ns = dt.as_nanos() as i64;
+            m.compute_ns = dt_step.as_nanos() as i64;
             m.rows = report.rows as u32;
             m.nis = report.nis;
             for j in 0..n {
@@ -206,11 +332,12 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
             bus.notify();
             stats.estimates += 1;
         }
-        if imu_ended && mocap_ended && asm.is_drained() {
+        if imu_ended && mocap_ended && joints_ended && asm.is_drained() {
             break;
         }
     }
-    stats.input_gaps = imu_seq.gaps + mocap_seq.gaps;
+    stats.input_gaps = imu_seq.gaps + mocap_seq.gaps + joints_seq.gaps;
+    stats.faults = *asm.faults();
     stats.mean_step_us = if stats.estimates > 0 { compute.as_secs_f64() * 1e6 / stats.estimates as f64 } else { 0.0 };
     let ev = StreamEvent {
         schema_version: SCHEMA_VERSION,

@@ -19,8 +19,19 @@ fn main() -> ExitCode {
         let cfg = kinefuse_pipeline::config::PipelineConfig::load(&args.pipeline)?;
         let s = kinefuse_estimator_service::run(&cfg, &|| false)?;
         eprintln!(
-            "kinefuse-estimator: {} estimates from {} IMU samples and {} marker frames, {} input gaps, {:.0} µs/step",
-            s.estimates, s.imu_samples, s.marker_frames, s.input_gaps, s.mean_step_us
+            "kinefuse-estimator: {} estimates from {} IMU samples, {} marker frames and {} joint rows, {} input gaps, \
+             {:.0} µs/step; faults {:?}; {} gaps bridged ({} prediction steps), {} failed steps, {} dead nodes cleaned",
+            s.estimates,
+            s.imu_samples,
+            s.marker_frames,
+            s.joint_rows,
+            s.input_gaps,
+            s.mean_step_us,
+            s.faults,
+            s.bridged_gaps,
+            s.bridge_steps,
+            s.failed_steps,
+            s.dead_nodes_cleaned
         );
         Ok(())
     };

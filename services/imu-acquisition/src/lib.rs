@@ -31,12 +31,14 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::publisher::Publisher;
-use kinefuse_msgs::{ImuSample, Name, SCHEMA_VERSION, StreamEvent, monotonic_ns, stream_event, topic};
+use kinefuse_msgs::{
+    ImuSample, JointSample, MAX_JOINTS, Name, SCHEMA_VERSION, StreamEvent, monotonic_ns, stream_event, topic,
+};
 use kinefuse_pipeline::PipelineError;
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::{PipelineConfig, SourceSection, Timing};
 
-pub use replay::{ReplaySource, accel_sibling, read_recording};
+pub use replay::{JointReplay, ReplaySource, accel_sibling, read_recording};
 pub use source::{Epoch, Next, Reading, Source, seconds_to_ns};
 
 use kinefuse_pipeline::driver::{Control, DriverError, Pace, check_timing};
@@ -123,6 +125,10 @@ pub struct RunStats {
     /// Samples that reached fewer subscribers than were connected when publication started (a
     /// subscriber left, or had not connected when its buffer filled): 0 in a healthy lossless run.
     pub short_deliveries: u64,
+    /// `[joints]` rows published on `<prefix>/joints` (merged with the IMU epochs in time order).
+    pub joint_rows: u64,
+    /// A restarted paced replay: epochs and joint rows skipped because they were due before the restart.
+    pub skipped_on_resume: u64,
 }
 
 impl RunStats {
@@ -164,6 +170,12 @@ impl std::fmt::Display for RunStats {
         if self.samples > 0 {
             write!(f, " (last sequence {})", self.samples - 1)?;
         }
+        if self.joint_rows > 0 {
+            write!(f, "; {} joint rows on joints", self.joint_rows)?;
+        }
+        if self.skipped_on_resume > 0 {
+            write!(f, "; resumed after a restart, {} rows skipped", self.skipped_on_resume)?;
+        }
         if self.short_deliveries > 0 {
             write!(
                 f,
@@ -184,7 +196,35 @@ pub fn run(cfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<RunStats, Er
 /// [`run`] with explicit options.
 pub fn run_with(cfg: &PipelineConfig, opts: &Options, stop: &dyn Fn() -> bool) -> Result<RunStats, Error> {
     let (mut source, plan) = open_source(cfg)?;
-    run_source(cfg, &mut source, &plan, opts, stop)
+    let mut joints = open_joints(cfg, &plan)?;
+    run_sources(cfg, &mut source, joints.as_mut(), &plan, opts, stop)
+}
+
+/// The `[joints]` replay of `cfg`, if any, with the number of subscribers it waits for. Its timing must be
+/// the `[imu]` timing (both files are published by one loop on one clock).
+pub fn open_joints(cfg: &PipelineConfig, imu_plan: &Plan) -> Result<Option<(JointReplay, usize)>, Error> {
+    let Some(section) = &cfg.joints else { return Ok(None) };
+    #[allow(unreachable_patterns)]
+    let r = match section {
+        SourceSection::Replay(r) => r,
+        _ => {
+            return Err(Error::Config {
+                path: cfg.source.clone(),
+                message: "[joints]: only source = \"replay\" is supported".into(),
+            });
+        }
+    };
+    check_timing(r.timing, &cfg.source, "joints")?;
+    if r.timing != imu_plan.timing {
+        return Err(Error::Config {
+            path: cfg.source.clone(),
+            message: format!(
+                "[joints] timing {:?} differs from [imu] timing {:?}: both are replayed on one clock",
+                r.timing, imu_plan.timing
+            ),
+        });
+    }
+    Ok(Some((JointReplay::open(&cfg.resolve(&r.file))?, r.wait_for_subscribers)))
 }
 
 /// The source and plan the `[imu]` section of `cfg` describes (reads the recording).
@@ -210,12 +250,36 @@ pub fn run_source(
     opts: &Options,
     stop: &dyn Fn() -> bool,
 ) -> Result<RunStats, Error> {
+    run_sources(cfg, source, None, plan, opts, stop)
+}
+
+/// [`run_source`] plus a joint replay (and the subscribers it waits for) published on `<prefix>/joints`,
+/// merged with the IMU epochs by time (a joint row goes first when its time is not later than the next
+/// epoch's), paced by the same clock. Both streams end with their own `END_OF_STREAM`.
+pub fn run_sources(
+    cfg: &PipelineConfig,
+    source: &mut dyn Source,
+    joints: Option<&mut (JointReplay, usize)>,
+    plan: &Plan,
+    opts: &Options,
+    stop: &dyn Fn() -> bool,
+) -> Result<RunStats, Error> {
     let bus = Bus::open(NODE_NAME, &cfg.prefix, cfg.mode, cfg.buffer)?;
     let mut ctl = Control::new(&bus, stop);
     let publisher = bus.publisher::<ImuSample>(topic::IMU)?;
     let events = bus.publisher::<StreamEvent>(topic::EVENTS)?;
+    let (mut joints, joint_wait) = match joints {
+        Some((j, w)) => {
+            (Some(JointOut { replay: j, publisher: bus.publisher::<JointSample>(topic::JOINTS)?, sequence: 0 }), *w)
+        }
+        None => (None, 0),
+    };
     let service = topic::service_name(&cfg.prefix, topic::IMU);
-    let count = || bus.subscriber_count::<ImuSample>(topic::IMU);
+    let joint_service = topic::service_name(&cfg.prefix, topic::JOINTS);
+    let imu_count = || bus.subscriber_count::<ImuSample>(topic::IMU);
+    let joint_count = || bus.subscriber_count::<JointSample>(topic::JOINTS);
+    let has_joints = joints.is_some();
+    let count = || imu_count() + if has_joints { joint_count() } else { 0 };
     // Consumers waiting on `<prefix>/notify` wake up and, draining their subscribers, connect to the new
     // publisher.
     bus.notify();
@@ -225,13 +289,17 @@ pub fn run_source(
         eprintln!("imu-acquisition: waiting for {} subscriber(s) on {service}", plan.wait_for_subscribers);
     }
     let wait_start = Instant::now();
-    let mut ready = ctl.wait_for_subscribers(&service, plan.wait_for_subscribers, opts.subscriber_timeout, &count)?;
-    if ready && plan.wait_for_subscribers > 0 {
+    let mut ready =
+        ctl.wait_for_subscribers(&service, plan.wait_for_subscribers, opts.subscriber_timeout, &imu_count)?;
+    if ready && joints.is_some() {
+        ready = ctl.wait_for_subscribers(&joint_service, joint_wait, opts.subscriber_timeout, &joint_count)?;
+    }
+    if ready && (plan.wait_for_subscribers > 0 || joint_wait > 0) {
         bus.notify();
         ready = ctl.sleep(opts.connect_grace);
     }
     stats.waited = wait_start.elapsed();
-    stats.subscribers = count();
+    stats.subscribers = imu_count();
     if opts.verbose && ready {
         eprintln!("imu-acquisition: publishing {} on {service} ({} subscriber(s))", stats.source, stats.subscribers);
     }
@@ -241,11 +309,22 @@ pub fn run_source(
     let mut sequence = 0u64;
     let published = if ready {
         let mut pace = Pace::new(if source.is_replay() { plan.timing } else { Timing::AsFastAsPossible });
-        publish_epochs(source, &publisher, &bus, &mut ctl, &mut pace, opts, &service, &mut sequence, &mut stats)
+        let out = Out { publisher: &publisher, bus: &bus, service: &service, joint_service: &joint_service };
+        publish_epochs(source, joints.as_mut(), &out, &mut ctl, &mut pace, opts, &mut sequence, &mut stats)
     } else {
         Ok(())
     };
     stats.samples = sequence;
+    if let Some(j) = &joints {
+        let end = StreamEvent {
+            schema_version: SCHEMA_VERSION,
+            kind: stream_event::END_OF_STREAM,
+            stream: Name::new(topic::JOINTS).unwrap_or(Name::EMPTY),
+            last_sequence: j.sequence.saturating_sub(1),
+            count: j.sequence,
+        };
+        events.send_copy(end).map_err(|e| Error::Ipc(format!("send END_OF_STREAM (joints): {e:?}")))?;
+    }
 
     // END_OF_STREAM also after a stop request or a failing source, so consumers do not wait forever.
     let end = StreamEvent {
@@ -266,28 +345,88 @@ pub fn run_source(
     Ok(stats)
 }
 
-/// Publishes epochs until the source ends (`Ok`, `stats.stopped` set on a stop request).
+/// The joint stream being published.
+struct JointOut<'a> {
+    replay: &'a mut JointReplay,
+    publisher: Publisher<Ipc, JointSample, ()>,
+    sequence: u64,
+}
+
+/// Where epochs go.
+struct Out<'a> {
+    publisher: &'a Publisher<Ipc, ImuSample, ()>,
+    bus: &'a Bus,
+    service: &'a str,
+    joint_service: &'a str,
+}
+
+/// Publishes epochs (and joint rows, merged by time) until the source ends (`Ok`, `stats.stopped` set on a
+/// stop request).
 fn publish_epochs(
     source: &mut dyn Source,
-    publisher: &Publisher<Ipc, ImuSample, ()>,
-    bus: &Bus,
+    mut joints: Option<&mut JointOut<'_>>,
+    out: &Out<'_>,
     ctl: &mut Control<'_>,
     pace: &mut Pace,
     opts: &Options,
-    service: &str,
     sequence: &mut u64,
     stats: &mut RunStats,
 ) -> Result<(), Error> {
     let mut epoch = Epoch::default();
+    let mut have_epoch = false;
+    let mut imu_done = false;
+    let mut values = [f64::NAN; MAX_JOINTS];
     loop {
         if ctl.stop_requested() {
             stats.stopped = true;
             return Ok(());
         }
-        match source.next_epoch(&mut epoch)? {
-            Next::End => return Ok(()),
-            Next::Pending => continue,
-            Next::Epoch => {}
+        if !have_epoch && !imu_done {
+            match source.next_epoch(&mut epoch)? {
+                Next::End => imu_done = true,
+                Next::Pending => continue,
+                Next::Epoch => have_epoch = true,
+            }
+        }
+        // A joint row goes first unless the pending epoch is earlier (NaN times go at once).
+        let joint_t = joints.as_ref().and_then(|j| j.replay.peek_time());
+        if let (Some(tj), Some(j)) = (joint_t, joints.as_mut())
+            && (!have_epoch || !(tj > epoch.time_s))
+        {
+            j.replay.next_row(&mut values);
+            if pace.overdue(tj) {
+                stats.skipped_on_resume += 1;
+                continue;
+            }
+            let delay = pace.delay(tj);
+            if !delay.is_zero() && !ctl.sleep(delay) {
+                stats.stopped = true;
+                return Ok(());
+            }
+            let names = j.replay.names();
+            let mut m = JointSample {
+                schema_version: SCHEMA_VERSION,
+                n: names.len() as u32,
+                sequence: j.sequence,
+                time_s: tj,
+                host_receive_ns: monotonic_ns(),
+                names: [Name::EMPTY; MAX_JOINTS],
+                values,
+            };
+            m.names[..names.len()].copy_from_slice(names);
+            j.publisher.send_copy(m).map_err(|e| Error::Ipc(format!("send on {}: {e:?}", out.joint_service)))?;
+            out.bus.notify();
+            j.sequence += 1;
+            stats.joint_rows += 1;
+            continue;
+        }
+        if !have_epoch {
+            return Ok(());
+        }
+        have_epoch = false;
+        if pace.overdue(epoch.time_s) {
+            stats.skipped_on_resume += 1;
+            continue;
         }
         let delay = pace.delay(epoch.time_s);
         if !delay.is_zero() && !ctl.sleep(delay) {
@@ -307,7 +446,8 @@ fn publish_epochs(
                 gyro_radps: r.gyro_radps,
                 specific_force_mps2: r.specific_force_mps2,
             };
-            let loaned = publisher.loan_uninit().map_err(|e| Error::Ipc(format!("loan on {service}: {e:?}")))?;
+            let service = out.service;
+            let loaned = out.publisher.loan_uninit().map_err(|e| Error::Ipc(format!("loan on {service}: {e:?}")))?;
             let reached =
                 loaned.write_payload(sample).send().map_err(|e| Error::Ipc(format!("send on {service}: {e:?}")))?;
             if reached < stats.subscribers {
@@ -321,7 +461,8 @@ fn publish_epochs(
             }
             *sequence += 1;
         }
-        bus.notify();
+        out.bus.notify();
+        out.bus.cleanup_dead_nodes_every(Duration::from_secs(1));
         stats.rows += 1;
     }
 }

@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use kinefuse_io::{ImuRecording, read_imu_csv, read_opensense_imu};
-use kinefuse_msgs::{NAME_LEN, Name};
+use kinefuse_msgs::{MAX_JOINTS, NAME_LEN, Name};
 
 use crate::Error;
 use crate::source::{Epoch, Next, Reading, Source, seconds_to_ns};
@@ -139,6 +139,95 @@ impl Source for ReplaySource {
     }
 }
 
+/// An encoders CSV (`time_s` + one column per encoder / torque sensor, e.g. `q1..q6, tau1..tau6`)
+/// replayed row by row as [`kinefuse_msgs::JointSample`]s: every non-time column in file order, values
+/// exactly as read (NaN = missing), `time_s` bit for bit.
+#[derive(Debug)]
+pub struct JointReplay {
+    path: PathBuf,
+    names: Vec<Name>,
+    time: Vec<f64>,
+    columns: Vec<Vec<f64>>,
+    row: usize,
+}
+
+impl JointReplay {
+    /// Reads `path` ([`kinefuse_io::read_csv_table`]: errors name the file and line).
+    pub fn open(path: &Path) -> Result<Self, Error> {
+        Self::from_table(kinefuse_io::read_csv_table(path)?, path)
+    }
+
+    /// Replays an already-read table. At most [`MAX_JOINTS`] value columns, names fitting a [`Name`].
+    pub fn from_table(table: kinefuse_io::Table, path: &Path) -> Result<Self, Error> {
+        let time = table.time()?.to_vec();
+        // The column `Table::time` picked (the first of its accepted names present).
+        let time_col = kinefuse_io::TIME_COLUMN_NAMES.iter().find_map(|n| table.names.iter().position(|c| c == n));
+        let mut names = Vec::new();
+        let mut columns = Vec::new();
+        for (i, (name, col)) in table.names.iter().zip(&table.columns).enumerate() {
+            if Some(i) == time_col {
+                continue;
+            }
+            let n = Name::new(name).ok_or_else(|| Error::Recording {
+                path: path.to_path_buf(),
+                message: format!("column name `{name}` is longer than {NAME_LEN} bytes (or contains NUL)"),
+            })?;
+            names.push(n);
+            columns.push(col.clone());
+        }
+        if names.is_empty() {
+            return Err(Error::Recording {
+                path: path.to_path_buf(),
+                message: "no joint columns besides the time".into(),
+            });
+        }
+        if names.len() > MAX_JOINTS {
+            return Err(Error::Recording {
+                path: path.to_path_buf(),
+                message: format!("{} joint columns; a JointSample holds at most {MAX_JOINTS}", names.len()),
+            });
+        }
+        Ok(Self { path: path.to_path_buf(), names, time, columns, row: 0 })
+    }
+
+    /// The file.
+    #[must_use]
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Number of rows.
+    #[must_use]
+    pub fn rows(&self) -> usize {
+        self.time.len()
+    }
+
+    /// Column names, in publication order.
+    #[must_use]
+    pub fn names(&self) -> &[Name] {
+        &self.names
+    }
+
+    /// Time of the next row (`None` at the end).
+    #[must_use]
+    pub fn peek_time(&self) -> Option<f64> {
+        self.time.get(self.row).copied()
+    }
+
+    /// The next row as `(time, values in column order)`; `None` at the end.
+    pub fn next_row(&mut self, values: &mut [f64; MAX_JOINTS]) -> Option<f64> {
+        let t = self.peek_time()?;
+        for (v, c) in values.iter_mut().zip(&self.columns) {
+            *v = c.get(self.row).copied().unwrap_or(f64::NAN);
+        }
+        for v in values.iter_mut().skip(self.columns.len()) {
+            *v = f64::NAN;
+        }
+        self.row += 1;
+        Some(t)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
@@ -170,6 +259,26 @@ mod tests {
         };
         let e = ReplaySource::from_recording(rec, Path::new("f.csv")).unwrap_err().to_string();
         assert!(e.contains("longer than 32 bytes"), "{e}");
+    }
+
+    #[test]
+    fn joint_rows_in_column_order() {
+        let t = kinefuse_io::Table::from_columns(
+            vec!["time_s".into(), "q1".into(), "tau1".into()],
+            vec![vec![0.0, 0.01], vec![1.0, f64::NAN], vec![2.0, 3.0]],
+            Path::new("e.csv"),
+        )
+        .unwrap();
+        let mut j = JointReplay::from_table(t, Path::new("e.csv")).unwrap();
+        assert_eq!(j.names().iter().map(|n| n.as_str()).collect::<Vec<_>>(), ["q1", "tau1"]);
+        let mut v = [0.0; MAX_JOINTS];
+        assert_eq!(j.next_row(&mut v), Some(0.0));
+        assert_eq!(&v[..2], &[1.0, 2.0]);
+        assert!(v[2].is_nan());
+        assert_eq!(j.peek_time(), Some(0.01));
+        assert_eq!(j.next_row(&mut v), Some(0.01));
+        assert!(v[0].is_nan() && v[1] == 3.0);
+        assert_eq!(j.next_row(&mut v), None);
     }
 
     #[test]

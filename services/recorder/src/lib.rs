@@ -504,6 +504,7 @@ pub fn expected_producers(cfg: &PipelineConfig, recorded: &[&str]) -> Vec<String
     for (present, t) in [
         (cfg.imu.is_some(), topic::IMU),
         (cfg.mocap.is_some(), topic::MOCAP),
+        (cfg.joints.is_some(), topic::JOINTS),
         (cfg.estimator.is_some(), topic::ESTIMATE),
     ] {
         if present && recorded.contains(&t) {
@@ -524,6 +525,7 @@ pub fn run(cfg: &PipelineConfig, out_dir: &Path, stop: &dyn Fn() -> bool) -> any
 
     let bus = Bus::open("kinefuse-recorder", &cfg.prefix, cfg.mode, cfg.buffer)?;
     let mcap_path = out_dir.join(MCAP_FILE);
+    keep_earlier_recording(out_dir);
     let mut log = Log::create(&mcap_path, interval)?;
     let meta: BTreeMap<String, String> = [
         ("prefix", cfg.prefix.clone()),
@@ -621,6 +623,21 @@ pub fn run(cfg: &PipelineConfig, out_dir: &Path, stop: &dyn Fn() -> bool) -> any
     let wall = started.elapsed().as_secs_f64();
 
     finish(cfg, out_dir, sink, expected, ended_by, wall)
+}
+
+/// A restarted recorder (`kinefuse run` sets `KINEFUSE_RESTART_COUNT` = n > 0) keeps what its
+/// predecessor wrote: `pipeline.mcap` (readable up to its last flush) becomes `pipeline.part<n>.mcap`
+/// before the new log is created. A first run overwrites, as before.
+fn keep_earlier_recording(out_dir: &Path) {
+    let n = std::env::var("KINEFUSE_RESTART_COUNT").ok().and_then(|v| v.parse::<u32>().ok()).unwrap_or(0);
+    let old = out_dir.join(MCAP_FILE);
+    if n > 0 && old.exists() {
+        let kept = out_dir.join(format!("pipeline.part{n}.mcap"));
+        match std::fs::rename(&old, &kept) {
+            Ok(()) => eprintln!("kinefuse-recorder: restart {n}: the earlier log is kept as {}", kept.display()),
+            Err(e) => eprintln!("kinefuse-recorder: warning: cannot keep {} as {}: {e}", old.display(), kept.display()),
+        }
+    }
 }
 
 /// [`Bus::wait`], with SIGINT/SIGTERM during the wait reported as `Ok(false)`: the signal interrupts the
