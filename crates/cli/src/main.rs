@@ -5,6 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 mod convert;
+mod decode;
 mod launcher;
 
 use anyhow::{Context, Result};
@@ -42,6 +43,8 @@ enum Command {
     Topics(TopicsArgs),
     /// Tabulate the RMSDs of several runs (their summary.json files) as a Markdown table.
     Report(ReportArgs),
+    /// Decode a raw sensor capture (Xbus, VectorNav, text lines, candump log) to CSV on stdout.
+    Decode(decode::DecodeArgs),
     /// Convert a recording: C3D → TRC, TRC → TRC (`--units`), TRC → C3D, Xsens MT Manager .txt or OpenSense
     /// gyro .sto → wide IMU CSV (chosen by the two file extensions).
     Convert(convert::ConvertArgs),
@@ -343,6 +346,7 @@ fn main() -> ExitCode {
         Command::Service(a) => service(a),
         Command::Echo(a) => echo(a),
         Command::Topics(a) => topics(a),
+        Command::Decode(a) => decode::run(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

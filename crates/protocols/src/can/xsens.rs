@@ -54,6 +54,21 @@ impl Default for CanImuMapping {
     }
 }
 
+/// A mapping configuration error (from TOML).
+#[derive(Debug, thiserror::Error)]
+#[error("CAN mapping config: {0}")]
+pub struct MappingError(#[from] toml::de::Error);
+
+impl CanImuMapping {
+    /// Parses a TOML mapping (kebab-case keys as the fields; missing keys take the Xsens defaults).
+    ///
+    /// # Errors
+    /// Unknown keys, wrong types.
+    pub fn from_toml(text: &str) -> Result<Self, MappingError> {
+        Ok(toml::from_str(text)?)
+    }
+}
+
 #[derive(Clone, Copy, Debug)]
 enum Slot {
     SampleTime,

@@ -1,0 +1,215 @@
+//! `kinefuse decode`: decode a raw sensor capture into CSV (`time_s,sensor,gx,gy,gz,ax,ay,az`, SI units).
+
+use std::io::{BufReader, Write};
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use kinefuse_protocols::can::CanRecord;
+use kinefuse_protocols::can::dbc::DbcDecoder;
+use kinefuse_protocols::can::source::{CanSource, CanSourceError, CandumpReplay};
+use kinefuse_protocols::can::xsens::{CanImuMapping, XSENS_MTI_DBC, XsensCanAssembler};
+use kinefuse_protocols::clock::DeviceClock;
+use kinefuse_protocols::text::{TextConfig, TextDecoder};
+use kinefuse_protocols::vectornav::VnDecoder;
+use kinefuse_protocols::xbus::XbusDecoder;
+use kinefuse_protocols::{DecodeStats, ImuFrame};
+
+/// Wire protocol of the capture.
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum Protocol {
+    /// Xsens Xbus (MTData2) bytes as received from the serial port.
+    Xbus,
+    /// VectorNav binary output bytes.
+    Vectornav,
+    /// Text lines (default: i2cdevlib MPU6050 raw `a/g:` lines; see --config).
+    Text,
+    /// A candump log (`candump -l`), decoded with a DBC (default: the shipped Xsens MTi mapping).
+    Candump,
+}
+
+#[derive(Args)]
+pub struct DecodeArgs {
+    /// Protocol of the capture.
+    #[arg(long, value_enum)]
+    protocol: Protocol,
+    /// DBC file for --protocol candump (default: config/can/xsens-mti.dbc, built in).
+    #[arg(long)]
+    dbc: Option<PathBuf>,
+    /// TOML options: columns/scales for text (see docs/sensors.md), signal names for candump.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// The capture file (raw bytes, or a candump log).
+    capture: PathBuf,
+}
+
+fn read_text(p: &PathBuf, what: &str) -> Result<String> {
+    std::fs::read_to_string(p).with_context(|| format!("reading {what} {}", p.display()))
+}
+
+fn cell(out: &mut String, v: Option<f64>) {
+    out.push(',');
+    if let Some(v) = v {
+        out.push_str(&v.to_string());
+    }
+}
+
+/// Writes CSV rows; the device clock unwraps wrapping device timestamps.
+struct Csv<W: Write> {
+    out: W,
+    clock: DeviceClock,
+    line: String,
+}
+
+impl<W: Write> Csv<W> {
+    fn new(mut out: W) -> Result<Self> {
+        writeln!(out, "time_s,sensor,gx,gy,gz,ax,ay,az").context("writing to stdout")?;
+        Ok(Self { out, clock: DeviceClock::new(), line: String::new() })
+    }
+
+    fn row(&mut self, f: &ImuFrame, fallback_time_s: Option<f64>) -> Result<()> {
+        let t = f.device_time.map(|t| self.clock.device_ns(t) as f64 * 1e-9).or(fallback_time_s);
+        self.line.clear();
+        if let Some(t) = t {
+            self.line.push_str(&t.to_string());
+        }
+        self.line.push(',');
+        self.line.push_str(&f.sensor.to_string());
+        for i in 0..3 {
+            cell(&mut self.line, f.gyro_radps.map(|g| g[i]));
+        }
+        for i in 0..3 {
+            cell(&mut self.line, f.specific_force_mps2.map(|a| a[i]));
+        }
+        writeln!(self.out, "{}", self.line).context("writing to stdout")
+    }
+}
+
+/// Runs the subcommand.
+pub fn run(a: &DecodeArgs) -> Result<()> {
+    let stdout = std::io::stdout().lock();
+    let mut csv = Csv::new(std::io::BufWriter::new(stdout))?;
+    let (stats, note) = match a.protocol {
+        Protocol::Candump => candump(a, &mut csv)?,
+        p => {
+            if a.dbc.is_some() {
+                bail!("--dbc only applies to --protocol candump");
+            }
+            let bytes =
+                std::fs::read(&a.capture).with_context(|| format!("reading capture {}", a.capture.display()))?;
+            bytes_protocol(p, a, &bytes, &mut csv)?
+        }
+    };
+    csv.out.flush().context("writing to stdout")?;
+    eprintln!("{stats}");
+    if let Some(n) = note {
+        eprintln!("last problem: {n}");
+    }
+    Ok(())
+}
+
+fn bytes_protocol<W: Write>(
+    p: Protocol,
+    a: &DecodeArgs,
+    bytes: &[u8],
+    csv: &mut Csv<W>,
+) -> Result<(DecodeStats, Option<String>)> {
+    const CHUNK: usize = 4096;
+    match p {
+        Protocol::Xbus | Protocol::Vectornav if a.config.is_some() => {
+            bail!("--config only applies to --protocol text or candump")
+        }
+        Protocol::Xbus => {
+            let mut d = XbusDecoder::new(0);
+            for c in bytes.chunks(CHUNK) {
+                d.push(c);
+                while let Some(f) = d.next_frame() {
+                    csv.row(&f, None)?;
+                }
+            }
+            d.finish();
+            while let Some(f) = d.next_frame() {
+                csv.row(&f, None)?;
+            }
+            Ok((d.stats(), None))
+        }
+        Protocol::Vectornav => {
+            let mut d = VnDecoder::new(0);
+            for c in bytes.chunks(CHUNK) {
+                d.push(c);
+                for f in d.by_ref() {
+                    csv.row(&f, None)?;
+                }
+            }
+            d.finish();
+            for f in d.by_ref() {
+                csv.row(&f, None)?;
+            }
+            Ok((d.stats(), None))
+        }
+        Protocol::Text => {
+            let cfg = match &a.config {
+                Some(p) => TextConfig::from_toml(&read_text(p, "text config")?)
+                    .with_context(|| format!("parsing {}", p.display()))?,
+                None => TextConfig::default(),
+            };
+            let mut d = TextDecoder::new(cfg);
+            for c in bytes.chunks(CHUNK) {
+                d.push(c);
+                for f in d.by_ref() {
+                    csv.row(&f, None)?;
+                }
+            }
+            d.finish();
+            for f in d.by_ref() {
+                csv.row(&f, None)?;
+            }
+            Ok((d.stats(), d.last_error().map(ToString::to_string)))
+        }
+        Protocol::Candump => unreachable!("handled by candump()"),
+    }
+}
+
+fn candump<W: Write>(a: &DecodeArgs, csv: &mut Csv<W>) -> Result<(DecodeStats, Option<String>)> {
+    let dbc_text = match &a.dbc {
+        Some(p) => read_text(p, "DBC")?,
+        None => XSENS_MTI_DBC.to_string(),
+    };
+    let dbc = DbcDecoder::parse(&dbc_text).with_context(|| match &a.dbc {
+        Some(p) => format!("parsing DBC {}", p.display()),
+        None => "parsing the built-in Xsens DBC".to_string(),
+    })?;
+    let mapping = match &a.config {
+        Some(p) => CanImuMapping::from_toml(&read_text(p, "CAN mapping config")?)
+            .with_context(|| format!("parsing {}", p.display()))?,
+        None => CanImuMapping::default(),
+    };
+    let file = std::fs::File::open(&a.capture).with_context(|| format!("reading capture {}", a.capture.display()))?;
+    let mut src = CandumpReplay::new(BufReader::new(file));
+    let mut asm = XsensCanAssembler::new(dbc, mapping);
+    let mut bad_lines = 0u64;
+    let mut note = None;
+    let emit = |csv: &mut Csv<W>, s: kinefuse_protocols::can::xsens::CanSample| {
+        csv.row(&s.frame, Some(s.host_time_us as f64 * 1e-6))
+    };
+    while let Some(r) = src.next_record() {
+        let rec: CanRecord = match r {
+            Ok(rec) => rec,
+            Err(CanSourceError::Parse(e)) => {
+                bad_lines += 1;
+                note = Some(e.to_string());
+                continue;
+            }
+            Err(e) => return Err(e).with_context(|| format!("reading capture {}", a.capture.display())),
+        };
+        if let Some(s) = asm.push(&rec) {
+            emit(csv, s)?;
+        }
+    }
+    if let Some(s) = asm.finish() {
+        emit(csv, s)?;
+    }
+    let mut stats = asm.stats();
+    stats.malformed += bad_lines;
+    Ok((stats, note.or_else(|| asm.last_error().map(str::to_string))))
+}
