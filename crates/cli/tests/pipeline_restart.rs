@@ -13,7 +13,6 @@ use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-
 fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
 }
@@ -207,6 +206,11 @@ fn kill_and_restart(service: &str, tag: &str) {
     assert_eq!(summary["ended_by"].as_str(), Some("end-of-stream"), "{summary}\n{log}");
     let counts = mcap_counts(&rec.join("pipeline.mcap"));
     assert!(counts.get("estimate").copied().unwrap_or(0) > 50, "{counts:?}\n{log}");
+    if service == "kinefuse-imu-acquisition" {
+        // The restarted replay resumed the clock (skipping what was due while it was down), and the
+        // estimator bridged the silence by prediction.
+        assert!(log.contains("resumed after a restart"), "{log}");
+    }
     if service == "kinefuse-recorder" {
         // The killed recorder's log is kept and readable up to its last flush.
         let part = mcap_counts(&rec.join("pipeline.part1.mcap"));
