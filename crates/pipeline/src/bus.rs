@@ -281,23 +281,19 @@ pub fn dead_nodes() -> Result<Vec<String>, PipelineError> {
     Ok(out)
 }
 
-/// Removes the stale resources of every dead node on this machine (what a new node does on creation,
-/// without keeping one): returns `(cleaned, failed)`.
+/// Removes the stale resources of every dead node on this machine (a short-lived node of the default
+/// config does it, as every node creation does): returns `(cleaned, failed)`.
 pub fn cleanup_dead_nodes() -> Result<(u64, u64), PipelineError> {
     let cfg = iceoryx2::config::Config::default();
-    let mut cleaned = 0;
-    let mut failed = 0;
-    Node::<Ipc>::list(&cfg, |state| {
-        if let NodeState::Dead(view) = state {
-            match view.blocking_remove_stale_resources(Duration::from_millis(200)) {
-                Ok(()) => cleaned += 1,
-                Err(_) => failed += 1,
-            }
-        }
-        CallbackProgression::Continue
-    })
-    .map_err(|e| PipelineError::ipc("list nodes", e))?;
-    Ok((cleaned, failed))
+    let name = NodeName::new("kinefuse-cleanup").map_err(|e| PipelineError::ipc("node name", e))?;
+    let node = NodeBuilder::new()
+        .name(&name)
+        .config(&cfg)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc>()
+        .map_err(|e| PipelineError::ipc("create node", e))?;
+    let st = node.try_cleanup_dead_nodes();
+    Ok((st.cleanups, st.failed_cleanups))
 }
 
 /// A live iceoryx2 service (as listed by [`list_services`]).
