@@ -84,7 +84,8 @@ fn registration_of(o: &Outcome, prior: &[(String, [f64; 3])], pass: usize) -> Re
     let model = &o.built.setup.model;
     for a in o.built.augmented.iter().filter(|a| a.kind == AugmentKind::Rotation) {
         let est = Vec3::new(x[a.state], x[a.state + 1], x[a.state + 2]);
-        let before = prior.iter().find(|(n, _)| *n == a.imu).map_or(Vec3::zeros(), |(_, d)| Vec3::new(d[0], d[1], d[2]));
+        let before =
+            prior.iter().find(|(n, _)| *n == a.imu).map_or(Vec3::zeros(), |(_, d)| Vec3::new(d[0], d[1], d[2]));
         let total = log_so3(&(exp_so3(&before) * exp_so3(&est)));
         let imu = o.config.imus.iter().find(|i| i.name == a.imu);
         let frame_name = imu.and_then(|i| i.frame.clone()).unwrap_or_else(|| a.imu.clone());

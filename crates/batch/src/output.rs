@@ -56,6 +56,8 @@ pub struct Summary {
     pub zero_torque_tightened_from_s: Option<f64>,
     /// Initial state used.
     pub x0: Vec<f64>,
+    /// q0 from a static window (`[initial.static]`), when used.
+    pub static_init: Option<crate::init::StaticInitReport>,
     /// Whether the estimates are smoothed (`--smooth`).
     pub smoothed: bool,
     /// RMSD against the reference.
@@ -152,6 +154,7 @@ pub fn summary(o: &Outcome) -> Summary {
         inputs: o.stats.clone(),
         zero_torque_tightened_from_s: o.release_s,
         x0: o.x0.clone(),
+        static_init: o.static_init.clone(),
         max_q_rmsd_deg: max(&|j| j.q_deg),
         max_tau_rmsd_nm: max(&|j| j.tau_nm),
         smoothed: r.filtered.is_some(),

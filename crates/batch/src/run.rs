@@ -25,8 +25,17 @@ pub struct RunResult {
     pub reports: Vec<StepReport>,
     /// Wall time of the filter loop, s (with the smoother pass when smoothed).
     pub wall_s: f64,
-    /// The filter's own estimates `(x, sd)` when `x`/`sd` above were replaced by the smoother's.
-    pub filtered: Option<(Vec<Vec<f64>>, Vec<Vec<f64>>)>,
+    /// The filter's own estimates when `x`/`sd` above were replaced by the smoother's.
+    pub filtered: Option<Filtered>,
+}
+
+/// The filter's estimates kept beside smoothed ones.
+#[derive(Clone, Debug, Default)]
+pub struct Filtered {
+    /// States per epoch.
+    pub x: Vec<Vec<f64>>,
+    /// Standard deviations per epoch.
+    pub sd: Vec<Vec<f64>>,
 }
 
 /// Runs the filter from `(x0, p0)` at `t0_s` through `epochs`; `progress(done, total)` is called as it goes.
@@ -77,7 +86,7 @@ pub fn run_smoothed(
         let sd = smoothed.iter().map(|s| s.variance.iter().map(|v| v.max(0.0).sqrt()).collect()).collect();
         let fx = std::mem::replace(&mut out.x, x);
         let fsd = std::mem::replace(&mut out.sd, sd);
-        out.filtered = Some((fx, fsd));
+        out.filtered = Some(Filtered { x: fx, sd: fsd });
     }
     out.wall_s = start.elapsed().as_secs_f64();
     Ok(out)
@@ -119,6 +128,8 @@ pub struct Outcome {
     pub filter_rmsd: Option<Rmsd>,
     /// Initial state used.
     pub x0: Vec<f64>,
+    /// The static initialisation, when q0 came from it.
+    pub static_init: Option<crate::init::StaticInitReport>,
     /// Zero-torque tightening time used, if any.
     pub release_s: Option<f64>,
     /// Things the user should know (also in `summary.json`).
@@ -193,11 +204,19 @@ pub fn estimate_config(
             x0[j] = s.at_clamped(t0);
         }
     }
+    let mut p0 = built.initial.p0.clone();
+    let mut static_init = None;
+    if !(opts.init_from_truth || built.initial.q_from_truth)
+        && let Some((report, w)) = crate::init::apply_static_init(&built, &inputs, window, &mut x0, &mut p0)?
+    {
+        warnings.extend(w);
+        static_init = Some(report);
+    }
     let setup = Arc::new(built.setup.clone());
-    let result = run_smoothed(setup, &x0, &built.initial.p0, t0, &epochs, opts.smooth, progress)?;
+    let result = run_smoothed(setup, &x0, &p0, t0, &epochs, opts.smooth, progress)?;
     let rmsd = (!reference.is_empty()).then(|| crate::reference::rmsd(&reference, &result.t_s, &result.x));
     let filter_rmsd = match &result.filtered {
-        Some((fx, _)) if !reference.is_empty() => Some(crate::reference::rmsd(&reference, &result.t_s, fx)),
+        Some(f) if !reference.is_empty() => Some(crate::reference::rmsd(&reference, &result.t_s, &f.x)),
         _ => None,
     };
     let release_s = built.release_s;
@@ -211,6 +230,7 @@ pub fn estimate_config(
         rmsd,
         filter_rmsd,
         x0: x0.as_slice().to_vec(),
+        static_init,
         release_s,
         warnings,
     })

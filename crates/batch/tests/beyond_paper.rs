@@ -1,7 +1,7 @@
 //! Issue #7 on synthetic trials with known faults: the simulated IMUs are mounted 10–20° away from the
 //! URDF registration and their gyroscopes carry a 0.5–2 °/s bias. The estimator gets the nominal URDF
 //! and must recover the registration (< 1°), the bias (< 0.05 °/s) and the joint angles (back to the
-//! RMSD of the ideal configuration); switched off, each feature must reproduce the plain IEKF bit for bit;
+//! RMSD of the ideal configuration); adaptive noise must undo a wrong noise level (×100, ×0.01); switched off, each feature must reproduce the plain IEKF bit for bit;
 //! `calibrate` must write a registration that the estimator loads; the RTS smoother must not lose
 //! accuracy on any joint and must gain on average.
 #![allow(clippy::unwrap_used)]
@@ -60,9 +60,20 @@ fn trial(dir: &TempDir, faulty: bool) -> kinefuse_sim::Trial {
 
 /// The estimator config for the trial in `dir`, plus `extra` sections.
 fn config(dir: &TempDir, name: &str, extra: &str) -> std::path::PathBuf {
+    config_noise(dir, name, extra, 1.0)
+}
+
+/// [`config`] with the IMU noise variances configured `factor` × the simulated ones.
+fn config_noise(dir: &TempDir, name: &str, extra: &str, factor: f64) -> std::path::PathBuf {
     let imus: String = IMUS
         .iter()
-        .map(|n| format!("[[imu]]\nname = \"{n}\"\ngyro-covariance = {}\naccel-covariance = {}\n\n", GYRO_SD.powi(2), ACCEL_SD.powi(2)))
+        .map(|n| {
+            format!(
+                "[[imu]]\nname = \"{n}\"\ngyro-covariance = {}\naccel-covariance = {}\n\n",
+                GYRO_SD.powi(2) * factor,
+                ACCEL_SD.powi(2) * factor
+            )
+        })
         .collect();
     let text = format!(
         r#"[model]
@@ -152,12 +163,22 @@ fn registration_and_gyro_bias_are_recovered_from_the_motion() {
     }
     for j in 0..3 {
         // Without the features the faults cost degrees; with them the RMSD is back near the ideal one.
-        assert!(plain[j] > 5.0 * ideal[j] && plain[j] > 0.3, "joint {j}: the faults must matter ({} vs {})", plain[j], ideal[j]);
+        assert!(
+            plain[j] > 5.0 * ideal[j] && plain[j] > 0.3,
+            "joint {j}: the faults must matter ({} vs {})",
+            plain[j],
+            ideal[j]
+        );
         assert!(aug[j] < 0.1, "joint {j}: {}° over the whole trial with estimation", aug[j]);
         // Observed 0.011 / 0.011 / 0.045° against 0.009 / 0.011 / 0.012°: on this planar pendulum the lower
         // IMU's gyro bias about the joint axis is separable from q̇3 only through the accelerometer, so q3
         // keeps a few hundredths of a degree of extra error.
-        assert!(aug_late[j] < ideal_late[j] + 0.05, "joint {j}: {}° vs {}° ideal after 1 s", aug_late[j], ideal_late[j]);
+        assert!(
+            aug_late[j] < ideal_late[j] + 0.05,
+            "joint {j}: {}° vs {}° ideal after 1 s",
+            aug_late[j],
+            ideal_late[j]
+        );
     }
 }
 
@@ -203,7 +224,12 @@ fn calibrate_writes_a_registration_the_estimator_loads() {
     for (k, (delta, _)) in faults().iter().enumerate() {
         let e = reg.imus.iter().find(|e| e.name == IMUS[k]).unwrap();
         let err = log_so3(&(exp_so3(&Vec3::from(*delta)).transpose() * exp_so3(&Vec3::from(e.rotation_vector_rad))));
-        assert!(err.norm().to_degrees() < 1.0, "{}: calibrated registration off by {}°", IMUS[k], err.norm().to_degrees());
+        assert!(
+            err.norm().to_degrees() < 1.0,
+            "{}: calibrated registration off by {}°",
+            IMUS[k],
+            err.norm().to_degrees()
+        );
         assert!(e.sigma_deg.iter().all(|s| *s > 0.0 && *s < 1.0), "{}: sd {:?}", IMUS[k], e.sigma_deg);
     }
     // Loading it (with the bias still estimated) tracks the joints as well as estimating it online.
@@ -214,7 +240,12 @@ fn calibrate_writes_a_registration_the_estimator_loads() {
     ));
     let online = q_rmsd(&run(&config(&dir, "aug.toml", AUGMENTED), false));
     for j in 0..3 {
-        assert!(with_file[j] < online[j] * 1.5 + 0.02, "joint {j}: {}° with the file vs {}° online", with_file[j], online[j]);
+        assert!(
+            with_file[j] < online[j] * 1.5 + 0.02,
+            "joint {j}: {}° with the file vs {}° online",
+            with_file[j],
+            online[j]
+        );
     }
 }
 
@@ -237,5 +268,40 @@ fn smoother_is_at_least_as_good_as_the_filter() {
     // The last smoothed state is the filter's last state; the filter path itself is unchanged.
     let plain = run(&path, false);
     assert!(same_bits(o.result.x.last().unwrap(), plain.result.x.last().unwrap()));
-    assert!(o.result.filtered.as_ref().unwrap().0.iter().zip(&plain.result.x).all(|(a, b)| same_bits(a, b)));
+    assert!(o.result.filtered.as_ref().unwrap().x.iter().zip(&plain.result.x).all(|(a, b)| same_bits(a, b)));
+}
+
+#[test]
+fn adaptive_noise_recovers_from_wrong_noise_levels() {
+    let dir = TempDir::new("beyond_adaptive");
+    let truth = trial(&dir, false);
+    let ideal = run(&config(&dir, "ideal.toml", ""), false);
+    let ideal_late = q_rmsd_after(&ideal, &truth, 1.0);
+    for factor in [100.0, 0.01] {
+        let wrong = run(&config_noise(&dir, "wrong.toml", "", factor), false);
+        let adapted = run(&config_noise(&dir, "adapted.toml", "[adaptive-noise]\nmax-ratio = 1000\n", factor), false);
+        let (w, a) = (q_rmsd_after(&wrong, &truth, 1.0), q_rmsd_after(&adapted, &truth, 1.0));
+        let nis = |o: &Outcome| {
+            o.result.reports[100..].iter().map(|r| r.nis).sum::<f64>() / (o.result.reports.len() - 100) as f64
+        };
+        println!(
+            "R × {factor}: q RMSD after 1 s ideal {ideal_late:.4?}°, wrong {w:.4?}° (NIS {:.1}), adapted {a:.4?}° (NIS {:.1})",
+            nis(&wrong),
+            nis(&adapted)
+        );
+        // Observed: ×100 → 0.009 / 0.012 / 0.012° (NIS 14), ×0.01 → 0.009 / 0.012 / 0.015° (NIS 18),
+        // against 0.009 / 0.011 / 0.012° with the true noise; 18 rows per step.
+        for j in 0..3 {
+            assert!(
+                a[j] < 1.4 * ideal_late[j] + 0.002,
+                "R × {factor}, joint {j}: adapted {}° vs ideal {}°",
+                a[j],
+                ideal_late[j]
+            );
+        }
+        assert!((9.0..30.0).contains(&nis(&adapted)), "R × {factor}: NIS {} after adaptation", nis(&adapted));
+    }
+    // Switched off (the section absent or enabled = false) it is the plain filter, bit for bit.
+    let off = run(&config(&dir, "off.toml", "[adaptive-noise]\nenabled = false\n"), false);
+    assert!(ideal.result.x.iter().zip(&off.result.x).all(|(a, b)| same_bits(a, b)));
 }

@@ -29,6 +29,9 @@ struct Cli {
 enum Command {
     /// Run the IEKF offline on recorded files and write states.csv, states.mot, tau.sto, summary.json.
     Estimate(EstimateArgs),
+    /// Estimate each IMU's rotation relative to its segment from the recorded motion (no reference data)
+    /// and write a registration file that estimator configs load with `[registration] file`.
+    Calibrate(CalibrateArgs),
     /// Print a model summary and a short dynamics check (forward then inverse dynamics).
     Model(ModelArgs),
     /// Run a pipeline: start its services (acquisition, mocap ingestion, estimator, recorder) as processes.
@@ -48,6 +51,34 @@ enum Command {
     /// Convert a recording: C3D → TRC, TRC → TRC (`--units`), TRC → C3D, Xsens MT Manager .txt or OpenSense
     /// gyro .sto → wide IMU CSV (chosen by the two file extensions).
     Convert(convert::ConvertArgs),
+}
+
+#[derive(Args)]
+struct CalibrateArgs {
+    /// Estimator config (TOML); its `[registration]` section sets the prior (sigma0-deg) and subset.
+    #[arg(long)]
+    config: PathBuf,
+    /// IMU recording (as for `estimate`).
+    #[arg(long)]
+    imu: Option<PathBuf>,
+    /// Marker trajectories (TRC), if the config uses markers.
+    #[arg(long)]
+    markers: Option<PathBuf>,
+    /// Optional reference, only to print how well each pass tracks it (never used to estimate).
+    #[arg(long)]
+    truth: Vec<PathBuf>,
+    /// First measurement time, s.
+    #[arg(long)]
+    start: Option<f64>,
+    /// Last measurement time, s.
+    #[arg(long)]
+    end: Option<f64>,
+    /// Filter passes, each starting from the previous pass's registration.
+    #[arg(long, default_value_t = 2)]
+    passes: usize,
+    /// Output registration file.
+    #[arg(long, default_value = "registration.toml")]
+    out: PathBuf,
 }
 
 #[derive(Args)]
@@ -129,6 +160,11 @@ struct EstimateArgs {
     /// Take q0 from the first reference sample.
     #[arg(long)]
     init_from_truth: bool,
+    /// Smooth the estimates offline (Rauch–Tung–Striebel pass over the filter's stored linearisations;
+    /// memory 2·N² doubles per step). states.csv then holds the smoothed estimates; summary.json keeps the
+    /// filter's RMSD beside them.
+    #[arg(long)]
+    smooth: bool,
     /// Apply the tightened zero-torque prior from this time (s) on.
     #[arg(long, value_name = "S")]
     zero_torque_from: Option<f64>,
@@ -174,6 +210,7 @@ fn estimate(a: &EstimateArgs) -> Result<()> {
         init_from_truth: a.init_from_truth,
         zero_torque_from_s: a.zero_torque_from,
         window: Window { start_s: a.start, end_s: a.end },
+        smooth: a.smooth,
     };
     let show = !a.quiet && std::io::stderr().is_terminal();
     let bar = indicatif::ProgressBar::hidden();
@@ -335,10 +372,56 @@ fn topics(a: &TopicsArgs) -> Result<()> {
     Ok(())
 }
 
+fn calibrate(a: &CalibrateArgs) -> Result<()> {
+    use kinefuse_batch::calibrate::{CalibrateOptions, write_registration};
+    let config = kinefuse_config::load(&a.config)?;
+    let opts = CalibrateOptions {
+        estimate: EstimateOptions {
+            overrides: Overrides {
+                imu: a.imu.clone(),
+                markers: a.markers.clone(),
+                encoders: None,
+                truth: a.truth.clone(),
+            },
+            window: Window { start_s: a.start, end_s: a.end },
+            ..EstimateOptions::default()
+        },
+        passes: a.passes,
+    };
+    let scratch = std::env::temp_dir().join(format!("kinefuse-calibrate-{}", std::process::id()));
+    let passes = kinefuse_batch::calibrate::calibrate(&config, &opts, &scratch, &mut |_, _, _| {})
+        .with_context(|| format!("calibrate with {}", a.config.display()));
+    let _ = std::fs::remove_dir_all(&scratch);
+    let passes = passes?;
+    for (k, p) in passes.iter().enumerate() {
+        let score = p
+            .max_q_rmsd_deg
+            .map(|v| format!(" (worst joint RMSD vs the given reference: {v:.2}°)"))
+            .unwrap_or_default();
+        println!("pass {}{score}", k + 1);
+    }
+    let Some(last) = passes.last() else { anyhow::bail!("no calibration pass ran") };
+    println!("{:<16} {:>9}  {:>30}  {:>24}", "imu", "angle °", "rotation vector δ (°)", "1σ (°)");
+    for e in &last.registration.imus {
+        let d = e.rotation_vector_rad.map(f64::to_degrees);
+        println!(
+            "{:<16} {:>9.2}  {:>9.2} {:>9.2} {:>9.2}   {:>7.2} {:>7.2} {:>7.2}",
+            e.name, e.angle_deg, d[0], d[1], d[2], e.sigma_deg[0], e.sigma_deg[1], e.sigma_deg[2]
+        );
+    }
+    if let Some(parent) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+    }
+    write_registration(&a.out, &last.registration)?;
+    println!("wrote {} (load it with [registration] file = \"…\")", a.out.display());
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match &cli.command {
         Command::Estimate(a) => estimate(a),
+        Command::Calibrate(a) => calibrate(a),
         Command::Model(a) => model(a),
         Command::Report(a) => report(a),
         Command::Convert(a) => convert::run(a).map(|summary| println!("{summary}")),

@@ -21,6 +21,8 @@ pub struct InitialState {
     pub p0: DMatrix<f64>,
     /// q0 must come from the first reference sample.
     pub q_from_truth: bool,
+    /// q0 from a static window of the IMU data (`[initial.static]`), with the prior standard deviations.
+    pub static_window: Option<(crate::schema::StaticWindowSection, Vec<f64>)>,
 }
 
 /// Release detection rule (see `[zero-torque.tighten.detect]`).
@@ -357,6 +359,26 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         MeasurementJacobianName::Numeric => MeasurementJacobian::Numeric,
         MeasurementJacobianName::ExactTorque => MeasurementJacobian::ExactTorque,
     };
+    if let Some(a) = cfg.adaptive_noise.as_ref().filter(|a| a.enabled) {
+        let kinds = a.sensors.clone().unwrap_or_else(|| vec!["gyro".into(), "accel".into(), "marker".into()]);
+        if let Some(k) = kinds.iter().find(|k| !matches!(k.as_str(), "gyro" | "accel" | "marker")) {
+            return Err(ConfigError::new(
+                src,
+                format!("[adaptive-noise] sensors: '{k}' is not one of \"gyro\", \"accel\", \"marker\""),
+            ));
+        }
+        if !(a.window_steps >= 1.0 && a.max_ratio >= 1.0) {
+            return Err(ConfigError::new(src, "[adaptive-noise]: window-steps and max-ratio must be >= 1"));
+        }
+        opts.adaptive_noise = Some(kinefuse_estimator::AdaptiveNoise {
+            window_steps: a.window_steps,
+            max_ratio: a.max_ratio,
+            warmup_steps: a.warmup_steps,
+            gyroscopes: kinds.iter().any(|k| k == "gyro"),
+            accelerometers: kinds.iter().any(|k| k == "accel"),
+            markers: kinds.iter().any(|k| k == "marker"),
+        });
+    }
     let pn = &cfg.process_noise;
     let mut q = per_joint(cfg, "[process-noise] q", &pn.q, n)?;
     q.extend(per_joint(cfg, "[process-noise] qd", &pn.qd, n)?);
@@ -368,12 +390,35 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
 
     // Initial state.
     let init = &cfg.initial;
-    let q0 = match (&init.q_rad, init.q_from_truth) {
+    if init.q_from_truth && init.static_window.is_some() {
+        return Err(ConfigError::new(src, "[initial]: q-from-truth and [initial.static] exclude each other"));
+    }
+    let q0 = match (&init.q_rad, init.q_from_truth || init.static_window.is_some()) {
         (Some(q), _) => vec_len(cfg, "[initial] q-rad", q, n)?,
         (None, true) => vec![0.0; n],
         (None, false) => {
-            return Err(ConfigError::new(src, "[initial]: give q-rad or set q-from-truth = true"));
+            return Err(ConfigError::new(
+                src,
+                "[initial]: give q-rad, set q-from-truth = true, or add an [initial.static] section",
+            ));
         }
+    };
+    let static_window = match &init.static_window {
+        Some(w) => {
+            let sd = per_joint(cfg, "[initial.static] prior-sd-rad", &w.prior_sd_rad, n)?;
+            if sd.iter().any(|v| !(*v > 0.0 && v.is_finite()))
+                || !(w.gyro_threshold_radps > 0.0 && w.accel_band_mps2 > 0.0 && w.min_duration_s >= 0.0)
+                || !(w.force_floor_mps2 >= 0.0)
+            {
+                return Err(ConfigError::new(
+                    src,
+                    "[initial.static]: prior-sd-rad, gyro-threshold-radps and accel-band-mps2 must be > 0, \
+                     min-duration-s and force-floor-mps2 >= 0",
+                ));
+            }
+            Some((w.clone(), sd))
+        }
+        None => None,
     };
     let qd0 = match &init.qd_radps {
         Some(v) => vec_len(cfg, "[initial] qd-radps", v, n)?,
@@ -400,6 +445,7 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
             x0: DVector::from_vec(x0),
             p0: DMatrix::from_diagonal(&DVector::from_vec(p0)),
             q_from_truth: init.q_from_truth,
+            static_window,
         },
         imus,
         markers,
@@ -421,8 +467,9 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
 fn apply_registration_file(cfg: &Config, model: &mut Model) -> Result<Vec<(String, [f64; 3])>, ConfigError> {
     let Some(rel) = &cfg.registration.file else { return Ok(Vec::new()) };
     let path = cfg.resolve(rel);
-    let text = std::fs::read_to_string(&path)
-        .map_err(|e| ConfigError::new(&cfg.source, format!("[registration] file {}: cannot read: {e}", path.display())))?;
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        ConfigError::new(&cfg.source, format!("[registration] file {}: cannot read: {e}", path.display()))
+    })?;
     let file: RegistrationFile = toml::from_str(&text).map_err(|e| ConfigError::new(&path, e.to_string()))?;
     let mut applied = Vec::new();
     for e in &file.imus {
@@ -439,7 +486,9 @@ fn apply_registration_file(cfg: &Config, model: &mut Model) -> Result<Vec<(Strin
             return Err(ConfigError::new(&path, format!("[[imu]] '{}': rotation-vector-rad must be finite", e.name)));
         }
         let frame_name = imu.frame.as_deref().unwrap_or(&imu.name);
-        let frame = model.frame_id(frame_name).map_err(|err| ConfigError::new(&path, format!("[[imu]] '{}': {err}", e.name)))?;
+        let frame = model
+            .frame_id(frame_name)
+            .map_err(|err| ConfigError::new(&path, format!("[[imu]] '{}': {err}", e.name)))?;
         let d = e.rotation_vector_rad;
         let r = &mut model.frames[frame].placement.rotation;
         *r *= exp_so3(&Vec3::new(d[0], d[1], d[2]));
@@ -509,8 +558,14 @@ fn augment(
         if let (Some(b), Some(i)) = (gb, gi)
             && picks(&b.imus, name)
         {
-            let st =
-                push(name, AugmentKind::GyroBias, b.sigma0_degps.to_radians(), b.random_walk_degps.to_radians(), x0, p0);
+            let st = push(
+                name,
+                AugmentKind::GyroBias,
+                b.sigma0_degps.to_radians(),
+                b.random_walk_degps.to_radians(),
+                x0,
+                p0,
+            );
             sensors[*i].bias_state = Some(st);
         }
         if let (Some(b), Some(i)) = (ab, ai)

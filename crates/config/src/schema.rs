@@ -238,9 +238,14 @@ pub struct InitialSection {
     pub qd_radps: Option<Vec<f64>>,
     /// Initial joint torques, N m (default 0).
     pub tau_nm: Option<Vec<f64>>,
-    /// Take q0 from the first reference (truth) sample, as the paper did for the KUKA.
+    /// Take q0 from the first reference sample, as the paper did for the KUKA.
     #[serde(default)]
     pub q_from_truth: bool,
+    /// Take q0 from a static window at the start of the IMU data (no reference needed): the joint angles
+    /// that explain the accelerometers' gravity readings; `q-rad` (default 0) is the prior, and the joints
+    /// gravity cannot observe keep it.
+    #[serde(default, rename = "static")]
+    pub static_window: Option<StaticWindowSection>,
     /// Diagonal of P0 per block.
     pub p0: BlockScalars,
 }
@@ -533,4 +538,47 @@ pub struct RegistrationEntry {
     pub r_segment_imu: Option<[[f64; 3]; 3]>,
     /// Gyroscope bias estimated with it, rad/s (information only).
     pub gyro_bias_radps: Option<[f64; 3]>,
+}
+
+/// `[initial.static]`: q0 from the first static window of the IMU data.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct StaticWindowSection {
+    /// Every IMU's gyro norm stays below this, rad/s (default 0.05).
+    #[serde(default = "static_gyro")]
+    pub gyro_threshold_radps: f64,
+    /// Each IMU's accelerometer norm varies by at most this, m/s² (default 0.3).
+    #[serde(default = "static_band")]
+    pub accel_band_mps2: f64,
+    /// Shortest window, s (default 0.02).
+    #[serde(default = "static_duration")]
+    pub min_duration_s: f64,
+    /// The window must start before this time, s (default: anywhere in the data).
+    pub latest_start_s: Option<f64>,
+    /// Prior standard deviation of each joint angle around `q-rad`, rad (default 1).
+    #[serde(default = "unit_per_joint")]
+    pub prior_sd_rad: PerJoint,
+    /// Model-error floor on the mean specific force, m/s² (default 0.2 ≈ 1.2° of tilt; registration and
+    /// accelerometer errors): joints closer to vertical than it resolves keep their prior.
+    #[serde(default = "static_floor")]
+    pub force_floor_mps2: f64,
+    /// Also start the gyroscope biases (when estimated) at the mean gyro reading of the window.
+    #[serde(default = "yes")]
+    pub gyro_bias: bool,
+}
+
+fn static_gyro() -> f64 {
+    0.05
+}
+fn static_band() -> f64 {
+    0.3
+}
+fn static_duration() -> f64 {
+    0.02
+}
+fn static_floor() -> f64 {
+    0.2
+}
+fn unit_per_joint() -> PerJoint {
+    PerJoint::All(1.0)
 }

@@ -154,6 +154,9 @@ pub struct Iekf {
     pool: Option<rayon::ThreadPool>,
     steps: u64,
     history: Option<History>,
+    /// Adaptive-noise scale per sensor axis and the number of updates per sensor.
+    noise_scale: Vec<[f64; 3]>,
+    noise_updates: Vec<u64>,
 }
 
 /// What one filter step leaves for a fixed-interval smoother (see [`crate::smoother`]).
@@ -280,6 +283,7 @@ impl Iekf {
         };
         let cap = setup.max_rows().max(1);
         let ws = Workspace::new(&setup, cap);
+        let setup_sensors = setup.sensors.len();
         Ok(Self {
             x: DVector::from_column_slice(x0),
             p: p0.clone(),
@@ -289,6 +293,8 @@ impl Iekf {
             setup,
             steps: 0,
             history: None,
+            noise_scale: vec![[1.0; 3]; setup_sensors],
+            noise_updates: vec![0; setup_sensors],
         })
     }
 
@@ -396,7 +402,16 @@ impl Iekf {
             }
             match setup.options.process_jacobian {
                 ProcessJacobian::Flow => {
-                    jacobian(&setup, &mut ws.workers, pool, Target::Process { dt }, self.x.as_slice(), n, base, &mut ws.g);
+                    jacobian(
+                        &setup,
+                        &mut ws.workers,
+                        pool,
+                        Target::Process { dt },
+                        self.x.as_slice(),
+                        n,
+                        base,
+                        &mut ws.g,
+                    );
                     for i in base..n {
                         ws.g[(i, i)] = 1.0;
                     }
@@ -490,6 +505,14 @@ impl Iekf {
             let c = s.covariance_at(t_s);
             let d = s.kind.dim();
             ws.r.view_mut((r.offset, r.offset), (d, d)).copy_from(c);
+            if setup.options.adaptive_noise.is_some() {
+                let sc = &self.noise_scale[r.sensor];
+                for i in 0..d {
+                    for j in 0..d {
+                        ws.r[(r.offset + i, r.offset + j)] *= (sc[i] * sc[j]).sqrt();
+                    }
+                }
+            }
         }
 
         // 3. Gauss–Newton iterations.
@@ -505,7 +528,16 @@ impl Iekf {
             let base = setup.joint_state_dim();
             match setup.options.measurement_jacobian {
                 MeasurementJacobian::Numeric => {
-                    jacobian(&setup, &mut ws.workers, self.pool.as_ref(), target, ws.x_it.as_slice(), m, base, &mut ws.h);
+                    jacobian(
+                        &setup,
+                        &mut ws.workers,
+                        self.pool.as_ref(),
+                        target,
+                        ws.x_it.as_slice(),
+                        m,
+                        base,
+                        &mut ws.h,
+                    );
                 }
                 MeasurementJacobian::ExactTorque => {
                     let nv = setup.nv();
@@ -607,8 +639,36 @@ impl Iekf {
             }
         }
         self.x.copy_from(&ws.x_it);
+        if let Some(a) = &setup.options.adaptive_noise {
+            // Posterior residual ε = y − h(x̂) (into nu) and diag(H P̂ Hᵀ) (into z), H of the last iterate.
+            let w = &mut ws.workers[0];
+            evaluate(&setup, &mut w.data, &mut w.rk, &mut w.tau, target, self.x.as_slice(), &mut w.plus);
+            for i in 0..m {
+                ws.nu[i] = ws.y[i] - w.plus[i];
+            }
+            ws.kt.view_mut((0, 0), (m, n)).gemm(1.0, &ws.h.view((0, 0), (m, n)), &self.p, 0.0);
+            for i in 0..m {
+                ws.z[i] = (0..n).map(|j| ws.kt[(i, j)] * ws.h[(i, j)]).sum();
+            }
+            adapt_noise(
+                &setup,
+                a,
+                &ws.rows,
+                ws.nu.as_slice(),
+                ws.z.as_slice(),
+                t_s,
+                &mut self.noise_scale,
+                &mut self.noise_updates,
+            );
+        }
         self.finish_step(t_s, dt > 0.0, dt);
         Ok(report)
+    }
+
+    /// The adaptive-noise scale factors of a sensor's axes (1 without adaptation).
+    #[must_use]
+    pub fn noise_scale(&self, sensor: usize) -> Option<[f64; 3]> {
+        self.noise_scale.get(sensor).copied()
     }
 
     /// Predicted readings `h(x)` of the given sensors at the current state (for residual reports),
@@ -636,5 +696,39 @@ impl Iekf {
             out,
         );
         Ok(())
+    }
+}
+
+/// One covariance-matching update of the noise scales (see [`crate::AdaptiveNoise`]); `eps` is the
+/// posterior residual and `hph` the diagonal of `H P̂ Hᵀ`, both in stacked-row order.
+#[allow(clippy::too_many_arguments)]
+fn adapt_noise(
+    setup: &FilterSetup,
+    a: &crate::setup::AdaptiveNoise,
+    rows: &[Row],
+    eps: &[f64],
+    hph: &[f64],
+    t_s: f64,
+    scale: &mut [[f64; 3]],
+    updates: &mut [u64],
+) {
+    for r in rows {
+        let s = &setup.sensors[r.sensor];
+        if !a.applies_to(&s.kind) {
+            continue;
+        }
+        updates[r.sensor] += 1;
+        let k = updates[r.sensor];
+        if k <= a.warmup_steps {
+            continue;
+        }
+        let lambda = (1.0 / (k - a.warmup_steps) as f64).max(1.0 / a.window_steps);
+        let r0 = s.covariance_at(t_s);
+        for i in 0..s.kind.dim() {
+            let row = r.offset + i;
+            let ratio = (eps[row] * eps[row] + hph[row]) / r0[(i, i)];
+            let v = (1.0 - lambda) * scale[r.sensor][i] + lambda * ratio;
+            scale[r.sensor][i] = v.clamp(1.0 / a.max_ratio, a.max_ratio);
+        }
     }
 }

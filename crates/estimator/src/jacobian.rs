@@ -187,7 +187,14 @@ pub(crate) fn jacobian(
 /// The columns of the augmented states (biases, registrations) of the measurement Jacobian, exactly:
 /// zero except in the blocks read by the present rows (see [`crate::SensorSpec`]); `hx` holds `h(x)` of the
 /// present rows. Writes columns `3nv..` of the first `m` rows of `out`.
-pub(crate) fn augmented_columns(setup: &FilterSetup, rows: &[Row], x: &[f64], hx: &[f64], m: usize, out: &mut DMatrix<f64>) {
+pub(crate) fn augmented_columns(
+    setup: &FilterSetup,
+    rows: &[Row],
+    x: &[f64],
+    hx: &[f64],
+    m: usize,
+    out: &mut DMatrix<f64>,
+) {
     let base = setup.joint_state_dim();
     let ns = setup.state_dim();
     if ns == base {

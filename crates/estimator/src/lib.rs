@@ -15,12 +15,12 @@ mod jacobian;
 pub mod process;
 mod sensor;
 mod setup;
-pub mod static_init;
 pub mod smoother;
 pub mod so3;
+pub mod static_init;
 
 pub use error::EstimatorError;
 pub use iekf::{History, HistoryStep, Iekf, Observation, StepReport, StepStatus};
 pub use jacobian::Row;
 pub use sensor::{SensorKind, SensorSpec};
-pub use setup::{CovarianceUpdate, FilterOptions, FilterSetup, MeasurementJacobian, ProcessJacobian};
+pub use setup::{AdaptiveNoise, CovarianceUpdate, FilterOptions, FilterSetup, MeasurementJacobian, ProcessJacobian};

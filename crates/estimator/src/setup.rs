@@ -64,6 +64,44 @@ pub struct FilterOptions {
     pub process_jacobian: ProcessJacobian,
     /// Measurement Jacobian form.
     pub measurement_jacobian: MeasurementJacobian,
+    /// Measurement-noise adaptation (`None`: the configured covariances are used as they are).
+    pub adaptive_noise: Option<AdaptiveNoise>,
+}
+
+/// Residual-based covariance matching of the measurement noise: per sensor axis a scale `s_i` on the
+/// configured variance, `R = D^½ R₀ D^½` with `D = diag(s)`, updated after every update from the posterior
+/// residual `ε = y − h(x̂)` and `(H P̂ Hᵀ)_ii` (`E[εεᵀ] + H P̂ Hᵀ = R` for a consistent filter, and the
+/// estimate is positive by construction, unlike the innovation form `ννᵀ − H P̌ Hᵀ`):
+/// `s_i ← (1 − λ) s_i + λ (ε_i² + (H P̂ Hᵀ)_ii) / R₀,ii`, `λ = max(1/k, 1/window)` (k = updates of that
+/// sensor after the warm-up), clamped to `[1/max_ratio, max_ratio]`. Scales start at 1; the new `R`
+/// applies from the next step.
+#[derive(Clone, Debug, PartialEq)]
+pub struct AdaptiveNoise {
+    /// Memory in steps (λ ≥ 1/window).
+    pub window_steps: f64,
+    /// Bound on the scale factors.
+    pub max_ratio: f64,
+    /// Updates of a sensor before its scales move.
+    pub warmup_steps: u64,
+    /// Adapt gyroscopes.
+    pub gyroscopes: bool,
+    /// Adapt accelerometers.
+    pub accelerometers: bool,
+    /// Adapt markers.
+    pub markers: bool,
+}
+
+impl AdaptiveNoise {
+    /// Whether sensors of this kind adapt.
+    #[must_use]
+    pub fn applies_to(&self, kind: &SensorKind) -> bool {
+        match kind {
+            SensorKind::Gyroscope { .. } => self.gyroscopes,
+            SensorKind::Accelerometer { .. } => self.accelerometers,
+            SensorKind::Marker { .. } => self.markers,
+            _ => false,
+        }
+    }
 }
 
 impl FilterOptions {
@@ -85,6 +123,7 @@ impl FilterOptions {
             covariance_update: CovarianceUpdate::Joseph,
             process_jacobian: ProcessJacobian::Flow,
             measurement_jacobian: MeasurementJacobian::Numeric,
+            adaptive_noise: None,
         }
     }
 }
@@ -124,10 +163,9 @@ fn augmented_layout(nv: usize, sensors: &[SensorSpec]) -> Result<usize, Estimato
                 s.name
             )));
         }
-        for (idx, owner) in [
-            (s.bias_state, Owner::Bias(k)),
-            (s.rotation_state, Owner::Rotation(frame.unwrap_or(usize::MAX))),
-        ] {
+        for (idx, owner) in
+            [(s.bias_state, Owner::Bias(k)), (s.rotation_state, Owner::Rotation(frame.unwrap_or(usize::MAX)))]
+        {
             let Some(i) = idx else { continue };
             if i < base {
                 return Err(EstimatorError::Setup(format!(
@@ -198,6 +236,14 @@ impl FilterSetup {
                 3 * n,
                 n_state - 3 * n,
                 o.process_noise.len()
+            )));
+        }
+        if let Some(a) = &o.adaptive_noise
+            && !(a.window_steps >= 1.0 && a.max_ratio >= 1.0 && a.window_steps.is_finite() && a.max_ratio.is_finite())
+        {
+            return Err(EstimatorError::Setup(format!(
+                "adaptive noise: window_steps must be >= 1 and max_ratio >= 1, got {} and {}",
+                a.window_steps, a.max_ratio
             )));
         }
         if !(o.jacobian_step > 0.0 && o.jacobian_step < 1e-2) {

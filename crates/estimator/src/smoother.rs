@@ -51,7 +51,11 @@ pub fn rts_smooth(setup: &FilterSetup, history: &History) -> Result<Vec<Smoothed
             }
             // Cᵀ = P̌⁻¹ G P̂ (P̌ and P̂ symmetric); tmp holds G P̂.
             let chol = p_pred.clone().cholesky().ok_or_else(|| {
-                EstimatorError::Smoother(format!("step {} (t = {} s): predicted covariance not positive definite", k + 1, next.t_s))
+                EstimatorError::Smoother(format!(
+                    "step {} (t = {} s): predicted covariance not positive definite",
+                    k + 1,
+                    next.t_s
+                ))
             })?;
             let ct = chol.solve(&tmp);
             let c = ct.transpose();

@@ -1,0 +1,137 @@
+//! q0 from a static window of the IMU data (`[initial.static]`), without any reference.
+
+use kinefuse_config::{AugmentKind, Built};
+use kinefuse_estimator::SensorKind;
+use kinefuse_estimator::static_init::{
+    JointPrior, StaticImu, StaticInitOptions, detect_static_window_with_band, solve_static_init,
+};
+use kinefuse_model::Vec3;
+use nalgebra::{DMatrix, DVector};
+use serde::Serialize;
+
+use crate::BatchError;
+use crate::epochs::Window;
+use crate::inputs::Inputs;
+
+/// What the static initialisation found (in `summary.json`).
+#[derive(Clone, Debug, Serialize)]
+pub struct StaticInitReport {
+    /// Window used, s.
+    pub window_s: [f64; 2],
+    /// Samples averaged.
+    pub samples: usize,
+    /// q0 per joint, rad.
+    pub q0_rad: Vec<f64>,
+    /// Its standard deviation per joint, rad (the prior's for joints gravity cannot observe).
+    pub sd_rad: Vec<f64>,
+    /// Per joint: whether gravity observes it (else it kept `[initial] q-rad`).
+    pub observable_by_gravity: Vec<bool>,
+    /// Per IMU: angle between measured and predicted gravity at q0, degrees (a registration check).
+    pub tilt_residual_deg: Vec<(String, f64)>,
+}
+
+/// Replaces `x0[..nv]` (and the gyro-bias states, when estimated) from the first static window, and the
+/// q block of `p0` by the static solution's variances. Returns the report and the solver's warnings.
+pub fn apply_static_init(
+    built: &Built,
+    inputs: &Inputs,
+    window: Window,
+    x0: &mut DVector<f64>,
+    p0: &mut DMatrix<f64>,
+) -> Result<Option<(StaticInitReport, Vec<String>)>, BatchError> {
+    let Some((rule, prior_sd)) = &built.initial.static_window else { return Ok(None) };
+    let model = &built.setup.model;
+    let n = model.nv;
+    let rec = &inputs.imu;
+    let err = |m: String| BatchError::Data(format!("[initial.static] on {}: {m}", inputs.imu_path.display()));
+    // Samples inside the filter window (and starting before latest-start-s).
+    let first = rec.time_s.iter().position(|t| window.start_s.is_none_or(|s| *t >= s)).unwrap_or(rec.time_s.len());
+    let last = rec.time_s.iter().rposition(|t| window.end_s.is_none_or(|e| *t <= e)).map_or(0, |i| i + 1);
+    if first >= last {
+        return Err(err("no IMU samples inside the filter window".into()));
+    }
+    let times = &rec.time_s[first..last];
+    // Every configured IMU with an accelerometer, with its frame.
+    let mut names = Vec::new();
+    let mut frames = Vec::new();
+    let (mut gyro, mut accel): (Vec<Vec<Vec3>>, Vec<Vec<Vec3>>) = (Vec::new(), Vec::new());
+    for (name, gi, ai) in &built.imus {
+        let Some(ai) = ai else { continue };
+        let SensorKind::Accelerometer { frame } = built.setup.sensors[*ai].kind else { continue };
+        let Some(ch) = rec.imu(name) else { return Err(err(format!("IMU '{name}' is not in the data"))) };
+        let v = |a: &[[f64; 3]]| a[first..last].iter().map(|s| Vec3::new(s[0], s[1], s[2])).collect::<Vec<_>>();
+        accel.push(v(&ch.accel_mps2));
+        // Without a gyroscope sensor the window rule still needs a rate: use the data's (it is read anyway).
+        gyro.push(if gi.is_some() || !ch.gyro_radps.is_empty() {
+            v(&ch.gyro_radps)
+        } else {
+            vec![Vec3::zeros(); times.len()]
+        });
+        names.push(name.clone());
+        frames.push(frame);
+    }
+    if names.is_empty() {
+        return Err(err("no configured IMU has an accelerometer".into()));
+    }
+    let range = detect_static_window_with_band(
+        times,
+        &gyro,
+        &accel,
+        rule.gyro_threshold_radps,
+        rule.min_duration_s,
+        rule.accel_band_mps2,
+    )
+    .map_err(|e| err(e.to_string()))?;
+    if let Some(latest) = rule.latest_start_s
+        && times[range.start] > latest
+    {
+        return Err(err(format!(
+            "the first static window starts at {} s, after latest-start-s = {latest} s",
+            times[range.start]
+        )));
+    }
+    let mut imus = Vec::new();
+    for k in 0..names.len() {
+        imus.push(
+            StaticImu::from_samples(frames[k], &gyro[k][range.clone()], &accel[k][range.clone()])
+                .map_err(|e| err(format!("IMU '{}': {e}", names[k])))?,
+        );
+    }
+    let prior = JointPrior { q_rad: x0.as_slice()[..n].to_vec(), std_rad: prior_sd.clone() };
+    let opts = StaticInitOptions { force_floor_std_mps2: rule.force_floor_mps2, ..StaticInitOptions::default() };
+    let sol = solve_static_init(model, &imus, &prior, &opts).map_err(|e| err(e.to_string()))?;
+    for j in 0..n {
+        x0[j] = sol.q0_rad[j];
+        for i in 0..n {
+            p0[(i, j)] = sol.covariance_rad2[(i, j)];
+        }
+    }
+    if rule.gyro_bias {
+        for a in built.augmented.iter().filter(|a| a.kind == AugmentKind::GyroBias) {
+            if let Some(k) = names.iter().position(|n| *n == a.imu)
+                && let Some(b) = &sol.gyro_biases[k]
+            {
+                for c in 0..3 {
+                    x0[a.state + c] = b.bias_radps[c];
+                }
+            }
+        }
+    }
+    let mut warnings: Vec<String> = sol.warnings.iter().map(|w| format!("[initial.static]: {w}")).collect();
+    if let Some(a) = &sol.ambiguity {
+        warnings.push(format!("[initial.static]: {a}"));
+    }
+    let report = StaticInitReport {
+        window_s: [times[range.start], times[range.end - 1]],
+        samples: range.len(),
+        q0_rad: sol.q0_rad.clone(),
+        sd_rad: sol.std_rad.clone(),
+        observable_by_gravity: sol.observable_by_gravity.clone(),
+        tilt_residual_deg: names
+            .iter()
+            .zip(&sol.residuals)
+            .map(|(n, r)| (n.clone(), r.tilt_error_rad.to_degrees()))
+            .collect(),
+    };
+    Ok(Some((report, warnings)))
+}
