@@ -51,6 +51,46 @@ pub struct ReplaySource {
 pub enum SourceSection {
     /// Replay of a recorded file.
     Replay(ReplaySource),
+    /// Live Xsens MTi devices on serial ports (Xbus MTData2), `[imu]` only.
+    Xbus(XbusSource),
+}
+
+/// `[imu] source = "xbus"`: Xsens MTi devices on serial ports, one IMU per port.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct XbusSource {
+    /// The ports, e.g. `ports = [{ path = "/dev/ttyUSB0", imu = "imu_upper", baud = 921600 }]`.
+    pub ports: Vec<XbusPort>,
+    /// Run the GoToConfig → SetOutputConfiguration → GoToMeasurement handshake at start-up (otherwise the
+    /// devices must already stream MTData2 with Acceleration and RateOfTurn).
+    #[serde(default)]
+    pub configure: bool,
+    /// Output rate requested by the handshake, Hz.
+    #[serde(default = "default_xbus_rate")]
+    pub rate_hz: u16,
+    /// Start publishing only once this many subscribers are connected.
+    #[serde(default)]
+    pub wait_for_subscribers: usize,
+}
+
+/// One serial port of an [`XbusSource`].
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct XbusPort {
+    /// The device, e.g. `/dev/ttyUSB0`.
+    pub path: PathBuf,
+    /// The IMU name (the estimator config's `[[imu]] name`).
+    pub imu: String,
+    /// Baud rate.
+    #[serde(default = "default_xbus_baud")]
+    pub baud: u32,
+}
+
+fn default_xbus_rate() -> u16 {
+    100
+}
+fn default_xbus_baud() -> u32 {
+    921_600
 }
 
 impl SourceSection {

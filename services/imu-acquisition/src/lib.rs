@@ -3,7 +3,8 @@
 //! The service that publishes IMU samples on `<prefix>/imu` ([`kinefuse_msgs::ImuSample`], one per IMU
 //! and epoch) and signals `<prefix>/notify` after each epoch. Readings come from a [`Source`]: today
 //! the replay of a recorded file ([`ReplaySource`]: wide `.csv` or OpenSense `*gyro*.sto` +
-//! `*accel*.sto`), later serial and CAN drivers.
+//! `*accel*.sto`), or Xsens MTi devices on serial ports ([`XbusSerialSource`], `source = "xbus"`); CAN
+//! drivers later.
 //!
 //! A run ([`run`], [`run_with`], [`run_source`]):
 //! 1. reads the recording (errors name the file and line) and opens the bus;
@@ -25,6 +26,7 @@
 //! subscriber: only the latter is waited for.
 
 mod replay;
+pub mod serial;
 mod source;
 
 use std::path::PathBuf;
@@ -39,6 +41,7 @@ use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::{PipelineConfig, SourceSection, Timing};
 
 pub use replay::{JointReplay, ReplaySource, accel_sibling, read_recording};
+pub use serial::{PortSpec, XbusSerialSource};
 pub use source::{Epoch, Next, Reading, Source, seconds_to_ns};
 
 use kinefuse_pipeline::driver::{Control, DriverError, Pace, check_timing};
@@ -129,6 +132,8 @@ pub struct RunStats {
     pub joint_rows: u64,
     /// A restarted paced replay: epochs and joint rows skipped because they were due before the restart.
     pub skipped_on_resume: u64,
+    /// The source's own counts ([`Source::summary`]: e.g. bad checksums and resyncs of a serial device).
+    pub source_report: Option<String>,
 }
 
 impl RunStats {
@@ -176,6 +181,9 @@ impl std::fmt::Display for RunStats {
         if self.skipped_on_resume > 0 {
             write!(f, "; resumed after a restart, {} rows skipped", self.skipped_on_resume)?;
         }
+        if let Some(r) = &self.source_report {
+            write!(f, "; {r}")?;
+        }
         if self.short_deliveries > 0 {
             write!(
                 f,
@@ -197,7 +205,7 @@ pub fn run(cfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<RunStats, Er
 pub fn run_with(cfg: &PipelineConfig, opts: &Options, stop: &dyn Fn() -> bool) -> Result<RunStats, Error> {
     let (mut source, plan) = open_source(cfg)?;
     let mut joints = open_joints(cfg, &plan)?;
-    run_sources(cfg, &mut source, joints.as_mut(), &plan, opts, stop)
+    run_sources(cfg, source.as_mut(), joints.as_mut(), &plan, opts, stop)
 }
 
 /// The `[joints]` replay of `cfg`, if any, with the number of subscribers it waits for. Its timing must be
@@ -227,8 +235,9 @@ pub fn open_joints(cfg: &PipelineConfig, imu_plan: &Plan) -> Result<Option<(Join
     Ok(Some((JointReplay::open(&cfg.resolve(&r.file))?, r.wait_for_subscribers)))
 }
 
-/// The source and plan the `[imu]` section of `cfg` describes (reads the recording).
-pub fn open_source(cfg: &PipelineConfig) -> Result<(ReplaySource, Plan), Error> {
+/// The source and plan the `[imu]` section of `cfg` describes (reads the recording, or opens the serial
+/// ports).
+pub fn open_source(cfg: &PipelineConfig) -> Result<(Box<dyn Source>, Plan), Error> {
     let section = cfg.imu.as_ref().ok_or_else(|| Error::Config {
         path: cfg.source.clone(),
         message: "no [imu] section: nothing for imu-acquisition to publish".into(),
@@ -237,7 +246,14 @@ pub fn open_source(cfg: &PipelineConfig) -> Result<(ReplaySource, Plan), Error> 
         SourceSection::Replay(r) => {
             check_timing(r.timing, &cfg.source, "imu")?;
             let source = ReplaySource::open(&cfg.resolve(&r.file))?;
-            Ok((source, Plan { timing: r.timing, wait_for_subscribers: r.wait_for_subscribers }))
+            Ok((Box::new(source), Plan { timing: r.timing, wait_for_subscribers: r.wait_for_subscribers }))
+        }
+        SourceSection::Xbus(x) => {
+            let source = XbusSerialSource::open(&serial::port_specs(&x.ports), x.configure.then_some(x.rate_hz))?;
+            Ok((
+                Box::new(source),
+                Plan { timing: Timing::AsFastAsPossible, wait_for_subscribers: x.wait_for_subscribers },
+            ))
         }
     }
 }
@@ -315,6 +331,7 @@ pub fn run_sources(
         Ok(())
     };
     stats.samples = sequence;
+    stats.source_report = source.summary();
     if let Some(j) = &joints {
         let end = StreamEvent {
             schema_version: SCHEMA_VERSION,

@@ -81,6 +81,11 @@ pub trait Source {
     /// Reads the next epoch into `epoch` (the implementation overwrites every field and clears
     /// `readings` first, so the buffer is reused without allocating).
     fn next_epoch(&mut self, epoch: &mut Epoch) -> Result<Next, Error>;
+
+    /// What the source counted on its input (decoding statistics of live devices), for the run summary.
+    fn summary(&self) -> Option<String> {
+        None
+    }
 }
 
 /// `round(t_s · 1e9)` as an integer (saturating; NaN gives 0).

@@ -1,0 +1,260 @@
+//! The Xbus serial source over a pseudo-terminal: a writer thread plays an Xsens MTi (MTData2 frames
+//! encoded from the bundled recording, with garbage and one corrupted frame in between) on the master
+//! side; the source reads the slave side.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+use kinefuse_imu_acquisition::{Epoch, Next, PortSpec, Source, XbusSerialSource, run_with};
+use kinefuse_pipeline::config::PipelineConfig;
+use serialport::{SerialPort, TTYPort};
+
+/// Rows of the recording played.
+const ROWS: usize = 200;
+/// The row whose frame is corrupted (one payload byte flipped: bad checksum).
+const BAD: usize = 57;
+
+/// One row of the recording: time, gyro, accelerometer.
+#[derive(Clone, Copy, Debug)]
+struct Row {
+    t: f64,
+    g: [f64; 3],
+    a: [f64; 3],
+}
+
+/// The first `ROWS` rows of `imu_upper` in the bundled recording.
+fn rows() -> Vec<Row> {
+    let text = std::fs::read_to_string(common::bundled("imu.csv")).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| h.trim() == name).unwrap();
+    let t = col("time_s");
+    let g = ["imu_upper_gx", "imu_upper_gy", "imu_upper_gz"].map(col);
+    let a = ["imu_upper_ax", "imu_upper_ay", "imu_upper_az"].map(col);
+    lines
+        .take(ROWS)
+        .map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.trim().parse().unwrap()).collect();
+            Row { t: v[t], g: g.map(|i| v[i]), a: a.map(|i| v[i]) }
+        })
+        .collect()
+}
+
+/// SampleTimeFine ticks (10 kHz) of a time.
+fn stf(t: f64) -> u32 {
+    (t * 1e4).round() as u32
+}
+
+fn item(out: &mut Vec<u8>, xdi: u16, data: &[u8]) {
+    out.extend_from_slice(&xdi.to_be_bytes());
+    out.push(data.len() as u8);
+    out.extend_from_slice(data);
+}
+
+fn f32s(v: [f64; 3]) -> Vec<u8> {
+    v.iter().flat_map(|x| (*x as f32).to_be_bytes()).collect()
+}
+
+/// An MTData2 frame: PacketCounter, SampleTimeFine, Acceleration (f32), RateOfTurn (f32), checksum.
+fn encode(counter: u16, r: &Row) -> Vec<u8> {
+    let mut p = Vec::new();
+    item(&mut p, 0x1020, &counter.to_be_bytes());
+    item(&mut p, 0x1060, &stf(r.t).to_be_bytes());
+    item(&mut p, 0x4020, &f32s(r.a));
+    item(&mut p, 0x8020, &f32s(r.g));
+    let mut f = vec![0xFA, 0xFF, 0x36, p.len() as u8];
+    f.extend_from_slice(&p);
+    let sum = f[1..].iter().fold(0u8, |s, &b| s.wrapping_add(b));
+    f.push(0u8.wrapping_sub(sum));
+    f
+}
+
+/// The byte stream the fake device sends: garbage, frames (row `BAD` corrupted), more garbage.
+fn stream(rows: &[Row]) -> Vec<u8> {
+    let mut out = b"\x00\x13boot banner\xFA\x01\xFA".to_vec();
+    for (i, r) in rows.iter().enumerate() {
+        let mut f = encode(i as u16, r);
+        if i == BAD {
+            f[20] ^= 0x40;
+        }
+        out.extend_from_slice(&f);
+        if i == 120 {
+            out.extend_from_slice(b"\xFA\xFF\x36noise\x00\x00");
+        }
+    }
+    out
+}
+
+/// Writes `bytes` to the master in uneven chunks (frames split across writes), then waits `hold` before
+/// closing it (the slave reads a hang-up once the master is gone).
+fn play(mut master: TTYPort, bytes: Vec<u8>, start_after: Duration, hold: Duration) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        master.set_timeout(Duration::from_secs(2)).unwrap();
+        std::thread::sleep(start_after);
+        let sizes = [7usize, 61, 3, 130, 1, 45, 250];
+        let mut at = 0;
+        let mut k = 0;
+        while at < bytes.len() {
+            let n = sizes[k % sizes.len()].min(bytes.len() - at);
+            master.write_all(&bytes[at..at + n]).unwrap();
+            master.flush().unwrap();
+            at += n;
+            k += 1;
+            if k % 5 == 0 {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        std::thread::sleep(hold);
+        drop(master);
+    })
+}
+
+fn check_epoch(e: &Epoch, rows: &[Row]) {
+    let i = usize::try_from(e.index).unwrap();
+    assert_ne!(i, BAD, "the corrupted frame must not be decoded");
+    let r = &rows[i];
+    assert_eq!(e.readings.len(), 1);
+    let rd = &e.readings[0];
+    assert_eq!(rd.sensor.as_str(), "imu_upper");
+    assert_eq!(rd.status, 0);
+    for k in 0..3 {
+        assert_eq!(rd.gyro_radps[k], f64::from(r.g[k] as f32), "row {i} gyro {k}");
+        assert_eq!(rd.specific_force_mps2[k], f64::from(r.a[k] as f32), "row {i} accel {k}");
+    }
+    assert!((e.time_s - r.t).abs() <= 0.5e-4 + 1e-9, "row {i}: time {} vs {}", e.time_s, r.t);
+    assert_eq!(e.device_time_ns, i64::from(stf(r.t)) * 100_000);
+    assert!(e.host_receive_ns.is_some_and(|h| h > 0));
+}
+
+#[test]
+fn xbus_frames_over_a_pty_arrive_and_the_bad_one_is_lost_alone() {
+    let rows = rows();
+    let (master, slave) = TTYPort::pair().expect("pty pair");
+    let path = slave.name().unwrap();
+    let spec = PortSpec { path: path.clone(), imu: "imu_upper".into(), baud: 921_600 };
+    let mut src = XbusSerialSource::open(&[spec], None).unwrap();
+    assert!(!src.is_replay());
+    assert!(src.describe().contains(&path));
+
+    // Idle: Pending comes back within ~100 ms.
+    let mut e = Epoch::default();
+    let t0 = Instant::now();
+    assert_eq!(src.next_epoch(&mut e).unwrap(), Next::Pending);
+    assert!(t0.elapsed() < Duration::from_millis(400), "pending after {:?}", t0.elapsed());
+
+    let writer = play(master, stream(&rows), Duration::ZERO, Duration::from_millis(300));
+    let mut got = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        assert!(Instant::now() < deadline, "only {} epochs", got.len());
+        match src.next_epoch(&mut e).unwrap() {
+            Next::Epoch => {
+                check_epoch(&e, &rows);
+                got.push(e.index);
+            }
+            Next::Pending => {}
+            Next::End => break,
+        }
+    }
+    writer.join().unwrap();
+    let want: Vec<u64> = (0..ROWS as u64).filter(|&i| i != BAD as u64).collect();
+    assert_eq!(got, want, "every good frame, in order, the bad one alone missing");
+
+    let stats = src.stats();
+    assert_eq!(stats.len(), 1);
+    let s = stats[0].1;
+    assert_eq!(s.frames, ROWS as u64 - 1);
+    assert_eq!(s.bad_checksums, 1, "{s}");
+    assert!(s.resyncs >= 2, "{s}");
+    assert!(s.bytes_skipped > 0, "{s}");
+    assert_eq!(s.counter_gaps, 1, "{s}");
+    let summary = src.summary().unwrap();
+    assert!(summary.contains("bad checksums 1"), "{summary}");
+    drop(slave);
+}
+
+#[test]
+fn full_run_over_a_pty_publishes_every_good_frame() {
+    let rows = rows();
+    let (master, slave) = TTYPort::pair().expect("pty pair");
+    let path = slave.name().unwrap();
+    let dir = common::scratch("serial-pty-run");
+    let cfg_path = dir.join("pipeline.toml");
+    std::fs::write(
+        &cfg_path,
+        format!(
+            "prefix = \"{}\"\nmode = \"lossless\"\n\n[imu]\nsource = \"xbus\"\nports = [{{ path = '{path}', imu = \
+             \"imu_upper\", baud = 921600 }}]\nwait-for-subscribers = 1\n",
+            common::prefix("serial-pty-run")
+        ),
+    )
+    .unwrap();
+    let cfg = PipelineConfig::load(&cfg_path).unwrap();
+    let probe = common::Probe::new(&cfg);
+    let run_cfg = cfg.clone();
+    let opts = kinefuse_imu_acquisition::Options {
+        subscriber_timeout: Duration::from_secs(10),
+        linger: Duration::from_secs(2),
+        connect_grace: Duration::from_millis(100),
+        verbose: false,
+    };
+    let runner = std::thread::spawn(move || run_with(&run_cfg, &opts, &|| false));
+    let writer = play(master, stream(&rows), Duration::from_millis(500), Duration::from_millis(500));
+    let r = probe.receive(|_| {}, || runner.is_finished());
+    writer.join().unwrap();
+    let stats = runner.join().unwrap().unwrap();
+    drop(slave);
+
+    assert_eq!(r.samples.len(), ROWS - 1, "{stats}");
+    for (j, s) in r.samples.iter().enumerate() {
+        assert_eq!(s.sequence, j as u64);
+        let i = usize::try_from(s.epoch).unwrap();
+        assert_eq!(i, if j < BAD { j } else { j + 1 });
+        let row = &rows[i];
+        assert_eq!(s.sensor.as_str(), "imu_upper");
+        assert!((s.time_s - row.t).abs() <= 0.5e-4 + 1e-9);
+        for k in 0..3 {
+            assert_eq!(s.gyro_radps[k], f64::from(row.g[k] as f32));
+            assert_eq!(s.specific_force_mps2[k], f64::from(row.a[k] as f32));
+        }
+    }
+    common::assert_end_of_stream(&r, ROWS as u64 - 1);
+    assert_eq!(stats.samples, ROWS as u64 - 1);
+    let report = stats.source_report.clone().unwrap();
+    assert!(report.contains("bad checksums 1"), "{report}");
+    assert!(stats.to_string().contains("bad checksums 1"), "{stats}");
+}
+
+#[test]
+fn xbus_config_parses_with_defaults_and_rejects_unknown_keys() {
+    use kinefuse_pipeline::config::{SourceSection, XbusPort};
+    let p = std::path::Path::new("pipeline.toml");
+    let cfg = PipelineConfig::parse(
+        "prefix = \"x\"\n[imu]\nsource = \"xbus\"\nports = [{ path = \"/dev/ttyUSB0\", imu = \"imu_upper\", baud = \
+         921600 }, { path = \"/dev/ttyUSB1\", imu = \"imu_lower\" }]\n",
+        p,
+    )
+    .unwrap();
+    let Some(SourceSection::Xbus(x)) = &cfg.imu else { panic!("not xbus: {:?}", cfg.imu) };
+    assert_eq!(
+        x.ports,
+        [
+            XbusPort { path: "/dev/ttyUSB0".into(), imu: "imu_upper".into(), baud: 921_600 },
+            XbusPort { path: "/dev/ttyUSB1".into(), imu: "imu_lower".into(), baud: 921_600 },
+        ]
+    );
+    assert!(!x.configure);
+    assert_eq!(x.wait_for_subscribers, 0);
+    let bad =
+        "prefix = \"x\"\n[imu]\nsource = \"xbus\"\nports = [{ path = \"/dev/ttyUSB0\", imu = \"a\", bauds = 1 }]\n";
+    assert!(PipelineConfig::parse(bad, p).is_err());
+    // A port that does not exist is an error naming it.
+    let missing =
+        "prefix = \"x\"\n[imu]\nsource = \"xbus\"\nports = [{ path = \"/dev/kinefuse-no-such-tty\", imu = \"a\" }]\n";
+    let cfg = PipelineConfig::parse(missing, p).unwrap();
+    let err = kinefuse_imu_acquisition::open_source(&cfg).err().expect("open must fail").to_string();
+    assert!(err.contains("/dev/kinefuse-no-such-tty"), "{err}");
+}
