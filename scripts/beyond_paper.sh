@@ -1,0 +1,48 @@
+#!/usr/bin/env bash
+# Issue #7 ablations on the TCMA recordings: each beyond-the-paper feature switched on alone and together
+# (docs/results.md, "Beyond the paper", is written from this output). Usage: scripts/beyond_paper.sh [OUT_DIR]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+TCMA=${TCMA:-../shared/data/tcma}
+OUT=${1:-out/beyond}
+SHARED=$(cd "$TCMA/../.." && pwd)
+cargo build --release -q -p kinefuse-cli
+K=target/release/kinefuse
+mkdir -p "$OUT/configs"
+# variant NAME BASE EXTRA-TOML: BASE with EXTRA appended, data paths made absolute.
+variant() {
+  sed "s#\"../../../shared#\"$SHARED#g" "config/tcma/$2.toml" > "$OUT/configs/$1.toml"
+  printf '\n%b\n' "$3" >> "$OUT/configs/$1.toml"
+}
+variant pendulum-imu-adaptive pendulum-imu '[adaptive-noise]'
+variant pendulum-imu-registration pendulum-imu '[registration]\nestimate = true\nsigma0-deg = 5'
+variant kuka-imu-adaptive kuka-imu '[adaptive-noise]'
+variant kuka-imu-gyro-bias kuka-imu-registration '[gyro-bias]\nsigma0-degps = 1.0'
+run() { # name config trial extra-args...
+  local name=$1 cfg=$2 trial=$3; shift 3
+  "$K" estimate -q --config "$cfg" --out "$OUT/$name/$trial" "$@"
+}
+for t in 1 2 3; do
+  d=$TCMA/trials/pendulum_T$t
+  a=(--imu "$d/imu.csv" --truth "$d/ik.mot" --truth "$d/id.sto")
+  run pendulum-imu config/tcma/pendulum-imu.toml "T$t" "${a[@]}"
+  run pendulum-imu+smooth config/tcma/pendulum-imu.toml "T$t" "${a[@]}" --smooth
+  run pendulum-imu+adaptive "$OUT/configs/pendulum-imu-adaptive.toml" "T$t" "${a[@]}"
+  run pendulum-imu+registration "$OUT/configs/pendulum-imu-registration.toml" "T$t" "${a[@]}"
+  run pendulum-imu-markers+smooth config/tcma/pendulum-imu-markers.toml "T$t" "${a[@]}" --markers "$d/markers.trc" --smooth
+done
+k1=(--imu "$TCMA/trials/kuka_T1/imu.csv" --truth "$TCMA/trials/kuka_T1/encoders.csv" --end 19.985)
+run kuka-imu config/tcma/kuka-imu.toml T1 "${k1[@]}"
+run kuka-imu+smooth config/tcma/kuka-imu.toml T1 "${k1[@]}" --smooth
+run kuka-imu+registration+smooth config/tcma/kuka-imu-registration.toml T1 "${k1[@]}" --smooth
+for t in 2 3; do
+  k=(--imu "$TCMA/trials/kuka_T$t/imu.csv" --truth "$TCMA/trials/kuka_T$t/encoders.csv")
+  run kuka-imu config/tcma/kuka-imu.toml "T$t" "${k[@]}"
+  run kuka-imu+adaptive "$OUT/configs/kuka-imu-adaptive.toml" "T$t" "${k[@]}"
+  run kuka-imu+registration config/tcma/kuka-imu-registration.toml "T$t" "${k[@]}"
+  run kuka-imu+registration+gyro-bias "$OUT/configs/kuka-imu-gyro-bias.toml" "T$t" "${k[@]}"
+  run kuka-imu+registration+smooth config/tcma/kuka-imu-registration.toml "T$t" "${k[@]}" --smooth
+  run kuka-imu-selfcal config/tcma/kuka-imu-selfcal.toml "T$t" "${k[@]}"
+  run kuka-imu-selfcal+smooth config/tcma/kuka-imu-selfcal.toml "T$t" "${k[@]}" --smooth
+done
+"$K" report "$OUT"/*/*/summary.json
