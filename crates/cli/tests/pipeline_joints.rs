@@ -4,27 +4,8 @@
 //! same config bit for bit; nothing is lost on any topic.
 #![allow(clippy::unwrap_used)]
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
-}
-
-fn kinefuse(dir: &Path) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_kinefuse"));
-    let empty = dir.join("no-service-binaries");
-    std::fs::create_dir_all(&empty).unwrap();
-    c.env("KINEFUSE_BIN_DIR", empty);
-    c
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("kinefuse-e2e-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+mod common;
+use common::{kinefuse, repo, temp_dir};
 
 #[test]
 fn lossless_replay_with_encoders_equals_offline_estimate() {

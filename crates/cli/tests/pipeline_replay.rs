@@ -6,27 +6,10 @@
 //! empty folder), so the processes are exactly the binary cargo built for this test.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+use common::{kinefuse, repo, temp_dir};
+
 use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
-}
-
-fn kinefuse(dir: &Path) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_kinefuse"));
-    let empty = dir.join("no-service-binaries");
-    std::fs::create_dir_all(&empty).unwrap();
-    c.env("KINEFUSE_BIN_DIR", empty);
-    c
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("kinefuse-e2e-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 fn write_pipeline(dir: &Path, prefix: &str, consumers: usize) -> PathBuf {
     let r = repo();

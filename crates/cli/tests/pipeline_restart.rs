@@ -6,23 +6,15 @@
 //! Robust on a loaded machine: every wait polls a condition with a generous deadline, no fixed sleeps.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+use common::{repo, temp_dir};
+
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("kinefuse-e2e-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 /// A pipeline at `speed` × real time in live mode; `restart` for every service when set.
 fn write_pipeline(dir: &Path, tag: &str, speed: f64, restart: bool) -> PathBuf {

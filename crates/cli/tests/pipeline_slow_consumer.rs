@@ -4,6 +4,9 @@
 //! it loses nothing (the producers wait for it).
 #![allow(clippy::unwrap_used)]
 
+mod common;
+use common::{repo, temp_dir};
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -11,17 +14,6 @@ use std::time::{Duration, Instant};
 use kinefuse_msgs::{ImuSample, StreamEvent, stream_event, topic};
 use kinefuse_pipeline::bus::Bus;
 use kinefuse_pipeline::config::Mode;
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("kinefuse-e2e-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
 
 fn pipeline(dir: &Path, prefix: &str, mode: &str, timing: &str, wait: usize) -> PathBuf {
     let r = repo();

@@ -1,0 +1,28 @@
+//! Helpers shared by the CLI's end-to-end tests.
+#![allow(dead_code, clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// The repository root.
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
+}
+
+/// The `kinefuse` binary cargo built for the test, starting services as `kinefuse service <name>`
+/// (`KINEFUSE_BIN_DIR` points at an empty folder, so no stale sibling binary runs).
+pub fn kinefuse(dir: &Path) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_kinefuse"));
+    let empty = dir.join("no-service-binaries");
+    std::fs::create_dir_all(&empty).unwrap();
+    c.env("KINEFUSE_BIN_DIR", empty);
+    c
+}
+
+/// A fresh temporary folder unique to this process and `tag`.
+pub fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("kinefuse-e2e-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
