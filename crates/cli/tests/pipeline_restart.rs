@@ -291,5 +291,8 @@ fn sigterm_to_the_launcher_stops_every_service() {
     }
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("rec/recorder.json")).unwrap()).unwrap();
-    assert_eq!(summary["ended_by"].as_str(), Some("signal"), "{summary}");
+    // A clean stop: the recorder either got the signal itself, or the producers (stopped first) ended their
+    // streams and it finished on their end-of-stream — which one depends on how the children are scheduled.
+    let ended = summary["ended_by"].as_str();
+    assert!(matches!(ended, Some("signal" | "end-of-stream")), "{summary}");
 }
