@@ -116,6 +116,8 @@ pub struct RunStats {
     pub stopped: bool,
     /// Frames that reached fewer subscribers than were connected at the start (0 in a healthy run).
     pub short_deliveries: u64,
+    /// A restarted paced replay: frames skipped because they were due before the restart.
+    pub skipped_on_resume: u64,
 }
 
 impl RunStats {
@@ -145,6 +147,9 @@ impl std::fmt::Display for RunStats {
         )?;
         if self.frames > 0 {
             write!(f, " (last sequence {})", self.frames - 1)?;
+        }
+        if self.skipped_on_resume > 0 {
+            write!(f, "; resumed after a restart, {} frames skipped", self.skipped_on_resume)?;
         }
         if self.short_deliveries > 0 {
             write!(
@@ -286,6 +291,11 @@ fn publish_frames(
             Next::End => return Ok(()),
             Next::Pending => continue,
             Next::Frame => {}
+        }
+        // A restarted paced replay resumes at the wall clock: what was due while it was down is skipped.
+        if pace.overdue(frame.time_s) {
+            stats.skipped_on_resume += 1;
+            continue;
         }
         let delay = pace.delay(frame.time_s);
         if !delay.is_zero() && !ctl.sleep(delay) {

@@ -1,0 +1,71 @@
+//! A restarted paced replay (`KINEFUSE_RESUME_FILE` naming the pacing origin of the run it replaces) skips
+//! the frames that were due while it was down instead of publishing them in a burst.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::*;
+use kinefuse_msgs::monotonic_ns;
+use kinefuse_pipeline::driver::RESUME_FILE_ENV;
+
+#[test]
+fn restarted_realtime_replay_skips_the_overdue_frames() {
+    let test = "resume";
+    let dir = scratch(test);
+    let file = dir.join("markers.trc");
+    write_trc(&file, 300, 100.0, None); // t = 0 … 2.99 s
+    let (path, cfg) = config(&dir, test, &file, "\"realtime\"", 1);
+    let trial = kinefuse_io::read_trc(&file).unwrap();
+
+    // The "first run" started the recording (t = 0) one second ago.
+    let origin_ns = monotonic_ns() - 1_000_000_000;
+    let resume = dir.join("mocap-ingest.origin");
+    std::fs::write(&resume, format!("{origin_ns} 0.0\n")).unwrap();
+
+    let probe = Probe::new(&cfg);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_kinefuse-mocap-ingest"))
+        .arg("--pipeline")
+        .arg(&path)
+        .env(RESUME_FILE_ENV, &resume)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let r = probe.receive(|_| {}, || child.try_wait().unwrap().is_some());
+    let out = wait_for_exit(child);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+
+    let n = r.frames.len();
+    let skipped = 300 - n;
+    assert!((100..300).contains(&skipped), "{skipped} skipped\n{stderr}");
+    assert!(stderr.contains(&format!("resumed after a restart, {skipped} frames skipped")), "{stderr}");
+    // What is published is the tail of the recording, unchanged, with sequence numbers from 0.
+    let first = r.frames[0].0;
+    assert!(first.time_s >= 1.0, "{first:?}");
+    for (i, (h, ms)) in r.frames.iter().enumerate() {
+        assert_eq!(h.sequence, i as u64);
+        let k = skipped + i;
+        assert_eq!((h.frame_number, h.time_s), (trial.frame[k], trial.time_s[k]));
+        assert!(same3(ms[0].position_m, trial.positions_m[k][0]), "frame {k}");
+        // No burst: every frame goes out at its wall-clock time on the resumed clock (a burst of the
+        // overdue frames would be up to a second late).
+        let late_s = (h.host_receive_ns - origin_ns) as f64 * 1e-9 - h.time_s;
+        assert!(late_s < 0.2, "frame {k} published {late_s:.3} s late");
+    }
+    assert_end_of_stream(&r, n as u64);
+}
+
+fn wait_for_exit(mut child: std::process::Child) -> std::process::Output {
+    let start = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        if start.elapsed() > DEADLINE {
+            let _ = child.kill();
+            panic!("the binary did not exit");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    child.wait_with_output().unwrap()
+}
