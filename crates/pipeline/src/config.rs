@@ -53,6 +53,102 @@ pub enum SourceSection {
     Replay(ReplaySource),
     /// Live Xsens MTi devices on serial ports (Xbus MTData2), `[imu]` only.
     Xbus(XbusSource),
+    /// Live VectorNav devices on serial ports (binary output, Common group), `[imu]` only.
+    Vectornav(VectornavSource),
+    /// Text-line IMU output on serial ports (e.g. Arduino MPU6050 sketches), `[imu]` only.
+    Text(TextSource),
+    /// Replay of a candump log (`candump -l`) of Xsens MTi CAN output, `[imu]` only.
+    Candump(CandumpSource),
+}
+
+/// `[imu] source = "vectornav"`: VectorNav devices on serial ports, one IMU per port, already streaming
+/// binary output with the Common-group fields TimeStartup, AngularRate and Accel.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct VectornavSource {
+    /// The ports, e.g. `ports = [{ path = "/dev/ttyUSB0", imu = "imu_upper", baud = 921600 }]`.
+    pub ports: Vec<SerialPortEntry>,
+    /// Start publishing only once this many subscribers are connected.
+    #[serde(default)]
+    pub wait_for_subscribers: usize,
+}
+
+/// `[imu] source = "text"`: text-line IMU output on serial ports, one IMU per port.
+///
+/// The line format is the text decoder's [`kinefuse_protocols::text::TextConfig`] (the same TOML keys as
+/// `kinefuse decode --protocol text --config`), given either inline as `format = { ... }` / `[imu.format]`
+/// or as a file `format-file = "mpu.toml"` (relative to this config); neither = the decoder's default
+/// (i2cdevlib MPU6050 raw `a/g:` lines).
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct TextSource {
+    /// The ports, e.g. `ports = [{ path = "/dev/ttyACM0", imu = "imu_upper", baud = 115200 }]`.
+    pub ports: Vec<SerialPortEntry>,
+    /// The line format, inline.
+    #[serde(default)]
+    pub format: Option<kinefuse_protocols::text::TextConfig>,
+    /// The line format, as a TOML file (exclusive with `format`).
+    #[serde(default)]
+    pub format_file: Option<PathBuf>,
+    /// Start publishing only once this many subscribers are connected.
+    #[serde(default)]
+    pub wait_for_subscribers: usize,
+}
+
+/// One serial port of a [`VectornavSource`] or [`TextSource`].
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct SerialPortEntry {
+    /// The device, e.g. `/dev/ttyUSB0`.
+    pub path: PathBuf,
+    /// The IMU name (the estimator config's `[[imu]] name`).
+    pub imu: String,
+    /// Baud rate (default 115200).
+    #[serde(default = "default_serial_baud")]
+    pub baud: u32,
+}
+
+fn default_serial_baud() -> u32 {
+    115_200
+}
+
+/// `[imu] source = "candump"`: a candump log of Xsens MTi CAN output replayed like a recording.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct CandumpSource {
+    /// The log (`candump -l` format), relative to this config.
+    pub file: PathBuf,
+    /// The DBC (default: the shipped `config/can/xsens-mti.dbc`).
+    #[serde(default)]
+    pub dbc: Option<PathBuf>,
+    /// Which DBC signals are which (the same TOML keys as `kinefuse decode --protocol candump --config`);
+    /// default: the Xsens names.
+    #[serde(default)]
+    pub signals: Option<kinefuse_protocols::can::xsens::CanImuMapping>,
+    /// The devices on the bus: e.g. `nodes = [{ imu = "imu_upper", id-base = 0x000 }, { imu = "imu_lower",
+    /// id-base = 0x100 }]`. A frame belongs to the node with the largest `id-base` not above its id (and,
+    /// when given, the same `interface`); its id minus that base is looked up in the DBC.
+    pub nodes: Vec<CanNode>,
+    /// Pacing (on the log's receive times).
+    #[serde(default)]
+    pub timing: Timing,
+    /// Start publishing only once this many subscribers are connected.
+    #[serde(default)]
+    pub wait_for_subscribers: usize,
+}
+
+/// One device of a [`CandumpSource`].
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct CanNode {
+    /// The IMU name (the estimator config's `[[imu]] name`).
+    pub imu: String,
+    /// Offset of the device's CAN ids from the DBC's (default 0).
+    #[serde(default)]
+    pub id_base: u32,
+    /// Only frames logged on this interface (e.g. `can1`); default: any.
+    #[serde(default)]
+    pub interface: Option<String>,
 }
 
 /// `[imu] source = "xbus"`: Xsens MTi devices on serial ports, one IMU per port.
@@ -122,7 +218,7 @@ pub struct QtmSource {
     pub reconnect_attempts: u32,
 }
 
-/// `[mocap] source = "natnet"`: a live OptiTrack Motive NatNet server (UDP unicast).
+/// `[mocap] source = "natnet"`: a live OptiTrack Motive NatNet server (UDP unicast or multicast).
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case")]
 pub struct NatnetSource {
@@ -137,6 +233,22 @@ pub struct NatnetSource {
     /// Longest wait for the server's reply to the connect request, s.
     #[serde(default = "default_live_timeout")]
     pub timeout_s: f64,
+    /// Local address the client's sockets bind to (and the interface a multicast group is joined on).
+    #[serde(default = "default_natnet_local_address")]
+    pub local_address: String,
+    /// Multicast group the frames are sent to (Motive default `239.255.42.99`); absent = unicast.
+    #[serde(default)]
+    pub multicast: Option<String>,
+    /// NatNet version of the stream (`"3.1"`, `"4.1"`, …) instead of the one in the server-info reply.
+    #[serde(default)]
+    pub natnet_version: Option<String>,
+    /// End the stream after this long without a frame, s (0 = wait for frames forever).
+    #[serde(default)]
+    pub idle_timeout_s: f64,
+}
+
+fn default_natnet_local_address() -> String {
+    "0.0.0.0".into()
 }
 
 fn default_qtm_port() -> u16 {

@@ -3,8 +3,9 @@
 //! The service that publishes IMU samples on `<prefix>/imu` ([`kinefuse_msgs::ImuSample`], one per IMU
 //! and epoch) and signals `<prefix>/notify` after each epoch. Readings come from a [`Source`]: today
 //! the replay of a recorded file ([`ReplaySource`]: wide `.csv` or OpenSense `*gyro*.sto` +
-//! `*accel*.sto`), or Xsens MTi devices on serial ports ([`XbusSerialSource`], `source = "xbus"`); CAN
-//! drivers later.
+//! `*accel*.sto`), IMUs on serial ports ([`SerialSource`]: Xsens MTi `source = "xbus"`, VectorNav
+//! `source = "vectornav"`, text lines `source = "text"`), or the replay of a candump log of Xsens MTi
+//! CAN output ([`CandumpSource`], `source = "candump"`).
 //!
 //! A run ([`run`], [`run_with`], [`run_source`]):
 //! 1. reads the recording (errors name the file and line) and opens the bus;
@@ -25,6 +26,7 @@
 //! Consumers should open their `<prefix>/events` subscriber no later than their `<prefix>/imu`
 //! subscriber: only the latter is waited for.
 
+mod candump;
 mod replay;
 pub mod serial;
 mod source;
@@ -40,8 +42,9 @@ use kinefuse_pipeline::PipelineError;
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::{PipelineConfig, SourceSection, Timing};
 
+pub use candump::{CanNodeSpec, CandumpSource};
 pub use replay::{JointReplay, ReplaySource, accel_sibling, read_recording};
-pub use serial::{PortSpec, XbusSerialSource};
+pub use serial::{PortSpec, SerialProtocol, SerialSource, XbusSerialSource};
 pub use source::{Epoch, Next, Reading, Source, seconds_to_ns};
 
 use kinefuse_pipeline::driver::{Control, DriverError, Pace, check_timing};
@@ -250,11 +253,65 @@ pub fn open_source(cfg: &PipelineConfig) -> Result<(Box<dyn Source>, Plan), Erro
         }
         SourceSection::Xbus(x) => {
             let source = XbusSerialSource::open(&serial::port_specs(&x.ports), x.configure.then_some(x.rate_hz))?;
-            Ok((
-                Box::new(source),
-                Plan { timing: Timing::AsFastAsPossible, wait_for_subscribers: x.wait_for_subscribers },
-            ))
+            Ok((Box::new(source), live_plan(x.wait_for_subscribers)))
         }
+        SourceSection::Vectornav(v) => {
+            let source = SerialSource::open_protocol(&serial::serial_port_specs(&v.ports), &SerialProtocol::Vectornav)?;
+            Ok((Box::new(source), live_plan(v.wait_for_subscribers)))
+        }
+        SourceSection::Text(t) => {
+            let format = text_format(cfg, t)?;
+            let source =
+                SerialSource::open_protocol(&serial::serial_port_specs(&t.ports), &SerialProtocol::Text(format))?;
+            Ok((Box::new(source), live_plan(t.wait_for_subscribers)))
+        }
+        SourceSection::Candump(c) => {
+            check_timing(c.timing, &cfg.source, "imu")?;
+            let dbc = match &c.dbc {
+                Some(p) => {
+                    let p = cfg.resolve(p);
+                    Some(std::fs::read_to_string(&p).map_err(|e| Error::Config {
+                        path: cfg.source.clone(),
+                        message: format!("[imu] dbc {}: cannot read: {e}", p.display()),
+                    })?)
+                }
+                None => None,
+            };
+            let nodes: Vec<CanNodeSpec> = c
+                .nodes
+                .iter()
+                .map(|n| CanNodeSpec { imu: n.imu.clone(), id_base: n.id_base, interface: n.interface.clone() })
+                .collect();
+            let source = CandumpSource::open(&cfg.resolve(&c.file), dbc.as_deref(), c.signals.clone(), &nodes)?;
+            Ok((Box::new(source), Plan { timing: c.timing, wait_for_subscribers: c.wait_for_subscribers }))
+        }
+    }
+}
+
+fn live_plan(wait_for_subscribers: usize) -> Plan {
+    Plan { timing: Timing::AsFastAsPossible, wait_for_subscribers }
+}
+
+/// The line format of a `source = "text"` section: `format`, or the TOML file `format-file` (the same
+/// keys as `kinefuse decode --protocol text --config`), or the decoder's default.
+fn text_format(
+    cfg: &PipelineConfig,
+    t: &kinefuse_pipeline::config::TextSource,
+) -> Result<kinefuse_protocols::text::TextConfig, Error> {
+    let err = |message: String| Error::Config { path: cfg.source.clone(), message };
+    match (&t.format, &t.format_file) {
+        (Some(_), Some(_)) => {
+            Err(err("[imu]: give the text format inline (format) or as a file (format-file), not both".into()))
+        }
+        (Some(f), None) => Ok(f.clone()),
+        (None, Some(p)) => {
+            let p = cfg.resolve(p);
+            let text = std::fs::read_to_string(&p)
+                .map_err(|e| err(format!("[imu] format-file {}: cannot read: {e}", p.display())))?;
+            kinefuse_protocols::text::TextConfig::from_toml(&text)
+                .map_err(|e| err(format!("[imu] format-file {}: {e}", p.display())))
+        }
+        (None, None) => Ok(kinefuse_protocols::text::TextConfig::default()),
     }
 }
 
@@ -441,11 +498,12 @@ fn publish_epochs(
             return Ok(());
         }
         have_epoch = false;
-        if pace.overdue(epoch.time_s) {
+        let pace_t = epoch.replay_time_s.unwrap_or(epoch.time_s);
+        if pace.overdue(pace_t) {
             stats.skipped_on_resume += 1;
             continue;
         }
-        let delay = pace.delay(epoch.time_s);
+        let delay = pace.delay(pace_t);
         if !delay.is_zero() && !ctl.sleep(delay) {
             stats.stopped = true;
             return Ok(());

@@ -129,6 +129,7 @@ impl Source for ReplaySource {
         epoch.time_s = time_s;
         epoch.device_time_ns = seconds_to_ns(time_s);
         epoch.host_receive_ns = None;
+        epoch.replay_time_s = None;
         epoch.readings.clear();
         for (imu, &name) in self.recording.imus.iter().zip(&self.names) {
             let gyro = imu.gyro_radps.get(i).copied().unwrap_or([f64::NAN; 3]);

@@ -1,17 +1,23 @@
-//! [`XbusSerialSource`]: live Xsens MTi devices on serial ports (Xbus MTData2), one IMU per port.
+//! [`SerialSource`]: live IMUs on serial ports, one IMU per port, speaking one of three protocols
+//! ([`SerialProtocol`]): Xsens Xbus MTData2 (`source = "xbus"`, also known as [`XbusSerialSource`]),
+//! VectorNav binary output (`source = "vectornav"`) or text lines (`source = "text"`).
 //!
 //! One reader thread per port reads with a short timeout and stamps `CLOCK_MONOTONIC` right after each
-//! `read()`; the bytes go to the port's [`XbusDecoder`] (streaming framer: garbage and bad checksums cost
-//! only the bytes concerned). Every MTData2 message with Acceleration and/or RateOfTurn becomes one
-//! [`Epoch`] with one [`Reading`] (FreeAcceleration is never used; a missing channel is NaN and flagged
-//! invalid).
+//! `read()`; the bytes go to the port's streaming decoder (garbage, bad checksums and bad lines cost only
+//! the bytes or the line concerned). Every decoded sample with acceleration and/or angular rate becomes
+//! one [`Epoch`] with one [`Reading`] in SI units (Xsens FreeAcceleration is never used; a missing
+//! channel is NaN and flagged invalid).
 //!
-//! Times: the device's SampleTimeFine (10 kHz ticks, unwrapped across its u32 wrap) is the device time,
-//! and `time_s` is that device time in seconds, used directly (resolution 100 µs, no host jitter). Each
-//! device has its own clock, so with several ports the `time_s` of different IMUs are only as aligned
-//! as the devices' clocks (synchronise them in hardware, or use `host_receive_ns`). A
-//! [`ClockFit`] of host against device time is kept per port and its drift is reported in the summary.
-//! A message without SampleTimeFine uses the host receive time as its device time.
+//! Times: the protocol's device time, unwrapped ([`DeviceClock`]), is the device time and `time_s` is
+//! that device time in seconds, used directly: Xbus SampleTimeFine (10 kHz ticks, u32 wrap), VectorNav
+//! TimeStartup (ns), text: the configured time column (`micros`/`millis` u32 wrap, or seconds). A sample
+//! without a device time (a text format without a time column, a VectorNav output without
+//! TimeStartup) uses the host receive time of its bytes instead. Each device has its own clock, so with
+//! several ports the `time_s` of different IMUs are only as aligned as the devices' clocks (synchronise
+//! them in hardware, or use `host_receive_ns`). A [`ClockFit`] of host against device time is kept per
+//! port and its drift is reported in the summary.
+//!
+//! `epoch.index` is the unwrapped Xbus PacketCounter when present, otherwise the port's sample count.
 
 use std::io::Read;
 use std::path::Path;
@@ -23,6 +29,8 @@ use std::time::{Duration, Instant};
 
 use kinefuse_msgs::{Name, monotonic_ns};
 use kinefuse_protocols::clock::{ClockFit, ClockFitConfig, DeviceClock, Unwrapper};
+use kinefuse_protocols::text::{TextConfig, TextDecoder};
+use kinefuse_protocols::vectornav::VnDecoder;
 use kinefuse_protocols::xbus::{self, Handshake, XbusDecoder, xdi};
 use kinefuse_protocols::{DecodeStats, ImuFrame};
 use serialport::SerialPort;
@@ -32,7 +40,7 @@ use crate::source::{Epoch, Next, Reading, Source};
 
 /// Read timeout of the port threads (they check for shutdown this often).
 const READ_TIMEOUT: Duration = Duration::from_millis(50);
-/// Longest [`XbusSerialSource::next_epoch`] blocks before returning [`Next::Pending`].
+/// Longest [`SerialSource::next_epoch`] blocks before returning [`Next::Pending`].
 const PENDING_AFTER: Duration = Duration::from_millis(100);
 
 /// One port to open.
@@ -46,6 +54,86 @@ pub struct PortSpec {
     pub baud: u32,
 }
 
+/// The wire protocol of the ports of a [`SerialSource`].
+#[derive(Clone, Debug, PartialEq)]
+pub enum SerialProtocol {
+    /// Xsens Xbus MTData2.
+    Xbus,
+    /// VectorNav binary output (Common group: TimeStartup, AngularRate, Accel).
+    Vectornav,
+    /// Text lines in this format.
+    Text(TextConfig),
+}
+
+impl SerialProtocol {
+    /// The config's `source` name (`xbus`, `vectornav`, `text`).
+    #[must_use]
+    pub fn name(&self) -> &'static str {
+        match self {
+            SerialProtocol::Xbus => "xbus",
+            SerialProtocol::Vectornav => "vectornav",
+            SerialProtocol::Text(_) => "text",
+        }
+    }
+
+    fn decoder(&self, sensor: u32) -> Decoder {
+        match self {
+            SerialProtocol::Xbus => Decoder::Xbus(XbusDecoder::new(sensor)),
+            SerialProtocol::Vectornav => Decoder::Vectornav(VnDecoder::new(sensor)),
+            SerialProtocol::Text(cfg) => Decoder::Text(TextDecoder::new(TextConfig { sensor, ..cfg.clone() })),
+        }
+    }
+}
+
+/// One port's streaming decoder.
+#[derive(Debug)]
+enum Decoder {
+    Xbus(XbusDecoder),
+    Vectornav(VnDecoder),
+    Text(TextDecoder),
+}
+
+impl Decoder {
+    fn push(&mut self, bytes: &[u8]) {
+        match self {
+            Decoder::Xbus(d) => d.push(bytes),
+            Decoder::Vectornav(d) => d.push(bytes),
+            Decoder::Text(d) => d.push(bytes),
+        }
+    }
+
+    fn finish(&mut self) {
+        match self {
+            Decoder::Xbus(d) => d.finish(),
+            Decoder::Vectornav(d) => d.finish(),
+            Decoder::Text(d) => d.finish(),
+        }
+    }
+
+    fn next_frame(&mut self) -> Option<ImuFrame> {
+        match self {
+            Decoder::Xbus(d) => d.next_frame(),
+            Decoder::Vectornav(d) => d.next(),
+            Decoder::Text(d) => d.next(),
+        }
+    }
+
+    fn stats(&self) -> DecodeStats {
+        match self {
+            Decoder::Xbus(d) => d.stats(),
+            Decoder::Vectornav(d) => d.stats(),
+            Decoder::Text(d) => d.stats(),
+        }
+    }
+
+    fn last_error(&self) -> Option<String> {
+        match self {
+            Decoder::Text(d) => d.last_error().map(ToString::to_string),
+            _ => None,
+        }
+    }
+}
+
 /// What a port thread sends.
 enum Chunk {
     Data { port: usize, bytes: Vec<u8>, host_ns: i64 },
@@ -57,7 +145,7 @@ enum Chunk {
 struct PortState {
     path: String,
     imu: Name,
-    decoder: XbusDecoder,
+    decoder: Decoder,
     clock: DeviceClock,
     counter: Unwrapper,
     fit: ClockFit,
@@ -73,8 +161,9 @@ struct Pending {
     host_ns: i64,
 }
 
-/// A [`Source`] reading Xsens MTi devices on serial ports; see the module documentation.
-pub struct XbusSerialSource {
+/// A [`Source`] reading IMUs on serial ports; see the module documentation.
+pub struct SerialSource {
+    protocol: &'static str,
     ports: Vec<PortState>,
     rx: Receiver<Chunk>,
     queue: std::collections::VecDeque<Pending>,
@@ -82,9 +171,13 @@ pub struct XbusSerialSource {
     threads: Vec<JoinHandle<()>>,
 }
 
-impl std::fmt::Debug for XbusSerialSource {
+/// The Xbus serial source (`source = "xbus"`): a [`SerialSource`] whose [`SerialSource::open`] and
+/// [`SerialSource::from_ports`] speak [`SerialProtocol::Xbus`].
+pub type XbusSerialSource = SerialSource;
+
+impl std::fmt::Debug for SerialSource {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("XbusSerialSource").field("ports", &self.describe()).finish_non_exhaustive()
+        f.debug_struct("SerialSource").field("ports", &self.describe()).finish_non_exhaustive()
     }
 }
 
@@ -100,14 +193,27 @@ pub fn handshake_outputs(rate_hz: u16) -> [(u16, u16); 4] {
     ]
 }
 
-impl XbusSerialSource {
-    /// Opens every port (8N1, no flow control). With `configure = Some(rate_hz)`, runs the Xbus
-    /// configuration handshake on each port first.
+impl SerialSource {
+    /// Opens every port (8N1, no flow control) for Xsens Xbus. With `configure = Some(rate_hz)`, runs the
+    /// Xbus configuration handshake on each port first.
     ///
     /// # Errors
     /// [`Error::Device`] naming the port when it cannot be opened or the handshake fails;
     /// [`Error::Device`] too for an IMU name that is empty or too long.
     pub fn open(ports: &[PortSpec], configure: Option<u16>) -> Result<Self, Error> {
+        Self::open_ports(ports, &SerialProtocol::Xbus, configure)
+    }
+
+    /// Opens every port (8N1, no flow control) for `protocol` (no handshake: the devices must already
+    /// stream).
+    ///
+    /// # Errors
+    /// As [`SerialSource::open`].
+    pub fn open_protocol(ports: &[PortSpec], protocol: &SerialProtocol) -> Result<Self, Error> {
+        Self::open_ports(ports, protocol, None)
+    }
+
+    fn open_ports(ports: &[PortSpec], protocol: &SerialProtocol, configure: Option<u16>) -> Result<Self, Error> {
         let mut opened = Vec::with_capacity(ports.len());
         for p in ports {
             let dev = |message: String| Error::Device { device: p.path.clone(), message };
@@ -125,17 +231,28 @@ impl XbusSerialSource {
             }
             opened.push((p.path.clone(), p.imu.clone(), port));
         }
-        Self::from_ports(opened)
+        Self::from_ports_with(opened, protocol)
     }
 
-    /// A source over ports already open (their read timeout should be short, ≤ 100 ms), each with its
-    /// description and IMU name.
+    /// An Xbus source over ports already open (their read timeout should be short, ≤ 100 ms), each with
+    /// its description and IMU name.
     ///
     /// # Errors
     /// [`Error::Device`] for an invalid IMU name, or when no port is given.
     pub fn from_ports(ports: Vec<(String, String, Box<dyn SerialPort>)>) -> Result<Self, Error> {
+        Self::from_ports_with(ports, &SerialProtocol::Xbus)
+    }
+
+    /// [`SerialSource::from_ports`] for any protocol.
+    ///
+    /// # Errors
+    /// As [`SerialSource::from_ports`].
+    pub fn from_ports_with(
+        ports: Vec<(String, String, Box<dyn SerialPort>)>,
+        protocol: &SerialProtocol,
+    ) -> Result<Self, Error> {
         if ports.is_empty() {
-            return Err(Error::Device { device: "xbus".into(), message: "no serial port configured".into() });
+            return Err(Error::Device { device: protocol.name().into(), message: "no serial port configured".into() });
         }
         let (tx, rx) = mpsc::channel();
         let stop = Arc::new(AtomicBool::new(false));
@@ -149,7 +266,7 @@ impl XbusSerialSource {
             states.push(PortState {
                 path: path.clone(),
                 imu: name,
-                decoder: XbusDecoder::new(i as u32),
+                decoder: protocol.decoder(i as u32),
                 clock: DeviceClock::new(),
                 counter: Unwrapper::u16(),
                 fit: ClockFit::new(ClockFitConfig::default()),
@@ -159,12 +276,19 @@ impl XbusSerialSource {
             });
             let (tx, stop) = (tx.clone(), Arc::clone(&stop));
             let t = std::thread::Builder::new()
-                .name(format!("xbus-{i}"))
+                .name(format!("{}-{i}", protocol.name()))
                 .spawn(move || read_port(i, port, &tx, &stop))
                 .map_err(|e| Error::Device { device: path, message: format!("cannot start reader thread: {e}") })?;
             threads.push(t);
         }
-        Ok(Self { ports: states, rx, queue: std::collections::VecDeque::new(), stop, threads })
+        Ok(Self {
+            protocol: protocol.name(),
+            ports: states,
+            rx,
+            queue: std::collections::VecDeque::new(),
+            stop,
+            threads,
+        })
     }
 
     /// Decoding statistics of each port (path, counts).
@@ -223,6 +347,7 @@ impl XbusSerialSource {
         epoch.time_s = device_ns as f64 * 1e-9;
         epoch.device_time_ns = device_time_ns;
         epoch.host_receive_ns = Some(p.host_ns);
+        epoch.replay_time_s = None;
         epoch.readings.clear();
         epoch.readings.push(Reading::new(
             st.imu,
@@ -262,10 +387,10 @@ fn read_port(i: usize, mut port: Box<dyn SerialPort>, tx: &Sender<Chunk>, stop: 
     }
 }
 
-impl Source for XbusSerialSource {
+impl Source for SerialSource {
     fn describe(&self) -> String {
         let ports: Vec<String> = self.ports.iter().map(|p| format!("{} ({})", p.path, p.imu.as_str())).collect();
-        format!("xbus {}", ports.join(", "))
+        format!("{} {}", self.protocol, ports.join(", "))
     }
 
     fn is_replay(&self) -> bool {
@@ -314,6 +439,9 @@ impl Source for XbusSerialSource {
                     p.decoder.stats(),
                     p.without_imu_data
                 );
+                if let Some(e) = p.decoder.last_error() {
+                    s.push_str(&format!("; last bad input: {e}"));
+                }
                 if let Some(r) = &p.closed {
                     s.push_str(&format!("; closed: {r}"));
                 }
@@ -324,7 +452,7 @@ impl Source for XbusSerialSource {
     }
 }
 
-impl Drop for XbusSerialSource {
+impl Drop for SerialSource {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
         for t in self.threads.drain(..) {
@@ -336,6 +464,12 @@ impl Drop for XbusSerialSource {
 /// Port specs of a config section (paths taken as written).
 #[must_use]
 pub fn port_specs(ports: &[kinefuse_pipeline::config::XbusPort]) -> Vec<PortSpec> {
+    ports.iter().map(|p| PortSpec { path: path_str(&p.path), imu: p.imu.clone(), baud: p.baud }).collect()
+}
+
+/// Port specs of a `vectornav` / `text` section (paths taken as written).
+#[must_use]
+pub fn serial_port_specs(ports: &[kinefuse_pipeline::config::SerialPortEntry]) -> Vec<PortSpec> {
     ports.iter().map(|p| PortSpec { path: path_str(&p.path), imu: p.imu.clone(), baud: p.baud }).collect()
 }
 

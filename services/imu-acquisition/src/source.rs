@@ -1,4 +1,4 @@
-//! The [`Source`] trait: where IMU readings come from (a recording now; serial and CAN drivers later).
+//! The [`Source`] trait: where IMU readings come from (a recording, serial devices, a CAN log).
 
 use kinefuse_msgs::{Name, imu_status};
 
@@ -45,6 +45,9 @@ pub struct Epoch {
     /// Host `CLOCK_MONOTONIC` when the epoch was read, ns; `None` = stamp each sample at publication
     /// (replays).
     pub host_receive_ns: Option<i64>,
+    /// The recording time the replay pacing follows, s, when it is not `time_s` (candump logs: the log's
+    /// receive time, common to every node, while `time_s` is each device's own clock).
+    pub replay_time_s: Option<f64>,
     /// The readings, in publication order.
     pub readings: Vec<Reading>,
 }
@@ -63,8 +66,9 @@ pub enum Next {
 
 /// A producer of timestamped IMU readings, one [`Epoch`] at a time.
 ///
-/// Implemented by [`crate::ReplaySource`] (recorded files); serial (Xbus, VectorNav, text) and CAN
-/// readers implement the same trait, and [`crate::run_source`] publishes any of them.
+/// Implemented by [`crate::ReplaySource`] (recorded files), [`crate::SerialSource`] (Xbus, VectorNav and
+/// text devices on serial ports) and [`crate::CandumpSource`] (candump logs); [`crate::run_source`]
+/// publishes any of them.
 pub trait Source {
     /// What this source reads, for logs and stats (e.g. the file path or the device).
     fn describe(&self) -> String;
