@@ -156,7 +156,9 @@ pub struct JointSample {
     pub values: [f64; MAX_JOINTS],
 }
 
-/// Status bits of a [`StateEstimate`] (the estimator's `StepStatus` bits, plus pipeline bits).
+/// Status bits of a [`StateEstimate`]: bits 0–15 are the filter's `StepStatus` bits, bits 16 and up are set
+/// by the live estimator (stream gaps and faults, bridging, restarts). Adding a bit is not a layout change
+/// (no [`SCHEMA_VERSION`] bump); changing the meaning of one is.
 pub mod estimate_status {
     /// No measurement rows at this step: the estimate is a prediction.
     pub const PREDICT_ONLY: u32 = 1;
@@ -170,6 +172,29 @@ pub mod estimate_status {
     pub const INPUT_GAP: u32 = 1 << 16;
     /// A stream was given up on (its samples did not arrive within the wait bound).
     pub const LATE_STREAM: u32 = 1 << 17;
+    /// An input sample before this step was rejected (duplicate, out of order, late, NaN time) or carried
+    /// ±∞ values (see the estimator's fault counts).
+    pub const INPUT_FAULT: u32 = 1 << 18;
+    /// A time gap before this step was bridged by prediction-only steps.
+    pub const BRIDGED: u32 = 1 << 19;
+    /// The first estimate of a restarted estimator process (the filter was re-initialised).
+    pub const RESTARTED: u32 = 1 << 20;
+    /// A filter step failed before this one (its epoch was skipped).
+    pub const STEP_FAILED: u32 = 1 << 21;
+
+    /// Every bit above, with its name (for printing status words).
+    pub const ALL: [(u32, &str); 10] = [
+        (PREDICT_ONLY, "PREDICT_ONLY"),
+        (DROPPED_NON_FINITE, "DROPPED_NON_FINITE"),
+        (UPDATE_SKIPPED, "UPDATE_SKIPPED"),
+        (CONVERGED_EARLY, "CONVERGED_EARLY"),
+        (INPUT_GAP, "INPUT_GAP"),
+        (LATE_STREAM, "LATE_STREAM"),
+        (INPUT_FAULT, "INPUT_FAULT"),
+        (BRIDGED, "BRIDGED"),
+        (RESTARTED, "RESTARTED"),
+        (STEP_FAILED, "STEP_FAILED"),
+    ];
 }
 
 /// The estimate after one filter step.
@@ -318,6 +343,18 @@ mod tests {
         assert_eq!(std::mem::align_of::<StateEstimate>(), 8);
         let e = StateEstimate::empty(40);
         assert_eq!(e.n_joints as usize, MAX_JOINTS);
+    }
+
+    #[test]
+    fn estimate_status_bits_are_distinct_single_bits() {
+        let mut seen = 0u32;
+        for (bit, name) in estimate_status::ALL {
+            assert_eq!(bit.count_ones(), 1, "{name}");
+            assert_eq!(seen & bit, 0, "{name}");
+            seen |= bit;
+        }
+        assert_eq!(estimate_status::INPUT_FAULT, 1 << 18);
+        assert_eq!(estimate_status::STEP_FAILED, 1 << 21);
     }
 
     #[test]

@@ -10,11 +10,11 @@
 //!
 //! Faults never stop the run: duplicated, out-of-order, late or NaN-stamped samples are dropped and
 //! counted ([`kinefuse_batch::assembler::StreamFaults`]), non-finite values are missing data, and the next
-//! estimate carries [`status::INPUT_FAULT`]; a time gap longer than [`BRIDGE_AFTER_STEPS`] filter periods
+//! estimate carries [`estimate_status::INPUT_FAULT`]; a time gap longer than [`BRIDGE_AFTER_STEPS`] filter periods
 //! (a dropout, a restarted producer, a clock jump) is bridged by prediction-only steps at the filter
-//! period and flagged [`status::BRIDGED`]; a filter step that fails (non-finite prediction) is counted and
+//! period and flagged [`estimate_status::BRIDGED`]; a filter step that fails (non-finite prediction) is counted and
 //! skipped, the filter staying where it was. A restarted estimator (`kinefuse run` restart) starts from
-//! the configured initial state and flags its first estimate [`status::RESTARTED`].
+//! the configured initial state and flags its first estimate [`estimate_status::RESTARTED`].
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -31,19 +31,9 @@ use kinefuse_msgs::{
 use kinefuse_pipeline::bus::Bus;
 use kinefuse_pipeline::config::{Mode, PipelineConfig};
 
-/// Status bits of [`StateEstimate`] added by this service (above the `kinefuse_msgs::estimate_status`
-/// ones; to move into kinefuse-msgs with the next schema change).
-pub mod status {
-    /// An input sample before this step was rejected (duplicate, out of order, late, NaN time) or carried
-    /// ±∞ values (see the run's fault counts).
-    pub const INPUT_FAULT: u32 = 1 << 18;
-    /// A time gap before this step was bridged by prediction-only steps.
-    pub const BRIDGED: u32 = 1 << 19;
-    /// The first estimate of a restarted estimator process (the filter was re-initialised).
-    pub const RESTARTED: u32 = 1 << 20;
-    /// A filter step failed before this one (its epoch was skipped).
-    pub const STEP_FAILED: u32 = 1 << 21;
-}
+/// The pipeline status bits this service sets, now defined in kinefuse-msgs ([`estimate_status`]); kept as
+/// an alias for existing users.
+pub use kinefuse_msgs::estimate_status as status;
 
 /// Environment variable `kinefuse run` sets to the restart count of the service (absent or 0: first run).
 pub const RESTART_COUNT_ENV: &str = "KINEFUSE_RESTART_COUNT";
@@ -166,7 +156,7 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
     let mut joints_seq = SeqCheck::default();
     let mut joint_names: Vec<String> = Vec::new();
     let mut faults_seen = 0u64;
-    let mut pending_flags = if restarted { status::RESTARTED } else { 0 };
+    let mut pending_flags = if restarted { estimate_status::RESTARTED } else { 0 };
     let mut newest_rx = 0i64;
     let mut gap_flag = 0u32;
     let mut compute = Duration::ZERO;
@@ -255,7 +245,7 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
         let faults = asm.faults().total();
         if faults > faults_seen {
             faults_seen = faults;
-            pending_flags |= status::INPUT_FAULT;
+            pending_flags |= estimate_status::INPUT_FAULT;
         }
         for epoch in ready {
             let f = match &mut filter {
@@ -285,20 +275,20 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
                     }
                     if f.step(t, &[]).is_err() {
                         stats.failed_steps += 1;
-                        pending_flags |= status::STEP_FAILED;
+                        pending_flags |= estimate_status::STEP_FAILED;
                         break;
                     }
                     stats.bridge_steps += 1;
                 }
                 stats.bridged_gaps += 1;
-                pending_flags |= status::BRIDGED;
+                pending_flags |= estimate_status::BRIDGED;
             }
             let start = Instant::now();
             let report = match f.step(epoch.t_s, &epoch.obs) {
                 Ok(r) => r,
                 Err(e) => {
                     stats.failed_steps += 1;
-                    pending_flags |= status::STEP_FAILED;
+                    pending_flags |= estimate_status::STEP_FAILED;
                     if stats.failed_steps <= 3 {
                         eprintln!("kinefuse-estimator: warning: step at t = {} s skipped: {e}", epoch.t_s);
                     }
