@@ -69,9 +69,12 @@ fn play(mut master: TTYPort, frames: Vec<Vec<u8>>) -> std::thread::JoinHandle<()
     })
 }
 
+/// One row being rebuilt: time, then (gyro, accel) per IMU of [`IMUS`].
+type WideRow = (f64, [Option<([f64; 3], [f64; 3])>; 3]);
+
 /// The samples as a wide IMU CSV (rows by PacketCounter; values printed exactly).
 fn write_wide_csv(path: &Path, samples: &[ImuSample]) -> usize {
-    let mut rows: BTreeMap<u64, (f64, [Option<([f64; 3], [f64; 3])>; 3])> = BTreeMap::new();
+    let mut rows: BTreeMap<u64, WideRow> = BTreeMap::new();
     for s in samples {
         let k = IMUS.iter().position(|n| *n == s.sensor.as_str()).expect("a configured IMU");
         let row = rows.entry(s.epoch).or_insert((s.time_s, [None; 3]));
