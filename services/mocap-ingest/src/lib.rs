@@ -3,8 +3,9 @@
 //! The service that publishes marker frames on `<prefix>/mocap`: one
 //! [`kinefuse_msgs::MarkerFrameHeader`] + `[`[`kinefuse_msgs::Marker`]`]` slice per frame, and a
 //! notification of `<prefix>/notify` after each. Frames come from a [`FrameSource`]: the replay of a TRC
-//! or C3D file ([`TrcReplay`], chosen by the file extension) or a live Qualisys QTM server
-//! ([`qtm::QtmClient`], `[mocap] source = "qtm"`).
+//! or C3D file ([`TrcReplay`], chosen by the file extension), a live Qualisys QTM server
+//! ([`qtm::QtmClient`], `[mocap] source = "qtm"`) or a live OptiTrack NatNet server
+//! ([`natnet::NatnetClient`], `[mocap] source = "natnet"`).
 //!
 //! A run ([`run`], [`run_with`], [`run_source`]) works like imu-acquisition's:
 //! 1. reads the TRC (errors name the file and line), opens the bus and the publishers, notifies;
@@ -19,6 +20,7 @@
 //! A stop request (the `stop` callback, SIGINT, SIGTERM) ends the run between frames; `END_OF_STREAM`
 //! is still sent with the `count`/`last_sequence` actually published ([`RunStats::stopped`] is set).
 
+pub mod natnet;
 pub mod qtm;
 mod source;
 
@@ -199,13 +201,53 @@ pub fn open_source(cfg: &PipelineConfig) -> Result<(Box<dyn FrameSource>, Plan),
             let source = qtm::QtmClient::connect(&q.host, q.port, opts)?;
             Ok((Box::new(source), Plan { timing: Timing::AsFastAsPossible, wait_for_subscribers: 0 }))
         }
-        MocapSection::Natnet(n) => Err(Error::Config {
-            path: cfg.source.clone(),
-            message: format!(
-                "[mocap] source = \"natnet\" ({}:{}): the NatNet client is not implemented in this version; use \"qtm\" or \"replay\"",
-                n.host, n.command_port
-            ),
-        }),
+        MocapSection::Natnet(n) => {
+            let bad = |message: String| Error::Config { path: cfg.source.clone(), message };
+            let timeout = Duration::try_from_secs_f64(n.timeout_s).ok().filter(|t| !t.is_zero()).ok_or_else(|| {
+                bad(format!("[mocap] timeout-s: expected a positive number of seconds, found {}", n.timeout_s))
+            })?;
+            let idle_timeout = match Duration::try_from_secs_f64(n.idle_timeout_s) {
+                Ok(d) if d.is_zero() => None,
+                Ok(d) => Some(d),
+                Err(_) => {
+                    return Err(bad(format!(
+                        "[mocap] idle-timeout-s: expected 0 (wait forever) or a positive number of seconds, found {}",
+                        n.idle_timeout_s
+                    )));
+                }
+            };
+            let local_address = n.local_address.parse().map_err(|_| {
+                bad(format!("[mocap] local-address: `{}` is not an IP address (e.g. \"0.0.0.0\")", n.local_address))
+            })?;
+            let multicast = n
+                .multicast
+                .as_deref()
+                .map(|g| {
+                    g.parse::<std::net::Ipv4Addr>().ok().filter(std::net::Ipv4Addr::is_multicast).ok_or_else(|| {
+                        bad(format!("[mocap] multicast: `{g}` is not an IPv4 multicast group (e.g. \"239.255.42.99\")"))
+                    })
+                })
+                .transpose()?;
+            let version = n
+                .natnet_version
+                .as_deref()
+                .map(|v| {
+                    natnet::Version::parse(v)
+                        .ok_or_else(|| bad(format!("[mocap] natnet-version: `{v}` is not a version like \"3.1\"")))
+                })
+                .transpose()?;
+            let opts = natnet::NatnetOptions {
+                command_port: n.command_port,
+                data_port: n.data_port,
+                local_address,
+                multicast,
+                version,
+                timeout,
+                idle_timeout,
+            };
+            let source = natnet::NatnetClient::connect(&n.host, opts)?;
+            Ok((Box::new(source), Plan { timing: Timing::AsFastAsPossible, wait_for_subscribers: 0 }))
+        }
     }
 }
 
