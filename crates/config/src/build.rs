@@ -379,6 +379,52 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
             markers: kinds.iter().any(|k| k == "marker"),
         });
     }
+    if let Some(i) = &cfg.integrity {
+        use kinefuse_estimator::integrity::GateThreshold;
+        let g = &i.gate;
+        let pick = |kind: &str, p: Option<f64>, d: Option<f64>| -> Result<Option<GateThreshold>, ConfigError> {
+            match (p, d) {
+                (Some(_), Some(_)) => {
+                    Err(ConfigError::new(src, format!("[integrity] gate: give {kind} or {kind}-distance, not both")))
+                }
+                (Some(p), None) if !(p > 0.5 && p < 1.0) => {
+                    Err(ConfigError::new(src, format!("[integrity] gate.{kind} = {p}: a probability in (0.5, 1)")))
+                }
+                (None, Some(d)) if !(d > 0.0 && d.is_finite()) => {
+                    Err(ConfigError::new(src, format!("[integrity] gate.{kind}-distance = {d}: must be > 0")))
+                }
+                (Some(p), None) => Ok(Some(GateThreshold::Probability(p))),
+                (None, Some(d)) => Ok(Some(GateThreshold::Distance(d))),
+                (None, None) => Ok(None),
+            }
+        };
+        let markers = pick("marker", g.marker, g.marker_distance)?;
+        let imus = pick("imu", g.imu, g.imu_distance)?;
+        let joint_sensors = pick("joint", g.joint, g.joint_distance)?;
+        let any = markers.is_some() || imus.is_some() || joint_sensors.is_some();
+        opts.integrity = kinefuse_estimator::integrity::Integrity {
+            gate: any.then_some(kinefuse_estimator::integrity::Gate {
+                markers,
+                imus,
+                joint_sensors,
+                after_steps: i.gate_after_steps,
+            }),
+            clamp_to_limits: i.clamp_to_limits,
+            nis_reset: match &i.nis_reset {
+                Some(r) if r.window_steps == 0 || !(r.max_mean_nis_per_row > 0.0) => {
+                    return Err(ConfigError::new(
+                        src,
+                        "[integrity.nis-reset]: window-steps must be >= 1 and max-mean-nis-per-row > 0",
+                    ));
+                }
+                Some(r) => Some(kinefuse_estimator::integrity::NisReset {
+                    window_steps: r.window_steps,
+                    max_mean_nis_per_row: r.max_mean_nis_per_row,
+                }),
+                None => None,
+            },
+        };
+    }
     let pn = &cfg.process_noise;
     let mut q = per_joint(cfg, "[process-noise] q", &pn.q, n)?;
     q.extend(per_joint(cfg, "[process-noise] qd", &pn.qd, n)?);

@@ -54,6 +54,9 @@ pub struct Config {
     /// Measurement-noise adaptation from the innovations.
     #[serde(default)]
     pub adaptive_noise: Option<AdaptiveNoiseSection>,
+    /// Innovation gating and divergence checks.
+    #[serde(default)]
+    pub integrity: Option<IntegritySection>,
     /// The file this config was read from (set by the loader).
     #[serde(skip)]
     pub source: PathBuf,
@@ -581,4 +584,54 @@ fn static_floor() -> f64 {
 }
 fn unit_per_joint() -> PerJoint {
     PerJoint::All(1.0)
+}
+
+/// `[integrity]`: innovation gating of measurement blocks and divergence recovery (all off unless given).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct IntegritySection {
+    /// Innovation gate per sensor kind, e.g. `gate = { marker = 0.9999, imu-distance = 60 }`. Kinds not given
+    /// are not gated.
+    #[serde(default)]
+    pub gate: GateSection,
+    /// Filter steps before gating starts (default 50).
+    #[serde(default = "gate_after")]
+    pub gate_after_steps: u64,
+    /// Clamp joint angles to the URDF's finite limits (inflating their variance).
+    #[serde(default)]
+    pub clamp_to_limits: bool,
+    /// Reset the joint-state covariance to P0 when the mean NIS per row over a window exceeds a bound.
+    pub nis_reset: Option<NisResetSection>,
+}
+
+/// `[integrity.nis-reset]`.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct NisResetSection {
+    /// Window, steps.
+    pub window_steps: usize,
+    /// Bound on the mean NIS per row (≈ 1 when consistent).
+    pub max_mean_nis_per_row: f64,
+}
+
+/// `[integrity] gate`: per kind either a pass probability (`marker = 0.9999`: χ² quantile of the block's
+/// dimension) or a Mahalanobis distance in standard deviations (`imu-distance = 60`).
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct GateSection {
+    /// Markers: pass probability.
+    pub marker: Option<f64>,
+    /// Markers: distance, σ.
+    pub marker_distance: Option<f64>,
+    /// Gyroscopes and accelerometers: pass probability.
+    pub imu: Option<f64>,
+    /// Gyroscopes and accelerometers: distance, σ.
+    pub imu_distance: Option<f64>,
+    /// Encoders and torque sensors: pass probability.
+    pub joint: Option<f64>,
+    /// Encoders and torque sensors: distance, σ.
+    pub joint_distance: Option<f64>,
+}
+fn gate_after() -> u64 {
+    50
 }

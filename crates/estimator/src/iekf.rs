@@ -59,6 +59,14 @@ impl StepStatus {
     pub const UPDATE_SKIPPED: u32 = 4;
     /// The iteration stopped on the tolerance before `max_iterations`.
     pub const CONVERGED_EARLY: u32 = 8;
+    /// Some measurement blocks failed the innovation gate and were left out ([`StepReport::rejected`]).
+    pub const GATED: u32 = 16;
+    /// The posterior covariance lost positive definiteness; the prediction's was kept.
+    pub const COVARIANCE_REPAIRED: u32 = 32;
+    /// A joint angle left the model's limits and was clamped.
+    pub const LIMIT_CLAMPED: u32 = 64;
+    /// Persistently large innovations: the joint-state covariance was reset to the initial one.
+    pub const RESET: u32 = 128;
     /// Whether a flag is set.
     #[must_use]
     pub fn has(self, flag: u32) -> bool {
@@ -79,6 +87,8 @@ pub struct StepReport {
     pub nis: f64,
     /// Flags.
     pub status: StepStatus,
+    /// Measurement blocks rejected by the innovation gate.
+    pub rejected: usize,
 }
 
 #[derive(Debug)]
@@ -106,6 +116,7 @@ struct Workspace {
     nu: DVector<f64>,
     z: DVector<f64>,
     rows: Vec<Row>,
+    kept: Vec<Row>,
 }
 
 impl Workspace {
@@ -136,6 +147,7 @@ impl Workspace {
             nu: DVector::zeros(cap),
             z: DVector::zeros(cap),
             rows: Vec::with_capacity(cap),
+            kept: Vec::with_capacity(cap),
         }
     }
     fn capacity(&self) -> usize {
@@ -157,6 +169,13 @@ pub struct Iekf {
     /// Adaptive-noise scale per sensor axis and the number of updates per sensor.
     noise_scale: Vec<[f64; 3]>,
     noise_updates: Vec<u64>,
+    /// Initial covariance (for [`crate::integrity::NisReset`]).
+    p0: DMatrix<f64>,
+    /// χ² gate thresholds per gated kind and block dimension 0..=3.
+    gate_threshold: [[f64; 4]; 3],
+    /// Ring of `(nis, rows)` of the last steps for the NIS reset, and its sums.
+    nis_ring: Vec<(f64, f64)>,
+    nis_sum: (f64, f64),
 }
 
 /// What one filter step leaves for a fixed-interval smoother (see [`crate::smoother`]).
@@ -284,6 +303,9 @@ impl Iekf {
         let cap = setup.max_rows().max(1);
         let ws = Workspace::new(&setup, cap);
         let setup_sensors = setup.sensors.len();
+        let integrity = &setup.options.integrity;
+        let gate_threshold = integrity.gate.as_ref().map_or([[f64::INFINITY; 4]; 3], |g| g.thresholds());
+        let nis_window = integrity.nis_reset.as_ref().map_or(0, |r| r.window_steps);
         Ok(Self {
             x: DVector::from_column_slice(x0),
             p: p0.clone(),
@@ -295,6 +317,10 @@ impl Iekf {
             history: None,
             noise_scale: vec![[1.0; 3]; setup_sensors],
             noise_updates: vec![0; setup_sensors],
+            p0: p0.clone(),
+            gate_threshold,
+            nis_ring: Vec::with_capacity(nis_window),
+            nis_sum: (0.0, 0.0),
         })
     }
 
@@ -499,27 +525,14 @@ impl Iekf {
         }
 
         // R (block diagonal) for the present rows.
-        ws.r.view_mut((0, 0), (m, m)).fill(0.0);
-        for r in &ws.rows {
-            let s = &setup.sensors[r.sensor];
-            let c = s.covariance_at(t_s);
-            let d = s.kind.dim();
-            ws.r.view_mut((r.offset, r.offset), (d, d)).copy_from(c);
-            if setup.options.adaptive_noise.is_some() {
-                let sc = &self.noise_scale[r.sensor];
-                for i in 0..d {
-                    for j in 0..d {
-                        ws.r[(r.offset + i, r.offset + j)] *= (sc[i] * sc[j]).sqrt();
-                    }
-                }
-            }
-        }
+        fill_r(&setup, &ws.rows, m, t_s, &self.noise_scale, &mut ws.r);
 
         // 3. Gauss–Newton iterations.
         ws.x_it.copy_from(&ws.x_pred);
-        let target = Target::Measure { rows: &ws.rows, level };
         let mut updated = false;
+        let gate = setup.options.integrity.gate.as_ref().filter(|g| self.steps >= g.after_steps);
         for it in 0..setup.options.max_iterations {
+            let target = Target::Measure { rows: &ws.rows, level };
             {
                 let w = &mut ws.workers[0];
                 evaluate(&setup, &mut w.data, &mut w.rk, &mut w.tau, target, ws.x_it.as_slice(), &mut w.plus);
@@ -573,6 +586,49 @@ impl Iekf {
             let phtm = ws.pht.view((0, 0), (n, m));
             ws.s.view_mut((0, 0), (m, m)).gemm_tr(1.0, &htm, &phtm, 0.0);
             ws.s.view_mut((0, 0), (m, m)).zip_apply(&ws.r.view((0, 0), (m, m)), |s, r| *s += r);
+            if it == 0
+                && let Some(g) = gate
+            {
+                // Innovation gate per block at the prior (ν = y − h(x̌)); rejected blocks leave the step.
+                ws.kept.clear();
+                for r in &ws.rows {
+                    let kind = &setup.sensors[r.sensor].kind;
+                    let d = kind.dim();
+                    let pass = match crate::integrity::Gate::kind_index(kind) {
+                        Some(k) if g.threshold_of(kind).is_some() => {
+                            block_mahalanobis(&ws.s, r.offset, d, &ws.y, &ws.hx) <= self.gate_threshold[k][d]
+                        }
+                        _ => true,
+                    };
+                    if pass {
+                        ws.kept.push(*r);
+                    }
+                }
+                let rejected = ws.rows.len() - ws.kept.len();
+                if rejected > 0 {
+                    report.rejected = rejected;
+                    report.status.0 |= StepStatus::GATED;
+                    m = compact_rows(&mut ws.rows, &ws.kept, &setup, &mut ws.y, &mut ws.hx, &mut ws.h, n);
+                    report.rows = m;
+                    if m == 0 {
+                        self.x.copy_from(&ws.x_pred);
+                        self.p.copy_from(&ws.p_pred);
+                        self.finish_step(t_s, dt > 0.0, dt);
+                        report.status.0 |= StepStatus::PREDICT_ONLY;
+                        return Ok(report);
+                    }
+                    fill_r(&setup, &ws.rows, m, t_s, &self.noise_scale, &mut ws.r);
+                    let hm = ws.h.view((0, 0), (m, n));
+                    hm.transpose_to(&mut ws.ht.view_mut((0, 0), (n, m)));
+                    let htm = ws.ht.view((0, 0), (n, m));
+                    ws.pht.view_mut((0, 0), (n, m)).gemm(1.0, &ws.p_pred, &htm, 0.0);
+                    let phtm = ws.pht.view((0, 0), (n, m));
+                    ws.s.view_mut((0, 0), (m, m)).gemm_tr(1.0, &htm, &phtm, 0.0);
+                    ws.s.view_mut((0, 0), (m, m)).zip_apply(&ws.r.view((0, 0), (m, m)), |s, r| *s += r);
+                }
+            }
+            let hm = ws.h.view((0, 0), (m, n));
+            let phtm = ws.pht.view((0, 0), (n, m));
             if !cholesky_leading(&mut ws.s, m) {
                 report.status.0 |= StepStatus::UPDATE_SKIPPED;
                 break;
@@ -642,6 +698,7 @@ impl Iekf {
         if let Some(a) = &setup.options.adaptive_noise {
             // Posterior residual ε = y − h(x̂) (into nu) and diag(H P̂ Hᵀ) (into z), H of the last iterate.
             let w = &mut ws.workers[0];
+            let target = Target::Measure { rows: &ws.rows, level };
             evaluate(&setup, &mut w.data, &mut w.rk, &mut w.tau, target, self.x.as_slice(), &mut w.plus);
             for i in 0..m {
                 ws.nu[i] = ws.y[i] - w.plus[i];
@@ -661,8 +718,69 @@ impl Iekf {
                 &mut self.noise_updates,
             );
         }
+        self.check_integrity(&mut report);
         self.finish_step(t_s, dt > 0.0, dt);
         Ok(report)
+    }
+
+    /// Divergence checks after an update (see [`crate::integrity`]).
+    fn check_integrity(&mut self, report: &mut StepReport) {
+        let n = self.x.len();
+        // Covariance: a non-positive or non-finite diagonal means the update broke it.
+        if (0..n).any(|i| !(self.p[(i, i)] > 0.0 && self.p[(i, i)].is_finite())) {
+            self.p.copy_from(&self.ws.p_pred);
+            report.status.0 |= StepStatus::COVARIANCE_REPAIRED;
+        }
+        let setup = &self.setup;
+        let integrity = &setup.options.integrity;
+        if integrity.clamp_to_limits {
+            let model = &setup.model;
+            for j in 0..model.nv {
+                let (lo, hi) = (model.lower_limits[j], model.upper_limits[j]);
+                if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                    continue;
+                }
+                let q = self.x[j];
+                let c = q.clamp(lo, hi);
+                if c != q {
+                    self.x[j] = c;
+                    self.p[(j, j)] += (q - c) * (q - c);
+                    report.status.0 |= StepStatus::LIMIT_CLAMPED;
+                }
+            }
+        }
+        if let Some(r) = &integrity.nis_reset
+            && r.window_steps > 0
+            && report.rows > 0
+        {
+            let entry = (report.nis, report.rows as f64);
+            if self.nis_ring.len() < r.window_steps {
+                self.nis_ring.push(entry);
+            } else {
+                let k = (self.steps as usize) % r.window_steps;
+                let old = std::mem::replace(&mut self.nis_ring[k], entry);
+                self.nis_sum.0 -= old.0;
+                self.nis_sum.1 -= old.1;
+            }
+            self.nis_sum.0 += entry.0;
+            self.nis_sum.1 += entry.1;
+            if self.nis_ring.len() == r.window_steps && self.nis_sum.0 > r.max_mean_nis_per_row * self.nis_sum.1 {
+                let base = setup.joint_state_dim();
+                for i in 0..n {
+                    for j in 0..n {
+                        if i < base || j < base {
+                            self.p[(i, j)] = if i < base && j < base { self.p0[(i, j)] } else { 0.0 };
+                        }
+                    }
+                }
+                for i in base..n {
+                    self.p[(i, i)] = self.p[(i, i)].max(self.p0[(i, i)]);
+                }
+                self.nis_ring.clear();
+                self.nis_sum = (0.0, 0.0);
+                report.status.0 |= StepStatus::RESET;
+            }
+        }
     }
 
     /// The adaptive-noise scale factors of a sensor's axes (1 without adaptation).
@@ -731,4 +849,72 @@ fn adapt_noise(
             scale[r.sensor][i] = v.clamp(1.0 / a.max_ratio, a.max_ratio);
         }
     }
+}
+
+/// Fills the block-diagonal `R` of the present rows (with the adaptive-noise scales).
+fn fill_r(setup: &FilterSetup, rows: &[Row], m: usize, t_s: f64, noise_scale: &[[f64; 3]], r_mat: &mut DMatrix<f64>) {
+    r_mat.view_mut((0, 0), (m, m)).fill(0.0);
+    for r in rows {
+        let s = &setup.sensors[r.sensor];
+        let c = s.covariance_at(t_s);
+        let d = s.kind.dim();
+        r_mat.view_mut((r.offset, r.offset), (d, d)).copy_from(c);
+        if setup.options.adaptive_noise.is_some() {
+            let sc = &noise_scale[r.sensor];
+            for i in 0..d {
+                for j in 0..d {
+                    r_mat[(r.offset + i, r.offset + j)] *= (sc[i] * sc[j]).sqrt();
+                }
+            }
+        }
+    }
+}
+
+/// `ν_bᵀ S_bb⁻¹ ν_b` of one block (`d` ≤ 3 rows from `offset`), `ν = y − hx`; ∞ when `S_bb` is singular.
+fn block_mahalanobis(s: &DMatrix<f64>, offset: usize, d: usize, y: &DVector<f64>, hx: &DVector<f64>) -> f64 {
+    let mut a = nalgebra::Matrix3::<f64>::identity();
+    let mut v = nalgebra::Vector3::<f64>::zeros();
+    for i in 0..d {
+        v[i] = y[offset + i] - hx[offset + i];
+        for j in 0..d {
+            a[(i, j)] = s[(offset + i, offset + j)];
+        }
+    }
+    match a.cholesky() {
+        Some(c) => {
+            let z = c.solve(&v);
+            v.dot(&z)
+        }
+        None => f64::INFINITY,
+    }
+}
+
+/// Keeps only the `kept` blocks (in order): moves their rows of `y`, `hx` and `H` (first `n` columns) up,
+/// rewrites `rows` with the new offsets and returns the new row count.
+fn compact_rows(
+    rows: &mut Vec<Row>,
+    kept: &[Row],
+    setup: &FilterSetup,
+    y: &mut DVector<f64>,
+    hx: &mut DVector<f64>,
+    h: &mut DMatrix<f64>,
+    n: usize,
+) -> usize {
+    rows.clear();
+    let mut m = 0;
+    for r in kept {
+        let d = setup.sensors[r.sensor].kind.dim();
+        if r.offset != m {
+            for i in 0..d {
+                y[m + i] = y[r.offset + i];
+                hx[m + i] = hx[r.offset + i];
+                for c in 0..n {
+                    h[(m + i, c)] = h[(r.offset + i, c)];
+                }
+            }
+        }
+        rows.push(Row { sensor: r.sensor, offset: m });
+        m += d;
+    }
+    m
 }

@@ -11,6 +11,7 @@
 
 mod error;
 mod iekf;
+pub mod integrity;
 mod jacobian;
 pub mod process;
 mod sensor;

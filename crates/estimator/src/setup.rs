@@ -66,6 +66,8 @@ pub struct FilterOptions {
     pub measurement_jacobian: MeasurementJacobian,
     /// Measurement-noise adaptation (`None`: the configured covariances are used as they are).
     pub adaptive_noise: Option<AdaptiveNoise>,
+    /// Innovation gating and divergence checks (off by default).
+    pub integrity: crate::integrity::Integrity,
 }
 
 /// Residual-based covariance matching of the measurement noise: per sensor axis a scale `s_i` on the
@@ -124,6 +126,7 @@ impl FilterOptions {
             process_jacobian: ProcessJacobian::Flow,
             measurement_jacobian: MeasurementJacobian::Numeric,
             adaptive_noise: None,
+            integrity: crate::integrity::Integrity::default(),
         }
     }
 }
