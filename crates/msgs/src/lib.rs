@@ -168,6 +168,14 @@ pub mod estimate_status {
     pub const UPDATE_SKIPPED: u32 = 4;
     /// The iteration converged before the maximum.
     pub const CONVERGED_EARLY: u32 = 8;
+    /// Measurement blocks failed the innovation gate and were left out (`[integrity] gate`).
+    pub const GATED: u32 = 16;
+    /// The posterior covariance lost positive definiteness; the prediction's was kept.
+    pub const COVARIANCE_REPAIRED: u32 = 32;
+    /// A joint angle left the model's limits and was clamped (`[integrity] clamp-to-limits`).
+    pub const LIMIT_CLAMPED: u32 = 64;
+    /// Persistently large innovations reset the joint-state covariance (`[integrity.nis-reset]`).
+    pub const RESET: u32 = 128;
     /// An input stream had a sequence gap before this step.
     pub const INPUT_GAP: u32 = 1 << 16;
     /// A stream was given up on (its samples did not arrive within the wait bound).
@@ -183,11 +191,15 @@ pub mod estimate_status {
     pub const STEP_FAILED: u32 = 1 << 21;
 
     /// Every bit above, with its name (for printing status words).
-    pub const ALL: [(u32, &str); 10] = [
+    pub const ALL: [(u32, &str); 14] = [
         (PREDICT_ONLY, "PREDICT_ONLY"),
         (DROPPED_NON_FINITE, "DROPPED_NON_FINITE"),
         (UPDATE_SKIPPED, "UPDATE_SKIPPED"),
         (CONVERGED_EARLY, "CONVERGED_EARLY"),
+        (GATED, "GATED"),
+        (COVARIANCE_REPAIRED, "COVARIANCE_REPAIRED"),
+        (LIMIT_CLAMPED, "LIMIT_CLAMPED"),
+        (RESET, "RESET"),
         (INPUT_GAP, "INPUT_GAP"),
         (LATE_STREAM, "LATE_STREAM"),
         (INPUT_FAULT, "INPUT_FAULT"),
