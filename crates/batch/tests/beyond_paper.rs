@@ -121,10 +121,15 @@ fn q_rmsd_after(o: &Outcome, truth: &kinefuse_sim::Trial, from_s: f64) -> Vec<f6
         .collect()
 }
 
+// The lower IMU's link has no instrumented descendant, so by default the correction about its joint axis is
+// held (`lock-unobservable-axis`, right on the real recordings, where model error swamps the lever-arm
+// information). This simulation is exact, the lever arm suffices, and the test asks for all three
+// components: the lock is switched off here.
 const AUGMENTED: &str = r#"
 [registration]
 estimate = true
 sigma0-deg = 20
+lock-unobservable-axis = false
 [gyro-bias]
 sigma0-degps = 3
 random-walk-degps = 0.0
@@ -215,7 +220,11 @@ fn switched_off_features_reproduce_the_plain_filter_bit_for_bit() {
 fn calibrate_writes_a_registration_the_estimator_loads() {
     let dir = TempDir::new("beyond_calibrate");
     trial(&dir, true);
-    let cfg_path = config(&dir, "cal.toml", "[registration]\nsigma0-deg = 20\n[gyro-bias]\nsigma0-degps = 3\n");
+    let cfg_path = config(
+        &dir,
+        "cal.toml",
+        "[registration]\nsigma0-deg = 20\nlock-unobservable-axis = false\n[gyro-bias]\nsigma0-degps = 3\n",
+    );
     let cfg = kinefuse_config::load(&cfg_path).unwrap();
     let opts = CalibrateOptions { estimate: EstimateOptions::default(), passes: 2 };
     let passes = calibrate(&cfg, &opts, &dir.join("scratch"), &mut |_, _, _| {}).unwrap();

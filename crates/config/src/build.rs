@@ -95,6 +95,11 @@ pub struct AugmentedState {
     pub kind: AugmentKind,
     /// Index of its first state.
     pub state: usize,
+    /// Rotation blocks only: the unit axis (IMU frame) about which the correction is held at 0 (its prior
+    /// σ shrunk 100×) because nothing distinguishes it from the joint angle — the IMU's link has no
+    /// instrumented descendant, so a rotation about its joint axis and an angle offset differ only through
+    /// the IMU's lever arm (`[registration] lock-unobservable-axis`).
+    pub locked_axis: Option<[f64; 3]>,
 }
 
 impl Built {
@@ -483,16 +488,28 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     if p0.iter().any(|v| !(*v > 0.0 && v.is_finite())) {
         return Err(ConfigError::new(src, "[initial.p0]: every variance must be finite and > 0"));
     }
-    let augmented = augment(cfg, &imus, &mut sensors, &mut opts, &mut x0, &mut p0)?;
+    let mut augmented = augment(cfg, &imus, &mut sensors, &mut opts, &mut x0, &mut p0)?;
+    if cfg.registration.lock_unobservable_axis.unwrap_or(true) {
+        lock_unobservable_axes(&model, &sensors, &mut augmented);
+    }
+    let mut p0 = DMatrix::from_diagonal(&DVector::from_vec(p0));
+    for a in &augmented {
+        if let Some(axis) = a.locked_axis {
+            // σ²(I − a aᵀ) + (σ/100)² a aᵀ on the rotation block.
+            let v = p0[(a.state, a.state)];
+            let ax = Vec3::new(axis[0], axis[1], axis[2]);
+            let block = (Mat3::identity() - ax * ax.transpose()) * v + ax * ax.transpose() * (v * 1e-4);
+            for i in 0..3 {
+                for j in 0..3 {
+                    p0[(a.state + i, a.state + j)] = block[(i, j)];
+                }
+            }
+        }
+    }
     let setup = FilterSetup::new(model, sensors, opts).map_err(|e| ConfigError::new(src, e.to_string()))?;
     let mut built = Built {
         setup,
-        initial: InitialState {
-            x0: DVector::from_vec(x0),
-            p0: DMatrix::from_diagonal(&DVector::from_vec(p0)),
-            q_from_truth: init.q_from_truth,
-            static_window,
-        },
+        initial: InitialState { x0: DVector::from_vec(x0), p0, q_from_truth: init.q_from_truth, static_window },
         imus,
         markers,
         joint_sensors,
@@ -591,7 +608,7 @@ fn augment(
         x0.extend([0.0; 3]);
         p0.extend([sd0 * sd0; 3]);
         noise.extend([rw * rw; 3]);
-        out.push(AugmentedState { imu: imu.to_string(), kind, state });
+        out.push(AugmentedState { imu: imu.to_string(), kind, state, locked_axis: None });
         state
     };
     for (name, gi, ai) in imus {
@@ -623,4 +640,35 @@ fn augment(
     }
     opts.process_noise = DVector::from_vec(noise);
     Ok(out)
+}
+
+/// Marks the rotation blocks whose IMU sits on a link with no instrumented (IMU or marker) descendant: the
+/// component of δ about that link's revolute joint axis is then indistinguishable from the joint angle
+/// except through the IMU's lever arm, so it is held (see [`AugmentedState::locked_axis`]).
+fn lock_unobservable_axes(model: &Model, sensors: &[SensorSpec], augmented: &mut [AugmentedState]) {
+    let frame_of = |s: &SensorSpec| match s.kind {
+        SensorKind::Gyroscope { frame } | SensorKind::Accelerometer { frame } | SensorKind::Marker { frame, .. } => {
+            Some(frame)
+        }
+        _ => None,
+    };
+    for a in augmented.iter_mut().filter(|a| a.kind == AugmentKind::Rotation) {
+        let Some(spec) = sensors.iter().find(|s| s.rotation_state == Some(a.state)) else { continue };
+        let Some(f) = frame_of(spec) else { continue };
+        let j = model.frames[f].parent_joint;
+        let joint_axis = match model.joints.get(j) {
+            Some(kinefuse_model::JointModel::Revolute { axis, .. }) => *axis,
+            _ => continue,
+        };
+        let observed_distally = sensors.iter().any(|s| {
+            let Some(g) = frame_of(s) else { return false };
+            let jg = model.frames[g].parent_joint;
+            let marker = matches!(s.kind, SensorKind::Marker { .. });
+            model.supports.get(jg).is_some_and(|sup| sup.contains(&j)) && (jg != j || marker)
+        });
+        if !observed_distally {
+            let axis_imu = model.frames[f].placement.rotation.transpose() * joint_axis;
+            a.locked_axis = Some([axis_imu.x, axis_imu.y, axis_imu.z]);
+        }
+    }
 }

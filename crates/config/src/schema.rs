@@ -431,6 +431,10 @@ pub struct RegistrationSection {
     /// Random-walk standard deviation per nominal step, degrees (default 0: a constant).
     #[serde(default)]
     pub random_walk_deg: f64,
+    /// Hold the correction about the joint axis of IMUs whose link has no instrumented descendant (an
+    /// angle offset of the last joint and a mounting rotation about its axis differ only through the lever
+    /// arm). Default true.
+    pub lock_unobservable_axis: Option<bool>,
 }
 
 /// `[gyro-bias]`: an additive bias per gyroscope, `reading = ω + b`, as a random walk.
