@@ -29,6 +29,7 @@ for t in 1 2 3; do
   run pendulum-imu+smooth config/tcma/pendulum-imu.toml "T$t" "${a[@]}" --smooth
   run pendulum-imu+adaptive "$OUT/configs/pendulum-imu-adaptive.toml" "T$t" "${a[@]}"
   run pendulum-imu+registration "$OUT/configs/pendulum-imu-registration.toml" "T$t" "${a[@]}"
+  run pendulum-imu+registration+smooth "$OUT/configs/pendulum-imu-registration.toml" "T$t" "${a[@]}" --smooth
   run pendulum-imu-markers+smooth config/tcma/pendulum-imu-markers.toml "T$t" "${a[@]}" --markers "$d/markers.trc" --smooth
 done
 k1=(--imu "$TCMA/trials/kuka_T1/imu.csv" --truth "$TCMA/trials/kuka_T1/encoders.csv" --end 19.985)
