@@ -58,7 +58,18 @@ pub fn calibrate(
         if pass == 0 {
             prior = outcome.built.registration_applied.clone();
         }
-        let registration = registration_of(&outcome, &prior, pass + 1);
+        let mut registration = registration_of(&outcome, &prior, pass + 1);
+        // IMUs whose registration was not estimated keep the correction they came with.
+        for (name, d) in &prior {
+            if !registration.imus.iter().any(|e| e.name == *name) {
+                registration.imus.push(RegistrationEntry {
+                    name: name.clone(),
+                    rotation_vector_rad: *d,
+                    angle_deg: Vec3::new(d[0], d[1], d[2]).norm().to_degrees(),
+                    ..RegistrationEntry::default()
+                });
+            }
+        }
         let max_q = outcome.rmsd.as_ref().and_then(|m| m.q_deg.iter().flatten().copied().reduce(f64::max));
         // The next pass applies this registration and estimates what is left.
         let file = scratch_dir.join(format!("registration.pass{}.toml", pass + 1));

@@ -55,14 +55,21 @@ pub fn apply_static_init(
     let mut names = Vec::new();
     let mut frames = Vec::new();
     let (mut gyro, mut accel): (Vec<Vec<Vec3>>, Vec<Vec<Vec3>>) = (Vec::new(), Vec::new());
-    for (name, gi, ai) in &built.imus {
+    for (name, _gyro_sensor, ai) in &built.imus {
         let Some(ai) = ai else { continue };
         let SensorKind::Accelerometer { frame } = built.setup.sensors[*ai].kind else { continue };
         let Some(ch) = rec.imu(name) else { return Err(err(format!("IMU '{name}' is not in the data"))) };
+        if ch.accel_mps2.len() != rec.time_s.len() {
+            return Err(err(format!(
+                "IMU '{name}': {} accelerometer samples for {} times",
+                ch.accel_mps2.len(),
+                rec.time_s.len()
+            )));
+        }
         let v = |a: &[[f64; 3]]| a[first..last].iter().map(|s| Vec3::new(s[0], s[1], s[2])).collect::<Vec<_>>();
         accel.push(v(&ch.accel_mps2));
         // Without a gyroscope sensor the window rule still needs a rate: use the data's (it is read anyway).
-        gyro.push(if gi.is_some() || !ch.gyro_radps.is_empty() {
+        gyro.push(if ch.gyro_radps.len() == rec.time_s.len() {
             v(&ch.gyro_radps)
         } else {
             vec![Vec3::zeros(); times.len()]
@@ -89,6 +96,15 @@ pub fn apply_static_init(
             "the first static window starts at {} s, after latest-start-s = {latest} s",
             times[range.start]
         )));
+    }
+    let mut late = Vec::new();
+    if times[range.start] > times[0] + 1.0 {
+        late.push(format!(
+            "[initial.static]: the static window starts at {:.3} s, {:.3} s after the first sample: q0 is the pose \
+             there, not at the start (set latest-start-s to make this an error)",
+            times[range.start],
+            times[range.start] - times[0]
+        ));
     }
     let mut imus = Vec::new();
     for k in 0..names.len() {
@@ -117,7 +133,8 @@ pub fn apply_static_init(
             }
         }
     }
-    let mut warnings: Vec<String> = sol.warnings.iter().map(|w| format!("[initial.static]: {w}")).collect();
+    let mut warnings: Vec<String> = late;
+    warnings.extend(sol.warnings.iter().map(|w| format!("[initial.static]: {w}")));
     if let Some(a) = &sol.ambiguity {
         warnings.push(format!("[initial.static]: {a}"));
     }

@@ -642,7 +642,8 @@ fn augment(
     Ok(out)
 }
 
-/// Marks the rotation blocks whose IMU sits on a link with no instrumented (IMU or marker) descendant: the
+/// Marks the rotation blocks whose IMU sits on a link with no instrumented (IMU or marker) descendant and no
+/// encoder on its own joint: the
 /// component of δ about that link's revolute joint axis is then indistinguishable from the joint angle
 /// except through the IMU's lever arm, so it is held (see [`AugmentedState::locked_axis`]).
 fn lock_unobservable_axes(model: &Model, sensors: &[SensorSpec], augmented: &mut [AugmentedState]) {
@@ -661,6 +662,10 @@ fn lock_unobservable_axes(model: &Model, sensors: &[SensorSpec], augmented: &mut
             _ => continue,
         };
         let observed_distally = sensors.iter().any(|s| {
+            // An encoder on the joint itself measures the angle: the axis component is then observable.
+            if matches!(s.kind, SensorKind::Encoder { joint } if model.idx_v.get(j) == Some(&joint)) {
+                return true;
+            }
             let Some(g) = frame_of(s) else { return false };
             let jg = model.frames[g].parent_joint;
             let marker = matches!(s.kind, SensorKind::Marker { .. });

@@ -61,7 +61,7 @@ impl StepStatus {
     pub const CONVERGED_EARLY: u32 = 8;
     /// Some measurement blocks failed the innovation gate and were left out ([`StepReport::rejected`]).
     pub const GATED: u32 = 16;
-    /// The posterior covariance lost positive definiteness; the prediction's was kept.
+    /// The posterior covariance had a non-positive or non-finite diagonal; the prediction's was kept.
     pub const COVARIANCE_REPAIRED: u32 = 32;
     /// A joint angle left the model's limits and was clamped.
     pub const LIMIT_CLAMPED: u32 = 64;
@@ -175,7 +175,10 @@ pub struct Iekf {
     gate_threshold: [[f64; 4]; 3],
     /// Ring of `(nis, rows)` of the last steps for the NIS reset, and its sums.
     nis_ring: Vec<(f64, f64)>,
+    nis_head: usize,
     nis_sum: (f64, f64),
+    /// Consecutive steps whose every gated block was rejected.
+    gated_run: usize,
 }
 
 /// What one filter step leaves for a fixed-interval smoother (see [`crate::smoother`]).
@@ -320,7 +323,9 @@ impl Iekf {
             p0: p0.clone(),
             gate_threshold,
             nis_ring: Vec::with_capacity(nis_window),
+            nis_head: 0,
             nis_sum: (0.0, 0.0),
+            gated_run: 0,
         })
     }
 
@@ -519,8 +524,9 @@ impl Iekf {
         if m == 0 {
             self.x.copy_from(&ws.x_pred);
             self.p.copy_from(&ws.p_pred);
-            self.finish_step(t_s, dt > 0.0, dt);
             report.status.0 |= StepStatus::PREDICT_ONLY;
+            self.check_integrity(&mut report);
+            self.finish_step(t_s, dt > 0.0, dt);
             return Ok(report);
         }
 
@@ -613,8 +619,9 @@ impl Iekf {
                     if m == 0 {
                         self.x.copy_from(&ws.x_pred);
                         self.p.copy_from(&ws.p_pred);
-                        self.finish_step(t_s, dt > 0.0, dt);
                         report.status.0 |= StepStatus::PREDICT_ONLY;
+                        self.check_integrity(&mut report);
+                        self.finish_step(t_s, dt > 0.0, dt);
                         return Ok(report);
                     }
                     fill_r(&setup, &ws.rows, m, t_s, &self.noise_scale, &mut ws.r);
@@ -630,7 +637,10 @@ impl Iekf {
             let hm = ws.h.view((0, 0), (m, n));
             let phtm = ws.pht.view((0, 0), (n, m));
             if !cholesky_leading(&mut ws.s, m) {
+                // At a later iteration H is already the new iterate's while K is the previous one's: the
+                // pair cannot form a consistent covariance, so the whole update is skipped.
                 report.status.0 |= StepStatus::UPDATE_SKIPPED;
+                updated = false;
                 break;
             }
             // ν = y − h(x⁽ⁱ⁾) − H (x̌ − x⁽ⁱ⁾)
@@ -652,7 +662,7 @@ impl Iekf {
             ws.kt.view((0, 0), (m, n)).transpose_to(&mut ws.k.view_mut((0, 0), (n, m)));
             ws.x_new.copy_from(&ws.x_pred);
             ws.x_new.gemv(1.0, &ws.k.view((0, 0), (n, m)), &ws.nu.rows(0, m), 1.0);
-            let step = (&ws.x_new - &ws.x_it).norm() / ws.x_it.norm().max(1.0);
+            let step = ws.x_new.metric_distance(&ws.x_it) / ws.x_it.norm().max(1.0);
             std::mem::swap(&mut ws.x_it, &mut ws.x_new);
             report.iterations = it + 1;
             updated = true;
@@ -667,6 +677,7 @@ impl Iekf {
             report.status.0 |= StepStatus::UPDATE_SKIPPED;
             self.x.copy_from(&ws.x_pred);
             self.p.copy_from(&ws.p_pred);
+            self.check_integrity(&mut report);
             self.finish_step(t_s, dt > 0.0, dt);
             return Ok(report);
         }
@@ -751,20 +762,28 @@ impl Iekf {
         }
         if let Some(r) = &integrity.nis_reset
             && r.window_steps > 0
-            && report.rows > 0
         {
-            let entry = (report.nis, report.rows as f64);
-            if self.nis_ring.len() < r.window_steps {
-                self.nis_ring.push(entry);
-            } else {
-                let k = (self.steps as usize) % r.window_steps;
-                let old = std::mem::replace(&mut self.nis_ring[k], entry);
-                self.nis_sum.0 -= old.0;
-                self.nis_sum.1 -= old.1;
+            let mut reset = false;
+            if report.rows > 0 {
+                self.gated_run = 0;
+                let entry = (report.nis, report.rows as f64);
+                if self.nis_ring.len() < r.window_steps {
+                    self.nis_ring.push(entry);
+                } else {
+                    self.nis_ring[self.nis_head] = entry;
+                }
+                self.nis_head = (self.nis_head + 1) % r.window_steps;
+                // Sums from the ring itself (no drift from adding and subtracting outliers).
+                self.nis_sum = self.nis_ring.iter().fold((0.0, 0.0), |a, e| (a.0 + e.0, a.1 + e.1));
+                reset =
+                    self.nis_ring.len() == r.window_steps && self.nis_sum.0 > r.max_mean_nis_per_row * self.nis_sum.1;
+            } else if report.rejected > 0 {
+                // Every block failed the gate: a diverged filter rejects everything, so a window of such
+                // steps resets too.
+                self.gated_run += 1;
+                reset = self.gated_run >= r.window_steps;
             }
-            self.nis_sum.0 += entry.0;
-            self.nis_sum.1 += entry.1;
-            if self.nis_ring.len() == r.window_steps && self.nis_sum.0 > r.max_mean_nis_per_row * self.nis_sum.1 {
+            if reset {
                 let base = setup.joint_state_dim();
                 for i in 0..n {
                     for j in 0..n {
@@ -777,7 +796,9 @@ impl Iekf {
                     self.p[(i, i)] = self.p[(i, i)].max(self.p0[(i, i)]);
                 }
                 self.nis_ring.clear();
+                self.nis_head = 0;
                 self.nis_sum = (0.0, 0.0);
+                self.gated_run = 0;
                 report.status.0 |= StepStatus::RESET;
             }
         }

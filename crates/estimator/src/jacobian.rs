@@ -249,6 +249,21 @@ pub(crate) fn torque_columns(
                         out[(r.offset + row, 2 * n + k)] = w.z[k];
                     }
                 }
+                // A registration state rotates the reading: rows become Exp(δ)ᵀ (J_lin M⁻¹).
+                if let Some(i) = s.rotation_state {
+                    let rt = crate::so3::exp_so3(&kinefuse_model::Vec3::new(x[i], x[i + 1], x[i + 2])).transpose();
+                    for k in 0..n {
+                        let c = kinefuse_model::Vec3::new(
+                            out[(r.offset, 2 * n + k)],
+                            out[(r.offset + 1, 2 * n + k)],
+                            out[(r.offset + 2, 2 * n + k)],
+                        );
+                        let v = rt * c;
+                        for row in 0..3 {
+                            out[(r.offset + row, 2 * n + k)] = v[row];
+                        }
+                    }
+                }
             }
             SensorKind::ZeroTorque { joint, .. } => out[(r.offset, 2 * n + joint)] = 1.0,
             SensorKind::TorqueSensor { joint, sign } => out[(r.offset, 2 * n + joint)] = *sign,
@@ -265,23 +280,42 @@ mod tests {
     use crate::sensor::SensorSpec;
     use crate::setup::FilterOptions;
     use kinefuse_model::{Vec3, load_urdf};
+    use nalgebra::DVector;
 
-    /// The exact τ-columns agree with central differences on the TCMA pendulum (IMUs + zero torque).
+    /// The exact τ-columns agree with central differences on the TCMA pendulum (IMUs + zero torque), also
+    /// with registration and bias states (the reading is rotated by Exp(δ)ᵀ).
     #[test]
     fn exact_torque_columns_match_central_differences() {
+        exact_torque_columns_check(false);
+        exact_torque_columns_check(true);
+    }
+
+    fn exact_torque_columns_check(augmented: bool) {
         let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tcma/models/pendulum.urdf");
         let model = load_urdf(p).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
         let mut sensors = vec![];
-        for name in ["imu_upper", "imu_middle", "imu_lower"] {
+        for (k, name) in ["imu_upper", "imu_middle", "imu_lower"].iter().enumerate() {
             let frame = model.frame_id(name).unwrap();
-            sensors.push(SensorSpec::new("g", SensorKind::Gyroscope { frame }, DMatrix::identity(3, 3)));
-            sensors.push(SensorSpec::new("a", SensorKind::Accelerometer { frame }, DMatrix::identity(3, 3)));
+            let mut g = SensorSpec::new("g", SensorKind::Gyroscope { frame }, DMatrix::identity(3, 3));
+            let mut a = SensorSpec::new("a", SensorKind::Accelerometer { frame }, DMatrix::identity(3, 3));
+            if augmented {
+                // Blocks after the 9 joint states: rotation k at 9 + 6k, accelerometer bias at 12 + 6k.
+                g.rotation_state = Some(9 + 6 * k);
+                a.rotation_state = Some(9 + 6 * k);
+                a.bias_state = Some(12 + 6 * k);
+            }
+            sensors.push(g);
+            sensors.push(a);
         }
         for joint in 0..3 {
             sensors.push(SensorSpec::new("z", SensorKind::ZeroTorque { joint, from_s: 0.0 }, DMatrix::identity(1, 1)));
         }
         sensors.push(SensorSpec::new("t", SensorKind::TorqueSensor { joint: 1, sign: -1.0 }, DMatrix::identity(1, 1)));
-        let setup = FilterSetup::new(model, sensors, FilterOptions::new(3, 0.01)).unwrap();
+        let mut opts = FilterOptions::new(3, 0.01);
+        if augmented {
+            opts.process_noise = DVector::zeros(27);
+        }
+        let setup = FilterSetup::new(model, sensors, opts).unwrap();
         let mut rows = vec![];
         let mut m = 0;
         for (i, s) in setup.sensors.iter().enumerate() {
@@ -290,14 +324,31 @@ mod tests {
         }
         let mut workers = vec![Worker::new(&setup, m)];
         let target = Target::Measure { rows: &rows, level: KinLevel::Dynamics };
-        for x in [
+        for mut x in [
             vec![0.3, -0.5, 0.9, 1.0, -2.0, 0.5, 2.0, -1.0, 0.3],
             vec![-1.2, 0.4, 0.1, -0.3, 0.8, 3.0, -5.0, 4.0, -0.7],
         ] {
-            let mut numeric = DMatrix::zeros(m, 9);
-            jacobian(&setup, &mut workers, None, target, &x, m, 9, &mut numeric);
+            if augmented {
+                // δ of 10–20° and biases.
+                x.extend([
+                    0.2, -0.1, 0.15, 0.05, 0.0, -0.1, -0.25, 0.3, 0.1, 0.0, 0.1, 0.0, 0.1, 0.1, -0.3, 0.2, 0.0, 0.0,
+                ]);
+            }
+            let ns = x.len();
+            let mut numeric = DMatrix::zeros(m, ns);
+            jacobian(&setup, &mut workers, None, target, &x, m, ns, &mut numeric);
             let mut exact = numeric.clone();
             assert!(torque_columns(&setup, &mut workers[0], &rows, &x, m, &mut exact));
+            if augmented {
+                // And the augmented columns are exact too.
+                let mut hx = vec![0.0; m];
+                let w = &mut workers[0];
+                evaluate(&setup, &mut w.data, &mut w.rk, &mut w.tau, target, &x, &mut hx);
+                let mut aug = numeric.clone();
+                augmented_columns(&setup, &rows, &x, &hx, m, &mut aug);
+                let d = (aug.columns(9, 18) - numeric.columns(9, 18)).amax();
+                assert!(d < 1e-7, "augmented columns: max |exact - numeric| = {d:e}");
+            }
             let diff = (exact.columns(6, 3) - numeric.columns(6, 3)).amax();
             let scale = numeric.columns(6, 3).amax();
             // Central differences of an affine function are exact up to rounding: ε·|h|/step ≈ 1e-10.

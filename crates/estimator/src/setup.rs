@@ -249,6 +249,25 @@ impl FilterSetup {
                 a.window_steps, a.max_ratio
             )));
         }
+        if let Some(g) = &o.integrity.gate {
+            use crate::integrity::GateThreshold;
+            for t in [g.markers, g.imus, g.joint_sensors].into_iter().flatten() {
+                let ok = match t {
+                    GateThreshold::Probability(p) => p > 0.5 && p < 1.0,
+                    GateThreshold::Distance(d) => d > 0.0 && d.is_finite(),
+                };
+                if !ok {
+                    return Err(EstimatorError::Setup(format!(
+                        "gate threshold {t:?}: a probability in (0.5, 1) or a distance > 0"
+                    )));
+                }
+            }
+        }
+        if let Some(r) = &o.integrity.nis_reset
+            && !(r.window_steps > 0 && r.max_mean_nis_per_row > 0.0 && r.max_mean_nis_per_row.is_finite())
+        {
+            return Err(EstimatorError::Setup(format!("NIS reset {r:?}: window > 0 and bound > 0 required")));
+        }
         if !(o.jacobian_step > 0.0 && o.jacobian_step < 1e-2) {
             return Err(EstimatorError::Setup(format!("jacobian_step must be in (0, 1e-2), got {}", o.jacobian_step)));
         }
