@@ -3,9 +3,10 @@
 use kinefuse_config::{AugmentKind, Built};
 use kinefuse_estimator::SensorKind;
 use kinefuse_estimator::static_init::{
-    JointPrior, StaticImu, StaticInitOptions, detect_static_window_with_band, solve_static_init,
+    JointPrior, StaticImu, StaticInitError, StaticInitOptions, detect_static_window_with_band, solve_static_init,
 };
-use kinefuse_model::Vec3;
+use kinefuse_io::ImuRecording;
+use kinefuse_model::{FrameIndex, Vec3};
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
@@ -39,14 +40,35 @@ pub fn apply_static_init(
     x0: &mut DVector<f64>,
     p0: &mut DMatrix<f64>,
 ) -> Result<Option<(StaticInitReport, Vec<String>)>, BatchError> {
-    let Some((rule, prior_sd)) = &built.initial.static_window else { return Ok(None) };
-    let model = &built.setup.model;
-    let n = model.nv;
-    let rec = &inputs.imu;
-    let err = |m: String| BatchError::Data(format!("[initial.static] on {}: {m}", inputs.imu_path.display()));
-    // Samples inside the filter window (and starting before latest-start-s).
+    apply_static_init_recording(built, &inputs.imu, &inputs.imu_path.display().to_string(), window, x0, p0)
+}
+
+/// The samples the static rule looks at: those inside the filter window, of every configured IMU with an
+/// accelerometer (with its frame), in `built.imus` order.
+struct StaticSeries<'a> {
+    times: &'a [f64],
+    names: Vec<String>,
+    frames: Vec<FrameIndex>,
+    gyro: Vec<Vec<Vec3>>,
+    accel: Vec<Vec<Vec3>>,
+}
+
+/// Index range of `rec`'s samples inside the filter window (empty when none).
+fn window_rows(rec: &ImuRecording, window: Window) -> std::ops::Range<usize> {
     let first = rec.time_s.iter().position(|t| window.start_s.is_none_or(|s| *t >= s)).unwrap_or(rec.time_s.len());
     let last = rec.time_s.iter().rposition(|t| window.end_s.is_none_or(|e| *t <= e)).map_or(0, |i| i + 1);
+    first..last.max(first)
+}
+
+fn static_series<'a>(
+    built: &Built,
+    rec: &'a ImuRecording,
+    window: Window,
+    err: &dyn Fn(String) -> BatchError,
+) -> Result<StaticSeries<'a>, BatchError> {
+    // Samples inside the filter window (and starting before latest-start-s).
+    let rows = window_rows(rec, window);
+    let (first, last) = (rows.start, rows.end);
     if first >= last {
         return Err(err("no IMU samples inside the filter window".into()));
     }
@@ -80,6 +102,90 @@ pub fn apply_static_init(
     if names.is_empty() {
         return Err(err("no configured IMU has an accelerometer".into()));
     }
+    Ok(StaticSeries { times, names, frames, gyro, accel })
+}
+
+/// Whether the static window of a recording that is still growing (the live estimator's buffer) is decided,
+/// i.e. whether [`apply_static_init_recording`] on it now gives what it gives on the whole recording.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum StaticWindowState {
+    /// More samples could still change the window (none has qualified yet, or the qualifying one is still
+    /// being extended).
+    Pending,
+    /// The window (or the error the whole recording would give) is known: apply the static init now.
+    Decided,
+}
+
+/// Decides, on the samples of a growing recording `rec` (complete rows, time-ordered), whether the first
+/// static window of `[initial.static]` is final. `ended`: no more samples will come (the stream ended or
+/// passed the window's end).
+///
+/// The detector ([`detect_static_window_with_band`]) is a forward scan whose decision at sample `i` depends
+/// on samples `..=i` only, and which returns at the first sample breaking the rule once a window qualified.
+/// So when it returns a window ending before the buffer's last sample, the whole recording gives the same
+/// window; it is [`StaticWindowState::Decided`] then, when `ended`, and when the window found (qualified,
+/// still growing) starts after `latest-start-s` (the offline error). Errors when no window qualifies and
+/// the buffer reaches `min-duration-s` past `latest-start-s`: a window starting before that would have
+/// qualified by now, so the offline run fails too (with "no static window" or "starts after
+/// latest-start-s").
+pub fn static_window_state(
+    built: &Built,
+    rec: &ImuRecording,
+    source: &str,
+    window: Window,
+    ended: bool,
+) -> Result<StaticWindowState, BatchError> {
+    let Some((rule, _)) = &built.initial.static_window else { return Ok(StaticWindowState::Decided) };
+    if ended {
+        return Ok(StaticWindowState::Decided);
+    }
+    if window_rows(rec, window).is_empty() {
+        return Ok(StaticWindowState::Pending);
+    }
+    let err = |m: String| BatchError::Data(format!("[initial.static] on {source}: {m}"));
+    // Input errors are the whole recording's too: let `apply_static_init_recording` report them.
+    let Ok(s) = static_series(built, rec, window, &err) else { return Ok(StaticWindowState::Decided) };
+    match detect_static_window_with_band(
+        s.times,
+        &s.gyro,
+        &s.accel,
+        rule.gyro_threshold_radps,
+        rule.min_duration_s,
+        rule.accel_band_mps2,
+    ) {
+        Ok(r) if r.end < s.times.len() => Ok(StaticWindowState::Decided),
+        Ok(r) if rule.latest_start_s.is_some_and(|l| s.times[r.start] > l) => Ok(StaticWindowState::Decided),
+        Ok(_) => Ok(StaticWindowState::Pending),
+        Err(StaticInitError::NoStaticWindow { .. }) => {
+            let newest = s.times[s.times.len() - 1];
+            match rule.latest_start_s {
+                Some(l) if newest - l >= rule.min_duration_s => Err(err(format!(
+                    "no static window (every gyro norm < {} rad/s, accelerometer norms within {} m/s^2, at least \
+                     {} s long) starts before latest-start-s = {l} s (samples up to {newest} s)",
+                    rule.gyro_threshold_radps, rule.accel_band_mps2, rule.min_duration_s
+                ))),
+                _ => Ok(StaticWindowState::Pending),
+            }
+        }
+        Err(_) => Ok(StaticWindowState::Decided),
+    }
+}
+
+/// [`apply_static_init`] on an IMU recording in memory (the live estimator's buffer); `source` names it in
+/// the errors. With the same samples, the same bits as the offline run.
+pub fn apply_static_init_recording(
+    built: &Built,
+    rec: &ImuRecording,
+    source: &str,
+    window: Window,
+    x0: &mut DVector<f64>,
+    p0: &mut DMatrix<f64>,
+) -> Result<Option<(StaticInitReport, Vec<String>)>, BatchError> {
+    let Some((rule, prior_sd)) = &built.initial.static_window else { return Ok(None) };
+    let model = &built.setup.model;
+    let n = model.nv;
+    let err = |m: String| BatchError::Data(format!("[initial.static] on {source}: {m}"));
+    let StaticSeries { times, names, frames, gyro, accel } = static_series(built, rec, window, &err)?;
     let range = detect_static_window_with_band(
         times,
         &gyro,

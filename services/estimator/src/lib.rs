@@ -15,14 +15,28 @@
 //! period and flagged [`estimate_status::BRIDGED`]; a filter step that fails (non-finite prediction) is counted and
 //! skipped, the filter staying where it was. A restarted estimator (`kinefuse run` restart) starts from
 //! the configured initial state and flags its first estimate [`estimate_status::RESTARTED`].
+//!
+//! `[initial.static]` (without q-from-truth): q0 comes from the first static window of the IMU stream, as
+//! offline. The service buffers the IMU rows inside the filter window ([`StaticBuffer`]) and the epochs the
+//! assembler releases, and publishes nothing until the window is decided
+//! ([`kinefuse_batch::init::static_window_state`]: at the first sample breaking the rule after a window
+//! qualified, at the end of the IMU stream or of the filter window); then it solves q0/P0 with
+//! [`kinefuse_batch::init::apply_static_init_recording`] on the buffered rows (the offline function, on the
+//! same samples: the same bits), starts the filter at the first epoch − `dt-s` as offline and runs through
+//! the buffered epochs before going on live. No window starting before `latest-start-s`, or more than
+//! [`MAX_STATIC_BUFFER_S`] of data without a decision, is an error (the service exits with it). A restarted
+//! service does not look for a window (it joined mid-run) and starts from `[initial] q-rad`.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use kinefuse_batch::assembler::Assembler;
+use kinefuse_batch::epochs::Epoch;
 use kinefuse_batch::epochs::Window;
+use kinefuse_batch::init::{StaticWindowState, apply_static_init_recording, static_window_state};
 use kinefuse_estimator::Iekf;
+use kinefuse_io::{ImuChannels, ImuRecording};
 use kinefuse_msgs::JointSample;
 use kinefuse_msgs::{
     ImuSample, MAX_JOINTS, Marker, MarkerFrameHeader, Name, SCHEMA_VERSION, StateEstimate, StreamEvent,
@@ -42,6 +56,137 @@ pub const RESTART_COUNT_ENV: &str = "KINEFUSE_RESTART_COUNT";
 pub const BRIDGE_AFTER_STEPS: f64 = 2.5;
 /// At most this many bridging steps per gap (longer gaps are predicted in one step from the last of them).
 pub const MAX_BRIDGE_STEPS: usize = 100_000;
+
+/// Longest stretch of IMU data (s, inside the filter window) buffered while waiting for the static window
+/// of `[initial.static]`; with `latest-start-s` the wait ends (with an error) at `latest-start-s +
+/// min-duration-s` already.
+pub const MAX_STATIC_BUFFER_S: f64 = 120.0;
+
+/// A row being received: (row id, time, per configured IMU: (gyro, accel) once it arrived).
+type PendingRow = (u64, f64, Vec<Option<([f64; 3], [f64; 3])>>);
+
+/// The IMU rows the live estimator buffers until the static window of `[initial.static]` is decided: an
+/// [`ImuRecording`] with the configured IMUs (in config order) and the rows inside the filter window.
+/// Rows are grouped by their row id like [`Assembler::push_imu`] does (a missing reading is NaN); samples
+/// with a non-finite time, of an older row or not later than the last row are ignored.
+#[derive(Debug)]
+pub struct StaticBuffer {
+    rec: ImuRecording,
+    window: Window,
+    current: Option<PendingRow>,
+    last_row: Option<(u64, f64)>,
+    /// A row after the filter window's end arrived: no later sample can matter.
+    past_end: bool,
+    gyro_threshold_radps: f64,
+    /// Rows at the last decision check.
+    checked_rows: usize,
+    /// The newest row broke the gyro threshold (a likely end of the window: check now).
+    moving: bool,
+}
+
+impl StaticBuffer {
+    /// A buffer for `built`'s IMUs, or `None` when `built` has no `[initial.static]` (or takes q0 from the
+    /// truth).
+    #[must_use]
+    pub fn new(built: &kinefuse_config::Built, window: Window) -> Option<Self> {
+        let (rule, _) = built.initial.static_window.as_ref()?;
+        if built.initial.q_from_truth {
+            return None;
+        }
+        let imus =
+            built.imus.iter().map(|(n, _, _)| ImuChannels { name: n.clone(), ..ImuChannels::default() }).collect();
+        Some(Self {
+            rec: ImuRecording { time_s: Vec::new(), imus },
+            window,
+            current: None,
+            last_row: None,
+            past_end: false,
+            gyro_threshold_radps: rule.gyro_threshold_radps,
+            checked_rows: 0,
+            moving: false,
+        })
+    }
+
+    /// One IMU reading (as given to [`Assembler::push_imu`]).
+    pub fn push(&mut self, row: u64, t_s: f64, sensor: &str, gyro: [f64; 3], accel: [f64; 3]) {
+        let Some(i) = self.rec.imus.iter().position(|c| c.name == sensor) else { return };
+        if !t_s.is_finite() || self.last_row.is_some_and(|(r, _)| row <= r) {
+            return;
+        }
+        if !matches!(self.current, Some((r, _, _)) if r == row) {
+            if self.current.as_ref().is_some_and(|(_, t, _)| t_s <= *t) {
+                return;
+            }
+            self.close_row();
+        }
+        let n = self.rec.imus.len();
+        let cur = self.current.get_or_insert_with(|| (row, t_s, vec![None; n]));
+        cur.2[i] = Some((gyro, accel));
+        if cur.2.iter().all(Option::is_some) {
+            self.close_row();
+        }
+    }
+
+    /// The IMU stream ended (closes the row being received).
+    pub fn end(&mut self) {
+        self.close_row();
+    }
+
+    fn close_row(&mut self) {
+        let Some((row, t, vals)) = self.current.take() else { return };
+        if self.last_row.is_some_and(|(_, l)| t <= l) {
+            return;
+        }
+        self.last_row = Some((row, t));
+        if self.window.end_s.is_some_and(|e| t > e) {
+            self.past_end = true;
+        }
+        if !self.window.contains(t) {
+            return;
+        }
+        self.rec.time_s.push(t);
+        let mut moving = false;
+        for (c, v) in self.rec.imus.iter_mut().zip(vals) {
+            let (g, a) = v.unwrap_or(([f64::NAN; 3], [f64::NAN; 3]));
+            let w = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
+            moving |= !(w < self.gyro_threshold_radps);
+            c.gyro_radps.push(g);
+            c.accel_mps2.push(a);
+        }
+        self.moving = moving;
+    }
+
+    /// The rows buffered (inside the filter window).
+    #[must_use]
+    pub fn recording(&self) -> &ImuRecording {
+        &self.rec
+    }
+
+    /// Whether no later sample can matter any more (the stream passed the filter window's end).
+    #[must_use]
+    pub fn past_end(&self) -> bool {
+        self.past_end
+    }
+
+    /// Whether a decision check is due: the newest row broke the gyro threshold, or the buffer grew by a
+    /// sixteenth since the last check (the detector re-scans the buffer, so this keeps the total cost linear).
+    fn check_due(&mut self) -> bool {
+        let rows = self.rec.time_s.len();
+        let due = rows > self.checked_rows && (self.moving || rows - self.checked_rows >= (rows / 16).max(1));
+        if due {
+            self.checked_rows = rows;
+        }
+        due
+    }
+
+    /// Time span buffered, s.
+    fn span_s(&self) -> f64 {
+        match (self.rec.time_s.first(), self.rec.time_s.last()) {
+            (Some(a), Some(b)) => b - a,
+            _ => 0.0,
+        }
+    }
+}
 
 /// What a run did.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -68,6 +213,10 @@ pub struct EstimatorStats {
     pub dead_nodes_cleaned: u64,
     /// Mean compute time per step, µs.
     pub mean_step_us: f64,
+    /// `[initial.static]`: the static window used, s (first and last sample).
+    pub static_window_s: Option<[f64; 2]>,
+    /// `[initial.static]`: epochs held back until the window was decided (then run through).
+    pub static_held_epochs: u64,
 }
 
 #[derive(Default)]
@@ -147,6 +296,20 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
     let est_pub = bus.publisher::<StateEstimate>(topic::ESTIMATE)?;
     let events_pub = bus.publisher::<StreamEvent>(topic::EVENTS)?;
 
+    // [initial.static]: IMU rows and epochs held back until the static window is decided, then (x0, P0).
+    // A restarted service joins the stream mid-run, where no static window may ever come: it starts from the
+    // configured initial state, as without [initial.static].
+    let mut static_buf = StaticBuffer::new(&built, window).filter(|_| !restarted);
+    if restarted && built.initial.static_window.is_some() && static_buf.is_none() {
+        eprintln!(
+            "kinefuse-estimator: warning: restarted: [initial.static] is not applied (the static window is \
+             in the past); starting from [initial] q-rad"
+        );
+    }
+    let static_source = format!("the live IMU stream {}/{}", pcfg.prefix, topic::IMU);
+    let mut held: Vec<Epoch> = Vec::new();
+    let mut init: Option<(nalgebra::DVector<f64>, nalgebra::DMatrix<f64>)> =
+        static_buf.is_none().then(|| (built.initial.x0.clone(), built.initial.p0.clone()));
     let mut filter: Option<Iekf> = None;
     let mut stats = EstimatorStats::default();
     let (mut imu_seq, mut mocap_seq) = (SeqCheck::default(), SeqCheck::default());
@@ -177,6 +340,9 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
             }
             newest_rx = newest_rx.max(s.host_receive_ns);
             asm.push_imu(s.epoch, s.time_s, s.sensor.as_str(), s.gyro_radps, s.specific_force_mps2);
+            if let Some(b) = &mut static_buf {
+                b.push(s.epoch, s.time_s, s.sensor.as_str(), s.gyro_radps, s.specific_force_mps2);
+            }
         }
         while let Some(f) = mocap_sub.receive().context("receive mocap")? {
             let h = *f.user_header();
@@ -210,6 +376,9 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
                     topic::IMU => {
                         imu_ended = true;
                         asm.end_imu();
+                        if let Some(b) = &mut static_buf {
+                            b.end();
+                        }
                     }
                     topic::MOCAP => {
                         mocap_ended = true;
@@ -247,12 +416,48 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
             faults_seen = faults;
             pending_flags |= estimate_status::INPUT_FAULT;
         }
+        // [initial.static]: hold the epochs back until the static window is decided, then solve (x0, P0)
+        // on the buffered rows exactly as offline and run through the held epochs.
+        if let Some(b) = &mut static_buf {
+            let ended = imu_ended || b.past_end();
+            if ended || b.check_due() {
+                if static_window_state(&built, b.recording(), &static_source, window, ended)?
+                    == StaticWindowState::Decided
+                {
+                    let (mut x0, mut p0) = (built.initial.x0.clone(), built.initial.p0.clone());
+                    if let Some((report, warnings)) =
+                        apply_static_init_recording(&built, b.recording(), &static_source, window, &mut x0, &mut p0)?
+                    {
+                        for w in &warnings {
+                            eprintln!("kinefuse-estimator: warning: {w}");
+                        }
+                        stats.static_window_s = Some(report.window_s);
+                    }
+                    init = Some((x0, p0));
+                    static_buf = None;
+                    stats.static_held_epochs = held.len() as u64;
+                    held.append(&mut ready);
+                    ready = std::mem::take(&mut held);
+                } else if b.span_s() > MAX_STATIC_BUFFER_S {
+                    bail!(
+                        "[initial.static] on {static_source}: no static window decided after {:.1} s of IMU data \
+                         (the live estimator buffers at most {MAX_STATIC_BUFFER_S} s; set latest-start-s)",
+                        b.span_s()
+                    );
+                }
+            }
+            if static_buf.is_some() {
+                held.append(&mut ready);
+            }
+        }
         for epoch in ready {
             let f = match &mut filter {
                 Some(f) => f,
                 None => {
                     let t0 = epoch.t_s - cfg.filter.dt_s;
-                    let mut x0 = built.initial.x0.clone();
+                    let Some((mut x0, p0)) = init.take() else {
+                        bail!("internal: the filter starts before its initial state is known")
+                    };
                     if built.initial.q_from_truth {
                         for (j, s) in reference.q.iter().enumerate() {
                             if let Some(s) = s {
@@ -260,7 +465,7 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
                             }
                         }
                     }
-                    filter.insert(Iekf::new(Arc::clone(&setup), x0.as_slice(), &built.initial.p0, t0)?)
+                    filter.insert(Iekf::new(Arc::clone(&setup), x0.as_slice(), &p0, t0)?)
                 }
             };
             // Bridge a gap (dropout, restarted producer, clock jump) by prediction at the filter period.
@@ -322,7 +527,7 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
             bus.notify();
             stats.estimates += 1;
         }
-        if imu_ended && mocap_ended && joints_ended && asm.is_drained() {
+        if imu_ended && mocap_ended && joints_ended && asm.is_drained() && static_buf.is_none() {
             break;
         }
     }
@@ -339,4 +544,148 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
     events_pub.send_copy(ev).context("publish end of stream")?;
     bus.notify();
     Ok(stats)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use std::path::PathBuf;
+
+    type Init = Result<(Vec<u64>, Vec<u64>, [f64; 2]), String>;
+
+    fn built(static_section: &str) -> (kinefuse_config::Built, Window) {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/pipeline/pendulum-estimator.toml");
+        let text = format!("{}\n[initial.static]\n{static_section}\n", std::fs::read_to_string(&path).unwrap());
+        let cfg = kinefuse_config::parse(&text, &path).unwrap();
+        let window = Window { start_s: cfg.filter.start_s, end_s: cfg.filter.end_s };
+        (kinefuse_config::build(&cfg, None).unwrap(), window)
+    }
+
+    fn pendulum_imu() -> ImuRecording {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/tcma_pendulum_T1/imu.csv");
+        kinefuse_io::read_imu_csv(&p).unwrap()
+    }
+
+    fn bits(x0: &nalgebra::DVector<f64>, p0: &nalgebra::DMatrix<f64>) -> (Vec<u64>, Vec<u64>) {
+        (x0.iter().map(|v| v.to_bits()).collect(), p0.iter().map(|v| v.to_bits()).collect())
+    }
+
+    /// The offline computation on the whole recording.
+    fn offline(b: &kinefuse_config::Built, rec: &ImuRecording, window: Window) -> Init {
+        let (mut x0, mut p0) = (b.initial.x0.clone(), b.initial.p0.clone());
+        let (r, _) =
+            apply_static_init_recording(b, rec, "x", window, &mut x0, &mut p0).map_err(|e| e.to_string())?.unwrap();
+        let (x, p) = bits(&x0, &p0);
+        Ok((x, p, r.window_s))
+    }
+
+    /// The live one: rows pushed one reading at a time, a decision check after every row (or `every` rows),
+    /// the static init applied on the buffer at the first decision. Also returns the rows buffered then.
+    fn live(b: &kinefuse_config::Built, rec: &ImuRecording, window: Window, every: bool) -> (Init, usize) {
+        let mut buf = StaticBuffer::new(b, window).unwrap();
+        let decide = |buf: &StaticBuffer, ended: bool| -> Result<Option<Init>, String> {
+            if static_window_state(b, buf.recording(), "x", window, ended).map_err(|e| e.to_string())?
+                == StaticWindowState::Pending
+            {
+                return Ok(None);
+            }
+            let (mut x0, mut p0) = (b.initial.x0.clone(), b.initial.p0.clone());
+            let r = apply_static_init_recording(b, buf.recording(), "x", window, &mut x0, &mut p0);
+            let (r, _) = r.map_err(|e| e.to_string())?.unwrap();
+            let (x, p) = bits(&x0, &p0);
+            Ok(Some(Ok((x, p, r.window_s))))
+        };
+        for (row, &t) in rec.time_s.iter().enumerate() {
+            for c in &rec.imus {
+                buf.push(row as u64, t, &c.name, c.gyro_radps[row], c.accel_mps2[row]);
+            }
+            let ended = buf.past_end();
+            if ended || (if every { buf.recording().n_samples() > 0 } else { buf.check_due() }) {
+                match decide(&buf, ended) {
+                    Ok(Some(r)) => return (r, buf.recording().n_samples()),
+                    Ok(None) => {}
+                    Err(e) => return (Err(e), buf.recording().n_samples()),
+                }
+            }
+        }
+        buf.end();
+        let n = buf.recording().n_samples();
+        match decide(&buf, true) {
+            Ok(r) => (r.unwrap(), n),
+            Err(e) => (Err(e), n),
+        }
+    }
+
+    fn set_gyro(rec: &mut ImuRecording, from_s: f64, to_s: f64, imu: usize, g: [f64; 3]) {
+        for (i, &t) in rec.time_s.iter().enumerate() {
+            if t >= from_s && t < to_s {
+                rec.imus[imu].gyro_radps[i] = g;
+            }
+        }
+    }
+
+    fn check_same(b: &kinefuse_config::Built, rec: &ImuRecording, window: Window) -> (Init, usize) {
+        let want = offline(b, rec, window);
+        for every in [true, false] {
+            let (got, n) = live(b, rec, window, every);
+            match (&want, &got) {
+                (Ok(w), Ok(g)) => assert!(w == g, "live {:?} != offline {:?} (every row: {every})", g.2, w.2),
+                (Err(_), Err(_)) => {}
+                _ => panic!("live {got:?} vs offline {want:?} (every row: {every})"),
+            }
+            if every {
+                continue;
+            }
+            return (got, n);
+        }
+        unreachable!()
+    }
+
+    #[test]
+    fn the_pendulum_rest_window_is_decided_at_the_first_motion_with_the_offline_bits() {
+        let (b, w) = built("min-duration-s = 0.5");
+        let rec = pendulum_imu();
+        let (got, rows) = check_same(&b, &rec, w);
+        let win = got.unwrap().2;
+        assert!(win[0] < 0.11 && win[1] > 2.0, "{win:?}");
+        // Decided well before the end of the recording (rows are buffered from 0.1 s).
+        assert!(rows < rec.n_samples() / 2, "{rows} rows buffered");
+    }
+
+    #[test]
+    fn a_too_short_window_is_discarded_and_the_search_goes_on() {
+        let (b, w) = built("min-duration-s = 0.5");
+        let mut rec = pendulum_imu();
+        // Static 0.1–0.3 s (too short), a twitch, then static again from 0.35 s.
+        set_gyro(&mut rec, 0.3, 0.35, 1, [0.2, 0.0, 0.0]);
+        let win = check_same(&b, &rec, w).0.unwrap().2;
+        assert!(win[0] >= 0.35 && win[0] < 0.37, "{win:?}");
+        // With latest-start-s before the second window: an error live and offline.
+        let (b, w) = built("min-duration-s = 0.5\nlatest-start-s = 0.32");
+        let (got, rows) = check_same(&b, &rec, w);
+        assert!(got.unwrap_err().contains("latest-start-s"));
+        assert!(rows < 150, "the error came after {rows} rows");
+    }
+
+    #[test]
+    fn an_accelerometer_step_ends_the_window_and_no_window_is_an_error() {
+        let (b, w) = built("min-duration-s = 0.5");
+        let mut rec = pendulum_imu();
+        for (i, &t) in rec.time_s.iter().enumerate() {
+            if (1.2..1.4).contains(&t) {
+                rec.imus[2].accel_mps2[i][1] += 1.0;
+            }
+        }
+        let win = check_same(&b, &rec, w).0.unwrap().2;
+        assert!(win[1] < 1.2, "{win:?}");
+        // Moving everywhere: live waits to the end (no latest-start-s) or to latest-start-s + min-duration-s.
+        let mut rec = pendulum_imu();
+        set_gyro(&mut rec, 0.0, 100.0, 0, [0.0, 0.3, 0.0]);
+        assert!(check_same(&b, &rec, w).0.is_err());
+        let (b, w) = built("min-duration-s = 0.5\nlatest-start-s = 1.0");
+        let (got, rows) = check_same(&b, &rec, w);
+        assert!(got.unwrap_err().contains("no static window"));
+        assert!(rows < 220, "the error came after {rows} rows");
+    }
 }

@@ -1,0 +1,100 @@
+//! `[initial.static]` live: the real processes (replay → estimator → recorder, started by `kinefuse run`) on
+//! the bundled TCMA pendulum trial (at rest from ~0.007 s to ~2.4 s) in lossless mode, with the pipeline's
+//! estimator config plus `[initial.static]`. The live estimator buffers until the static window is decided,
+//! solves q0 from it and runs through the held epochs: the recorded estimates equal `kinefuse estimate` on
+//! the same data bit for bit, and the offline summary reports the static initialisation.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+use common::{kinefuse, repo, temp_dir};
+
+use std::path::{Path, PathBuf};
+
+/// config/pipeline/pendulum-estimator.toml with absolute data paths, plus `[initial.static]`.
+fn write_estimator_config(dir: &Path) -> PathBuf {
+    let r = repo();
+    let base = std::fs::read_to_string(r.join("config/pipeline/pendulum-estimator.toml")).unwrap();
+    let data = format!("{}/", r.join("data").display());
+    assert!(base.contains("\"../../data/"), "the pipeline config's data paths changed");
+    let text = format!(
+        "{}\n[initial.static]\ngyro-threshold-radps = 0.05\nmin-duration-s = 0.5\nlatest-start-s = 0.5\n",
+        base.replace("\"../../data/", &format!("\"{data}"))
+    );
+    let p = dir.join("pendulum-static-estimator.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn write_pipeline(dir: &Path, prefix: &str, est: &Path) -> PathBuf {
+    let r = repo();
+    let text = format!(
+        r#"prefix = "{prefix}"
+mode = "lossless"
+[imu]
+source = "replay"
+file = "{imu}"
+wait-for-subscribers = 2
+[mocap]
+source = "replay"
+file = "{trc}"
+wait-for-subscribers = 2
+[estimator]
+config = "{est}"
+[recorder]
+out = "{out}"
+"#,
+        imu = r.join("data/tcma_pendulum_T1/imu.csv").display(),
+        trc = r.join("data/tcma_pendulum_T1/markers.trc").display(),
+        est = est.display(),
+        out = dir.join("rec").display(),
+    );
+    let p = dir.join("pipeline.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn assert_tables_bitwise_equal(a: &kinefuse_io::Table, b: &kinefuse_io::Table) {
+    assert_eq!(a.names, b.names, "columns differ");
+    assert_eq!(a.n_rows(), b.n_rows(), "row counts differ");
+    for (name, (ca, cb)) in a.names.iter().zip(a.columns.iter().zip(&b.columns)) {
+        for (k, (x, y)) in ca.iter().zip(cb).enumerate() {
+            assert!(
+                x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()),
+                "{name}[{k}]: live {x:e} vs offline {y:e}"
+            );
+        }
+    }
+}
+
+#[test]
+fn lossless_replay_with_static_init_equals_offline_estimate() {
+    let dir = temp_dir("static-init");
+    let est = write_estimator_config(&dir);
+
+    // Offline: the static window is found and used.
+    let opts = kinefuse_batch::run::EstimateOptions::default();
+    let o = kinefuse_batch::run::estimate(&est, &opts, &mut |_, _| {}).unwrap();
+    let si = o.static_init.as_ref().expect("offline run used no static window");
+    // The whole rest phase from the filter start (0.1 s) is used, not just a minimal window.
+    assert!(si.window_s[0] < 0.11 && si.window_s[1] > 2.0, "static window {:?}", si.window_s);
+    let configured = kinefuse_config::build(&kinefuse_config::load(&est).unwrap(), None).unwrap().initial.x0;
+    assert_ne!(o.x0[..3], configured.as_slice()[..3], "q0 is still the configured one");
+    kinefuse_batch::output::write(&dir.join("offline"), &o).unwrap();
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("offline/summary.json")).unwrap()).unwrap();
+    assert!(summary["static_init"].is_object(), "summary.json static_init: {}", summary["static_init"]);
+    let offline = kinefuse_io::read_csv_table(&dir.join("offline/states.csv")).unwrap();
+
+    // Live, lossless.
+    let prefix = format!("kinefuse/test-static-{}", std::process::id());
+    let pipeline = write_pipeline(&dir, &prefix, &est);
+    let out = dir.join("rec");
+    let status = kinefuse(&dir).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&out).status().unwrap();
+    assert!(status.success(), "kinefuse run failed: {status}");
+    let live = kinefuse_io::read_csv_table(&out.join("states.csv")).unwrap();
+    assert_tables_bitwise_equal(&live, &offline);
+    let rec: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("recorder.json")).unwrap()).unwrap();
+    assert_eq!(rec["topics"]["estimate"]["count"].as_u64(), Some(live.n_rows() as u64), "{}", rec["topics"]);
+    assert_eq!(rec["topics"]["estimate"]["gaps"]["missing"].as_u64(), Some(0), "{}", rec["topics"]);
+}
