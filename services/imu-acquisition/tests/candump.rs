@@ -7,6 +7,8 @@
 
 mod common;
 
+use common::device::stf;
+
 use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::time::Duration;
@@ -24,10 +26,6 @@ fn hex(bytes: &[u8]) -> String {
 
 fn i16s(v: [f64; 3], lsb: f64) -> Vec<u8> {
     v.iter().flat_map(|x| ((x / lsb).round().clamp(-32768.0, 32767.0) as i16).to_be_bytes()).collect()
-}
-
-fn stf(t: f64) -> u32 {
-    (t * 1e4).round() as u32
 }
 
 /// The log: one group per node and row, nodes interleaved, a garbage line and an unknown id.

@@ -8,6 +8,8 @@
 
 mod common;
 
+use common::device::xbus_frame;
+
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::io::Write;
@@ -24,34 +26,6 @@ use serialport::{SerialPort, TTYPort};
 
 /// The IMUs of the pendulum estimator config.
 const IMUS: [&str; 3] = ["imu_upper", "imu_middle", "imu_lower"];
-
-fn stf(t: f64) -> u32 {
-    (t * 1e4).round() as u32
-}
-
-fn item(out: &mut Vec<u8>, xdi: u16, data: &[u8]) {
-    out.extend_from_slice(&xdi.to_be_bytes());
-    out.push(data.len() as u8);
-    out.extend_from_slice(data);
-}
-
-fn f32s(v: [f64; 3]) -> Vec<u8> {
-    v.iter().flat_map(|x| (*x as f32).to_be_bytes()).collect()
-}
-
-/// An MTData2 frame: PacketCounter, SampleTimeFine, Acceleration, RateOfTurn, checksum.
-fn encode(counter: u16, t: f64, g: [f64; 3], a: [f64; 3]) -> Vec<u8> {
-    let mut p = Vec::new();
-    item(&mut p, 0x1020, &counter.to_be_bytes());
-    item(&mut p, 0x1060, &stf(t).to_be_bytes());
-    item(&mut p, 0x4020, &f32s(a));
-    item(&mut p, 0x8020, &f32s(g));
-    let mut f = vec![0xFA, 0xFF, 0x36, p.len() as u8];
-    f.extend_from_slice(&p);
-    let sum = f[1..].iter().fold(0u8, |s, &b| s.wrapping_add(b));
-    f.push(0u8.wrapping_sub(sum));
-    f
-}
 
 /// Plays one device: a boot banner, then every row's frame, a few frames per write.
 fn play(mut master: TTYPort, frames: Vec<Vec<u8>>) -> std::thread::JoinHandle<()> {
@@ -143,7 +117,8 @@ fn estimates_from_three_xbus_ptys_match_the_file_replay() {
     for name in IMUS {
         let (master, slave) = TTYPort::pair().expect("pty pair");
         let imu = rec.imus.iter().find(|m| m.name == name).unwrap();
-        let frames = (0..n).map(|i| encode(i as u16, rec.time_s[i], imu.gyro_radps[i], imu.accel_mps2[i])).collect();
+        let frames =
+            (0..n).map(|i| xbus_frame(i as u16, rec.time_s[i], imu.gyro_radps[i], imu.accel_mps2[i])).collect();
         ports.push(format!("{{ path = '{}', imu = \"{name}\" }}", slave.name().unwrap()));
         masters.push((master, frames, slave));
     }

@@ -5,7 +5,8 @@
 
 mod common;
 
-use std::io::Write;
+use common::device::{Row, play, rows};
+
 use std::time::{Duration, Instant};
 
 use kinefuse_imu_acquisition::{Epoch, Next, PortSpec, SerialProtocol, SerialSource, Source, run_with};
@@ -18,31 +19,6 @@ use serialport::{SerialPort, TTYPort};
 const ROWS: usize = 200;
 /// The row whose frame / line is corrupted.
 const BAD: usize = 57;
-
-#[derive(Clone, Copy, Debug)]
-struct Row {
-    t: f64,
-    g: [f64; 3],
-    a: [f64; 3],
-}
-
-/// The first `ROWS` rows of `imu_middle` in the bundled recording.
-fn rows() -> Vec<Row> {
-    let text = std::fs::read_to_string(common::bundled("imu.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |name: &str| header.iter().position(|h| h.trim() == name).unwrap();
-    let t = col("time_s");
-    let g = ["imu_middle_gx", "imu_middle_gy", "imu_middle_gz"].map(col);
-    let a = ["imu_middle_ax", "imu_middle_ay", "imu_middle_az"].map(col);
-    lines
-        .take(ROWS)
-        .map(|l| {
-            let v: Vec<f64> = l.split(',').map(|x| x.trim().parse().unwrap()).collect();
-            Row { t: v[t], g: g.map(|i| v[i]), a: a.map(|i| v[i]) }
-        })
-        .collect()
-}
 
 fn startup_ns(t: f64) -> u64 {
     (t * 1e9).round() as u64
@@ -96,29 +72,6 @@ fn text_stream(rows: &[Row]) -> Vec<u8> {
 const TEXT_FORMAT: &str = "separator = \",\"\nprefix = \"\"\ntime-column = 0\ntime-unit = \"micros\"\naccel-columns = [1, 2, 3]\n\
                            gyro-columns = [4, 5, 6]\naccel-scale-mps2 = [1.0, 1.0, 1.0]\ngyro-scale-radps = [1.0, 1.0, 1.0]\n";
 
-/// Writes `bytes` to the master in uneven chunks, then waits `hold` before closing it.
-fn play(mut master: TTYPort, bytes: Vec<u8>, start_after: Duration, hold: Duration) -> std::thread::JoinHandle<()> {
-    std::thread::spawn(move || {
-        master.set_timeout(Duration::from_secs(2)).unwrap();
-        std::thread::sleep(start_after);
-        let sizes = [7usize, 61, 3, 130, 1, 45, 250];
-        let mut at = 0;
-        let mut k = 0;
-        while at < bytes.len() {
-            let n = sizes[k % sizes.len()].min(bytes.len() - at);
-            master.write_all(&bytes[at..at + n]).unwrap();
-            master.flush().unwrap();
-            at += n;
-            k += 1;
-            if k % 5 == 0 {
-                std::thread::sleep(Duration::from_millis(2));
-            }
-        }
-        std::thread::sleep(hold);
-        drop(master);
-    })
-}
-
 /// Reads `src` to its end.
 fn read_all(src: &mut SerialSource) -> Vec<Epoch> {
     let mut got = Vec::new();
@@ -141,7 +94,7 @@ fn good_rows(rows: &[Row]) -> Vec<(usize, Row)> {
 
 #[test]
 fn vectornav_frames_over_a_pty_arrive_and_the_bad_one_is_lost_alone() {
-    let rows = rows();
+    let rows = rows("imu_middle", ROWS);
     let (master, slave) = TTYPort::pair().expect("pty pair");
     let path = slave.name().unwrap();
     let spec = PortSpec { path: path.clone(), imu: "imu_middle".into(), baud: 115_200 };
@@ -175,7 +128,7 @@ fn vectornav_frames_over_a_pty_arrive_and_the_bad_one_is_lost_alone() {
 
 #[test]
 fn text_lines_without_a_time_column_are_stamped_with_the_host_clock() {
-    let rows = rows();
+    let rows = rows("imu_middle", ROWS);
     let (master, slave) = TTYPort::pair().expect("pty pair");
     let path = slave.name().unwrap();
     let cfg = TextConfig {
@@ -208,7 +161,7 @@ fn text_lines_without_a_time_column_are_stamped_with_the_host_clock() {
 
 #[test]
 fn full_text_run_over_a_pty_publishes_every_good_line() {
-    let rows = rows();
+    let rows = rows("imu_middle", ROWS);
     let (master, slave) = TTYPort::pair().expect("pty pair");
     let path = slave.name().unwrap();
     let dir = common::scratch("text-pty-run");

@@ -5,7 +5,8 @@
 
 mod common;
 
-use std::io::Write;
+use common::device::{Row, play, rows, stf, xbus_frame};
+
 use std::time::{Duration, Instant};
 
 use kinefuse_imu_acquisition::{Epoch, Next, PortSpec, Source, XbusSerialSource, run_with};
@@ -17,66 +18,11 @@ const ROWS: usize = 200;
 /// The row whose frame is corrupted (one payload byte flipped: bad checksum).
 const BAD: usize = 57;
 
-/// One row of the recording: time, gyro, accelerometer.
-#[derive(Clone, Copy, Debug)]
-struct Row {
-    t: f64,
-    g: [f64; 3],
-    a: [f64; 3],
-}
-
-/// The first `ROWS` rows of `imu_upper` in the bundled recording.
-fn rows() -> Vec<Row> {
-    let text = std::fs::read_to_string(common::bundled("imu.csv")).unwrap();
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    let col = |name: &str| header.iter().position(|h| h.trim() == name).unwrap();
-    let t = col("time_s");
-    let g = ["imu_upper_gx", "imu_upper_gy", "imu_upper_gz"].map(col);
-    let a = ["imu_upper_ax", "imu_upper_ay", "imu_upper_az"].map(col);
-    lines
-        .take(ROWS)
-        .map(|l| {
-            let v: Vec<f64> = l.split(',').map(|x| x.trim().parse().unwrap()).collect();
-            Row { t: v[t], g: g.map(|i| v[i]), a: a.map(|i| v[i]) }
-        })
-        .collect()
-}
-
-/// SampleTimeFine ticks (10 kHz) of a time.
-fn stf(t: f64) -> u32 {
-    (t * 1e4).round() as u32
-}
-
-fn item(out: &mut Vec<u8>, xdi: u16, data: &[u8]) {
-    out.extend_from_slice(&xdi.to_be_bytes());
-    out.push(data.len() as u8);
-    out.extend_from_slice(data);
-}
-
-fn f32s(v: [f64; 3]) -> Vec<u8> {
-    v.iter().flat_map(|x| (*x as f32).to_be_bytes()).collect()
-}
-
-/// An MTData2 frame: PacketCounter, SampleTimeFine, Acceleration (f32), RateOfTurn (f32), checksum.
-fn encode(counter: u16, r: &Row) -> Vec<u8> {
-    let mut p = Vec::new();
-    item(&mut p, 0x1020, &counter.to_be_bytes());
-    item(&mut p, 0x1060, &stf(r.t).to_be_bytes());
-    item(&mut p, 0x4020, &f32s(r.a));
-    item(&mut p, 0x8020, &f32s(r.g));
-    let mut f = vec![0xFA, 0xFF, 0x36, p.len() as u8];
-    f.extend_from_slice(&p);
-    let sum = f[1..].iter().fold(0u8, |s, &b| s.wrapping_add(b));
-    f.push(0u8.wrapping_sub(sum));
-    f
-}
-
 /// The byte stream the fake device sends: garbage, frames (row `BAD` corrupted), more garbage.
 fn stream(rows: &[Row]) -> Vec<u8> {
     let mut out = b"\x00\x13boot banner\xFA\x01\xFA".to_vec();
     for (i, r) in rows.iter().enumerate() {
-        let mut f = encode(i as u16, r);
+        let mut f = xbus_frame(i as u16, r.t, r.g, r.a);
         if i == BAD {
             f[20] ^= 0x40;
         }
@@ -86,30 +32,6 @@ fn stream(rows: &[Row]) -> Vec<u8> {
         }
     }
     out
-}
-
-/// Writes `bytes` to the master in uneven chunks (frames split across writes), then waits `hold` before
-/// closing it (the slave reads a hang-up once the master is gone).
-fn play(mut master: TTYPort, bytes: Vec<u8>, start_after: Duration, hold: Duration) -> std::thread::JoinHandle<()> {
-    std::thread::spawn(move || {
-        master.set_timeout(Duration::from_secs(2)).unwrap();
-        std::thread::sleep(start_after);
-        let sizes = [7usize, 61, 3, 130, 1, 45, 250];
-        let mut at = 0;
-        let mut k = 0;
-        while at < bytes.len() {
-            let n = sizes[k % sizes.len()].min(bytes.len() - at);
-            master.write_all(&bytes[at..at + n]).unwrap();
-            master.flush().unwrap();
-            at += n;
-            k += 1;
-            if k % 5 == 0 {
-                std::thread::sleep(Duration::from_millis(2));
-            }
-        }
-        std::thread::sleep(hold);
-        drop(master);
-    })
 }
 
 fn check_epoch(e: &Epoch, rows: &[Row]) {
@@ -131,7 +53,7 @@ fn check_epoch(e: &Epoch, rows: &[Row]) {
 
 #[test]
 fn xbus_frames_over_a_pty_arrive_and_the_bad_one_is_lost_alone() {
-    let rows = rows();
+    let rows = rows("imu_upper", ROWS);
     let (master, slave) = TTYPort::pair().expect("pty pair");
     let path = slave.name().unwrap();
     let spec = PortSpec { path: path.clone(), imu: "imu_upper".into(), baud: 921_600 };
@@ -178,7 +100,7 @@ fn xbus_frames_over_a_pty_arrive_and_the_bad_one_is_lost_alone() {
 
 #[test]
 fn full_run_over_a_pty_publishes_every_good_frame() {
-    let rows = rows();
+    let rows = rows("imu_upper", ROWS);
     let (master, slave) = TTYPort::pair().expect("pty pair");
     let path = slave.name().unwrap();
     let dir = common::scratch("serial-pty-run");

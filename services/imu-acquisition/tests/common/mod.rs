@@ -2,6 +2,8 @@
 //! probe that subscribes (before the publisher starts) and collects everything until END_OF_STREAM.
 #![allow(clippy::unwrap_used, dead_code)]
 
+pub mod device;
+
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
