@@ -1,8 +1,8 @@
 //! One IEKF step (predict + update with the configured iterations) on real TCMA data: the pendulum
 //! (3 IMUs), the KUKA with 6 IMUs, and the KUKA with 6 IMUs + 24 markers — the reference Jacobians
 //! (central differences of the RK4 step and of h) sequential and with the columns on 2 threads, and the fast
-//! path (RK4 on the linearised dynamics, exact τ columns). Filters are rebuilt and advanced to epoch 200
-//! outside the timed region.
+//! path (RK4 on the linearised dynamics, exact τ columns); and the KUKA with its IMU registration estimated
+//! (augmented states). Filters are rebuilt and advanced to epoch 200 outside the timed region.
 #![allow(clippy::unwrap_used, missing_docs)]
 
 use std::path::{Path, PathBuf};
@@ -74,6 +74,8 @@ fn bench(cr: &mut Criterion) {
         ("pendulum_imu", "config/tcma/pendulum-imu.toml"),
         ("kuka_imu", "config/tcma/kuka-imu.toml"),
         ("kuka_imu_24_markers", "config/tcma/kuka-imu-markers.toml"),
+        // 18 joint states + 6 × 3 registration states (issue #7).
+        ("kuka_imu_registration", "config/tcma/kuka-imu-registration.toml"),
     ] {
         for (variant, threads, fast) in [("reference", 1, false), ("reference", 2, false), ("fast", 1, true)] {
             let c = case(config, threads, fast);
