@@ -108,3 +108,27 @@ fn kuka_imu_on_trial_1() {
     assert!(q.iter().all(|&v| v < 10.0), "kuka-imu q RMSD {q:?}°");
     assert!(t.iter().all(|&v| v < 7.5), "kuka-imu τ RMSD {t:?} N m");
 }
+
+/// Issue #7 on the real KUKA T2 recording, whole trial, from the IMUs alone: q0 from the static start and
+/// the IMU registration estimated online (`config/tcma/kuka-imu-selfcal.toml`); the encoders only score.
+/// Release numbers (docs/results.md): worst joint 1.59° filtered, 1.16° smoothed, against 15.6° with the
+/// published registration and the paper's 1.52–3.01°. Bounds: 2.2° filtered, 1.6° smoothed.
+#[test]
+fn kuka_t2_self_calibrating_from_the_imus_alone() {
+    let opts = EstimateOptions {
+        overrides: kinefuse_batch::inputs::Overrides {
+            imu: Some(shared("tcma/trials/kuka_T2/imu.csv")),
+            truth: vec![shared("tcma/trials/kuka_T2/encoders.csv")],
+            ..Default::default()
+        },
+        smooth: true,
+        ..EstimateOptions::default()
+    };
+    let o = run("config/tcma/kuka-imu-selfcal.toml", &opts);
+    assert!(!o.built.initial.q_from_truth && o.static_init.is_some(), "q0 must come from the static window");
+    let (q, _) = rmsd(&o);
+    let filtered: Vec<f64> = o.filter_rmsd.as_ref().unwrap().q_deg.iter().map(|v| v.unwrap()).collect();
+    println!("filtered q RMSD {filtered:.3?}°");
+    assert!(filtered.iter().all(|v| *v < 2.2), "filtered {filtered:?}");
+    assert!(q.iter().all(|v| *v < 1.6), "smoothed {q:?}");
+}
