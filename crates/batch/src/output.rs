@@ -210,6 +210,25 @@ pub fn states_table_from_rows(joint_names: &[String], rows: &[StateRow<'_>], pat
     Table { names: cols, columns: data, source: path.to_path_buf() }
 }
 
+/// The `states.csv` column names for `joint_names` (those of [`states_table_from_rows`], taken from it), for
+/// writers that write the table row by row.
+#[must_use]
+pub fn states_columns(joint_names: &[String]) -> Vec<String> {
+    states_table_from_rows(joint_names, &[], Path::new("")).names
+}
+
+/// One `states.csv` row as its values, in [`states_columns`] order (the row of [`states_table_from_rows`]),
+/// into `out` (cleared first; no allocation once `out` has the capacity). `n_joints` = the joint count.
+pub fn state_row_values(n_joints: usize, r: &StateRow<'_>, out: &mut Vec<f64>) {
+    out.clear();
+    out.push(r.t_s);
+    out.extend_from_slice(&r.x[..3 * n_joints]);
+    out.extend_from_slice(&r.sd[..3 * n_joints]);
+    out.push(r.rows as f64);
+    out.push(r.nis);
+    out.push(f64::from(r.status));
+}
+
 /// The `states.csv` table of an `estimate` job.
 #[must_use]
 pub fn states_table(o: &Outcome, path: &Path) -> Table {
@@ -269,4 +288,31 @@ pub fn write(dir: &Path, o: &Outcome) -> Result<Summary, BatchError> {
     let text = serde_json::to_string_pretty(&s).map_err(|e| out_err(&json, e))?;
     std::fs::write(&json, text + "\n").map_err(|e| out_err(&json, e))?;
     Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn row_values_are_the_table_rows() {
+        let names: Vec<String> = ["a", "b"].iter().map(|s| s.to_string()).collect();
+        let x: Vec<Vec<f64>> = (0..3).map(|k| (0..6).map(|i| (k * 10 + i) as f64 + 0.5).collect()).collect();
+        let sd: Vec<Vec<f64>> = (0..3).map(|k| (0..6).map(|i| -((k * 10 + i) as f64) - 0.25).collect()).collect();
+        let rows: Vec<StateRow<'_>> = (0..3)
+            .map(|k| StateRow { t_s: k as f64 * 0.01, x: &x[k], sd: &sd[k], rows: 4 + k, nis: 1.5, status: 3 })
+            .collect();
+        let t = states_table_from_rows(&names, &rows, Path::new("s.csv"));
+        assert_eq!(states_columns(&names), t.names);
+        let mut v = Vec::new();
+        for (i, r) in rows.iter().enumerate() {
+            state_row_values(names.len(), r, &mut v);
+            let want: Vec<f64> = t.columns.iter().map(|c| c[i]).collect();
+            assert_eq!(
+                v.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+                want.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+            );
+        }
+    }
 }

@@ -2,9 +2,9 @@
 //!
 //! | format | read | write | Rust type |
 //! |---|---|---|---|
-//! | CSV table (header row, `,`) | [`read_csv_table`] | [`write_csv_table`] | [`Table`] |
+//! | CSV table (header row, `,`) | [`read_csv_table`] | [`write_csv_table`], row by row [`CsvRowWriter`] | [`Table`] |
 //! | wide IMU CSV (`imu.csv`) | [`read_imu_csv`] | [`write_imu_csv`] | [`ImuRecording`] |
-//! | OpenSim `.mot` / `.sto` of numbers | [`read_sto`] | [`write_mot`] | [`Storage`] |
+//! | OpenSim `.mot` / `.sto` of numbers | [`read_sto`] | [`write_mot`], row by row [`MotRowWriter`] | [`Storage`] |
 //! | OpenSense `Vec3` `.sto` (`imu_gyro.sto`, `imu_accel.sto`) | [`read_opensense_vec3_sto`], [`read_opensense_imu`] | - | [`Vec3Table`], [`ImuRecording`] |
 //! | OpenSense `Quaternion` `.sto` (`imu_orientations.sto`) | [`read_opensense_quat_sto`] | - | [`QuatTable`] |
 //! | OpenSim TRC v4 markers | [`read_trc`] | [`write_trc`] | [`MarkerTrial`] |
@@ -37,6 +37,7 @@ mod error;
 mod imu;
 pub mod mtmanager;
 mod sto;
+mod stream;
 mod table;
 mod text;
 mod trc;
@@ -47,6 +48,7 @@ pub use imu::{
     write_imu_csv,
 };
 pub use sto::{QuatTable, Storage, Vec3Table, read_opensense_quat_sto, read_opensense_vec3_sto, read_sto, write_mot};
+pub use stream::{CsvRowWriter, MotRowWriter};
 pub use table::{TIME_COLUMN_NAMES, Table, read_csv_table, write_csv_table};
 pub use trc::{MarkerTrial, read_trc, write_trc};
 

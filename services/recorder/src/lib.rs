@@ -14,10 +14,12 @@
 //!   `[recorder] flush-interval-s`, so the file on disk is always a readable prefix (complete records) up
 //!   to the last flush, even if the process dies before `finish` (read it with a lenient linear reader,
 //!   e.g. `mcap::io::MessageReader` with `skip_end_magic`, or `mcap recover`);
-//! * `states.csv` — the received estimates with exactly the columns of `kinefuse estimate`
-//!   ([`kinefuse_batch::output::states_table_from_rows`], joints in the estimator config's order), and
+//! * `states.csv` — the received estimates with exactly the columns and bytes of `kinefuse estimate`
+//!   ([`kinefuse_batch::output::states_columns`], joints in the estimator config's order), and
 //!   `states.mot` (joint angles, degrees for revolute joints), when the pipeline has an `[estimator]` and
-//!   the `estimate` topic is recorded;
+//!   the `estimate` topic is recorded. `states.csv` is streamed (header at the start, a row per estimate,
+//!   flushed with the MCAP log: readable up to the last flush, constant memory); `states.mot` is written
+//!   from it at the end (its header holds `nRows`), see [`states`];
 //! * `recorder.json` — [`RecorderStats`]: per-topic counts, first/last time, sequence gaps, end-of-stream
 //!   bookkeeping.
 //!
@@ -29,6 +31,7 @@
 
 mod echo;
 pub mod json;
+pub mod states;
 pub mod stats;
 
 pub use echo::{DEFAULT_BUFFER, EchoEnd, EchoStats, echo, echo_with_buffer};
@@ -41,7 +44,6 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use iceoryx2::port::subscriber::Subscriber;
-use kinefuse_batch::output::{StateRow, states_table_from_rows};
 use kinefuse_msgs::{
     ImuSample, JointSample, Marker, MarkerFrameHeader, SCHEMA_VERSION, StateEstimate, StreamEvent, monotonic_ns,
     stream_event, topic,
@@ -50,6 +52,7 @@ use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::{Mode, PipelineConfig};
 use serde::Serialize;
 
+use crate::states::StatesWriter;
 use crate::stats::{SequenceTracker, TopicMap, TopicStats};
 
 /// The MCAP log's file name.
@@ -217,10 +220,6 @@ impl Log {
         Ok(())
     }
 
-    fn flush_if_due(&mut self) -> anyhow::Result<()> {
-        if self.dirty && self.last_flush.elapsed() >= self.interval { self.flush() } else { Ok(()) }
-    }
-
     /// How long the next wait may last (at least 1 ms: see the note in [`run`]).
     fn wait_budget(&self) -> Duration {
         let budget = if self.dirty { self.interval.saturating_sub(self.last_flush.elapsed()) } else { self.interval };
@@ -232,73 +231,6 @@ impl Log {
         let file =
             self.w.into_inner().into_inner().map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.error()))?;
         file.sync_all().with_context(|| format!("{}: sync", path.display()))?;
-        Ok(())
-    }
-}
-
-/// The received estimates (only the entries in use, to keep long recordings small).
-struct States {
-    names: Vec<String>,
-    revolute: Vec<bool>,
-    t: Vec<f64>,
-    x: Vec<f64>,
-    sd: Vec<f64>,
-    rows: Vec<usize>,
-    nis: Vec<f64>,
-    status: Vec<u32>,
-    skipped: u64,
-}
-
-impl States {
-    fn push(&mut self, e: &StateEstimate) -> bool {
-        let n = self.names.len();
-        if e.n_joints as usize != n {
-            self.skipped += 1;
-            return false;
-        }
-        self.t.push(e.time_s);
-        for a in [&e.q_rad, &e.qd_radps, &e.tau_nm] {
-            self.x.extend_from_slice(&a[..n]);
-        }
-        for a in [&e.sd_q_rad, &e.sd_qd_radps, &e.sd_tau_nm] {
-            self.sd.extend_from_slice(&a[..n]);
-        }
-        self.rows.push(e.rows as usize);
-        self.nis.push(e.nis);
-        self.status.push(e.status);
-        true
-    }
-
-    /// Writes `states.csv` and `states.mot` like `kinefuse estimate` does.
-    fn write(&self, dir: &Path) -> anyhow::Result<()> {
-        let n3 = 3 * self.names.len();
-        let rows: Vec<StateRow<'_>> = (0..self.t.len())
-            .map(|k| StateRow {
-                t_s: self.t[k],
-                x: &self.x[k * n3..(k + 1) * n3],
-                sd: &self.sd[k * n3..(k + 1) * n3],
-                rows: self.rows[k],
-                nis: self.nis[k],
-                status: self.status[k],
-            })
-            .collect();
-        let csv = dir.join(STATES_CSV);
-        kinefuse_io::write_csv_table(&csv, &states_table_from_rows(&self.names, &rows, &csv))?;
-        // As kinefuse_batch::output::write: angles of revolute joints in degrees, others as they are.
-        let mut cols = vec!["time".to_string()];
-        let mut data = vec![self.t.clone()];
-        for (j, name) in self.names.iter().enumerate() {
-            cols.push(name.clone());
-            let rev = self.revolute[j];
-            data.push(rows.iter().map(|r| if rev { r.x[j].to_degrees() } else { r.x[j] }).collect());
-        }
-        let mot = dir.join(STATES_MOT);
-        kinefuse_io::write_mot(
-            &mot,
-            "kinefuse estimate",
-            &kinefuse_io::Table { names: cols, columns: data, source: mot.clone() },
-            true,
-        )?;
         Ok(())
     }
 }
@@ -323,7 +255,7 @@ struct Topic {
 struct Sink {
     log: Log,
     stats: TopicMap,
-    states: Option<States>,
+    states: Option<StatesWriter>,
     eos: BTreeMap<String, StreamEvent>,
     event_counter: u32,
     warnings: Vec<String>,
@@ -399,10 +331,10 @@ impl Sink {
                 let pid = sample.header().publisher_id().value();
                 drop(sample);
                 if let Some(st) = &mut self.states
-                    && !st.push(&m)
-                    && st.skipped == 1
+                    && !st.push(&m).context(STATES_CSV)?
+                    && st.skipped() == 1
                 {
-                    let n = st.names.len();
+                    let n = st.names().len();
                     self.warn(format!(
                         "estimate sequence {}: n_joints = {}, the estimator config has {n} joints (left out of {STATES_CSV})",
                         m.sequence, m.n_joints
@@ -450,6 +382,21 @@ impl Sink {
             self.log.write(ch, sequence as u32, now.max(0) as u64, time_ns(time_s), v)?;
         }
         Ok(())
+    }
+
+    /// Flushes the MCAP log and the estimates export together.
+    fn flush(&mut self) -> anyhow::Result<()> {
+        self.log.flush()?;
+        if let Some(st) = &mut self.states {
+            st.flush().context(STATES_CSV)?;
+        }
+        Ok(())
+    }
+
+    /// Flushes both when the log has unflushed records (every estimate is one) for a flush interval.
+    fn flush_if_due(&mut self) -> anyhow::Result<()> {
+        let dirty = self.log.dirty || self.states.as_ref().is_some_and(StatesWriter::dirty);
+        if dirty && self.log.last_flush.elapsed() >= self.log.interval { self.flush() } else { Ok(()) }
     }
 
     fn warn(&mut self, w: String) {
@@ -579,28 +526,18 @@ pub fn run(cfg: &PipelineConfig, out_dir: &Path, stop: &dyn Fn() -> bool) -> any
         );
         topics.push(Topic { name, port, channel, tracker: SequenceTracker::default() });
     }
-    // The header, schemas and channels reach the disk before the first message.
-    log.flush()?;
-
-    let states = joints.map(|(names, revolute)| States {
-        names,
-        revolute,
-        t: Vec::new(),
-        x: Vec::new(),
-        sd: Vec::new(),
-        rows: Vec::new(),
-        nis: Vec::new(),
-        status: Vec::new(),
-        skipped: 0,
-    });
+    // states.csv is streamed: its header (joints from the estimator config) now, a row per estimate.
+    let states = joints.map(|(names, revolute)| StatesWriter::create(out_dir, names, revolute)).transpose()?;
     let mut sink = Sink { log, stats, states, eos: BTreeMap::new(), event_counter: 0, warnings: Vec::new() };
+    // The header, schemas and channels (and the states.csv header) reach the disk before the first message.
+    sink.flush()?;
     let cap = cfg.buffer.max(1);
     let started = Instant::now();
     let all_ended = |sink: &Sink| !expected.is_empty() && expected.iter().all(|s| sink.eos.contains_key(s));
 
     let ended_by = loop {
         let more = sink.drain(&mut topics, cap)?;
-        sink.log.flush_if_due()?;
+        sink.flush_if_due()?;
         if all_ended(&sink) {
             break EndReason::EndOfStream;
         }
@@ -626,15 +563,22 @@ pub fn run(cfg: &PipelineConfig, out_dir: &Path, stop: &dyn Fn() -> bool) -> any
 }
 
 /// A restarted recorder (`kinefuse run` sets `KINEFUSE_RESTART_COUNT` = n > 0) keeps what its
-/// predecessor wrote: `pipeline.mcap` (readable up to its last flush) becomes `pipeline.part<n>.mcap`
-/// before the new log is created. A first run overwrites, as before.
+/// predecessor wrote: `pipeline.mcap` (readable up to its last flush) becomes `pipeline.part<n>.mcap` and
+/// `states.csv` (streamed, likewise) `states.part<n>.csv` before the new files are created. A first run
+/// overwrites, as before.
 fn keep_earlier_recording(out_dir: &Path) {
     let n = std::env::var("KINEFUSE_RESTART_COUNT").ok().and_then(|v| v.parse::<u32>().ok()).unwrap_or(0);
-    let old = out_dir.join(MCAP_FILE);
-    if n > 0 && old.exists() {
-        let kept = out_dir.join(format!("pipeline.part{n}.mcap"));
+    if n == 0 {
+        return;
+    }
+    for (file, kept) in [(MCAP_FILE, format!("pipeline.part{n}.mcap")), (STATES_CSV, format!("states.part{n}.csv"))] {
+        let old = out_dir.join(file);
+        if !old.exists() {
+            continue;
+        }
+        let kept = out_dir.join(kept);
         match std::fs::rename(&old, &kept) {
-            Ok(()) => eprintln!("kinefuse-recorder: restart {n}: the earlier log is kept as {}", kept.display()),
+            Ok(()) => eprintln!("kinefuse-recorder: restart {n}: the earlier {file} is kept as {}", kept.display()),
             Err(e) => eprintln!("kinefuse-recorder: warning: cannot keep {} as {}: {e}", old.display(), kept.display()),
         }
     }
@@ -674,12 +618,12 @@ fn finish(
         }
     }
     let mut files = Files { mcap: MCAP_FILE.into(), states_csv: None, states_mot: None };
-    let states = match &sink.states {
+    let states = match sink.states.take() {
         Some(st) => {
-            st.write(out_dir)?;
+            let s = st.finish()?;
             files.states_csv = Some(STATES_CSV.into());
             files.states_mot = Some(STATES_MOT.into());
-            Some(StatesStats { joint_names: st.names.clone(), rows: st.t.len(), skipped: st.skipped })
+            Some(s)
         }
         None => None,
     };
