@@ -42,12 +42,17 @@ fn restarted_realtime_replay_skips_the_overdue_frames() {
     let skipped = 300 - n;
     assert!((100..300).contains(&skipped), "{skipped} skipped\n{stderr}");
     assert!(stderr.contains(&format!("resumed after a restart, {skipped} frames skipped")), "{stderr}");
-    // What is published is the tail of the recording, unchanged, with sequence numbers from 0.
+    // What is published is the recording after the restart, unchanged, in order, with sequence numbers
+    // from 0. On a loaded machine a frame can also fall overdue later and be skipped then (counted in the
+    // same total), so the published frames are increasing but not necessarily contiguous.
     let first = r.frames[0].0;
     assert!(first.time_s >= 1.0, "{first:?}");
+    let mut last_k = None;
     for (i, (h, ms)) in r.frames.iter().enumerate() {
         assert_eq!(h.sequence, i as u64);
-        let k = skipped + i;
+        let k = trial.frame.iter().position(|f| *f == h.frame_number).unwrap();
+        assert!(last_k.is_none_or(|l| k > l), "frame {k} after {last_k:?}");
+        last_k = Some(k);
         assert_eq!((h.frame_number, h.time_s), (trial.frame[k], trial.time_s[k]));
         assert!(same3(ms[0].position_m, trial.positions_m[k][0]), "frame {k}");
         // No burst: every frame goes out at its wall-clock time on the resumed clock (a burst of the
