@@ -68,6 +68,9 @@ pub enum SourceSection {
 pub struct VectornavSource {
     /// The ports, e.g. `ports = [{ path = "/dev/ttyUSB0", imu = "imu_upper", baud = 921600 }]`.
     pub ports: Vec<SerialPortEntry>,
+    /// Clock of `time_s`: `device` (default) or `host` (several devices on one time base).
+    #[serde(default)]
+    pub time_base: TimeBase,
     /// Start publishing only once this many subscribers are connected.
     #[serde(default)]
     pub wait_for_subscribers: usize,
@@ -90,6 +93,9 @@ pub struct TextSource {
     /// The line format, as a TOML file (exclusive with `format`).
     #[serde(default)]
     pub format_file: Option<PathBuf>,
+    /// Clock of `time_s`: `device` (default) or `host` (several devices on one time base).
+    #[serde(default)]
+    pub time_base: TimeBase,
     /// Start publishing only once this many subscribers are connected.
     #[serde(default)]
     pub wait_for_subscribers: usize,
@@ -151,6 +157,20 @@ pub struct CanNode {
     pub interface: Option<String>,
 }
 
+/// Which clock a live serial source stamps `time_s` with.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum TimeBase {
+    /// The device's own clock (unwrapped), s: exact sample spacing, but each device has its own origin and
+    /// drift (one device, or hardware-synchronised devices).
+    #[default]
+    Device,
+    /// Host CLOCK_MONOTONIC, s, through each device's online clock fit `host = a + b·device` (lower-envelope
+    /// regression, docs/timing.md): several devices land on one time base, and the device's sample spacing
+    /// is kept (not the USB jitter).
+    Host,
+}
+
 /// `[imu] source = "xbus"`: Xsens MTi devices on serial ports, one IMU per port.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case")]
@@ -164,6 +184,9 @@ pub struct XbusSource {
     /// Output rate requested by the handshake, Hz.
     #[serde(default = "default_xbus_rate")]
     pub rate_hz: u16,
+    /// Clock of `time_s`: `device` (default) or `host` (several devices on one time base).
+    #[serde(default)]
+    pub time_base: TimeBase,
     /// Start publishing only once this many subscribers are connected.
     #[serde(default)]
     pub wait_for_subscribers: usize,

@@ -44,7 +44,7 @@ use kinefuse_pipeline::config::{PipelineConfig, SourceSection, Timing};
 
 pub use candump::{CanNodeSpec, CandumpSource};
 pub use replay::{JointReplay, ReplaySource, accel_sibling, read_recording};
-pub use serial::{PortSpec, SerialProtocol, SerialSource, XbusSerialSource};
+pub use serial::{PortSpec, SerialProtocol, SerialSource, TimeBase, XbusSerialSource};
 pub use source::{Epoch, Next, Reading, Source, seconds_to_ns};
 
 use kinefuse_pipeline::driver::{Control, DriverError, Pace, check_timing};
@@ -252,17 +252,20 @@ pub fn open_source(cfg: &PipelineConfig) -> Result<(Box<dyn Source>, Plan), Erro
             Ok((Box::new(source), Plan { timing: r.timing, wait_for_subscribers: r.wait_for_subscribers }))
         }
         SourceSection::Xbus(x) => {
-            let source = XbusSerialSource::open(&serial::port_specs(&x.ports), x.configure.then_some(x.rate_hz))?;
+            let source = XbusSerialSource::open(&serial::port_specs(&x.ports), x.configure.then_some(x.rate_hz))?
+                .with_time_base(x.time_base);
             Ok((Box::new(source), live_plan(x.wait_for_subscribers)))
         }
         SourceSection::Vectornav(v) => {
-            let source = SerialSource::open_protocol(&serial::serial_port_specs(&v.ports), &SerialProtocol::Vectornav)?;
+            let source = SerialSource::open_protocol(&serial::serial_port_specs(&v.ports), &SerialProtocol::Vectornav)?
+                .with_time_base(v.time_base);
             Ok((Box::new(source), live_plan(v.wait_for_subscribers)))
         }
         SourceSection::Text(t) => {
             let format = text_format(cfg, t)?;
             let source =
-                SerialSource::open_protocol(&serial::serial_port_specs(&t.ports), &SerialProtocol::Text(format))?;
+                SerialSource::open_protocol(&serial::serial_port_specs(&t.ports), &SerialProtocol::Text(format))?
+                    .with_time_base(t.time_base);
             Ok((Box::new(source), live_plan(t.wait_for_subscribers)))
         }
         SourceSection::Candump(c) => {

@@ -28,6 +28,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use kinefuse_msgs::{Name, monotonic_ns};
+pub use kinefuse_pipeline::config::TimeBase;
 use kinefuse_protocols::clock::{ClockFit, ClockFitConfig, DeviceClock, Unwrapper};
 use kinefuse_protocols::text::{TextConfig, TextDecoder};
 use kinefuse_protocols::vectornav::VnDecoder;
@@ -164,6 +165,7 @@ struct Pending {
 /// A [`Source`] reading IMUs on serial ports; see the module documentation.
 pub struct SerialSource {
     protocol: &'static str,
+    time_base: TimeBase,
     ports: Vec<PortState>,
     rx: Receiver<Chunk>,
     queue: std::collections::VecDeque<Pending>,
@@ -283,12 +285,20 @@ impl SerialSource {
         }
         Ok(Self {
             protocol: protocol.name(),
+            time_base: TimeBase::Device,
             ports: states,
             rx,
             queue: std::collections::VecDeque::new(),
             stop,
             threads,
         })
+    }
+
+    /// Stamps `time_s` with `time_base` ([`TimeBase::Device`] by default).
+    #[must_use]
+    pub fn with_time_base(mut self, time_base: TimeBase) -> Self {
+        self.time_base = time_base;
+        self
     }
 
     /// Decoding statistics of each port (path, counts).
@@ -344,7 +354,12 @@ impl SerialSource {
             None => st.samples,
         };
         st.samples += 1;
-        epoch.time_s = device_ns as f64 * 1e-9;
+        epoch.time_s = match self.time_base {
+            TimeBase::Device => device_ns as f64 * 1e-9,
+            // Host monotonic time of the sample through the fit (before the fit has points: the receive
+            // time itself).
+            TimeBase::Host => st.fit.host_ns(device_ns).unwrap_or(host as f64) * 1e-9,
+        };
         epoch.device_time_ns = device_time_ns;
         epoch.host_receive_ns = Some(p.host_ns);
         epoch.replay_time_s = None;

@@ -180,3 +180,67 @@ fn xbus_config_parses_with_defaults_and_rejects_unknown_keys() {
     let err = kinefuse_imu_acquisition::open_source(&cfg).err().expect("open must fail").to_string();
     assert!(err.contains("/dev/kinefuse-no-such-tty"), "{err}");
 }
+
+/// Two devices whose clocks differ by 5 s and 200 ppm, sampled at the same instants: with
+/// `time-base = "host"` their samples land on one time base (the host's, through each port's clock fit);
+/// with the default device time base they stay 5 s apart.
+#[test]
+fn two_devices_land_on_one_host_time_base() {
+    use kinefuse_imu_acquisition::TimeBase;
+    use std::io::Write;
+    let rows = rows("imu_upper", 150);
+    let run = |time_base: TimeBase| -> Vec<(String, u64, f64)> {
+        let (ma, sa) = TTYPort::pair().expect("pty pair");
+        let (mb, sb) = TTYPort::pair().expect("pty pair");
+        let ports: Vec<(String, String, Box<dyn SerialPort>)> = vec![
+            ("pty-a".into(), "imu_upper".into(), Box::new(sa)),
+            ("pty-b".into(), "imu_lower".into(), Box::new(sb)),
+        ];
+        let mut src = XbusSerialSource::from_ports(ports).unwrap().with_time_base(time_base);
+        let rows2 = rows.clone();
+        let writer = std::thread::spawn(move || {
+            let (mut ma, mut mb) = (ma, mb);
+            // Written at the recording's own rate (the device clocks tick in real time).
+            let start = Instant::now();
+            let t0 = rows2[0].t;
+            for (i, r) in rows2.iter().enumerate() {
+                let due = start + Duration::from_secs_f64(r.t - t0);
+                std::thread::sleep(due.saturating_duration_since(Instant::now()));
+                let t_b = 5.0 + r.t * (1.0 + 200e-6);
+                ma.write_all(&xbus_frame(i as u16, r.t, r.g, r.a)).unwrap();
+                mb.write_all(&xbus_frame(i as u16, t_b, r.g, r.a)).unwrap();
+            }
+            std::thread::sleep(Duration::from_millis(300));
+            drop((ma, mb));
+        });
+        let mut got = Vec::new();
+        let mut e = Epoch::default();
+        let deadline = Instant::now() + Duration::from_secs(20);
+        loop {
+            assert!(Instant::now() < deadline);
+            match src.next_epoch(&mut e).unwrap() {
+                Next::Epoch => got.push((e.readings[0].sensor.as_str().to_string(), e.index, e.time_s)),
+                Next::Pending => {}
+                Next::End => break,
+            }
+        }
+        writer.join().unwrap();
+        got
+    };
+    let pairs = |got: &[(String, u64, f64)]| -> Vec<f64> {
+        let a: std::collections::BTreeMap<u64, f64> =
+            got.iter().filter(|g| g.0 == "imu_upper").map(|g| (g.1, g.2)).collect();
+        got.iter().filter(|g| g.0 == "imu_lower").filter_map(|g| a.get(&g.1).map(|ta| g.2 - ta)).collect()
+    };
+    let device = pairs(&run(TimeBase::Device));
+    assert_eq!(device.len(), rows.len());
+    assert!(device.iter().all(|d| (d - 5.0).abs() < 0.01), "device clocks are 5 s apart");
+    let host = pairs(&run(TimeBase::Host));
+    assert_eq!(host.len(), rows.len());
+    // After the fits have a few points, both devices' samples of one instant agree to within the
+    // scheduling latency the lower-envelope fit removes: observed 0.15–2.6 ms here; the bound is one
+    // sample period at 100 Hz, against the 5 s of the device clocks.
+    let worst = host[20..].iter().fold(0.0f64, |m, d| m.max(d.abs()));
+    println!("host time base: worst |Δt| after 20 samples {:.3} ms", worst * 1e3);
+    assert!(worst < 0.010, "host time base: samples of one instant {worst} s apart");
+}
