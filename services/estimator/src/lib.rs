@@ -52,6 +52,14 @@ pub use kinefuse_msgs::estimate_status as status;
 /// Environment variable `kinefuse run` sets to the restart count of the service (absent or 0: first run).
 pub const RESTART_COUNT_ENV: &str = "KINEFUSE_RESTART_COUNT";
 
+/// A stream whose END_OF_STREAM was seen (applied after the data drain of the same pass).
+#[derive(Clone, Copy, Debug)]
+enum EndOf {
+    Imu,
+    Mocap,
+    Joints,
+}
+
 /// Gaps longer than this many filter periods are bridged by prediction steps at the filter period.
 pub const BRIDGE_AFTER_STEPS: f64 = 2.5;
 /// At most this many bridging steps per gap (longer gaps are predicted in one step from the last of them).
@@ -316,6 +324,7 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
     let mut imu_ended = false;
     let mut mocap_ended = pcfg.mocap.is_none();
     let mut joints_ended = !use_joints;
+    let mut ends_seen: Vec<EndOf> = Vec::with_capacity(3);
     let mut joints_seq = SeqCheck::default();
     let mut joint_names: Vec<String> = Vec::new();
     let mut faults_seen = 0u64;
@@ -332,6 +341,16 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
         }
         // A killed process leaves its ports behind; cleaning them lets publishers stop waiting for them.
         stats.dead_nodes_cleaned += bus.cleanup_dead_nodes_every(Duration::from_secs(1));
+        while let Some(e) = events_sub.receive().context("receive events")? {
+            if e.kind == stream_event::END_OF_STREAM {
+                match e.stream.as_str() {
+                    topic::IMU => ends_seen.push(EndOf::Imu),
+                    topic::MOCAP => ends_seen.push(EndOf::Mocap),
+                    topic::JOINTS => ends_seen.push(EndOf::Joints),
+                    _ => {}
+                }
+            }
+        }
         while let Some(s) = imu_sub.receive().context("receive imu")? {
             let s = *s;
             stats.imu_samples += 1;
@@ -370,25 +389,26 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
                 asm.push_joints(j.time_s, joint_names.iter().map(String::as_str).zip(j.values[..k].iter().copied()));
             }
         }
-        while let Some(e) = events_sub.receive().context("receive events")? {
-            if e.kind == stream_event::END_OF_STREAM {
-                match e.stream.as_str() {
-                    topic::IMU => {
-                        imu_ended = true;
-                        asm.end_imu();
-                        if let Some(b) = &mut static_buf {
-                            b.end();
-                        }
+        // Apply the ends seen before the drain above: a producer publishes its END_OF_STREAM after its last
+        // sample, so once the end is visible every sample it announced is already in the queues drained above
+        // (draining the data first and the events after would let an end overtake samples that arrived in
+        // between, and release epochs without them).
+        for stream in ends_seen.drain(..) {
+            match stream {
+                EndOf::Imu => {
+                    imu_ended = true;
+                    asm.end_imu();
+                    if let Some(b) = &mut static_buf {
+                        b.end();
                     }
-                    topic::MOCAP => {
-                        mocap_ended = true;
-                        asm.end_markers();
-                    }
-                    topic::JOINTS => {
-                        joints_ended = true;
-                        asm.end_joints();
-                    }
-                    _ => {}
+                }
+                EndOf::Mocap => {
+                    mocap_ended = true;
+                    asm.end_markers();
+                }
+                EndOf::Joints => {
+                    joints_ended = true;
+                    asm.end_joints();
                 }
             }
         }
