@@ -15,12 +15,12 @@ use kinefuse_msgs::{ImuSample, StreamEvent, stream_event, topic};
 use kinefuse_pipeline::bus::Bus;
 use kinefuse_pipeline::config::Mode;
 
-fn pipeline(dir: &Path, prefix: &str, mode: &str, timing: &str, wait: usize) -> PathBuf {
+fn pipeline(dir: &Path, prefix: &str, mode: &str, timing: &str, wait: usize, buffer: usize) -> PathBuf {
     let r = repo();
     let text = format!(
         r#"prefix = "{prefix}"
 mode = "{mode}"
-buffer = 64
+buffer = {buffer}
 [imu]
 source = "replay"
 file = "{imu}"
@@ -46,11 +46,12 @@ out = "{out}"
 fn slow_subscriber(
     prefix: &str,
     mode: Mode,
+    buffer: usize,
     delay: Duration,
     timeout: Duration,
     ready: std::sync::mpsc::Sender<()>,
 ) -> (u64, u64) {
-    let bus = Bus::open("kinefuse-test-slow", prefix, mode, 64).unwrap();
+    let bus = Bus::open("kinefuse-test-slow", prefix, mode, buffer).unwrap();
     let imu = bus.subscriber::<ImuSample>(topic::IMU).unwrap();
     let events = bus.subscriber::<StreamEvent>(topic::EVENTS).unwrap();
     ready.send(()).unwrap();
@@ -79,6 +80,10 @@ fn slow_subscriber(
     (n, missing)
 }
 
+/// The two tests run one at a time: the lossless one runs as fast as it can and would steal the CPU the
+/// live one's consumers need to keep pace.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn run_with_slow_subscriber(
     tag: &str,
     mode: Mode,
@@ -86,13 +91,17 @@ fn run_with_slow_subscriber(
     wait: usize,
     delay: Duration,
 ) -> (u64, u64, f64, serde_json::Value) {
+    let _one_at_a_time = SERIAL.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let dir = temp_dir(tag);
     let prefix = format!("kinefuse/test-{tag}-{}", std::process::id());
     let mode_s = if mode == Mode::Live { "live" } else { "lossless" };
-    let p = pipeline(&dir, &prefix, mode_s, timing, wait);
+    // Live: a buffer of 1024 samples (0.5 s at 4× speed) lets the recorder ride out scheduling stalls of a
+    // loaded machine, while the slow subscriber (≈ 400 samples in the run) still overflows it.
+    let buffer = if mode == Mode::Live { 1024 } else { 64 };
+    let p = pipeline(&dir, &prefix, mode_s, timing, wait, buffer);
     let (tx, rx) = std::sync::mpsc::channel();
     let pre = prefix.clone();
-    let sub = std::thread::spawn(move || slow_subscriber(&pre, mode, delay, Duration::from_secs(120), tx));
+    let sub = std::thread::spawn(move || slow_subscriber(&pre, mode, buffer, delay, Duration::from_secs(120), tx));
     rx.recv().unwrap();
     let empty = dir.join("no-service-binaries");
     std::fs::create_dir_all(&empty).unwrap();
