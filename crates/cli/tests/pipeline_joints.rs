@@ -5,7 +5,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{kinefuse, repo, temp_dir};
+use common::{assert_tables_bitwise_equal, kinefuse, repo, temp_dir};
 
 #[test]
 fn lossless_replay_with_encoders_equals_offline_estimate() {
@@ -46,16 +46,7 @@ out = "{out}"
     let o = kinefuse_batch::run::estimate(&est, &opts, &mut |_, _| {}).unwrap();
     kinefuse_batch::output::write(&dir.join("offline"), &o).unwrap();
     let offline = kinefuse_io::read_csv_table(&dir.join("offline/states.csv")).unwrap();
-    assert_eq!(live.names, offline.names, "columns differ");
-    assert_eq!(live.n_rows(), offline.n_rows(), "row counts differ");
-    for (name, (a, b)) in live.names.iter().zip(live.columns.iter().zip(&offline.columns)) {
-        for (k, (x, y)) in a.iter().zip(b).enumerate() {
-            assert!(
-                x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()),
-                "{name}[{k}]: live {x:e} vs offline {y:e}"
-            );
-        }
-    }
+    assert_tables_bitwise_equal(&live, &offline);
     // The encoders were used: the filter had more rows per step than the 6 IMUs' 36.
     let rows = live.column("rows").unwrap();
     assert!(rows.iter().all(|&n| n > 36.0), "rows per step: {:?}", &rows[..5]);

@@ -7,7 +7,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{kinefuse, repo, temp_dir};
+use common::{assert_tables_bitwise_equal, kinefuse, repo, temp_dir};
 
 use std::path::{Path, PathBuf};
 
@@ -45,19 +45,6 @@ fn offline_states(dir: &Path) -> kinefuse_io::Table {
     let o = kinefuse_batch::run::estimate(&cfg, &opts, &mut |_, _| {}).unwrap();
     kinefuse_batch::output::write(&dir.join("offline"), &o).unwrap();
     kinefuse_io::read_csv_table(&dir.join("offline/states.csv")).unwrap()
-}
-
-fn assert_tables_bitwise_equal(a: &kinefuse_io::Table, b: &kinefuse_io::Table) {
-    assert_eq!(a.names, b.names, "columns differ");
-    assert_eq!(a.n_rows(), b.n_rows(), "row counts differ");
-    for (name, (ca, cb)) in a.names.iter().zip(a.columns.iter().zip(&b.columns)) {
-        for (k, (x, y)) in ca.iter().zip(cb).enumerate() {
-            assert!(
-                x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()),
-                "{name}[{k}]: live {x:e} vs offline {y:e}"
-            );
-        }
-    }
 }
 
 #[test]

@@ -6,7 +6,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{kinefuse, repo, temp_dir};
+use common::{assert_tables_bitwise_equal, kinefuse, repo, temp_dir};
 
 use std::path::{Path, PathBuf};
 
@@ -51,19 +51,6 @@ out = "{out}"
     let p = dir.join("pipeline.toml");
     std::fs::write(&p, text).unwrap();
     p
-}
-
-fn assert_tables_bitwise_equal(a: &kinefuse_io::Table, b: &kinefuse_io::Table) {
-    assert_eq!(a.names, b.names, "columns differ");
-    assert_eq!(a.n_rows(), b.n_rows(), "row counts differ");
-    for (name, (ca, cb)) in a.names.iter().zip(a.columns.iter().zip(&b.columns)) {
-        for (k, (x, y)) in ca.iter().zip(cb).enumerate() {
-            assert!(
-                x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()),
-                "{name}[{k}]: live {x:e} vs offline {y:e}"
-            );
-        }
-    }
 }
 
 #[test]

@@ -26,3 +26,17 @@ pub fn temp_dir(tag: &str) -> PathBuf {
     std::fs::create_dir_all(&d).unwrap();
     d
 }
+
+/// Two states tables (live recorder vs offline `kinefuse estimate`) equal bit for bit (NaN = NaN).
+pub fn assert_tables_bitwise_equal(a: &kinefuse_io::Table, b: &kinefuse_io::Table) {
+    assert_eq!(a.names, b.names, "columns differ");
+    assert_eq!(a.n_rows(), b.n_rows(), "row counts differ");
+    for (name, (ca, cb)) in a.names.iter().zip(a.columns.iter().zip(&b.columns)) {
+        for (k, (x, y)) in ca.iter().zip(cb).enumerate() {
+            assert!(
+                x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()),
+                "{name}[{k}]: live {x:e} vs offline {y:e}"
+            );
+        }
+    }
+}
