@@ -5,11 +5,11 @@
 
 mod common;
 
-use common::device::{Row, play, rows};
+use common::device::{Row, play, rows, run_over_pty};
 
 use std::time::{Duration, Instant};
 
-use kinefuse_imu_acquisition::{Epoch, Next, PortSpec, SerialProtocol, SerialSource, Source, run_with};
+use kinefuse_imu_acquisition::{Epoch, Next, PortSpec, SerialProtocol, SerialSource, Source};
 use kinefuse_pipeline::config::{PipelineConfig, SourceSection};
 use kinefuse_protocols::text::TextConfig;
 use kinefuse_protocols::vectornav;
@@ -162,35 +162,17 @@ fn text_lines_without_a_time_column_are_stamped_with_the_host_clock() {
 #[test]
 fn full_text_run_over_a_pty_publishes_every_good_line() {
     let rows = rows("imu_middle", ROWS);
-    let (master, slave) = TTYPort::pair().expect("pty pair");
-    let path = slave.name().unwrap();
-    let dir = common::scratch("text-pty-run");
-    std::fs::write(dir.join("mpu.toml"), TEXT_FORMAT).unwrap();
-    let cfg_path = dir.join("pipeline.toml");
-    std::fs::write(
-        &cfg_path,
-        format!(
-            "prefix = \"{}\"\nmode = \"lossless\"\n\n[imu]\nsource = \"text\"\nports = [{{ path = '{path}', imu = \
-             \"imu_middle\" }}]\nformat-file = \"mpu.toml\"\nwait-for-subscribers = 1\n",
-            common::prefix("text-pty-run")
-        ),
-    )
-    .unwrap();
-    let cfg = PipelineConfig::load(&cfg_path).unwrap();
-    let probe = common::Probe::new(&cfg);
-    let run_cfg = cfg.clone();
-    let opts = kinefuse_imu_acquisition::Options {
-        subscriber_timeout: Duration::from_secs(10),
-        linger: Duration::from_secs(2),
-        connect_grace: Duration::from_millis(100),
-        verbose: false,
-    };
-    let runner = std::thread::spawn(move || run_with(&run_cfg, &opts, &|| false));
-    let writer = play(master, text_stream(&rows), Duration::from_millis(500), Duration::from_millis(500));
-    let r = probe.receive(|_| {}, || runner.is_finished());
-    writer.join().unwrap();
-    let stats = runner.join().unwrap().unwrap();
-    drop(slave);
+    let (r, stats, path) = run_over_pty(
+        "text-pty-run",
+        |path| {
+            format!(
+                "source = \"text\"\nports = [{{ path = '{path}', imu = \"imu_middle\" }}]\n\
+                 format-file = \"mpu.toml\"\nwait-for-subscribers = 1\n"
+            )
+        },
+        &[("mpu.toml", TEXT_FORMAT)],
+        text_stream(&rows),
+    );
 
     let want = good_rows(&rows);
     assert_eq!(r.samples.len(), want.len(), "{stats}");

@@ -5,11 +5,11 @@
 
 mod common;
 
-use common::device::{Row, play, rows, stf, xbus_frame};
+use common::device::{Row, play, rows, run_over_pty, stf, xbus_frame};
 
 use std::time::{Duration, Instant};
 
-use kinefuse_imu_acquisition::{Epoch, Next, PortSpec, Source, XbusSerialSource, run_with};
+use kinefuse_imu_acquisition::{Epoch, Next, PortSpec, Source, XbusSerialSource};
 use kinefuse_pipeline::config::PipelineConfig;
 use serialport::{SerialPort, TTYPort};
 
@@ -101,34 +101,17 @@ fn xbus_frames_over_a_pty_arrive_and_the_bad_one_is_lost_alone() {
 #[test]
 fn full_run_over_a_pty_publishes_every_good_frame() {
     let rows = rows("imu_upper", ROWS);
-    let (master, slave) = TTYPort::pair().expect("pty pair");
-    let path = slave.name().unwrap();
-    let dir = common::scratch("serial-pty-run");
-    let cfg_path = dir.join("pipeline.toml");
-    std::fs::write(
-        &cfg_path,
-        format!(
-            "prefix = \"{}\"\nmode = \"lossless\"\n\n[imu]\nsource = \"xbus\"\nports = [{{ path = '{path}', imu = \
-             \"imu_upper\", baud = 921600 }}]\nwait-for-subscribers = 1\n",
-            common::prefix("serial-pty-run")
-        ),
-    )
-    .unwrap();
-    let cfg = PipelineConfig::load(&cfg_path).unwrap();
-    let probe = common::Probe::new(&cfg);
-    let run_cfg = cfg.clone();
-    let opts = kinefuse_imu_acquisition::Options {
-        subscriber_timeout: Duration::from_secs(10),
-        linger: Duration::from_secs(2),
-        connect_grace: Duration::from_millis(100),
-        verbose: false,
-    };
-    let runner = std::thread::spawn(move || run_with(&run_cfg, &opts, &|| false));
-    let writer = play(master, stream(&rows), Duration::from_millis(500), Duration::from_millis(500));
-    let r = probe.receive(|_| {}, || runner.is_finished());
-    writer.join().unwrap();
-    let stats = runner.join().unwrap().unwrap();
-    drop(slave);
+    let (r, stats, _) = run_over_pty(
+        "serial-pty-run",
+        |path| {
+            format!(
+                "source = \"xbus\"\nports = [{{ path = '{path}', imu = \"imu_upper\", baud = 921600 }}]\n\
+                 wait-for-subscribers = 1\n"
+            )
+        },
+        &[],
+        stream(&rows),
+    );
 
     assert_eq!(r.samples.len(), ROWS - 1, "{stats}");
     for (j, s) in r.samples.iter().enumerate() {

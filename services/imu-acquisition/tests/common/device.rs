@@ -85,3 +85,39 @@ pub fn play(mut master: TTYPort, bytes: Vec<u8>, start_after: Duration, hold: Du
         drop(master);
     })
 }
+
+/// Runs imu-acquisition (`run_with`, lossless, one subscriber) on a PTY pair: `imu_section(slave path)` is
+/// the `[imu]` section's body, `files` are written beside the pipeline config first; a device plays `bytes`
+/// into the master after 0.5 s. Returns what a probe subscriber received, the run's statistics and the
+/// slave's path.
+pub fn run_over_pty(
+    test: &str,
+    imu_section: impl Fn(&str) -> String,
+    files: &[(&str, &str)],
+    bytes: Vec<u8>,
+) -> (super::Received, kinefuse_imu_acquisition::RunStats, String) {
+    let (master, slave) = TTYPort::pair().expect("pty pair");
+    let path = slave.name().unwrap();
+    let dir = super::scratch(test);
+    for (name, text) in files {
+        std::fs::write(dir.join(name), text).unwrap();
+    }
+    let cfg_path = dir.join("pipeline.toml");
+    let text = format!("prefix = \"{}\"\nmode = \"lossless\"\n\n[imu]\n{}", super::prefix(test), imu_section(&path));
+    std::fs::write(&cfg_path, text).unwrap();
+    let cfg = kinefuse_pipeline::config::PipelineConfig::load(&cfg_path).unwrap();
+    let probe = super::Probe::new(&cfg);
+    let opts = kinefuse_imu_acquisition::Options {
+        subscriber_timeout: Duration::from_secs(10),
+        linger: Duration::from_secs(2),
+        connect_grace: Duration::from_millis(100),
+        verbose: false,
+    };
+    let runner = std::thread::spawn(move || kinefuse_imu_acquisition::run_with(&cfg, &opts, &|| false));
+    let writer = play(master, bytes, Duration::from_millis(500), Duration::from_millis(500));
+    let r = probe.receive(|_| {}, || runner.is_finished());
+    writer.join().unwrap();
+    let stats = runner.join().unwrap().unwrap();
+    drop(slave);
+    (r, stats, path)
+}
