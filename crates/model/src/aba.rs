@@ -61,7 +61,7 @@ pub fn aba<'d>(
         }
     }
     // Pass 3: accelerations, root to leaves (gravity as a base acceleration).
-    data.a_gf[0] = Motion::new(Vec3::zeros(), -model.gravity);
+    data.a_gf[0] = Motion::new(Vec3::zeros(), -data.gravity);
     for i in 1..n {
         let p = model.parents[i];
         let joint = &model.joints[i];
@@ -69,7 +69,7 @@ pub fn aba<'d>(
         let qdd = (data.u[i] - data.u_col[i].dot(&a)) * data.inv_d[i];
         a += joint.motion(qdd);
         data.ddq[model.idx_v[i]] = qdd;
-        data.a[i] = Motion::new(a.angular, a.linear + data.o_m_i[i].rotation.tr_mul(&model.gravity));
+        data.a[i] = Motion::new(a.angular, a.linear + data.o_m_i[i].rotation.tr_mul(&data.gravity));
         data.a_gf[i] = a;
     }
     Ok(&data.ddq)

@@ -9,6 +9,10 @@ use crate::spatial::{ArticulatedInertia, Force, Inertia, Motion, Se3};
 /// overwrite the fields they document and allocate nothing.
 #[derive(Clone, Debug)]
 pub struct Data {
+    /// Gravity the algorithms use, world frame, m/s². [`Data::new`] copies [`Model::gravity`]; a caller
+    /// that estimates the gravity direction (a tilted base, `kinefuse_estimator`'s base-tilt states) sets
+    /// it per evaluation instead of rebuilding the model.
+    pub gravity: crate::spatial::Vec3,
     /// `parent_M_joint(q)`.
     pub li_m_i: Vec<Se3>,
     /// `world_M_joint(q)`.
@@ -51,6 +55,7 @@ impl Data {
         let n = model.njoints();
         let nv = model.nv;
         Self {
+            gravity: model.gravity,
             li_m_i: vec![Se3::IDENTITY; n],
             o_m_i: vec![Se3::IDENTITY; n],
             v: vec![Motion::ZERO; n],

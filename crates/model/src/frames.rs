@@ -106,7 +106,7 @@ pub fn imu_reading(model: &Model, data: &Data, id: FrameIndex) -> Result<ImuRead
     let v = f.placement.act_inv_motion(&data.v[j]);
     let a = f.placement.act_inv_motion(&data.a[j]);
     // R_world_frameᵀ g = R_joint_frameᵀ (R_world_jointᵀ g)
-    let g_frame = f.placement.rotation.tr_mul(&data.o_m_i[j].rotation.tr_mul(&model.gravity));
+    let g_frame = f.placement.rotation.tr_mul(&data.o_m_i[j].rotation.tr_mul(&data.gravity));
     Ok(ImuReading { gyro_radps: v.angular, specific_force_mps2: a.linear + v.angular.cross(&v.linear) - g_frame })
 }
 

@@ -46,7 +46,7 @@ pub fn forward_kinematics_acc(
     check_len("a", qdd, model.nv)?;
     data.v[0] = Motion::ZERO;
     data.a[0] = Motion::ZERO;
-    data.a_gf[0] = Motion::new(crate::spatial::Vec3::zeros(), -model.gravity);
+    data.a_gf[0] = Motion::new(crate::spatial::Vec3::zeros(), -data.gravity);
     for i in 1..model.njoints() {
         let p = model.parents[i];
         let joint = &model.joints[i];
@@ -56,7 +56,7 @@ pub fn forward_kinematics_acc(
         let vj = joint.motion(qd[iv]);
         let v = li.act_inv_motion(&data.v[p]) + vj;
         let a = li.act_inv_motion(&data.a[p]) + joint.motion(qdd[iv]) + v.cross_motion(&vj);
-        data.a_gf[i] = Motion::new(a.angular, a.linear - data.o_m_i[i].rotation.tr_mul(&model.gravity));
+        data.a_gf[i] = Motion::new(a.angular, a.linear - data.o_m_i[i].rotation.tr_mul(&data.gravity));
         data.v[i] = v;
         data.a[i] = a;
         data.li_m_i[i] = li;

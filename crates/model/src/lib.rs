@@ -10,7 +10,8 @@
 //! allocate nothing.
 //!
 //! Conventions: SI units (m, kg, rad, s); spatial vectors angular-first; `a_M_b` maps `b` coordinates to
-//! `a` coordinates; gravity is a world-frame vector (`Model::gravity`, default `(0, 0, −9.81)`).
+//! `a` coordinates; gravity is a world-frame vector (`Model::gravity`, default `(0, 0, −9.81)`), copied into
+//! `Data::gravity` by [`Data::new`]; the algorithms read the copy, so a caller can vary it per evaluation.
 //!
 //! ```
 //! use kinefuse_model::{Data, aba, rnea, parse_urdf};

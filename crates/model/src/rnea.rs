@@ -52,7 +52,7 @@ pub fn generalized_gravity<'d>(model: &Model, data: &'d mut Data, q: &[f64]) -> 
 }
 
 fn run(model: &Model, data: &mut Data, q: &[f64], qd: Option<&[f64]>, qdd: Option<&[f64]>, out: Out) {
-    let minus_g = -model.gravity;
+    let minus_g = -data.gravity;
     data.v[0] = Motion::ZERO;
     data.a[0] = Motion::ZERO;
     data.a_gf[0] = Motion::new(Vec3::zeros(), minus_g);
@@ -70,7 +70,7 @@ fn run(model: &Model, data: &mut Data, q: &[f64], qd: Option<&[f64]>, qdd: Optio
         }
         let y = &model.inertias[i];
         data.f[i] = y.apply(&a_gf) + v.cross_force(&y.apply(&v));
-        data.a[i] = Motion::new(a_gf.angular, a_gf.linear + data.o_m_i[i].rotation.tr_mul(&model.gravity));
+        data.a[i] = Motion::new(a_gf.angular, a_gf.linear + data.o_m_i[i].rotation.tr_mul(&data.gravity));
         data.a_gf[i] = a_gf;
         data.v[i] = v;
         data.li_m_i[i] = li;

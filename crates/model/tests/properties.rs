@@ -132,3 +132,36 @@ fn branched_tree_mass_matrix_has_structural_zeros() {
     assert!(m[(0, 1)].abs() > 0.0 && m[(0, 2)].abs() > 0.0 && m[(0, 3)].abs() > 0.0, "{m}");
     assert!(model.frame_id("tool").is_ok());
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(32))]
+
+    /// `Data::gravity` overrides the model's gravity in every algorithm, bit for bit the same as a model
+    /// built with that gravity (RNEA, ABA, generalized gravity, IMU specific force).
+    #[test]
+    fn data_gravity_overrides_model_gravity((q, qd, qdd, tau) in state(4), gx in -1.0..1.0f64, gz in -1.0..1.0f64) {
+        let g = Vec3::new(gx, -9.81, gz);
+        let base = branched();
+        let tilted = branched().with_gravity(g);
+        let mut d_override = Data::new(&base);
+        d_override.gravity = g;
+        let mut d_model = Data::new(&tilted);
+        let tool = base.frame_id("tool").unwrap();
+        let r1 = rnea(&base, &mut d_override, &q, &qd, &qdd).unwrap().clone();
+        let r2 = rnea(&tilted, &mut d_model, &q, &qd, &qdd).unwrap().clone();
+        prop_assert_eq!(r1, r2);
+        let a1 = aba(&base, &mut d_override, &q, &qd, &tau).unwrap().clone();
+        let a2 = aba(&tilted, &mut d_model, &q, &qd, &tau).unwrap().clone();
+        prop_assert_eq!(a1, a2);
+        let f1 = imu_reading(&base, &d_override, tool).unwrap().specific_force_mps2;
+        let f2 = imu_reading(&tilted, &d_model, tool).unwrap().specific_force_mps2;
+        prop_assert_eq!(f1, f2);
+        let g1 = generalized_gravity(&base, &mut d_override, &q).unwrap().clone();
+        let g2 = generalized_gravity(&tilted, &mut d_model, &q).unwrap().clone();
+        prop_assert_eq!(&g1, &g2);
+        // And the untilted model really differs (the override is not a no-op).
+        let mut d_base = Data::new(&base);
+        let g0 = generalized_gravity(&base, &mut d_base, &q).unwrap().clone();
+        prop_assert!((g0 - &g1).norm() > 1e-6);
+    }
+}
