@@ -14,10 +14,16 @@ variant() {
   sed "s#\"../../../shared#\"$SHARED#g" "config/tcma/$2.toml" > "$OUT/configs/$1.toml"
   printf '\n%b\n' "$3" >> "$OUT/configs/$1.toml"
 }
+# without NAME BASE SECTION: BASE with its last section SECTION (to the end of the file) removed.
+without() {
+  sed "s#\"../../../shared#\"$SHARED#g; /^\[$3\]/,\$d" "config/tcma/$2.toml" > "$OUT/configs/$1.toml"
+}
 variant pendulum-imu-adaptive pendulum-imu '[adaptive-noise]'
 variant pendulum-imu-registration pendulum-imu '[registration]\nestimate = true\nsigma0-deg = 5'
 variant kuka-imu-adaptive kuka-imu '[adaptive-noise]'
 variant kuka-imu-gyro-bias kuka-imu-registration '[gyro-bias]\nsigma0-degps = 1.0'
+variant kuka-imu-registration-tilt kuka-imu-registration '[base-tilt]\nsigma0-deg = 2'
+without kuka-imu-selfcal-level kuka-imu-selfcal base-tilt
 run() { # name config trial extra-args...
   local name=$1 cfg=$2 trial=$3; shift 3
   "$K" estimate -q --config "$cfg" --out "$OUT/$name/$trial" "$@"
@@ -36,6 +42,7 @@ k1=(--imu "$TCMA/trials/kuka_T1/imu.csv" --truth "$TCMA/trials/kuka_T1/encoders.
 run kuka-imu config/tcma/kuka-imu.toml T1 "${k1[@]}"
 run kuka-imu+smooth config/tcma/kuka-imu.toml T1 "${k1[@]}" --smooth
 run kuka-imu+registration+smooth config/tcma/kuka-imu-registration.toml T1 "${k1[@]}" --smooth
+run kuka-imu+registration+tilt+smooth "$OUT/configs/kuka-imu-registration-tilt.toml" T1 "${k1[@]}" --smooth
 for t in 2 3; do
   k=(--imu "$TCMA/trials/kuka_T$t/imu.csv" --truth "$TCMA/trials/kuka_T$t/encoders.csv")
   run kuka-imu config/tcma/kuka-imu.toml "T$t" "${k[@]}"
@@ -43,6 +50,10 @@ for t in 2 3; do
   run kuka-imu+registration config/tcma/kuka-imu-registration.toml "T$t" "${k[@]}"
   run kuka-imu+registration+gyro-bias "$OUT/configs/kuka-imu-gyro-bias.toml" "T$t" "${k[@]}"
   run kuka-imu+registration+smooth config/tcma/kuka-imu-registration.toml "T$t" "${k[@]}" --smooth
+  run kuka-imu+registration+tilt "$OUT/configs/kuka-imu-registration-tilt.toml" "T$t" "${k[@]}"
+  run kuka-imu+registration+tilt+smooth "$OUT/configs/kuka-imu-registration-tilt.toml" "T$t" "${k[@]}" --smooth
+  run kuka-imu-selfcal-level "$OUT/configs/kuka-imu-selfcal-level.toml" "T$t" "${k[@]}"
+  run kuka-imu-selfcal-level+smooth "$OUT/configs/kuka-imu-selfcal-level.toml" "T$t" "${k[@]}" --smooth
   run kuka-imu-selfcal config/tcma/kuka-imu-selfcal.toml "T$t" "${k[@]}"
   run kuka-imu-selfcal+smooth config/tcma/kuka-imu-selfcal.toml "T$t" "${k[@]}" --smooth
 done

@@ -11,7 +11,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 
-use kinefuse_config::{AugmentKind, Config, RegistrationEntry, RegistrationFile};
+use kinefuse_config::{AugmentKind, BaseTiltEntry, Config, RegistrationEntry, RegistrationFile};
 use kinefuse_estimator::so3::{exp_so3, log_so3};
 use kinefuse_model::Vec3;
 
@@ -70,6 +70,16 @@ pub fn calibrate(
                 });
             }
         }
+        // A base tilt that came with the config's file and was not estimated is kept as it was.
+        if registration.base_tilt.is_none()
+            && let Some(r) = outcome.built.base_tilt_applied
+        {
+            registration.base_tilt = Some(BaseTiltEntry {
+                rotation_vector_rad: r,
+                angle_deg: Vec3::new(r[0], r[1], r[2]).norm().to_degrees(),
+                ..BaseTiltEntry::default()
+            });
+        }
         let max_q = outcome.rmsd.as_ref().and_then(|m| m.q_deg.iter().flatten().copied().reduce(f64::max));
         // The next pass applies this registration and estimates what is left.
         let file = scratch_dir.join(format!("registration.pass{}.toml", pass + 1));
@@ -91,8 +101,24 @@ fn registration_of(o: &Outcome, prior: &[(String, [f64; 3])], pass: usize) -> Re
             o.result.t_s.len()
         ),
         imus: Vec::new(),
+        base_tilt: None,
     };
     let model = &o.built.setup.model;
+    if let (Some(t), Some(a)) =
+        (&o.built.setup.base_tilt, o.built.augmented.iter().find(|a| a.kind == AugmentKind::BaseTilt))
+    {
+        // The model's gravity already carries the prior correction: ρ_total = log(Exp(θ) Exp(ρ_prior)).
+        let theta = t.axes[0] * x[a.state] + t.axes[1] * x[a.state + 1];
+        let before = o.built.base_tilt_applied.map_or(Vec3::zeros(), |r| Vec3::new(r[0], r[1], r[2]));
+        let total = log_so3(&(exp_so3(&theta) * exp_so3(&before)));
+        let g = t.gravity(x);
+        file.base_tilt = Some(BaseTiltEntry {
+            rotation_vector_rad: [total.x, total.y, total.z],
+            angle_deg: total.norm().to_degrees(),
+            sigma_deg: [sd[a.state].to_degrees(), sd[a.state + 1].to_degrees()],
+            gravity_mps2: Some([g.x, g.y, g.z]),
+        });
+    }
     for a in o.built.augmented.iter().filter(|a| a.kind == AugmentKind::Rotation) {
         let est = Vec3::new(x[a.state], x[a.state + 1], x[a.state + 2]);
         let before =

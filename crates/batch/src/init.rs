@@ -14,6 +14,10 @@ use crate::BatchError;
 use crate::epochs::Window;
 use crate::inputs::Inputs;
 
+/// A first joint within this angle of vertical is the yaw gauge of `[base-tilt]` (see
+/// [`kinefuse_estimator::BaseTilt::yaw_gauge_joints`]).
+const YAW_GAUGE_MAX_ANGLE_RAD: f64 = 0.087; // 5°
+
 /// What the static initialisation found (in `summary.json`).
 #[derive(Clone, Debug, Serialize)]
 pub struct StaticInitReport {
@@ -222,11 +226,30 @@ pub fn apply_static_init_recording(
     let prior = JointPrior { q_rad: x0.as_slice()[..n].to_vec(), std_rad: prior_sd.clone() };
     let opts = StaticInitOptions { force_floor_std_mps2: rule.force_floor_mps2, ..StaticInitOptions::default() };
     let sol = solve_static_init(model, &imus, &prior, &opts).map_err(|e| err(e.to_string()))?;
+    // With the base tilt estimated, a vertical first joint is the yaw gauge: it keeps the config's
+    // [initial.p0] variance (not the wide static prior), or its angle and the tilt azimuth would drift
+    // together.
+    let gauge: Vec<usize> = if built.setup.base_tilt.is_some() {
+        kinefuse_estimator::BaseTilt::yaw_gauge_joints(model, YAW_GAUGE_MAX_ANGLE_RAD)
+            .into_iter()
+            .filter(|&j| !sol.observable_by_gravity[j])
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let gauge_var: Vec<f64> = gauge.iter().map(|&j| p0[(j, j)]).collect();
     for j in 0..n {
         x0[j] = sol.q0_rad[j];
         for i in 0..n {
             p0[(i, j)] = sol.covariance_rad2[(i, j)];
         }
+    }
+    for (&j, &v) in gauge.iter().zip(&gauge_var) {
+        for i in 0..n {
+            p0[(i, j)] = 0.0;
+            p0[(j, i)] = 0.0;
+        }
+        p0[(j, j)] = v;
     }
     if rule.gyro_bias {
         for a in built.augmented.iter().filter(|a| a.kind == AugmentKind::GyroBias) {
@@ -240,6 +263,14 @@ pub fn apply_static_init_recording(
         }
     }
     let mut warnings: Vec<String> = late;
+    for (&j, &v) in gauge.iter().zip(&gauge_var) {
+        warnings.push(format!(
+            "[initial.static]: joint '{}' is vertical, so with [base-tilt] it fixes the yaw: held at {:.4} rad ± {:.4}              rad ([initial.p0] q), not the static prior",
+            built.joint_names[j],
+            x0[j],
+            v.sqrt()
+        ));
+    }
     warnings.extend(sol.warnings.iter().map(|w| format!("[initial.static]: {w}")));
     if let Some(a) = &sol.ambiguity {
         warnings.push(format!("[initial.static]: {a}"));

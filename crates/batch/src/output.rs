@@ -77,12 +77,13 @@ pub struct Summary {
 pub struct AugmentedSummary {
     /// `[[imu]]` name.
     pub imu: String,
-    /// `rotation` (rad), `gyro_bias` (rad/s) or `accel_bias` (m/s²).
+    /// `rotation` (rad), `gyro_bias` (rad/s), `accel_bias` (m/s²) or `base_tilt` (rad about the two
+    /// horizontal world axes, `imu` = `base`).
     pub kind: String,
-    /// Final estimate.
-    pub value: [f64; 3],
+    /// Final estimate (3 values; 2 for the base tilt).
+    pub value: Vec<f64>,
     /// Its standard deviation.
-    pub sd: [f64; 3],
+    pub sd: Vec<f64>,
 }
 
 /// Counts of steps per status flag.
@@ -133,8 +134,8 @@ pub fn summary(o: &Outcome) -> Summary {
             .map(|a| AugmentedSummary {
                 imu: a.imu.clone(),
                 kind: a.kind.label().to_string(),
-                value: [x[a.state], x[a.state + 1], x[a.state + 2]],
-                sd: [sd[a.state], sd[a.state + 1], sd[a.state + 2]],
+                value: x[a.state..a.state + a.kind.states()].to_vec(),
+                sd: sd[a.state..a.state + a.kind.states()].to_vec(),
             })
             .collect(),
         _ => Vec::new(),

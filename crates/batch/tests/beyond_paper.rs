@@ -210,6 +210,7 @@ fn switched_off_features_reproduce_the_plain_filter_bit_for_bit() {
             .iter()
             .map(|n| kinefuse_config::RegistrationEntry { name: (*n).into(), ..Default::default() })
             .collect(),
+        base_tilt: None,
     };
     write_registration(&dir.join("zero.toml"), &zero).unwrap();
     let z = run(&config(&dir, "zero-reg.toml", "[registration]\nfile = \"zero.toml\"\n"), false);

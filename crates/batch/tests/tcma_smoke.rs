@@ -109,10 +109,11 @@ fn kuka_imu_on_trial_1() {
     assert!(t.iter().all(|&v| v < 7.5), "kuka-imu τ RMSD {t:?} N m");
 }
 
-/// Issue #7 on the real KUKA T2 recording, whole trial, from the IMUs alone: q0 from the static start and
-/// the IMU registration estimated online (`config/tcma/kuka-imu-selfcal.toml`); the encoders only score.
-/// Release numbers (docs/results.md): worst joint 1.59° filtered, 1.16° smoothed, against 15.6° with the
-/// published registration and the paper's 1.52–3.01°. Bounds: 2.2° filtered, 1.6° smoothed.
+/// Issue #7 on the real KUKA T2 recording, whole trial, from the IMUs alone: q0 from the static start, the
+/// IMU registration and the base tilt estimated online (`config/tcma/kuka-imu-selfcal.toml`); the encoders
+/// only score. Release numbers (docs/results.md): worst joint 1.37° filtered, 1.04° smoothed, against
+/// 15.6° with the published registration and the paper's 1.52–3.01°; the tilt comes out at 1.19° (T3 of
+/// the same installation: 1.20°). Bounds: 1.8° filtered, 1.3° smoothed, tilt 0.9–1.5°.
 #[test]
 fn kuka_t2_self_calibrating_from_the_imus_alone() {
     let opts = EstimateOptions {
@@ -128,7 +129,11 @@ fn kuka_t2_self_calibrating_from_the_imus_alone() {
     assert!(!o.built.initial.q_from_truth && o.static_init.is_some(), "q0 must come from the static window");
     let (q, _) = rmsd(&o);
     let filtered: Vec<f64> = o.filter_rmsd.as_ref().unwrap().q_deg.iter().map(|v| v.unwrap()).collect();
-    println!("filtered q RMSD {filtered:.3?}°");
-    assert!(filtered.iter().all(|v| *v < 2.2), "filtered {filtered:?}");
-    assert!(q.iter().all(|v| *v < 1.6), "smoothed {q:?}");
+    println!("filtered q RMSD {filtered:.3?}°, smoothed {q:.3?}°");
+    assert!(filtered.iter().all(|v| *v < 1.8), "filtered {filtered:?}");
+    assert!(q.iter().all(|v| *v < 1.3), "smoothed {q:?}");
+    let a = o.built.augmented.iter().find(|a| a.kind == kinefuse_config::AugmentKind::BaseTilt).unwrap();
+    let x = o.result.x.last().unwrap();
+    let tilt_deg = x[a.state].hypot(x[a.state + 1]).to_degrees();
+    assert!((0.9..1.5).contains(&tilt_deg), "base tilt {tilt_deg}°");
 }

@@ -61,6 +61,9 @@ pub struct Built {
     pub augmented: Vec<AugmentedState>,
     /// Registration corrections applied to the model's IMU frames (from `[registration] file`).
     pub registration_applied: Vec<(String, [f64; 3])>,
+    /// Gravity-direction correction ρ applied to the model's gravity (`g = Exp(ρ) g_config`, from the
+    /// `[base-tilt]` table of `[registration] file`).
+    pub base_tilt_applied: Option<[f64; 3]>,
 }
 
 /// What an augmented 3-state block is.
@@ -72,6 +75,8 @@ pub enum AugmentKind {
     GyroBias,
     /// Accelerometer bias (m/s²).
     AccelBias,
+    /// Gravity-direction (base tilt) angles about the two horizontal world axes (rad); 2 states.
+    BaseTilt,
 }
 
 impl AugmentKind {
@@ -82,14 +87,24 @@ impl AugmentKind {
             AugmentKind::Rotation => "rotation",
             AugmentKind::GyroBias => "gyro_bias",
             AugmentKind::AccelBias => "accel_bias",
+            AugmentKind::BaseTilt => "base_tilt",
+        }
+    }
+
+    /// Number of states of the block.
+    #[must_use]
+    pub fn states(self) -> usize {
+        match self {
+            AugmentKind::BaseTilt => 2,
+            _ => 3,
         }
     }
 }
 
-/// One augmented 3-state block.
+/// One augmented block (3 states; 2 for the base tilt).
 #[derive(Clone, Debug, PartialEq)]
 pub struct AugmentedState {
-    /// `[[imu]]` name.
+    /// `[[imu]]` name (`base` for the base tilt).
     pub imu: String,
     /// What it is.
     pub kind: AugmentKind,
@@ -181,7 +196,7 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     }
     let model = if locked.is_empty() { full } else { load_urdf_locked(&urdf, &locked).map_err(urdf_err)? };
     let mut model = model.with_gravity(Vec3::new(g[0], g[1], g[2]));
-    let registration_applied = apply_registration_file(cfg, &mut model)?;
+    let (registration_applied, base_tilt_applied) = apply_registration_file(cfg, &mut model)?;
     let n = model.nv;
     let joint_names = model.velocity_names();
     let joint_index = |what: &str, name: &str| -> Result<usize, ConfigError> {
@@ -519,6 +534,7 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         joint_names,
         augmented,
         registration_applied,
+        base_tilt_applied,
     };
     if let Some(t) = release_s {
         built.set_release_time(t);
@@ -526,9 +542,12 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     Ok(built)
 }
 
-/// Applies `[registration] file` to the IMU frames of `model`; returns what was applied.
-fn apply_registration_file(cfg: &Config, model: &mut Model) -> Result<Vec<(String, [f64; 3])>, ConfigError> {
-    let Some(rel) = &cfg.registration.file else { return Ok(Vec::new()) };
+type AppliedRegistration = (Vec<(String, [f64; 3])>, Option<[f64; 3]>);
+
+/// Applies `[registration] file` to the IMU frames (and its base tilt to the gravity) of `model`; returns
+/// what was applied.
+fn apply_registration_file(cfg: &Config, model: &mut Model) -> Result<AppliedRegistration, ConfigError> {
+    let Some(rel) = &cfg.registration.file else { return Ok((Vec::new(), None)) };
     let path = cfg.resolve(rel);
     let text = std::fs::read_to_string(&path).map_err(|e| {
         ConfigError::new(&cfg.source, format!("[registration] file {}: cannot read: {e}", path.display()))
@@ -557,7 +576,21 @@ fn apply_registration_file(cfg: &Config, model: &mut Model) -> Result<Vec<(Strin
         *r *= exp_so3(&Vec3::new(d[0], d[1], d[2]));
         applied.push((e.name.clone(), d));
     }
-    Ok(applied)
+    let tilt = match &file.base_tilt {
+        None => None,
+        Some(t) => {
+            let rho = Vec3::new(t.rotation_vector_rad[0], t.rotation_vector_rad[1], t.rotation_vector_rad[2]);
+            if rho.iter().any(|v| !v.is_finite()) || rho.norm() > 0.5 {
+                return Err(ConfigError::new(
+                    &path,
+                    "[base-tilt] rotation-vector-rad must be finite and below 0.5 rad (a tilt, not a new vertical)",
+                ));
+            }
+            model.gravity = exp_so3(&rho) * model.gravity;
+            Some(t.rotation_vector_rad)
+        }
+    };
+    Ok((applied, tilt))
 }
 
 /// Adds the augmented states the config asks for (per IMU in config order: rotation, gyro bias, accel
@@ -637,6 +670,18 @@ fn augment(
             let st = push(name, AugmentKind::AccelBias, b.sigma0_mps2, b.random_walk_mps2, x0, p0);
             sensors[*i].bias_state = Some(st);
         }
+    }
+    if let Some(t) = cfg.base_tilt.as_ref().filter(|t| t.estimate) {
+        let (sd, rw) = (t.sigma0_deg.to_radians(), t.random_walk_deg.to_radians());
+        if !(sd > 0.0 && sd.is_finite() && rw >= 0.0 && rw.is_finite()) {
+            return Err(ConfigError::new(src, "[base-tilt]: sigma0-deg must be > 0 and random-walk-deg >= 0"));
+        }
+        let state = x0.len();
+        x0.extend([0.0; 2]);
+        p0.extend([sd * sd; 2]);
+        noise.extend([rw * rw; 2]);
+        opts.base_tilt_state = Some(state);
+        out.push(AugmentedState { imu: "base".into(), kind: AugmentKind::BaseTilt, state, locked_axis: None });
     }
     opts.process_noise = DVector::from_vec(noise);
     Ok(out)

@@ -51,6 +51,9 @@ pub struct Config {
     /// Accelerometer biases as slowly varying states.
     #[serde(default)]
     pub accel_bias: Option<AccelBiasSection>,
+    /// Gravity-direction (base tilt) states.
+    #[serde(default)]
+    pub base_tilt: Option<BaseTiltSection>,
     /// Measurement-noise adaptation from the innovations.
     #[serde(default)]
     pub adaptive_noise: Option<AdaptiveNoiseSection>,
@@ -454,6 +457,23 @@ pub struct GyroBiasSection {
     pub random_walk_degps: f64,
 }
 
+/// `[base-tilt]`: the direction of gravity in the model's world frame as two augmented states (a robot
+/// base that is not level): `g = Exp(θ_a e_a + θ_b e_b) g_model`, `e_a`, `e_b` the two world axes most
+/// perpendicular to gravity (X and Z for `gravity-mps2 = [0, -9.81, 0]`).
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct BaseTiltSection {
+    /// Estimate it (default true when the section is present).
+    #[serde(default = "yes")]
+    pub estimate: bool,
+    /// Prior standard deviation per axis, degrees (default 2).
+    #[serde(default = "two_f")]
+    pub sigma0_deg: f64,
+    /// Random-walk standard deviation per nominal step, degrees (default 0: a constant).
+    #[serde(default)]
+    pub random_walk_deg: f64,
+}
+
 /// `[accel-bias]`: an additive bias per accelerometer, `reading = f + b`, as a random walk.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case")]
@@ -524,6 +544,26 @@ pub struct RegistrationFile {
     /// One entry per IMU.
     #[serde(default, rename = "imu")]
     pub imus: Vec<RegistrationEntry>,
+    /// The gravity-direction correction, when it was estimated (`[base-tilt]`).
+    #[serde(default)]
+    pub base_tilt: Option<BaseTiltEntry>,
+}
+
+/// A gravity-direction correction: `g = Exp(ρ) g_model` in the model's world frame.
+#[derive(Clone, Debug, Default, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct BaseTiltEntry {
+    /// Rotation vector ρ (rad, world frame, perpendicular to gravity).
+    pub rotation_vector_rad: [f64; 3],
+    /// Its angle `|ρ|`, degrees (information only).
+    #[serde(default)]
+    pub angle_deg: f64,
+    /// One standard deviation about each of the two tilt axes, degrees (information only).
+    #[serde(default)]
+    pub sigma_deg: [f64; 2],
+    /// The corrected gravity, m/s² (information only: ρ is what is applied).
+    #[serde(default)]
+    pub gravity_mps2: Option<[f64; 3]>,
 }
 
 /// One IMU's registration correction.

@@ -19,7 +19,9 @@ use std::sync::Arc;
 use nalgebra::{DMatrix, DVector, DVectorView};
 
 use crate::error::EstimatorError;
-use crate::jacobian::{KinLevel, Row, Target, Worker, augmented_columns, evaluate, jacobian, torque_columns};
+use crate::jacobian::{
+    KinLevel, Row, Target, Worker, augmented_columns, base_tilt_columns, evaluate, jacobian, torque_columns,
+};
 use crate::sensor::SensorKind;
 use crate::setup::{CovarianceUpdate, FilterSetup, MeasurementJacobian, ProcessJacobian};
 
@@ -446,10 +448,20 @@ impl Iekf {
                     for i in base..n {
                         ws.g[(i, i)] = 1.0;
                     }
+                    // The base tilt moves gravity, so it drives q̈: its columns are not the identity.
+                    base_tilt_columns(
+                        &setup,
+                        &mut ws.workers[0],
+                        Target::Process { dt },
+                        self.x.as_slice(),
+                        n,
+                        &mut ws.g,
+                    );
                 }
                 ProcessJacobian::Linearised => {
                     // J = ∂f/∂x into g, then G = I + A(I + A/2(I + A/3(I + A/4))), A = J dt (Horner).
                     jacobian(&setup, &mut ws.workers, pool, Target::Dynamics, self.x.as_slice(), n, base, &mut ws.g);
+                    base_tilt_columns(&setup, &mut ws.workers[0], Target::Dynamics, self.x.as_slice(), n, &mut ws.g);
                     ws.g *= dt;
                     ws.a.copy_from(&ws.g);
                     ws.a /= 4.0;
@@ -585,6 +597,7 @@ impl Iekf {
                 }
             }
             augmented_columns(&setup, &ws.rows, ws.x_it.as_slice(), ws.hx.as_slice(), m, &mut ws.h);
+            base_tilt_columns(&setup, &mut ws.workers[0], target, ws.x_it.as_slice(), m, &mut ws.h);
             let hm = ws.h.view((0, 0), (m, n));
             hm.transpose_to(&mut ws.ht.view_mut((0, 0), (n, m)));
             let htm = ws.ht.view((0, 0), (n, m));

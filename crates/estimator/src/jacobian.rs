@@ -81,6 +81,9 @@ pub(crate) fn evaluate(
 ) {
     let model = &setup.model;
     let n = model.nv;
+    if let Some(t) = &setup.base_tilt {
+        data.gravity = t.gravity(x);
+    }
     match target {
         Target::Process { dt } => {
             // The augmented states (biases, registrations) are random walks: carried over.
@@ -181,6 +184,25 @@ pub(crate) fn jacobian(
                 column(setup, w, target, x, j, step, m, col);
             }
         }
+    }
+}
+
+/// The two base-tilt columns of `target`'s Jacobian (first `m` rows of `out`) by central differences, in
+/// the caller's thread (gravity enters the dynamics and the accelerometers; nothing else does). No-op
+/// without base-tilt states.
+pub(crate) fn base_tilt_columns(
+    setup: &FilterSetup,
+    w: &mut Worker,
+    target: Target<'_>,
+    x: &[f64],
+    m: usize,
+    out: &mut DMatrix<f64>,
+) {
+    let Some(t) = &setup.base_tilt else { return };
+    let ld = out.nrows();
+    for j in t.state..t.state + 2 {
+        let col = &mut out.as_mut_slice()[j * ld..(j + 1) * ld];
+        column(setup, w, target, x, j, setup.options.jacobian_step, m, col);
     }
 }
 

@@ -24,4 +24,6 @@ pub use error::EstimatorError;
 pub use iekf::{History, HistoryStep, Iekf, Observation, StepReport, StepStatus};
 pub use jacobian::Row;
 pub use sensor::{SensorKind, SensorSpec};
-pub use setup::{AdaptiveNoise, CovarianceUpdate, FilterOptions, FilterSetup, MeasurementJacobian, ProcessJacobian};
+pub use setup::{
+    AdaptiveNoise, BaseTilt, CovarianceUpdate, FilterOptions, FilterSetup, MeasurementJacobian, ProcessJacobian,
+};

@@ -1,6 +1,6 @@
 //! The immutable filter setup: model, sensors, noise and options (validated once).
 
-use kinefuse_model::Model;
+use kinefuse_model::{Model, Vec3};
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::EstimatorError;
@@ -68,6 +68,79 @@ pub struct FilterOptions {
     pub adaptive_noise: Option<AdaptiveNoise>,
     /// Innovation gating and divergence checks (off by default).
     pub integrity: crate::integrity::Integrity,
+    /// Index of the two base-tilt states ([`BaseTilt`]), after every sensor block; `None`: the model's
+    /// gravity direction is taken as exact.
+    pub base_tilt_state: Option<usize>,
+}
+
+/// Two states `θ = (θ_a, θ_b)` (rad) that tilt the gravity of the model's world frame:
+/// `g = Exp(θ_a e_a + θ_b e_b) g₀`, with `g₀` = [`Model::gravity`] and `e_a`, `e_b` the two world axes most
+/// perpendicular to it, made orthogonal to `g₀` ([`BaseTilt::axes_for`]; X and Z for a Y-up world, X and
+/// Y for Z-up). When every measurement is taken in the model's frames (IMUs, encoders; markers registered
+/// to the robot base) this is the robot base tilted by `Exp(−θ)` against the true vertical, the case of a
+/// robot on a table that is not level. A rotation about `g₀` changes nothing, so it has no state.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BaseTilt {
+    /// Index of `θ_a` (`θ_b` follows).
+    pub state: usize,
+    /// `e_a`, `e_b` (world frame, unit, orthogonal to `g₀` and to each other).
+    pub axes: [Vec3; 2],
+    /// `g₀`, m/s².
+    pub gravity0_mps2: Vec3,
+}
+
+impl BaseTilt {
+    /// The tilt axes for gravity `g0`: Gram–Schmidt of the two world axes least aligned with it, in axis
+    /// order. `None` for a zero or non-finite `g0`.
+    #[must_use]
+    pub fn axes_for(g0: &Vec3) -> Option<[Vec3; 2]> {
+        let n = g0.norm();
+        if !(n > 0.0 && n.is_finite()) {
+            return None;
+        }
+        let u = g0 / n;
+        let mut world = [0usize, 1, 2];
+        // The most aligned axis goes last; the other two keep their order (X before Y before Z).
+        let most = (0..3).max_by(|&a, &b| u[a].abs().total_cmp(&u[b].abs())).unwrap_or(2);
+        world.sort_by_key(|&k| usize::from(k == most));
+        let unit = |k: usize| Vec3::from_fn(|i, _| if i == k { 1.0 } else { 0.0 });
+        let a = unit(world[0]);
+        let ea = (a - u * u.dot(&a)).normalize();
+        let b = unit(world[1]);
+        let eb = (b - u * u.dot(&b) - ea * ea.dot(&b)).normalize();
+        Some([ea, eb])
+    }
+
+    /// Velocity indices of the joints that are the yaw gauge of the tilt: revolute joints on the world
+    /// body whose axis is within `max_angle_rad` of gravity. Turning the whole model about the vertical
+    /// changes no IMU reading, so such a joint's angle and the tilt's azimuth trade off exactly: with the
+    /// tilt estimated, the joint's initial angle must be held (a tight prior) to fix the gauge.
+    #[must_use]
+    pub fn yaw_gauge_joints(model: &Model, max_angle_rad: f64) -> Vec<usize> {
+        let n = model.gravity.norm();
+        if n <= 0.0 {
+            return Vec::new();
+        }
+        let up = -model.gravity / n;
+        (1..model.njoints())
+            .filter(|&j| model.parents[j] == 0)
+            .filter_map(|j| match &model.joints[j] {
+                kinefuse_model::JointModel::Revolute { axis, .. } => {
+                    let a = model.joint_placements[j].rotation * axis;
+                    (a.dot(&up).abs().min(1.0).acos() <= max_angle_rad).then_some(model.idx_v[j])
+                }
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// Gravity (world frame, m/s²) for the state `x`.
+    #[inline]
+    #[must_use]
+    pub fn gravity(&self, x: &[f64]) -> Vec3 {
+        let theta = self.axes[0] * x[self.state] + self.axes[1] * x[self.state + 1];
+        crate::so3::exp_so3(&theta) * self.gravity0_mps2
+    }
 }
 
 /// Residual-based covariance matching of the measurement noise: per sensor axis a scale `s_i` on the
@@ -127,6 +200,7 @@ impl FilterOptions {
             measurement_jacobian: MeasurementJacobian::Numeric,
             adaptive_noise: None,
             integrity: crate::integrity::Integrity::default(),
+            base_tilt_state: None,
         }
     }
 }
@@ -140,7 +214,9 @@ pub struct FilterSetup {
     pub sensors: Vec<SensorSpec>,
     /// Options.
     pub options: FilterOptions,
-    /// State dimension: `3·nv` joint states, then the augmented blocks (biases, registrations).
+    /// The base-tilt states, when estimated (`options.base_tilt_state`).
+    pub base_tilt: Option<BaseTilt>,
+    /// State dimension: `3·nv` joint states, then the augmented blocks (biases, registrations, base tilt).
     n_state: usize,
 }
 
@@ -231,7 +307,22 @@ impl FilterSetup {
         if o.max_iterations == 0 || o.substeps == 0 || o.threads == 0 {
             return Err(EstimatorError::Setup("iterations, substeps and threads must be ≥ 1".into()));
         }
-        let n_state = augmented_layout(n, &sensors)?;
+        let mut n_state = augmented_layout(n, &sensors)?;
+        let base_tilt = match o.base_tilt_state {
+            None => None,
+            Some(i) if i != n_state => {
+                return Err(EstimatorError::Setup(format!(
+                    "the base-tilt states must follow the sensor blocks: index {i}, expected {n_state}"
+                )));
+            }
+            Some(state) => {
+                let axes = BaseTilt::axes_for(&model.gravity).ok_or_else(|| {
+                    EstimatorError::Setup("base tilt: the model's gravity is zero or non-finite".into())
+                })?;
+                n_state += 2;
+                Some(BaseTilt { state, axes, gravity0_mps2: model.gravity })
+            }
+        };
         if o.process_noise.len() != n_state || o.process_noise.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
             return Err(EstimatorError::Setup(format!(
                 "process noise must have {n_state} finite non-negative entries (3·nv = {} joint states + {} \
@@ -289,7 +380,7 @@ impl FilterSetup {
                 return Err(EstimatorError::Setup(format!("sensor '{}': frame or joint index out of range", s.name)));
             }
         }
-        Ok(Self { model, sensors, options, n_state })
+        Ok(Self { model, sensors, options, base_tilt, n_state })
     }
 
     /// Number of joints (velocity variables).
@@ -298,7 +389,7 @@ impl FilterSetup {
         self.model.nv
     }
 
-    /// State dimension: 3·nv joint states plus the augmented (bias, registration) states.
+    /// State dimension: 3·nv joint states plus the augmented (bias, registration, base-tilt) states.
     #[must_use]
     pub fn state_dim(&self) -> usize {
         self.n_state
