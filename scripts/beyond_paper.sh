@@ -28,6 +28,10 @@ run() { # name config trial extra-args...
   local name=$1 cfg=$2 trial=$3; shift 3
   "$K" estimate -q --config "$cfg" --out "$OUT/$name/$trial" "$@"
 }
+# The pendulum registration calibrated once on T2 (no reference data) and loaded for every trial.
+"$K" calibrate --config "$OUT/configs/pendulum-imu-registration.toml" --imu "$TCMA/trials/pendulum_T2/imu.csv" \
+  --out "$OUT/configs/pendulum-registration-T2.toml" > /dev/null
+variant pendulum-imu-registration-from-T2 pendulum-imu "[registration]\nfile = \"pendulum-registration-T2.toml\""
 for t in 1 2 3; do
   d=$TCMA/trials/pendulum_T$t
   a=(--imu "$d/imu.csv" --truth "$d/ik.mot" --truth "$d/id.sto")
@@ -36,6 +40,8 @@ for t in 1 2 3; do
   run pendulum-imu+adaptive "$OUT/configs/pendulum-imu-adaptive.toml" "T$t" "${a[@]}"
   run pendulum-imu+registration "$OUT/configs/pendulum-imu-registration.toml" "T$t" "${a[@]}"
   run pendulum-imu+registration+smooth "$OUT/configs/pendulum-imu-registration.toml" "T$t" "${a[@]}" --smooth
+  run pendulum-imu+registration-from-T2 "$OUT/configs/pendulum-imu-registration-from-T2.toml" "T$t" "${a[@]}"
+  run pendulum-imu+registration-from-T2+smooth "$OUT/configs/pendulum-imu-registration-from-T2.toml" "T$t" "${a[@]}" --smooth
   run pendulum-imu-markers+smooth config/tcma/pendulum-imu-markers.toml "T$t" "${a[@]}" --markers "$d/markers.trc" --smooth
 done
 k1=(--imu "$TCMA/trials/kuka_T1/imu.csv" --truth "$TCMA/trials/kuka_T1/encoders.csv" --end 19.985)

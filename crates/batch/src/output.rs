@@ -66,6 +66,8 @@ pub struct Summary {
     pub filter_rmsd: Option<Vec<JointRmsd>>,
     /// Augmented states (registration corrections, biases) at the end of the run.
     pub augmented: Vec<AugmentedSummary>,
+    /// Final factors on the configured τ random-walk variance per joint, when it adapts.
+    pub torque_noise_scale: Option<Vec<f64>>,
     /// Largest angle RMSD, degrees.
     pub max_q_rmsd_deg: Option<f64>,
     /// Largest torque RMSD, N m.
@@ -162,6 +164,7 @@ pub fn summary(o: &Outcome) -> Summary {
         rmsd,
         filter_rmsd: o.filter_rmsd.as_ref().map(table),
         augmented,
+        torque_noise_scale: r.torque_noise_scale.clone(),
     }
 }
 

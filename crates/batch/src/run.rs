@@ -27,6 +27,8 @@ pub struct RunResult {
     pub wall_s: f64,
     /// The filter's own estimates when `x`/`sd` above were replaced by the smoother's.
     pub filtered: Option<Filtered>,
+    /// Final adaptive factors on the τ random-walk variance per joint (`[adaptive-noise] torque`).
+    pub torque_noise_scale: Option<Vec<f64>>,
 }
 
 /// The filter's estimates kept beside smoothed ones.
@@ -77,6 +79,9 @@ pub fn run_smoothed(
         if i % 64 == 0 || i + 1 == total {
             progress(i + 1, total);
         }
+    }
+    if setup.options.adaptive_noise.as_ref().is_some_and(|a| a.torque) {
+        out.torque_noise_scale = Some(f.torque_noise_scale());
     }
     if let Some(history) = f.take_history() {
         let smoothed = kinefuse_estimator::smoother::rts_smooth(&setup, &history)

@@ -65,6 +65,11 @@ fn config(dir: &TempDir, name: &str, extra: &str) -> std::path::PathBuf {
 
 /// [`config`] with the IMU noise variances configured `factor` × the simulated ones.
 fn config_noise(dir: &TempDir, name: &str, extra: &str, factor: f64) -> std::path::PathBuf {
+    config_noise_tau(dir, name, extra, factor, 1e-3)
+}
+
+/// [`config_noise`] with the τ random-walk variance per step `tau` (N² m²).
+fn config_noise_tau(dir: &TempDir, name: &str, extra: &str, factor: f64, tau: f64) -> std::path::PathBuf {
     let imus: String = IMUS
         .iter()
         .map(|n| {
@@ -89,7 +94,7 @@ start-s = 0.01
 q-rad = [0.3, -0.2, 0.4]
 p0 = {{ q = 1e-4, qd = 1e-4, tau = 1.0 }}
 [process-noise]
-tau = 1e-3
+tau = {tau:e}
 {imus}
 [truth]
 q-columns = {{ q1 = "q_q1", q2 = "q_q2", q3 = "q_q3" }}
@@ -314,4 +319,45 @@ fn adaptive_noise_recovers_from_wrong_noise_levels() {
     // Switched off (the section absent or enabled = false) it is the plain filter, bit for bit.
     let off = run(&config(&dir, "off.toml", "[adaptive-noise]\nenabled = false\n"), false);
     assert!(ideal.result.x.iter().zip(&off.result.x).all(|(a, b)| same_bits(a, b)));
+}
+
+/// The τ random-walk intensity misconfigured ×10⁻⁴ (τ lags the true torque) or ×10⁴ (τ follows the noise):
+/// adapting it from the τ corrections (`[adaptive-noise]` with `sensors = []`, so only Q moves) brings the
+/// torque RMSD back near that of the well-tuned filter.
+#[test]
+fn adaptive_torque_noise_recovers_from_a_wrong_random_walk() {
+    let dir = TempDir::new("beyond_adaptive_tau");
+    trial(&dir, false);
+    let tau_rmsd = |o: &Outcome| -> Vec<f64> { o.rmsd.as_ref().unwrap().tau_nm.iter().map(|v| v.unwrap()).collect() };
+    let ideal = tau_rmsd(&run(&config(&dir, "ideal.toml", ""), false));
+    let adapt = "[adaptive-noise]\nsensors = []\nmax-ratio = 1e5\n";
+    for factor in [1e-4, 1e4] {
+        let wrong_o = run(&config_noise_tau(&dir, "wrong.toml", "", 1.0, 1e-3 * factor), false);
+        let adapted_o = run(&config_noise_tau(&dir, "adapted.toml", adapt, 1.0, 1e-3 * factor), false);
+        let (w, a) = (tau_rmsd(&wrong_o), tau_rmsd(&adapted_o));
+        let scales = adapted_o.result.torque_noise_scale.clone().unwrap();
+        println!(
+            "Q_tau × {factor:e}: τ RMSD ideal {ideal:.4?}, wrong {w:.4?}, adapted {a:.4?} N m; scales {scales:.3?}"
+        );
+        // Observed: ×1e-4 → wrong 0.64 / 0.27 / 0.038 N m, adapted 0.094 / 0.034 / 0.008 (the scales climb to
+        // ~1e3–1e4 over the first seconds); ×1e4 → wrong 0.030 / 0.015 / 0.004, adapted 0.024 / 0.012 / 0.004,
+        // against 0.023 / 0.012 / 0.004 tuned.
+        let sum = |v: &[f64]| v.iter().sum::<f64>();
+        assert!(sum(&w) > 1.25 * sum(&ideal), "Q × {factor:e}: the misconfiguration must matter: {w:?} vs {ideal:?}");
+        for j in 0..3 {
+            let bound = if factor < 1.0 { 0.25 * w[j] } else { 1.1 * ideal[j] };
+            assert!(a[j] < bound, "Q × {factor:e}, joint {j}: adapted {a:?}, wrong {w:?}, ideal {ideal:?}");
+        }
+        // The smoother uses the Q each prediction actually had and keeps the filter pass. From a too-large Q
+        // it improves on the filter; from a too-small one the early steps keep their stiff τ (observed
+        // 0.104 / 0.048 / 0.005 N m smoothed), so that case is not asserted.
+        let smoothed = run(&config_noise_tau(&dir, "adapted.toml", adapt, 1.0, 1e-3 * factor), true);
+        let f: Vec<f64> = smoothed.filter_rmsd.as_ref().unwrap().tau_nm.iter().map(|v| v.unwrap()).collect();
+        assert!(same_bits(&f, &a), "filter pass of the smoothed run {f:?} vs {a:?}");
+        if factor > 1.0 {
+            assert!(sum(&tau_rmsd(&smoothed)) < sum(&a), "smoothed {:?} vs filtered {a:?}", tau_rmsd(&smoothed));
+        }
+        // The scale moved against the misconfiguration.
+        assert!(scales.iter().all(|s| if factor < 1.0 { *s > 10.0 } else { *s < 0.1 }), "{scales:?}");
+    }
 }

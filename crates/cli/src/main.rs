@@ -409,6 +409,13 @@ fn calibrate(a: &CalibrateArgs) -> Result<()> {
             e.name, e.angle_deg, d[0], d[1], d[2], e.sigma_deg[0], e.sigma_deg[1], e.sigma_deg[2]
         );
     }
+    if let Some(t) = &last.registration.base_tilt {
+        let r = t.rotation_vector_rad.map(f64::to_degrees);
+        println!(
+            "{:<16} {:>9.2}  {:>9.2} {:>9.2} {:>9.2}   {:>7.2} {:>7.2}   (gravity direction, world frame)",
+            "base tilt", t.angle_deg, r[0], r[1], r[2], t.sigma_deg[0], t.sigma_deg[1]
+        );
+    }
     if let Some(parent) = a.out.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
     }

@@ -397,6 +397,7 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
             gyroscopes: kinds.iter().any(|k| k == "gyro"),
             accelerometers: kinds.iter().any(|k| k == "accel"),
             markers: kinds.iter().any(|k| k == "marker"),
+            torque: a.torque,
         });
     }
     if let Some(i) = &cfg.integrity {

@@ -510,6 +510,10 @@ pub struct AdaptiveNoiseSection {
     pub warmup_steps: u64,
     /// Which sensor kinds adapt: any of `gyro`, `accel`, `marker` (default all three).
     pub sensors: Option<Vec<String>>,
+    /// Also adapt the τ random-walk intensity `[process-noise] tau` from the torque corrections (default
+    /// true).
+    #[serde(default = "yes")]
+    pub torque: bool,
 }
 
 fn two_f() -> f64 {

@@ -99,6 +99,8 @@ struct Workspace {
     g: DMatrix<f64>,
     h: DMatrix<f64>,
     ht: DMatrix<f64>,
+    /// The Q factors used by the last prediction (adaptive τ random walk).
+    q_scale_used: DVector<f64>,
     p_pred: DMatrix<f64>,
     tmp_nn: DMatrix<f64>,
     a: DMatrix<f64>,
@@ -130,6 +132,7 @@ impl Workspace {
             g: DMatrix::zeros(n, n),
             h: DMatrix::zeros(cap, n),
             ht: DMatrix::zeros(n, cap),
+            q_scale_used: DVector::from_element(n, 1.0),
             p_pred: DMatrix::zeros(n, n),
             tmp_nn: DMatrix::zeros(n, n),
             a: DMatrix::zeros(n, n),
@@ -171,6 +174,9 @@ pub struct Iekf {
     /// Adaptive-noise scale per sensor axis and the number of updates per sensor.
     noise_scale: Vec<[f64; 3]>,
     noise_updates: Vec<u64>,
+    /// Adaptive τ random walk: per-state factor on Q (1 except τ), and the updates counted for it.
+    q_scale: DVector<f64>,
+    q_updates: u64,
     /// Initial covariance (for [`crate::integrity::NisReset`]).
     p0: DMatrix<f64>,
     /// χ² gate thresholds per gated kind and block dimension 0..=3.
@@ -197,6 +203,9 @@ pub struct HistoryStep {
     /// Transition Jacobian `G` from the previous step, with the process-noise scale `dt/dt_nominal` of
     /// `Q`; `None` when nothing was predicted (`dt = 0`: `G = I`, `Q = 0`).
     pub transition: Option<(DMatrix<f64>, f64)>,
+    /// Per-state factors on `Q` of this prediction when the τ random walk adapts
+    /// ([`crate::AdaptiveNoise::torque`]); `None`: `Q` as configured.
+    pub process_noise_scale: Option<DVector<f64>>,
 }
 
 /// The filter's stored linearisations: the initial `(x₀, P₀)` and one [`HistoryStep`] per step. Memory:
@@ -322,6 +331,8 @@ impl Iekf {
             history: None,
             noise_scale: vec![[1.0; 3]; setup_sensors],
             noise_updates: vec![0; setup_sensors],
+            q_scale: DVector::from_element(n, 1.0),
+            q_updates: 0,
             p0: p0.clone(),
             gate_threshold,
             nis_ring: Vec::with_capacity(nis_window),
@@ -347,12 +358,14 @@ impl Iekf {
         self.steps += 1;
         if let Some(h) = &mut self.history {
             let transition = predicted.then(|| (self.ws.g.clone(), dt / self.setup.options.dt_nominal_s));
+            let adapting = self.setup.options.adaptive_noise.as_ref().is_some_and(|a| a.torque);
             h.steps.push(HistoryStep {
                 t_s,
                 x_prior: self.ws.x_pred.clone(),
                 x_post: self.x.clone(),
                 p_post: self.p.clone(),
                 transition,
+                process_noise_scale: (predicted && adapting).then(|| self.ws.q_scale_used.clone()),
             });
         }
     }
@@ -482,8 +495,15 @@ impl Iekf {
             ws.g.transpose_to(&mut ws.at);
             ws.p_pred.gemm(1.0, &ws.tmp_nn, &ws.at, 0.0);
             let scale = dt / setup.options.dt_nominal_s;
-            for i in 0..n {
-                ws.p_pred[(i, i)] += setup.options.process_noise[i] * scale;
+            if setup.options.adaptive_noise.as_ref().is_some_and(|a| a.torque) {
+                ws.q_scale_used.copy_from(&self.q_scale);
+                for i in 0..n {
+                    ws.p_pred[(i, i)] += setup.options.process_noise[i] * scale * self.q_scale[i];
+                }
+            } else {
+                for i in 0..n {
+                    ws.p_pred[(i, i)] += setup.options.process_noise[i] * scale;
+                }
             }
         } else {
             ws.x_pred.copy_from(&self.x);
@@ -741,6 +761,23 @@ impl Iekf {
                 &mut self.noise_scale,
                 &mut self.noise_updates,
             );
+            if a.torque && dt > 0.0 {
+                // Covariance matching of the τ random walk from this update's corrections Δτ = τ̂ − τ̌.
+                self.q_updates += 1;
+                if self.q_updates > a.warmup_steps {
+                    let lambda = (1.0 / (self.q_updates - a.warmup_steps) as f64).max(1.0 / a.window_steps);
+                    let nv = setup.nv();
+                    let scale = dt / setup.options.dt_nominal_s;
+                    for i in 2 * nv..3 * nv {
+                        let q0 = setup.options.process_noise[i] * scale;
+                        if q0 > 0.0 {
+                            let d = self.x[i] - ws.x_pred[i];
+                            let v = (1.0 - lambda) * self.q_scale[i] + lambda * d * d / q0;
+                            self.q_scale[i] = v.clamp(1.0 / a.max_ratio, a.max_ratio);
+                        }
+                    }
+                }
+            }
         }
         self.check_integrity(&mut report);
         self.finish_step(t_s, dt > 0.0, dt);
@@ -815,6 +852,13 @@ impl Iekf {
                 report.status.0 |= StepStatus::RESET;
             }
         }
+    }
+
+    /// The adaptive factors on the τ random-walk variance per joint (1 without adaptation).
+    #[must_use]
+    pub fn torque_noise_scale(&self) -> Vec<f64> {
+        let nv = self.setup.nv();
+        self.q_scale.as_slice()[2 * nv..3 * nv].to_vec()
     }
 
     /// The adaptive-noise scale factors of a sensor's axes (1 without adaptation).

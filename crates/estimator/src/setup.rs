@@ -150,6 +150,12 @@ impl BaseTilt {
 /// `s_i ← (1 − λ) s_i + λ (ε_i² + (H P̂ Hᵀ)_ii) / R₀,ii`, `λ = max(1/k, 1/window)` (k = updates of that
 /// sensor after the warm-up), clamped to `[1/max_ratio, max_ratio]`. Scales start at 1; the new `R`
 /// applies from the next step.
+///
+/// With `torque`, the τ random-walk intensity adapts the same way from the τ corrections of the updates:
+/// τ's rows of `Φ` are the identity, so `P̌_ττ = P̂_ττ + Q_ττ` and, in steady state,
+/// `E[Δτ Δτᵀ] = P̌_ττ − P̂_ττ = Q_ττ` with `Δτ = τ̂ − τ̌` (covariance matching of the process noise).
+/// Per joint `s_j ← (1 − λ) s_j + λ Δτ_j² / Q₀,jj` (Q₀ for the step's `dt`), bounded as above; joints
+/// configured with zero τ noise keep it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct AdaptiveNoise {
     /// Memory in steps (λ ≥ 1/window).
@@ -164,6 +170,8 @@ pub struct AdaptiveNoise {
     pub accelerometers: bool,
     /// Adapt markers.
     pub markers: bool,
+    /// Adapt the τ random-walk intensity (process noise of the torque states).
+    pub torque: bool,
 }
 
 impl AdaptiveNoise {

@@ -46,8 +46,17 @@ pub fn rts_smooth(setup: &FilterSetup, history: &History) -> Result<Vec<Smoothed
             // P̌ = G P̂ Gᵀ + Q, formed exactly as the filter did.
             tmp.gemm(1.0, g, &cur.p_post, 0.0);
             p_pred.gemm(1.0, &tmp, &g.transpose(), 0.0);
-            for i in 0..n {
-                p_pred[(i, i)] += setup.options.process_noise[i] * scale;
+            match &next.process_noise_scale {
+                Some(f) => {
+                    for i in 0..n {
+                        p_pred[(i, i)] += setup.options.process_noise[i] * scale * f[i];
+                    }
+                }
+                None => {
+                    for i in 0..n {
+                        p_pred[(i, i)] += setup.options.process_noise[i] * scale;
+                    }
+                }
             }
             // Cᵀ = P̌⁻¹ G P̂ (P̌ and P̂ symmetric); tmp holds G P̂.
             let chol = p_pred.clone().cholesky().ok_or_else(|| {
