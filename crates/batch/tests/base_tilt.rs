@@ -9,7 +9,7 @@
 
 mod common;
 
-use common::{TempDir, same_bits, shared, toml_path};
+use common::{TempDir, q_rmsd_after, same_bits, shared, toml_path};
 use kinefuse_batch::calibrate::{CalibrateOptions, calibrate};
 use kinefuse_batch::run::{EstimateOptions, Outcome, estimate};
 use kinefuse_config::AugmentKind;
@@ -130,18 +130,6 @@ fn known_q0() -> String {
 
 fn run(path: &std::path::Path) -> Outcome {
     estimate(path, &EstimateOptions::default(), &mut |_, _| {}).unwrap()
-}
-
-/// q RMSD (degrees) per joint against the simulated truth after `from_s` (epoch k ↔ truth sample k + 1).
-fn q_rmsd_after(o: &Outcome, truth: &kinefuse_sim::Trial, from_s: f64) -> Vec<f64> {
-    let r = &o.result;
-    let ks: Vec<usize> = (0..r.t_s.len()).filter(|&k| r.t_s[k] >= from_s).collect();
-    (0..6)
-        .map(|j| {
-            let ss: f64 = ks.iter().map(|&k| (r.x[k][j] - truth.truth.q[k + 1][j]).to_degrees().powi(2)).sum();
-            (ss / ks.len() as f64).sqrt()
-        })
-        .collect()
 }
 
 /// The final tilt estimate and its σ, degrees.

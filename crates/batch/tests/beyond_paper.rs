@@ -8,7 +8,7 @@
 
 mod common;
 
-use common::{TempDir, same_bits, shared, toml_path, zoh_torque};
+use common::{TempDir, q_rmsd_after, same_bits, shared, toml_path, zoh_torque};
 use kinefuse_batch::calibrate::{CalibrateOptions, calibrate, write_registration};
 use kinefuse_batch::run::{EstimateOptions, Outcome, estimate};
 use kinefuse_config::AugmentKind;
@@ -112,18 +112,6 @@ fn run(path: &std::path::Path, smooth: bool) -> Outcome {
 
 fn q_rmsd(o: &Outcome) -> Vec<f64> {
     o.rmsd.as_ref().unwrap().q_deg.iter().map(|v| v.unwrap()).collect()
-}
-
-/// q RMSD (degrees) against the simulated truth after `from_s` (epoch k ↔ truth sample k + 1).
-fn q_rmsd_after(o: &Outcome, truth: &kinefuse_sim::Trial, from_s: f64) -> Vec<f64> {
-    let r = &o.result;
-    let ks: Vec<usize> = (0..r.t_s.len()).filter(|&k| r.t_s[k] >= from_s).collect();
-    (0..3)
-        .map(|j| {
-            let ss: f64 = ks.iter().map(|&k| (r.x[k][j] - truth.truth.q[k + 1][j]).to_degrees().powi(2)).sum();
-            (ss / ks.len() as f64).sqrt()
-        })
-        .collect()
 }
 
 // The lower IMU's link has no instrumented descendant, so by default the correction about its joint axis is

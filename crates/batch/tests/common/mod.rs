@@ -82,3 +82,15 @@ pub fn zoh_torque(duration_s: f64, rate_hz: f64) -> kinefuse_sim::TorqueProfile 
     tau.push(pendulum_torque(n as f64 / rate_hz));
     kinefuse_sim::TorqueProfile::Samples { time_s, tau }
 }
+
+/// q RMSD (degrees) per joint of `o` against a simulated truth after `from_s` (epoch k ↔ truth sample k + 1).
+pub fn q_rmsd_after(o: &kinefuse_batch::run::Outcome, truth: &kinefuse_sim::Trial, from_s: f64) -> Vec<f64> {
+    let r = &o.result;
+    let ks: Vec<usize> = (0..r.t_s.len()).filter(|&k| r.t_s[k] >= from_s).collect();
+    (0..truth.truth.q[0].len())
+        .map(|j| {
+            let ss: f64 = ks.iter().map(|&k| (r.x[k][j] - truth.truth.q[k + 1][j]).to_degrees().powi(2)).sum();
+            (ss / ks.len() as f64).sqrt()
+        })
+        .collect()
+}
