@@ -1,6 +1,7 @@
 //! `[initial.static]` live: the real processes (replay → estimator → recorder, started by `kinefuse run`) on
 //! the bundled TCMA pendulum trial (at rest from ~0.007 s to ~2.4 s) in lossless mode, with the pipeline's
-//! estimator config plus `[initial.static]`. The live estimator buffers until the static window is decided,
+//! estimator config plus `[initial.static]` and `[base-tilt]` (augmented states live). The live estimator
+//! buffers until the static window is decided,
 //! solves q0 from it and runs through the held epochs: the recorded estimates equal `kinefuse estimate` on
 //! the same data bit for bit, and the offline summary reports the static initialisation.
 #![allow(clippy::unwrap_used)]
@@ -10,14 +11,15 @@ use common::{assert_tables_bitwise_equal, kinefuse, repo, temp_dir};
 
 use std::path::{Path, PathBuf};
 
-/// config/pipeline/pendulum-estimator.toml with absolute data paths, plus `[initial.static]`.
+/// config/pipeline/pendulum-estimator.toml with absolute data paths, plus `[initial.static]` and `[base-tilt]`.
 fn write_estimator_config(dir: &Path) -> PathBuf {
     let r = repo();
     let base = std::fs::read_to_string(r.join("config/pipeline/pendulum-estimator.toml")).unwrap();
     let data = format!("{}/", r.join("data").display());
     assert!(base.contains("\"../../data/"), "the pipeline config's data paths changed");
     let text = format!(
-        "{}\n[initial.static]\ngyro-threshold-radps = 0.05\nmin-duration-s = 0.5\nlatest-start-s = 0.5\n",
+        "{}\n[initial.static]\ngyro-threshold-radps = 0.05\nmin-duration-s = 0.5\nlatest-start-s = 0.5\n\
+         [base-tilt]\nsigma0-deg = 2\n",
         base.replace("\"../../data/", &format!("\"{data}"))
     );
     let p = dir.join("pendulum-static-estimator.toml");
@@ -61,6 +63,7 @@ fn lossless_replay_with_static_init_equals_offline_estimate() {
     // Offline: the static window is found and used.
     let opts = kinefuse_batch::run::EstimateOptions::default();
     let o = kinefuse_batch::run::estimate(&est, &opts, &mut |_, _| {}).unwrap();
+    assert!(o.built.setup.base_tilt.is_some(), "the base-tilt states are part of the run");
     let si = o.static_init.as_ref().expect("offline run used no static window");
     // The whole rest phase from the filter start (0.1 s) is used, not just a minimal window.
     assert!(si.window_s[0] < 0.11 && si.window_s[1] > 2.0, "static window {:?}", si.window_s);
