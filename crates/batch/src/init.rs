@@ -47,6 +47,51 @@ pub fn apply_static_init(
     apply_static_init_recording(built, &inputs.imu, &inputs.imu_path.display().to_string(), window, x0, p0)
 }
 
+/// The static solution assumed the model's gravity, but the base tilt θ (prior Σθ, in `p0`) is unknown: q0
+/// depends on it, `q0(θ) ≈ q0 + J θ` with `J = ∂q0/∂θ` by central differences of the static solution under
+/// gravity tilted by ±1 mrad about each tilt axis. Adds `J Σθ Jᵀ` to the q block of `p0` and `J Σθ` as
+/// the q–θ cross-covariance, so the filter knows that q0 moves with the tilt.
+fn tilt_sensitivity(
+    model: &kinefuse_model::Model,
+    tilt: &kinefuse_estimator::BaseTilt,
+    imus: &[StaticImu],
+    prior: &JointPrior,
+    opts: &StaticInitOptions,
+    p0: &mut DMatrix<f64>,
+) -> Result<(), kinefuse_estimator::static_init::StaticInitError> {
+    const H: f64 = 1e-3;
+    let n = model.nv;
+    let mut jac = DMatrix::zeros(n, 2);
+    let mut tilted = model.clone();
+    for k in 0..2 {
+        let mut q = [vec![0.0; n], vec![0.0; n]];
+        for (side, sign) in [(0usize, 1.0), (1, -1.0)] {
+            tilted.gravity = kinefuse_estimator::so3::exp_so3(&(tilt.axes[k] * (sign * H))) * model.gravity;
+            q[side] = solve_static_init(&tilted, imus, prior, opts)?.q0_rad;
+        }
+        for j in 0..n {
+            // Angles near ±π could wrap between the two solutions: take the short way.
+            let d = (q[0][j] - q[1][j] + std::f64::consts::PI).rem_euclid(2.0 * std::f64::consts::PI)
+                - std::f64::consts::PI;
+            jac[(j, k)] = d / (2.0 * H);
+        }
+    }
+    let st = tilt.state;
+    let sigma = p0.view((st, st), (2, 2)).into_owned();
+    let js = &jac * &sigma;
+    let jsj = &js * jac.transpose();
+    for i in 0..n {
+        for j in 0..n {
+            p0[(i, j)] += jsj[(i, j)];
+        }
+        for k in 0..2 {
+            p0[(i, st + k)] = js[(i, k)];
+            p0[(st + k, i)] = js[(i, k)];
+        }
+    }
+    Ok(())
+}
+
 /// The samples the static rule looks at: those inside the filter window, of every configured IMU with an
 /// accelerometer (with its frame), in `built.imus` order.
 struct StaticSeries<'a> {
@@ -229,23 +274,35 @@ pub fn apply_static_init_recording(
     // With the base tilt estimated, a vertical first joint is the yaw gauge: it keeps the config's
     // [initial.p0] variance (not the wide static prior), or its angle and the tilt azimuth would drift
     // together.
+    // Markers (absolute positions) or an encoder on the joint observe its angle: then there is no gauge.
+    let observed = |j: usize| {
+        built.setup.sensors.iter().any(|s| match s.kind {
+            SensorKind::Marker { .. } => true,
+            SensorKind::Encoder { joint } => joint == j,
+            _ => false,
+        })
+    };
     let gauge: Vec<usize> = if built.setup.base_tilt.is_some() {
         kinefuse_estimator::BaseTilt::yaw_gauge_joints(model, YAW_GAUGE_MAX_ANGLE_RAD)
             .into_iter()
-            .filter(|&j| !sol.observable_by_gravity[j])
+            .filter(|&j| !sol.observable_by_gravity[j] && !observed(j))
             .collect()
     } else {
         Vec::new()
     };
-    let gauge_var: Vec<f64> = gauge.iter().map(|&j| p0[(j, j)]).collect();
+    // The tighter of the [initial.p0] variance and the static prior's.
+    let gauge_var: Vec<f64> = gauge.iter().map(|&j| p0[(j, j)].min(prior_sd[j] * prior_sd[j])).collect();
     for j in 0..n {
         x0[j] = sol.q0_rad[j];
         for i in 0..n {
             p0[(i, j)] = sol.covariance_rad2[(i, j)];
         }
     }
+    if let Some(t) = &built.setup.base_tilt {
+        tilt_sensitivity(model, t, &imus, &prior, &opts, p0).map_err(|e| err(e.to_string()))?;
+    }
     for (&j, &v) in gauge.iter().zip(&gauge_var) {
-        for i in 0..n {
+        for i in 0..p0.nrows() {
             p0[(i, j)] = 0.0;
             p0[(j, i)] = 0.0;
         }
@@ -265,7 +322,8 @@ pub fn apply_static_init_recording(
     let mut warnings: Vec<String> = late;
     for (&j, &v) in gauge.iter().zip(&gauge_var) {
         warnings.push(format!(
-            "[initial.static]: joint '{}' is vertical, so with [base-tilt] it fixes the yaw: held at {:.4} rad ± {:.4}              rad ([initial.p0] q), not the static prior",
+            "[initial.static]: joint '{}' is vertical, so with [base-tilt] it fixes the yaw: held at {:.4} rad \
+             ± {:.4} rad (the tighter of [initial.p0] q and prior-sd-rad), not left free",
             built.joint_names[j],
             x0[j],
             v.sqrt()

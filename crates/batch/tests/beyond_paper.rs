@@ -318,7 +318,7 @@ fn adaptive_torque_noise_recovers_from_a_wrong_random_walk() {
     trial(&dir, false);
     let tau_rmsd = |o: &Outcome| -> Vec<f64> { o.rmsd.as_ref().unwrap().tau_nm.iter().map(|v| v.unwrap()).collect() };
     let ideal = tau_rmsd(&run(&config(&dir, "ideal.toml", ""), false));
-    let adapt = "[adaptive-noise]\nsensors = []\nmax-ratio = 1e5\n";
+    let adapt = "[adaptive-noise]\nsensors = []\ntorque = true\nmax-ratio = 1e5\n";
     for factor in [1e-4, 1e4] {
         let wrong_o = run(&config_noise_tau(&dir, "wrong.toml", "", 1.0, 1e-3 * factor), false);
         let adapted_o = run(&config_noise_tau(&dir, "adapted.toml", adapt, 1.0, 1e-3 * factor), false);

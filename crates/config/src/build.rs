@@ -110,10 +110,12 @@ pub struct AugmentedState {
     pub kind: AugmentKind,
     /// Index of its first state.
     pub state: usize,
-    /// Rotation blocks only: the unit axis (IMU frame) about which the correction is held at 0 (its prior
-    /// σ shrunk 100×) because nothing distinguishes it from the joint angle — the IMU's link has no
+    /// Rotation blocks: the unit axis (IMU frame) about which the correction is held at 0 (its prior σ
+    /// shrunk 100×) because nothing distinguishes it from the joint angle — the IMU's link has no
     /// instrumented descendant, so a rotation about its joint axis and an angle offset differ only through
     /// the IMU's lever arm (`[registration] lock-unobservable-axis`).
+    /// Base tilt: the world-frame axis (horizontal) about which the tilt is held, that of a horizontal joint
+    /// on the world body, whose angle a tilt about its own axis merely shifts.
     pub locked_axis: Option<[f64; 3]>,
 }
 
@@ -508,8 +510,23 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     if cfg.registration.lock_unobservable_axis.unwrap_or(true) {
         lock_unobservable_axes(&model, &sensors, &mut augmented);
     }
+    lock_tilt_about_horizontal_root_joints(&model, &sensors, &mut augmented);
     let mut p0 = DMatrix::from_diagonal(&DVector::from_vec(p0));
-    for a in &augmented {
+    for a in augmented.iter().filter(|a| a.kind == AugmentKind::BaseTilt) {
+        if let (Some(axis), Some(t)) = (a.locked_axis, kinefuse_estimator::BaseTilt::axes_for(&model.gravity)) {
+            // σ²(I − c cᵀ) + (σ/100)² c cᵀ with c the held direction in the (e_a, e_b) basis.
+            let ax = Vec3::from(axis);
+            let c = nalgebra::Vector2::new(ax.dot(&t[0]), ax.dot(&t[1]));
+            let v = p0[(a.state, a.state)];
+            let block = (nalgebra::Matrix2::identity() - c * c.transpose()) * v + c * c.transpose() * (v * 1e-4);
+            for i in 0..2 {
+                for j in 0..2 {
+                    p0[(a.state + i, a.state + j)] = block[(i, j)];
+                }
+            }
+        }
+    }
+    for a in augmented.iter().filter(|a| a.kind == AugmentKind::Rotation) {
         if let Some(axis) = a.locked_axis {
             // σ²(I − a aᵀ) + (σ/100)² a aᵀ on the rotation block.
             let v = p0[(a.state, a.state)];
@@ -686,6 +703,35 @@ fn augment(
     }
     opts.process_noise = DVector::from_vec(noise);
     Ok(out)
+}
+
+/// A revolute joint on the world body with a horizontal axis `a` (within 5°): gravity in every link frame
+/// depends on its angle minus the tilt about `a`, so with IMUs alone the two trade off exactly. The tilt
+/// about `a` is held (a vertical such joint is the yaw gauge instead, held through its angle at the
+/// static start, see `kinefuse_batch::init`). Only the first such joint is used. Markers (absolute
+/// positions) or an encoder on the joint observe the angle itself; then nothing is held.
+fn lock_tilt_about_horizontal_root_joints(model: &Model, sensors: &[SensorSpec], augmented: &mut [AugmentedState]) {
+    let Some(tilt) = augmented.iter_mut().find(|a| a.kind == AugmentKind::BaseTilt) else { return };
+    let g = model.gravity.norm();
+    if g <= 0.0 {
+        return;
+    }
+    let up = -model.gravity / g;
+    for j in (1..model.njoints()).filter(|&j| model.parents[j] == 0) {
+        if let kinefuse_model::JointModel::Revolute { axis, .. } = &model.joints[j] {
+            let a = model.joint_placements[j].rotation * axis;
+            let observed = sensors.iter().any(|s| match s.kind {
+                SensorKind::Marker { .. } => true,
+                SensorKind::Encoder { joint } => Some(&joint) == model.idx_v.get(j),
+                _ => false,
+            });
+            if !observed && a.dot(&up).abs() < 5f64.to_radians().sin() {
+                let h = (a - up * a.dot(&up)).normalize();
+                tilt.locked_axis = Some([h.x, h.y, h.z]);
+                return;
+            }
+        }
+    }
 }
 
 /// Marks the rotation blocks whose IMU sits on a link with no instrumented (IMU or marker) descendant and no

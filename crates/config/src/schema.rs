@@ -511,8 +511,8 @@ pub struct AdaptiveNoiseSection {
     /// Which sensor kinds adapt: any of `gyro`, `accel`, `marker` (default all three).
     pub sensors: Option<Vec<String>>,
     /// Also adapt the τ random-walk intensity `[process-noise] tau` from the torque corrections (default
-    /// true).
-    #[serde(default = "yes")]
+    /// false).
+    #[serde(default)]
     pub torque: bool,
 }
 

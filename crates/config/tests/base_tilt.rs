@@ -62,8 +62,34 @@ fn registration_file_base_tilt_rotates_the_gravity() {
     let typo = temp("typo.toml", "[base-tilt]\nrotation-vector = [0.0, 0.0, 0.0]\n");
     cfg.registration.file = Some(typo.clone());
     let e = build(&cfg, None).unwrap_err().to_string();
-    assert!(e.contains("typo.toml") && e.contains("rotation-vector"), "{e}");
+    assert!(e.contains("typo.toml") && e.contains("unknown field `rotation-vector`"), "{e}");
     for p in [file, huge, typo] {
         let _ = std::fs::remove_file(p);
     }
+}
+
+/// A horizontal joint on the world body (the pendulum's, IMUs only): the tilt about its axis just shifts
+/// its angle, so that component is held; with markers it is observable and nothing is held.
+#[test]
+fn tilt_about_a_horizontal_first_joint_is_held_without_markers() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/tcma/pendulum-imu.toml");
+    let mut cfg = load(path).unwrap();
+    cfg.base_tilt = Some(kinefuse_config::BaseTiltSection { estimate: true, sigma0_deg: 2.0, random_walk_deg: 0.0 });
+    let built = build(&cfg, None).unwrap();
+    let t = built.augmented.iter().find(|a| a.kind == AugmentKind::BaseTilt).unwrap();
+    let axis = t.locked_axis.expect("the tilt about the first joint's axis must be held");
+    // The pendulum's joint axes are world Z (gravity −Y): the held direction is ±Z, the second tilt axis.
+    assert!((axis[2].abs() - 1.0).abs() < 1e-9, "{axis:?}");
+    let sd0 = 2f64.to_radians();
+    let p = &built.initial.p0;
+    assert!((p[(t.state, t.state)] - sd0 * sd0).abs() < 1e-15, "about X: free");
+    assert!((p[(t.state + 1, t.state + 1)] - sd0 * sd0 * 1e-4).abs() < 1e-15, "about Z: held");
+    // With markers the first joint's angle is observed: nothing held.
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/tcma/pendulum-imu-markers.toml");
+    let mut cfg = load(path).unwrap();
+    cfg.base_tilt = Some(kinefuse_config::BaseTiltSection { estimate: true, sigma0_deg: 2.0, random_walk_deg: 0.0 });
+    let names: Vec<String> = cfg.markers.as_ref().and_then(|m| m.names.clone()).unwrap_or_default();
+    let built = build(&cfg, if names.is_empty() { None } else { Some(&names) }).unwrap();
+    let t = built.augmented.iter().find(|a| a.kind == AugmentKind::BaseTilt).unwrap();
+    assert!(t.locked_axis.is_none());
 }

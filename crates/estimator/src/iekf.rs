@@ -209,7 +209,8 @@ pub struct HistoryStep {
 }
 
 /// The filter's stored linearisations: the initial `(x₀, P₀)` and one [`HistoryStep`] per step. Memory:
-/// `2·N²+2·N` doubles per step for a state of dimension `N` (KUKA, N = 18: 5.5 kB per step).
+/// `2·N²+2·N` doubles per step for a state of dimension `N` (KUKA, N = 18: 5.5 kB per step), `N` more with an
+/// adaptive τ random walk.
 #[derive(Clone, Debug)]
 pub struct History {
     /// Initial time, s.
@@ -458,10 +459,8 @@ impl Iekf {
                         base,
                         &mut ws.g,
                     );
-                    for i in base..n {
-                        ws.g[(i, i)] = 1.0;
-                    }
-                    // The base tilt moves gravity, so it drives q̈: its columns are not the identity.
+                    // The base tilt moves gravity, so it drives q̈: its columns are not the identity (their
+                    // own diagonal is, exactly, after the loop below).
                     base_tilt_columns(
                         &setup,
                         &mut ws.workers[0],
@@ -470,6 +469,9 @@ impl Iekf {
                         n,
                         &mut ws.g,
                     );
+                    for i in base..n {
+                        ws.g[(i, i)] = 1.0;
+                    }
                 }
                 ProcessJacobian::Linearised => {
                     // J = ∂f/∂x into g, then G = I + A(I + A/2(I + A/3(I + A/4))), A = J dt (Horner).
@@ -771,8 +773,11 @@ impl Iekf {
                     for i in 2 * nv..3 * nv {
                         let q0 = setup.options.process_noise[i] * scale;
                         if q0 > 0.0 {
+                            // Q̂ = Δτ² + P̂ − (P̌ − Q_used): unbiased without a steady state (Myers–Tapley).
                             let d = self.x[i] - ws.x_pred[i];
-                            let v = (1.0 - lambda) * self.q_scale[i] + lambda * d * d / q0;
+                            let q_used = q0 * ws.q_scale_used[i];
+                            let q_hat = d * d + self.p[(i, i)] - (ws.p_pred[(i, i)] - q_used);
+                            let v = (1.0 - lambda) * self.q_scale[i] + lambda * q_hat / q0;
                             self.q_scale[i] = v.clamp(1.0 / a.max_ratio, a.max_ratio);
                         }
                     }
@@ -849,6 +854,8 @@ impl Iekf {
                 self.nis_head = 0;
                 self.nis_sum = (0.0, 0.0);
                 self.gated_run = 0;
+                // The τ random-walk adaptation warms up again after the covariance jump.
+                self.q_updates = 0;
                 report.status.0 |= StepStatus::RESET;
             }
         }

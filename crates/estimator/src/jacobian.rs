@@ -200,6 +200,13 @@ pub(crate) fn base_tilt_columns(
 ) {
     let Some(t) = &setup.base_tilt else { return };
     let ld = out.nrows();
+    if let Target::Measure { level, .. } = target
+        && level < KinLevel::Dynamics
+    {
+        // Without accelerometer rows nothing present reads gravity: the columns are exactly zero.
+        out.view_mut((0, t.state), (m, 2)).fill(0.0);
+        return;
+    }
     for j in t.state..t.state + 2 {
         let col = &mut out.as_mut_slice()[j * ld..(j + 1) * ld];
         column(setup, w, target, x, j, setup.options.jacobian_step, m, col);

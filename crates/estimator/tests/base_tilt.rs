@@ -44,7 +44,8 @@ fn tilt_axes_are_the_horizontal_world_axes() {
 #[test]
 fn the_vertical_first_joint_is_the_yaw_gauge() {
     assert_eq!(BaseTilt::yaw_gauge_joints(&kuka(), 0.087), vec![0]);
-    // The pendulum's joints are horizontal: no gauge.
+    // The pendulum's joints are horizontal: no yaw gauge (the tilt about a horizontal first joint's axis is
+    // held in the config instead, see kinefuse-config's base_tilt test).
     let pendulum = load_urdf(format!("{TCMA}/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
     assert!(BaseTilt::yaw_gauge_joints(&pendulum, 0.087).is_empty());
 }
@@ -93,10 +94,26 @@ fn tilt_state_equals_a_model_with_the_tilted_gravity() {
     f_ref.step(0.01, &[] as &[Observation]).unwrap();
     assert_eq!(&f_tilt.state().as_slice()[..3 * n], f_ref.state().as_slice());
     assert_eq!(&f_tilt.state().as_slice()[3 * n..], &theta);
-    // The tilt drives q̈, so the predicted covariance couples it to the joint velocities.
-    let pc = f_tilt.covariance();
-    let coupling: f64 = (n..2 * n).map(|i| pc[(i, 3 * n)].abs() + pc[(i, 3 * n + 1)].abs()).sum();
-    assert!(coupling > 1e-8, "P(qd, tilt) = {coupling}");
+    // The tilt drives q̈, so the predicted covariance couples it to the joint velocities, on both process
+    // Jacobian paths, and the two agree to the order of the linearisation.
+    let coupling = |f: &Iekf| -> Vec<f64> {
+        let pc = f.covariance();
+        (n..2 * n).flat_map(|i| [pc[(i, 3 * n)], pc[(i, 3 * n + 1)]]).collect()
+    };
+    let flow = coupling(&f_tilt);
+    assert!(flow.iter().map(|v| v.abs()).sum::<f64>() > 1e-8, "P(qd, tilt) = {flow:?}");
+    let mut opts = tilted.options.clone();
+    opts.process_jacobian = kinefuse_estimator::ProcessJacobian::Linearised;
+    let lin_setup = Arc::new(FilterSetup::new(model.clone(), imus(&model), opts).unwrap());
+    let mut f_lin = Iekf::new(lin_setup, &x_tilt, &p(3 * n + 2), 0.0).unwrap();
+    f_lin.step(0.01, &[] as &[Observation]).unwrap();
+    let lin = coupling(&f_lin);
+    // (Observed: within 1.5 % of the largest entry at these velocities; without the tilt columns in the
+    // linearised path its coupling would be 0.)
+    let scale = flow.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    for (a, b) in flow.iter().zip(&lin) {
+        assert!((a - b).abs() < 0.02 * scale, "Flow {flow:?} vs Linearised {lin:?}");
+    }
 }
 
 #[test]

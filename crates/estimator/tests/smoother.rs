@@ -20,6 +20,32 @@ const SLIDER: &str = r#"<robot name="slider">
 
 #[test]
 fn rts_equals_batch_least_squares_on_a_linear_system() {
+    rts_vs_batch_least_squares(None);
+}
+
+/// With the τ random walk adapting, every prediction has its own Q: the smoother must use those (stored in
+/// the history), and then it still equals batch least squares with the per-step Q.
+#[test]
+fn rts_with_adapted_q_equals_batch_least_squares_with_the_q_of_each_step() {
+    let adaptive = AdaptiveNoise {
+        window_steps: 10.0,
+        max_ratio: 100.0,
+        warmup_steps: 5,
+        gyroscopes: false,
+        accelerometers: false,
+        markers: false,
+        torque: true,
+    };
+    let history = rts_vs_batch_least_squares(Some(adaptive));
+    // The adaptation really moved Q, and smoothing with the configured Q instead gives other estimates.
+    let scales: Vec<f64> = history.steps.iter().filter_map(|s| s.process_noise_scale.as_ref().map(|f| f[2])).collect();
+    assert!(scales.iter().any(|v| (v - 1.0).abs() > 0.5), "τ scales {scales:?}");
+}
+
+/// Filters 60 encoder readings of the slider (optionally with `adaptive` noise), smooths, and compares every
+/// smoothed mean and variance with batch weighted least squares that uses, per step, the Q the filter
+/// used. Returns the history.
+fn rts_vs_batch_least_squares(adaptive: Option<AdaptiveNoise>) -> History {
     let model = parse_urdf(SLIDER).unwrap().with_gravity(Vec3::new(0.0, 0.0, -9.81));
     let r_enc = 1e-4;
     let sensors = vec![SensorSpec::new("enc", SensorKind::Encoder { joint: 0 }, DMatrix::from_element(1, 1, r_enc))];
@@ -27,6 +53,7 @@ fn rts_equals_batch_least_squares_on_a_linear_system() {
     let mut opts = FilterOptions::new(1, dt);
     opts.process_noise = DVector::from_vec(vec![1e-8, 1e-5, 0.04]);
     opts.max_iterations = 1;
+    opts.adaptive_noise = adaptive.clone();
     let setup = Arc::new(FilterSetup::new(model, sensors, opts).unwrap());
     let x0 = [0.1, -0.2, 0.5];
     let p0 = DMatrix::from_diagonal(&DVector::from_vec(vec![0.01, 0.1, 1.0]));
@@ -44,15 +71,15 @@ fn rts_equals_batch_least_squares_on_a_linear_system() {
     }
     let history = f.take_history().unwrap();
     assert_eq!(history.steps.len(), k);
+    assert_eq!(history.steps.iter().all(|s| s.process_noise_scale.is_some()), adaptive.is_some());
     let smoothed = rts_smooth(&setup, &history).unwrap();
     assert_eq!(smoothed.len(), k);
     // The last smoothed estimate is the filter's.
     assert_eq!(smoothed[k - 1].x, *f.state());
 
-    // Batch: minimise |x0 − μ0|²_P0⁻¹ + Σ |x_i − F x_{i−1}|²_Q⁻¹ + Σ (y_i − x_i[0])² / R over x_0..x_k.
+    // Batch: minimise |x0 − μ0|²_P0⁻¹ + Σ |x_i − F x_{i−1}|²_Qi⁻¹ + Σ (y_i − x_i[0])² / R over x_0..x_k.
     let m = 2.0;
     let fm = DMatrix::from_row_slice(3, 3, &[1.0, dt, 0.5 * dt * dt / m, 0.0, 1.0, dt / m, 0.0, 0.0, 1.0]);
-    let qi = DMatrix::from_diagonal(&setup.options.process_noise.map(|v| 1.0 / v));
     let dim = 3 * (k + 1);
     let mut a = DMatrix::zeros(dim, dim);
     let mut b = DVector::zeros(dim);
@@ -60,6 +87,11 @@ fn rts_equals_batch_least_squares_on_a_linear_system() {
     a.view_mut((0, 0), (3, 3)).copy_from(&p0i);
     b.rows_mut(0, 3).copy_from(&(&p0i * DVector::from_column_slice(&x0)));
     for i in 1..=k {
+        let q = match &history.steps[i - 1].process_noise_scale {
+            Some(f) => setup.options.process_noise.component_mul(f),
+            None => setup.options.process_noise.clone(),
+        };
+        let qi = DMatrix::from_diagonal(&q.map(|v| 1.0 / v));
         // Residual x_i − F x_{i−1}: blocks [−F, I].
         let mut d = DMatrix::zeros(3, dim);
         d.view_mut((0, 3 * (i - 1)), (3, 3)).copy_from(&(-&fm));
@@ -81,6 +113,7 @@ fn rts_equals_batch_least_squares_on_a_linear_system() {
             assert!((s.variance[j] - var).abs() < 1e-6 * var, "step {i} variance {j}: {} vs {var}", s.variance[j]);
         }
     }
+    history
 }
 
 #[test]

@@ -11,7 +11,8 @@ use crate::spatial::{ArticulatedInertia, Force, Inertia, Motion, Se3};
 pub struct Data {
     /// Gravity the algorithms use, world frame, m/s². [`Data::new`] copies [`Model::gravity`]; a caller
     /// that estimates the gravity direction (a tilted base, `kinefuse_estimator`'s base-tilt states) sets
-    /// it per evaluation instead of rebuilding the model.
+    /// it per evaluation instead of rebuilding the model. Changing `Model::gravity` later does not reach an
+    /// existing `Data`.
     pub gravity: crate::spatial::Vec3,
     /// `parent_M_joint(q)`.
     pub li_m_i: Vec<Se3>,
