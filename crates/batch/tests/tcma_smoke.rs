@@ -111,9 +111,9 @@ fn kuka_imu_on_trial_1() {
 
 /// Issue #7 on the real KUKA T2 recording, whole trial, from the IMUs alone: q0 from the static start, the
 /// IMU registration and the base tilt estimated online (`config/tcma/kuka-imu-selfcal.toml`); the encoders
-/// only score. Release numbers (docs/results.md): worst joint 1.37° filtered, 1.04° smoothed, against
+/// only score. Release numbers (docs/results.md): worst joint 1.22° filtered, 0.81° smoothed, against
 /// 15.6° with the published registration and the paper's 1.52–3.01°; the tilt comes out at 1.19° (T3 of
-/// the same installation: 1.20°). Bounds: 1.8° filtered, 1.3° smoothed, tilt 0.9–1.5°.
+/// the same installation: 1.20°). Bounds: 1.6° filtered, 1.1° smoothed, tilt 0.9–1.5°.
 #[test]
 fn kuka_t2_self_calibrating_from_the_imus_alone() {
     let opts = EstimateOptions {
@@ -130,8 +130,8 @@ fn kuka_t2_self_calibrating_from_the_imus_alone() {
     let (q, _) = rmsd(&o);
     let filtered: Vec<f64> = o.filter_rmsd.as_ref().unwrap().q_deg.iter().map(|v| v.unwrap()).collect();
     println!("filtered q RMSD {filtered:.3?}°, smoothed {q:.3?}°");
-    assert!(filtered.iter().all(|v| *v < 1.8), "filtered {filtered:?}");
-    assert!(q.iter().all(|v| *v < 1.3), "smoothed {q:?}");
+    assert!(filtered.iter().all(|v| *v < 1.6), "filtered {filtered:?}");
+    assert!(q.iter().all(|v| *v < 1.1), "smoothed {q:?}");
     let a = o.built.augmented.iter().find(|a| a.kind == kinefuse_config::AugmentKind::BaseTilt).unwrap();
     let x = o.result.x.last().unwrap();
     let tilt_deg = x[a.state].hypot(x[a.state + 1]).to_degrees();
