@@ -274,18 +274,14 @@ pub fn apply_static_init_recording(
     // With the base tilt estimated, a vertical first joint is the yaw gauge: it keeps the config's
     // [initial.p0] variance (not the wide static prior), or its angle and the tilt azimuth would drift
     // together.
-    // Markers (absolute positions) or an encoder on the joint observe its angle: then there is no gauge.
-    let observed = |j: usize| {
-        built.setup.sensors.iter().any(|s| match s.kind {
-            SensorKind::Marker { .. } => true,
-            SensorKind::Encoder { joint } => joint == j,
-            _ => false,
-        })
-    };
+    // Markers or an encoder on the joint observe its angle: then there is no gauge.
     let gauge: Vec<usize> = if built.setup.base_tilt.is_some() {
         kinefuse_estimator::BaseTilt::yaw_gauge_joints(model, YAW_GAUGE_MAX_ANGLE_RAD)
             .into_iter()
-            .filter(|&j| !sol.observable_by_gravity[j] && !observed(j))
+            .filter(|&j| {
+                !sol.observable_by_gravity[j]
+                    && !kinefuse_estimator::BaseTilt::angle_observed_directly(&built.setup.sensors, j)
+            })
             .collect()
     } else {
         Vec::new()

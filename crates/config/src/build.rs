@@ -720,11 +720,7 @@ fn lock_tilt_about_horizontal_root_joints(model: &Model, sensors: &[SensorSpec],
     for j in (1..model.njoints()).filter(|&j| model.parents[j] == 0) {
         if let kinefuse_model::JointModel::Revolute { axis, .. } = &model.joints[j] {
             let a = model.joint_placements[j].rotation * axis;
-            let observed = sensors.iter().any(|s| match s.kind {
-                SensorKind::Marker { .. } => true,
-                SensorKind::Encoder { joint } => Some(&joint) == model.idx_v.get(j),
-                _ => false,
-            });
+            let observed = kinefuse_estimator::BaseTilt::angle_observed_directly(sensors, model.idx_v[j]);
             if !observed && a.dot(&up).abs() < 5f64.to_radians().sin() {
                 let h = (a - up * a.dot(&up)).normalize();
                 tilt.locked_axis = Some([h.x, h.y, h.z]);

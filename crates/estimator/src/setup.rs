@@ -134,6 +134,17 @@ impl BaseTilt {
             .collect()
     }
 
+    /// Whether `sensors` observe the angle of joint `joint_v` (velocity index) other than through gravity:
+    /// any marker (absolute positions) or an encoder on that joint. Then neither gauge of the tilt exists.
+    #[must_use]
+    pub fn angle_observed_directly(sensors: &[SensorSpec], joint_v: usize) -> bool {
+        sensors.iter().any(|s| match s.kind {
+            SensorKind::Marker { .. } => true,
+            SensorKind::Encoder { joint } => joint == joint_v,
+            _ => false,
+        })
+    }
+
     /// Gravity (world frame, m/s²) for the state `x`.
     #[inline]
     #[must_use]
