@@ -53,6 +53,15 @@ fn retry_transient<R, E: Debug>(what: &str, mut f: impl FnMut() -> Result<R, E>)
             Err(e) => {
                 let text = format!("{e:?}");
                 if attempt >= 200 || !TRANSIENT.iter().any(|t| text.contains(t)) {
+                    // An existing service of that name with other limits or types: say what to do.
+                    const MISMATCH: [&str; 2] = ["DoesNotSupport", "Incompatible"];
+                    if MISMATCH.iter().any(|t| text.contains(t)) {
+                        return Err(PipelineError::Ipc(format!(
+                            "{what}: {text}: a service of this name already exists with other settings, left by \
+                             another kinefuse version or pipeline with the same prefix (`kinefuse topics` lists \
+                             them). Stop the processes that use it, or give this pipeline another `prefix`"
+                        )));
+                    }
                     return Err(PipelineError::ipc(what, e));
                 }
                 attempt += 1;
@@ -320,4 +329,24 @@ pub fn list_services(prefix: &str) -> Result<Vec<ServiceInfo>, PipelineError> {
     .map_err(|e| PipelineError::ipc("list services", e))?;
     out.sort_by(|a, b| a.name.cmp(&b.name));
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// A pipeline that meets a service of its name with other settings (here: another buffer size, as an
+    /// older version or a second pipeline with the same prefix would leave) gets an error that says so and
+    /// what to do, not just iceoryx2's variant name.
+    #[test]
+    fn a_service_with_other_settings_is_a_clear_error() {
+        let prefix = format!("kinefuse/test-mismatch-{}", std::process::id());
+        let a = Bus::open("kinefuse-test-a", &prefix, Mode::Live, 16).unwrap();
+        let _p = a.publisher::<u64>("imu").unwrap();
+        let b = Bus::open("kinefuse-test-b", &prefix, Mode::Live, 1024).unwrap();
+        let e = b.publisher::<u64>("imu").unwrap_err().to_string();
+        assert!(e.contains("topic imu") && e.contains("already exists with other settings"), "{e}");
+        assert!(e.contains("prefix"), "{e}");
+    }
 }
