@@ -271,10 +271,9 @@ pub fn apply_static_init_recording(
     let prior = JointPrior { q_rad: x0.as_slice()[..n].to_vec(), std_rad: prior_sd.clone() };
     let opts = StaticInitOptions { force_floor_std_mps2: rule.force_floor_mps2, ..StaticInitOptions::default() };
     let sol = solve_static_init(model, &imus, &prior, &opts).map_err(|e| err(e.to_string()))?;
-    // With the base tilt estimated, a vertical first joint is the yaw gauge: it keeps the config's
-    // [initial.p0] variance (not the wide static prior), or its angle and the tilt azimuth would drift
-    // together.
-    // Markers or an encoder on the joint observe its angle: then there is no gauge.
+    // With the base tilt estimated, a vertical first joint is the yaw gauge: it is held (below), or its
+    // angle and the tilt azimuth would drift together. Markers or an encoder on the joint observe its
+    // angle: then there is no gauge.
     let gauge: Vec<usize> = if built.setup.base_tilt.is_some() {
         kinefuse_estimator::BaseTilt::yaw_gauge_joints(model, YAW_GAUGE_MAX_ANGLE_RAD)
             .into_iter()

@@ -28,6 +28,19 @@ impl<W: Write> RowBuffer<W> {
         Self { inner, buf: String::with_capacity(BUFFER_BYTES + 1024), path: path.to_path_buf() }
     }
 
+    /// Appends `values` as one row separated by `sep` (`nan` for non-finite values, see `push_f64`), then
+    /// [`RowBuffer::row_done`].
+    fn push_row(&mut self, values: &[f64], sep: char, nan: &str) -> Result<(), IoError> {
+        for (j, v) in values.iter().enumerate() {
+            if j > 0 {
+                self.buf.push(sep);
+            }
+            push_f64(&mut self.buf, *v, nan);
+        }
+        self.buf.push('\n');
+        self.row_done()
+    }
+
     /// Call after each complete row.
     fn row_done(&mut self) -> Result<(), IoError> {
         if self.buf.len() >= BUFFER_BYTES { self.write_out() } else { Ok(()) }
@@ -85,15 +98,8 @@ impl<W: Write> CsvRowWriter<W> {
                 format!("row has {} values, the table has {} columns", values.len(), self.n_columns),
             ));
         }
-        for (j, v) in values.iter().enumerate() {
-            if j > 0 {
-                self.out.buf.push(',');
-            }
-            push_f64(&mut self.out.buf, *v, "");
-        }
-        self.out.buf.push('\n');
         self.rows += 1;
-        self.out.row_done()
+        self.out.push_row(values, ',', "")
     }
 
     /// Rows written so far (header not counted).
@@ -190,15 +196,8 @@ impl<W: Write> MotRowWriter<W> {
         if self.rows == self.n_rows {
             return Err(IoError::invalid_input(&self.out.path, format!("more rows than nRows={}", self.n_rows)));
         }
-        for (j, v) in values.iter().enumerate() {
-            if j > 0 {
-                self.out.buf.push('\t');
-            }
-            push_f64(&mut self.out.buf, *v, "NaN");
-        }
-        self.out.buf.push('\n');
         self.rows += 1;
-        self.out.row_done()
+        self.out.push_row(values, '\t', "NaN")
     }
 
     /// Flushes and returns the inner writer; fails if fewer rows than `nRows` were written.
