@@ -56,7 +56,12 @@ struct Launcher {
 impl Launcher {
     fn log(&self, msg: std::fmt::Arguments<'_>) {
         if !self.quiet {
-            eprintln!("kinefuse run: {msg}");
+            // One write(2) per line: the children share this stderr, and `eprintln!` writes the prefix and
+            // the message separately, so a child's output could land in the middle of the line. A pipe write
+            // of at most PIPE_BUF bytes is atomic.
+            use std::io::Write as _;
+            let line = format!("kinefuse run: {msg}\n");
+            let _ = std::io::stderr().lock().write_all(line.as_bytes());
         }
     }
 

@@ -105,7 +105,10 @@ impl Run {
     fn pids(&self) -> BTreeMap<String, Vec<u32>> {
         let mut m: BTreeMap<String, Vec<u32>> = BTreeMap::new();
         for l in self.lines.lock().unwrap().iter() {
-            let Some(rest) = l.strip_prefix("kinefuse run: ") else { continue };
+            // The services share the launcher's stderr: a line of theirs without its newline yet can precede
+            // the launcher's (whole) line.
+            let Some(at) = l.find("kinefuse run: ") else { continue };
+            let rest = &l[at + "kinefuse run: ".len()..];
             let rest = rest.strip_prefix("started ").or_else(|| rest.strip_prefix("restarted "));
             let Some(rest) = rest else { continue };
             let mut it = rest.split_whitespace();
