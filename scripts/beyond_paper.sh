@@ -28,8 +28,9 @@ run() { # name config trial extra-args...
   local name=$1 cfg=$2 trial=$3; shift 3
   "$K" estimate -q --config "$cfg" --out "$OUT/$name/$trial" "$@"
 }
-# The pendulum registration calibrated once on T2 (no reference data) and loaded for every trial.
+# The pendulum registration calibrated once on T2 (the reference only prints a score) and loaded for every trial.
 "$K" calibrate --config "$OUT/configs/pendulum-imu-registration.toml" --imu "$TCMA/trials/pendulum_T2/imu.csv" \
+  --truth "$TCMA/trials/pendulum_T2/ik.mot" --truth "$TCMA/trials/pendulum_T2/id.sto" \
   --out "$OUT/configs/pendulum-registration-T2.toml" > /dev/null
 variant pendulum-imu-registration-from-T2 pendulum-imu "[registration]\nfile = \"pendulum-registration-T2.toml\""
 for t in 1 2 3; do
@@ -42,7 +43,18 @@ for t in 1 2 3; do
   run pendulum-imu+registration+smooth "$OUT/configs/pendulum-imu-registration.toml" "T$t" "${a[@]}" --smooth
   run pendulum-imu+registration-from-T2 "$OUT/configs/pendulum-imu-registration-from-T2.toml" "T$t" "${a[@]}"
   run pendulum-imu+registration-from-T2+smooth "$OUT/configs/pendulum-imu-registration-from-T2.toml" "T$t" "${a[@]}" --smooth
+  run pendulum-imu-markers config/tcma/pendulum-imu-markers.toml "T$t" "${a[@]}" --markers "$d/markers.trc"
   run pendulum-imu-markers+smooth config/tcma/pendulum-imu-markers.toml "T$t" "${a[@]}" --markers "$d/markers.trc" --smooth
+  # The IMU-mocap clock offset of this trial, estimated by calibrate from IMU and markers alone; only its
+  # [time-offset] is used (the configs' [truth] clock = "markers" moves the IK reference with the markers).
+  "$K" calibrate --config config/tcma/pendulum-imu-markers.toml "${a[@]}" --markers "$d/markers.trc" \
+    --passes 1 --out "$OUT/configs/pendulum-time-offset-T$t.toml" > "$OUT/configs/pendulum-time-offset-T$t.log"
+  off=$(sed -n 's/^markers-s = //p' "$OUT/configs/pendulum-time-offset-T$t.toml")
+  variant "pendulum-imu-markers-aligned-T$t" pendulum-imu-markers "[time-offset]\nmarkers-s = $off"
+  variant "pendulum-imu-aligned-T$t" pendulum-imu "[time-offset]\nmarkers-s = $off"
+  run pendulum-imu-markers+time-offset "$OUT/configs/pendulum-imu-markers-aligned-T$t.toml" "T$t" "${a[@]}" --markers "$d/markers.trc"
+  run pendulum-imu-markers+time-offset+smooth "$OUT/configs/pendulum-imu-markers-aligned-T$t.toml" "T$t" "${a[@]}" --markers "$d/markers.trc" --smooth
+  run pendulum-imu+aligned-scoring "$OUT/configs/pendulum-imu-aligned-T$t.toml" "T$t" "${a[@]}"
 done
 k1=(--imu "$TCMA/trials/kuka_T1/imu.csv" --truth "$TCMA/trials/kuka_T1/encoders.csv" --end 19.985)
 run kuka-imu config/tcma/kuka-imu.toml T1 "${k1[@]}"
@@ -62,5 +74,21 @@ for t in 2 3; do
   run kuka-imu-selfcal-level+smooth "$OUT/configs/kuka-imu-selfcal-level.toml" "T$t" "${k[@]}" --smooth
   run kuka-imu-selfcal config/tcma/kuka-imu-selfcal.toml "T$t" "${k[@]}"
   run kuka-imu-selfcal+smooth config/tcma/kuka-imu-selfcal.toml "T$t" "${k[@]}" --smooth
+done
+# Scoring on the encoder clock: the IMU-encoder offset of each trial (calibrate with the encoders, which only
+# shifts the reference here: these configs read no encoder value) as [time-offset] joints-s; the configs'
+# [truth] clock = "joints" moves the encoder reference by it.
+for t in 1 2 3; do
+  d=$TCMA/trials/kuka_T$t
+  end=1000; base=kuka-imu-selfcal
+  [ "$t" = 1 ] && end=19.985 && base=kuka-imu
+  "$K" calibrate --config config/pipeline/kuka-encoders-estimator.toml --imu "$d/imu.csv" --encoders "$d/encoders.csv" \
+    --truth "$d/encoders.csv" --passes 1 --end "$end" --out "$OUT/configs/kuka-time-offset-T$t.toml" \
+    > "$OUT/configs/kuka-time-offset-T$t.log"
+  off=$(sed -n 's/^joints-s = //p' "$OUT/configs/kuka-time-offset-T$t.toml")
+  variant "$base-aligned-T$t" "$base" "[time-offset]\njoints-s = $off"
+  k=(--imu "$d/imu.csv" --truth "$d/encoders.csv" --end "$end")
+  run "$base+aligned-scoring" "$OUT/configs/$base-aligned-T$t.toml" "T$t" "${k[@]}"
+  run "$base+aligned-scoring+smooth" "$OUT/configs/$base-aligned-T$t.toml" "T$t" "${k[@]}" --smooth
 done
 "$K" report "$OUT"/*/*/summary.json

@@ -71,6 +71,9 @@ pub struct Assembler {
     imu_index: HashMap<String, usize>,
     markers: Vec<(String, usize)>,
     joint_columns: Vec<(String, usize)>,
+    /// Seconds added to marker / joint-sensor timestamps to put them on the IMU clock.
+    marker_offset_s: f64,
+    joint_offset_s: f64,
     /// Complete IMU rows not yet released.
     imu_epochs: Vec<Epoch>,
     /// The row being received.
@@ -120,6 +123,8 @@ impl Assembler {
             imus: built.imus.clone(),
             markers: built.markers.clone(),
             joint_columns: built.joint_sensors.clone(),
+            marker_offset_s: built.marker_time_offset_s,
+            joint_offset_s: built.joint_time_offset_s,
             imu_epochs: Vec::new(),
             current: None,
             imu_ended: false,
@@ -252,9 +257,10 @@ impl Assembler {
         self.imu_ended = true;
     }
 
-    /// One marker frame: `(label, position in m)` pairs (NaN = occluded).
+    /// One marker frame: `(label, position in m)` pairs (NaN = occluded), `t_s` on the mocap clock.
     pub fn push_markers<'a>(&mut self, t_s: f64, markers: impl IntoIterator<Item = (&'a str, [f64; 3])>) {
         let Some(si) = self.marker_stream else { return };
+        let t_s = t_s + self.marker_offset_s;
         if !self.accept_secondary(si, t_s) {
             return;
         }
@@ -271,9 +277,10 @@ impl Assembler {
         }
     }
 
-    /// One joint-sensor row: `(column, value)` pairs.
+    /// One joint-sensor row: `(column, value)` pairs, `t_s` on the joint sensors' clock.
     pub fn push_joints<'a>(&mut self, t_s: f64, values: impl IntoIterator<Item = (&'a str, f64)>) {
         let Some(si) = self.joint_stream else { return };
+        let t_s = t_s + self.joint_offset_s;
         if !self.accept_secondary(si, t_s) {
             return;
         }

@@ -7,16 +7,22 @@
 //! final estimate (a constant, so the last filtered one is also the smoothed one) and its standard
 //! deviation are the result. Several passes re-linearise around the previous pass's registration,
 //! which helps when the a-priori registration is off by tens of degrees. No reference data is used.
+//!
+//! Before the passes, the clock offsets of the marker and encoder streams relative to the IMU clock are
+//! estimated from the angular speeds ([`crate::timing`]) unless the config sets them; the passes run with
+//! them, and they are written to the registration file's `[time-offset]`.
 
 use std::fmt::Write as _;
 use std::path::Path;
 
-use kinefuse_config::{AugmentKind, BaseTiltEntry, Config, RegistrationEntry, RegistrationFile};
+use kinefuse_config::{AugmentKind, BaseTiltEntry, Config, RegistrationEntry, RegistrationFile, TimeOffsetEntry};
 use kinefuse_estimator::so3::{exp_so3, log_so3};
 use kinefuse_model::Vec3;
 
 use crate::BatchError;
+use crate::epochs::Window;
 use crate::run::{EstimateOptions, Outcome, estimate_config};
+use crate::timing::{LagSearch, StreamOffset, joint_offset, marker_offset};
 
 /// Options of a calibration.
 #[derive(Clone, Debug)]
@@ -25,6 +31,21 @@ pub struct CalibrateOptions {
     pub estimate: EstimateOptions,
     /// Filter passes (≥ 1); pass k starts from pass k−1's registration.
     pub passes: usize,
+    /// Estimate the marker / encoder clock offsets first (`None`: keep what the config and its file say).
+    pub time_offset: Option<LagSearch>,
+}
+
+/// The result of [`calibrate`].
+#[derive(Debug)]
+pub struct Calibration {
+    /// The passes; the last one's registration is the result.
+    pub passes: Vec<CalibrationPass>,
+    /// Clock-offset estimates per stream (`"markers"`, `"joints"`) that were attempted.
+    pub time_offsets: Vec<(&'static str, StreamOffset)>,
+    /// Streams whose offset was not estimated because the config sets it.
+    pub time_offsets_from_config: Vec<&'static str>,
+    /// The first pass's warnings (inputs, initialisation).
+    pub warnings: Vec<String>,
 }
 
 /// One pass.
@@ -36,13 +57,71 @@ pub struct CalibrationPass {
     pub max_q_rmsd_deg: Option<f64>,
 }
 
+/// What [`estimate_time_offsets`] found.
+struct TimeOffsetEstimates {
+    /// The `[time-offset]` entry to write (merged over the prior file's), if any stream has one.
+    entry: Option<TimeOffsetEntry>,
+    /// The streams attempted and their estimates.
+    attempts: Vec<(&'static str, StreamOffset)>,
+    /// The streams the config sets (not estimated).
+    from_config: Vec<&'static str>,
+}
+
+/// Estimates the clock offsets the config does not set, from the raw stream timestamps (a prior file's
+/// offset is re-estimated, not added to).
+fn estimate_time_offsets(
+    cfg: &Config,
+    opts: &EstimateOptions,
+    search: &LagSearch,
+    prior: Option<&TimeOffsetEntry>,
+) -> Result<TimeOffsetEstimates, BatchError> {
+    let inputs = crate::inputs::load(cfg, &opts.overrides)?;
+    let names = inputs.markers.as_ref().map(|m| m.marker_names.clone());
+    let built = kinefuse_config::build(cfg, names.as_deref())?;
+    let window =
+        Window { start_s: opts.window.start_s.or(cfg.filter.start_s), end_s: opts.window.end_s.or(cfg.filter.end_s) };
+    let mut entry = prior.cloned().unwrap_or_default();
+    let (mut attempts, mut from_config) = (Vec::new(), Vec::new());
+    if cfg.time_offset.markers_s.is_some() {
+        from_config.push("markers");
+    } else if let Some(o) = marker_offset(&built, &inputs, window, search)? {
+        if let Some(v) = o.offset_s {
+            entry.markers_s = Some(v);
+            entry.markers_sigma_s = o.sigma_s;
+            entry.markers_per_imu_s = o.per_imu.iter().map(|l| (l.imu.clone(), l.lag_s)).collect();
+        }
+        attempts.push(("markers", o));
+    }
+    if cfg.time_offset.joints_s.is_some() {
+        from_config.push("joints");
+    } else if let Some(o) = joint_offset(&built, &inputs, window, search)? {
+        if let Some(v) = o.offset_s {
+            entry.joints_s = Some(v);
+            entry.joints_sigma_s = o.sigma_s;
+            entry.joints_per_imu_s = o.per_imu.iter().map(|l| (l.imu.clone(), l.lag_s)).collect();
+        }
+        attempts.push(("joints", o));
+    }
+    let any = entry.markers_s.is_some() || entry.joints_s.is_some();
+    Ok(TimeOffsetEstimates { entry: any.then_some(entry), attempts, from_config })
+}
+
+/// Reads the registration file a config names (an empty one without).
+fn read_registration(cfg: &Config) -> Result<RegistrationFile, BatchError> {
+    let Some(rel) = &cfg.registration.file else { return Ok(RegistrationFile::default()) };
+    let path = cfg.resolve(rel);
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| BatchError::Data(format!("[registration] file {}: cannot read: {e}", path.display())))?;
+    toml::from_str(&text).map_err(|e| BatchError::Data(format!("{}: {e}", path.display())))
+}
+
 /// Runs the passes; the last one's registration is the result.
 pub fn calibrate(
     config: &Config,
     opts: &CalibrateOptions,
     scratch_dir: &Path,
     progress: &mut dyn FnMut(usize, usize, usize),
-) -> Result<Vec<CalibrationPass>, BatchError> {
+) -> Result<Calibration, BatchError> {
     if opts.passes == 0 {
         return Err(BatchError::Data("calibrate: --passes must be at least 1".into()));
     }
@@ -50,13 +129,30 @@ pub fn calibrate(
         .map_err(|e| BatchError::Output { path: scratch_dir.to_path_buf(), message: e.to_string() })?;
     let mut cfg = config.clone();
     cfg.registration.estimate = true;
+    let mut prior_file = read_registration(&cfg)?;
+    let mut time_offset = prior_file.time_offset.clone();
+    let (mut time_offsets, mut time_offsets_from_config) = (Vec::new(), Vec::new());
+    if let Some(search) = &opts.time_offset {
+        let TimeOffsetEstimates { entry, attempts, from_config } =
+            estimate_time_offsets(&cfg, &opts.estimate, search, prior_file.time_offset.as_ref())?;
+        time_offset = entry;
+        time_offsets = attempts;
+        time_offsets_from_config = from_config;
+        // The passes run with the estimated offsets.
+        prior_file.time_offset = time_offset.clone();
+        let file = scratch_dir.join("registration.pass0.toml");
+        write_registration(&file, &prior_file)?;
+        cfg.registration.file = Some(std::path::absolute(&file).unwrap_or(file));
+    }
     // The corrections already in the config's registration file are the starting point.
     let mut prior: Vec<(String, [f64; 3])> = Vec::new();
     let mut passes = Vec::new();
+    let mut warnings = Vec::new();
     for pass in 0..opts.passes {
         let outcome = estimate_config(cfg.clone(), &opts.estimate, &mut |d, t| progress(pass, d, t))?;
         if pass == 0 {
             prior = outcome.built.registration_applied.clone();
+            warnings = outcome.warnings.clone();
         }
         let mut registration = registration_of(&outcome, &prior, pass + 1);
         // IMUs whose registration was not estimated keep the correction they came with.
@@ -80,6 +176,7 @@ pub fn calibrate(
                 ..BaseTiltEntry::default()
             });
         }
+        registration.time_offset = time_offset.clone();
         let max_q = outcome.rmsd.as_ref().and_then(|m| m.q_deg.iter().flatten().copied().reduce(f64::max));
         // The next pass applies this registration and estimates what is left.
         let file = scratch_dir.join(format!("registration.pass{}.toml", pass + 1));
@@ -88,7 +185,7 @@ pub fn calibrate(
         prior = registration.imus.iter().map(|e| (e.name.clone(), e.rotation_vector_rad)).collect();
         passes.push(CalibrationPass { registration, max_q_rmsd_deg: max_q });
     }
-    Ok(passes)
+    Ok(Calibration { passes, time_offsets, time_offsets_from_config, warnings })
 }
 
 /// The total registration `Exp(δ_prior) Exp(δ_est)` per IMU after a run with `[registration] estimate`.
@@ -102,6 +199,7 @@ fn registration_of(o: &Outcome, prior: &[(String, [f64; 3])], pass: usize) -> Re
         ),
         imus: Vec::new(),
         base_tilt: None,
+        time_offset: None,
     };
     let model = &o.built.setup.model;
     if let (Some(t), Some(a)) =
@@ -156,7 +254,11 @@ pub fn write_registration(path: &Path, r: &RegistrationFile) -> Result<(), Batch
     let mut text = String::new();
     let _ = writeln!(text, "# IMU-to-segment registration corrections (kinefuse calibrate).");
     let _ = writeln!(text, "# R_segment_imu = R_segment_imu(URDF) · Exp(rotation-vector-rad); load it with");
-    let _ = writeln!(text, "# [registration] file = \"<this file>\" in an estimator config.");
+    let _ = writeln!(
+        text,
+        "# [registration] file = \"<this file>\" in an estimator config. [time-offset]: seconds added to"
+    );
+    let _ = writeln!(text, "# the marker / encoder timestamps to put them on the IMU clock.");
     text.push_str(&body);
     std::fs::write(path, text).map_err(|e| err(e.to_string()))
 }

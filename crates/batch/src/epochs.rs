@@ -130,12 +130,15 @@ pub fn build(
             })?;
             cols.push((k, *sensor));
         }
+        // On the IMU clock.
+        let dt = built.marker_time_offset_s;
         let samples = trial
             .time_s
             .iter()
             .enumerate()
-            .filter(|(_, t)| window.contains(**t))
-            .map(|(f, &t)| (t, cols.iter().map(|&(k, s)| Observation::vec3(s, trial.positions_m[f][k])).collect()))
+            .map(|(f, &t)| (f, t + dt))
+            .filter(|(_, t)| window.contains(*t))
+            .map(|(f, t)| (t, cols.iter().map(|&(k, s)| Observation::vec3(s, trial.positions_m[f][k])).collect()))
             .collect();
         streams.push((true, samples));
     }
@@ -146,11 +149,13 @@ pub fn build(
         for (column, sensor) in &built.joint_sensors {
             cols.push((table.require(column)?, *sensor));
         }
+        let dt = built.joint_time_offset_s;
         let samples = t
             .iter()
             .enumerate()
-            .filter(|(_, t)| window.contains(**t))
-            .map(|(r, &t)| (t, cols.iter().map(|&(c, s)| Observation::scalar(s, c[r])).collect()))
+            .map(|(r, &t)| (r, t + dt))
+            .filter(|(_, t)| window.contains(*t))
+            .map(|(r, t)| (t, cols.iter().map(|&(c, s)| Observation::scalar(s, c[r])).collect()))
             .collect();
         streams.push((false, samples));
     }

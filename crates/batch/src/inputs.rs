@@ -42,6 +42,8 @@ pub struct Inputs {
     pub encoders: Option<Table>,
     /// Reference files.
     pub truth: Vec<TruthFile>,
+    /// Things the user should know about where the data came from.
+    pub warnings: Vec<String>,
 }
 
 /// Reads an IMU file by its kind (`.csv` wide table, `.sto` OpenSense pair).
@@ -136,5 +138,40 @@ pub fn load(cfg: &Config, ov: &Overrides) -> Result<Inputs, BatchError> {
     let truth_paths: Vec<PathBuf> =
         if ov.truth.is_empty() { d.truth.iter().map(|p| cfg.resolve(p)).collect() } else { ov.truth.clone() };
     let truth = truth_paths.iter().map(|p| read_truth(p)).collect::<Result<Vec<_>, _>>()?;
-    Ok(Inputs { imu, imu_path, markers, encoders, truth })
+    // An IMU file from the command line beside another stream still taken from the config's [data], in a
+    // different folder, is most likely another trial's: fused (or scored) against this IMU it would be
+    // silently wrong.
+    let mut warnings = Vec::new();
+    if let Some(imu_file) = &ov.imu {
+        // Canonical (the files were just read): `config/tcma/../../../shared/x` and `../shared/x` are one folder.
+        let folder = |p: &Path| {
+            p.canonicalize().or_else(|_| std::path::absolute(p)).ok().and_then(|a| a.parent().map(Path::to_path_buf))
+        };
+        let mut from_config: Vec<(&str, PathBuf)> = Vec::new();
+        if ov.markers.is_none()
+            && markers.is_some()
+            && let Some(p) = &d.markers
+        {
+            from_config.push(("markers", cfg.resolve(p)));
+        }
+        if ov.encoders.is_none()
+            && encoders.is_some()
+            && let Some(p) = &d.encoders
+        {
+            from_config.push(("encoders", cfg.resolve(p)));
+        }
+        if ov.truth.is_empty() {
+            from_config.extend(d.truth.iter().map(|p| ("truth", cfg.resolve(p))));
+        }
+        for (what, p) in from_config {
+            if folder(&p) != folder(imu_file) {
+                warnings.push(format!(
+                    "the {what} file {} comes from the config's [data], but the IMU file is {}: another trial? Give --{what} to choose",
+                    p.display(),
+                    imu_file.display()
+                ));
+            }
+        }
+    }
+    Ok(Inputs { imu, imu_path, markers, encoders, truth, warnings })
 }

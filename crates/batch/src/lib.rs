@@ -14,6 +14,7 @@ pub mod inputs;
 pub mod output;
 pub mod reference;
 pub mod run;
+pub mod timing;
 
 use std::path::PathBuf;
 

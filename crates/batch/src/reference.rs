@@ -1,6 +1,6 @@
 //! Reference (ground-truth) series per joint and RMSD of the estimates against them.
 
-use kinefuse_config::{Built, Config};
+use kinefuse_config::{Built, Config, TruthClock};
 use kinefuse_model::JointModel;
 
 use crate::BatchError;
@@ -67,17 +67,35 @@ impl Reference {
     }
 }
 
-fn find(files: &[TruthFile], column: &str) -> Option<(usize, Vec<f64>, Vec<f64>)> {
+/// The first file with `column`: its index, times on the IMU clock (`+ offset_s`) and values.
+fn find(files: &[TruthFile], column: &str, offset_s: f64) -> Option<(usize, Vec<f64>, Vec<f64>)> {
     files.iter().enumerate().find_map(|(i, f)| {
         let t = f.table.time().ok()?;
         let v = f.table.column(column)?;
-        Some((i, t.to_vec(), v.to_vec()))
+        Some((i, t.iter().map(|t| t + offset_s).collect(), v.to_vec()))
     })
 }
 
 /// Maps the truth files onto the state with the config's `[truth]` rules.
 pub fn build(cfg: &Config, built: &Built, files: &[TruthFile]) -> Result<Reference, BatchError> {
     let model = &built.setup.model;
+    let off = match cfg.truth.clock {
+        _ if cfg.truth.time_offset_s != 0.0 && cfg.truth.clock != TruthClock::Imu => {
+            return Err(BatchError::Data(format!(
+                "{}: [truth] sets both clock and time-offset-s; keep one of them",
+                cfg.source.display()
+            )));
+        }
+        TruthClock::Imu => cfg.truth.time_offset_s,
+        TruthClock::Markers => built.marker_time_offset_s,
+        TruthClock::Joints => built.joint_time_offset_s,
+    };
+    if !off.is_finite() || off.abs() > 1.0 {
+        return Err(BatchError::Data(format!(
+            "{}: [truth] time-offset-s = {off}: must be finite and at most 1 s in magnitude (seconds, not ms)",
+            cfg.source.display()
+        )));
+    }
     let mut r = Reference::default();
     for (k, joint) in built.joint_names.iter().enumerate() {
         let jid = k + 1;
@@ -85,7 +103,7 @@ pub fn build(cfg: &Config, built: &Built, files: &[TruthFile]) -> Result<Referen
         r.revolute.push(rotational);
         let explicit = cfg.truth.q_columns.get(joint);
         let col = explicit.cloned().unwrap_or_else(|| joint.clone());
-        r.q.push(match find(files, &col) {
+        r.q.push(match find(files, &col, off) {
             Some((i, t, mut v)) => {
                 if files[i].in_degrees && rotational {
                     v.iter_mut().for_each(|x| *x = x.to_radians());
@@ -105,7 +123,7 @@ pub fn build(cfg: &Config, built: &Built, files: &[TruthFile]) -> Result<Referen
             Some(c) => vec![c.clone()],
             None => vec![format!("{joint}_moment"), format!("{joint}_force")],
         };
-        let found = candidates.iter().find_map(|c| find(files, c).map(|f| (c.clone(), f)));
+        let found = candidates.iter().find_map(|c| find(files, c, off).map(|f| (c.clone(), f)));
         r.tau.push(match found {
             Some((col, (i, t, mut v))) => {
                 v.iter_mut().for_each(|x| *x *= cfg.truth.tau_sign);

@@ -164,7 +164,7 @@ pub fn estimate_config(
         end_s: opts.window.end_s.or(config.filter.end_s),
     };
     // Release (zero-torque tightening) time: flag > config > detection rule.
-    let mut warnings = Vec::new();
+    let mut warnings = inputs.warnings.clone();
     if opts.zero_torque_from_s.is_some() && built.zero_torque.is_empty() {
         return Err(BatchError::Data(format!(
             "--zero-torque-from: {} has no [zero-torque.tighten] section (the variance to apply after release)",

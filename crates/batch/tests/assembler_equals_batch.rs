@@ -64,6 +64,20 @@ fn online(
     out
 }
 
+fn assert_same(live: &[Epoch], batch: &[Epoch], what: &str) {
+    assert_eq!(live.len(), batch.len(), "{what}");
+    for (k, (a, b)) in live.iter().zip(batch).enumerate() {
+        assert_eq!(a.t_s.to_bits(), b.t_s.to_bits(), "{what} epoch {k}");
+        assert_eq!(a.obs.len(), b.obs.len(), "{what} epoch {k} at {}", a.t_s);
+        for (x, y) in a.obs.iter().zip(&b.obs) {
+            assert_eq!(x.sensor, y.sensor, "{what} epoch {k}");
+            for c in 0..3 {
+                assert_eq!(x.values[c].to_bits(), y.values[c].to_bits(), "{what} epoch {k}");
+            }
+        }
+    }
+}
+
 #[test]
 fn online_assembly_equals_batch_epochs() {
     let (built, inputs, w, assoc) = setup();
@@ -71,16 +85,31 @@ fn online_assembly_equals_batch_epochs() {
     assert!(stats.marker_frames_fused > 900, "{stats:?}");
     for lag in [0, 3, 50, -1, -4, -40] {
         let live = online(&built, &inputs, w, assoc, lag);
-        assert_eq!(live.len(), batch.len(), "lag {lag}");
-        for (k, (a, b)) in live.iter().zip(&batch).enumerate() {
-            assert_eq!(a.t_s.to_bits(), b.t_s.to_bits(), "lag {lag} epoch {k}");
-            assert_eq!(a.obs.len(), b.obs.len(), "lag {lag} epoch {k} at {}", a.t_s);
-            for (x, y) in a.obs.iter().zip(&b.obs) {
-                assert_eq!(x.sensor, y.sensor, "lag {lag} epoch {k}");
-                for c in 0..3 {
-                    assert_eq!(x.values[c].to_bits(), y.values[c].to_bits(), "lag {lag} epoch {k}");
-                }
-            }
+        assert_same(&live, &batch, &format!("lag {lag}"));
+    }
+}
+
+/// With a clock offset between the mocap and IMU clocks (`[time-offset] markers-s`), live assembly shifts the
+/// marker stamps exactly as the batch run does, so the two still agree bit for bit — and the offset moves
+/// which IMU epoch each marker frame joins.
+#[test]
+fn online_assembly_equals_batch_with_a_marker_clock_offset() {
+    let (mut built, inputs, w, assoc) = setup();
+    let (plain, _) = build(&built, &inputs, w, assoc).unwrap();
+    // Mocap at 400 Hz, IMU at 128 Hz: a 4 ms offset changes the nearest IMU epoch of many frames.
+    for offset_s in [0.004, -0.0075] {
+        built.marker_time_offset_s = offset_s;
+        let (batch, stats) = build(&built, &inputs, w, assoc).unwrap();
+        assert!(stats.marker_frames_fused > 900, "{stats:?}");
+        let moved = batch
+            .iter()
+            .zip(&plain)
+            .filter(|(a, b)| a.obs.len() != b.obs.len() || a.obs.iter().zip(&b.obs).any(|(x, y)| x.values != y.values))
+            .count();
+        assert!(moved > 100, "offset {offset_s}: only {moved} epochs changed");
+        for lag in [0, 7, -3] {
+            let live = online(&built, &inputs, w, assoc, lag);
+            assert_same(&live, &batch, &format!("offset {offset_s} lag {lag}"));
         }
     }
 }

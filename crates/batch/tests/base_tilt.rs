@@ -211,11 +211,12 @@ fn calibrate_writes_the_base_tilt_and_the_estimator_applies_it() {
     let cfg = kinefuse_config::load(&cfg_path).unwrap();
     let passes = calibrate(
         &cfg,
-        &CalibrateOptions { estimate: EstimateOptions::default(), passes: 2 },
+        &CalibrateOptions { estimate: EstimateOptions::default(), passes: 2, time_offset: None },
         &dir.join("scratch"),
         &mut |_, _, _| {},
     )
-    .unwrap();
+    .unwrap()
+    .passes;
     let last = &passes.last().unwrap().registration;
     let t = last.base_tilt.as_ref().expect("calibrate must write the base tilt");
     let g = exp_so3(&Vec3::from(t.rotation_vector_rad)) * level;

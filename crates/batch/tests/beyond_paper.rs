@@ -204,6 +204,7 @@ fn switched_off_features_reproduce_the_plain_filter_bit_for_bit() {
             .map(|n| kinefuse_config::RegistrationEntry { name: (*n).into(), ..Default::default() })
             .collect(),
         base_tilt: None,
+        time_offset: None,
     };
     write_registration(&dir.join("zero.toml"), &zero).unwrap();
     let z = run(&config(&dir, "zero-reg.toml", "[registration]\nfile = \"zero.toml\"\n"), false);
@@ -220,8 +221,12 @@ fn calibrate_writes_a_registration_the_estimator_loads() {
         "[registration]\nsigma0-deg = 20\nlock-unobservable-axis = false\n[gyro-bias]\nsigma0-degps = 3\n",
     );
     let cfg = kinefuse_config::load(&cfg_path).unwrap();
-    let opts = CalibrateOptions { estimate: EstimateOptions::default(), passes: 2 };
-    let passes = calibrate(&cfg, &opts, &dir.join("scratch"), &mut |_, _, _| {}).unwrap();
+    let opts =
+        CalibrateOptions { estimate: EstimateOptions::default(), passes: 2, time_offset: Some(Default::default()) };
+    let cal = calibrate(&cfg, &opts, &dir.join("scratch"), &mut |_, _, _| {}).unwrap();
+    // An IMU-only config: no other stream to offset.
+    assert!(cal.time_offsets.is_empty() && cal.passes[1].registration.time_offset.is_none());
+    let passes = cal.passes;
     assert_eq!(passes.len(), 2);
     let reg = &passes[1].registration;
     for (k, (delta, _)) in faults().iter().enumerate() {

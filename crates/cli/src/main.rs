@@ -64,6 +64,15 @@ struct CalibrateArgs {
     /// Marker trajectories (TRC), if the config uses markers.
     #[arg(long)]
     markers: Option<PathBuf>,
+    /// Encoder / torque-sensor table, if the config uses encoders.
+    #[arg(long)]
+    encoders: Option<PathBuf>,
+    /// Do not estimate the marker / encoder clock offsets (keep the config's and its file's).
+    #[arg(long)]
+    no_time_offset: bool,
+    /// Largest clock offset searched, s.
+    #[arg(long, default_value_t = 0.1)]
+    max_time_offset: f64,
     /// Optional reference, only to print how well each pass tracks it (never used to estimate).
     #[arg(long)]
     truth: Vec<PathBuf>,
@@ -380,19 +389,51 @@ fn calibrate(a: &CalibrateArgs) -> Result<()> {
             overrides: Overrides {
                 imu: a.imu.clone(),
                 markers: a.markers.clone(),
-                encoders: None,
+                encoders: a.encoders.clone(),
                 truth: a.truth.clone(),
             },
             window: Window { start_s: a.start, end_s: a.end },
             ..EstimateOptions::default()
         },
         passes: a.passes,
+        time_offset: (!a.no_time_offset).then(|| kinefuse_batch::timing::LagSearch {
+            max_s: a.max_time_offset,
+            ..kinefuse_batch::timing::LagSearch::default()
+        }),
     };
     let scratch = std::env::temp_dir().join(format!("kinefuse-calibrate-{}", std::process::id()));
-    let passes = kinefuse_batch::calibrate::calibrate(&config, &opts, &scratch, &mut |_, _, _| {})
+    let cal = kinefuse_batch::calibrate::calibrate(&config, &opts, &scratch, &mut |_, _, _| {})
         .with_context(|| format!("calibrate with {}", a.config.display()));
     let _ = std::fs::remove_dir_all(&scratch);
-    let passes = passes?;
+    let cal = cal?;
+    for w in &cal.warnings {
+        eprintln!("warning: {w}");
+    }
+    for s in &cal.time_offsets_from_config {
+        println!("time offset of the {s} stream: set in the config, not estimated");
+    }
+    for (stream, o) in &cal.time_offsets {
+        match (o.offset_s, o.sigma_s) {
+            (Some(v), Some(sd)) => {
+                println!("time offset of the {stream} stream: {:+.2} ms ± {:.2} ms", v * 1e3, sd * 1e3);
+            }
+            (Some(v), None) => println!("time offset of the {stream} stream: {:+.2} ms (one IMU)", v * 1e3),
+            (None, _) => println!("time offset of the {stream} stream: not determined"),
+        }
+        for l in &o.per_imu {
+            println!(
+                "  {:<16} {:+7.2} ms  (correlation {:.4}, {} samples)",
+                l.imu,
+                l.lag_s * 1e3,
+                l.correlation,
+                l.samples
+            );
+        }
+        for (imu, why) in &o.skipped {
+            println!("  {imu:<16} not used: {why}");
+        }
+    }
+    let passes = cal.passes;
     for (k, p) in passes.iter().enumerate() {
         let score = p
             .max_q_rmsd_deg

@@ -10,6 +10,7 @@ use nalgebra::{DMatrix, DVector};
 use crate::ConfigError;
 use crate::schema::{
     Config, Cov3, CovarianceUpdateName, MeasurementJacobianName, PerJoint, ProcessJacobianName, RegistrationFile,
+    TimeOffsetEntry,
 };
 
 /// Initial state `(q, q̇, τ)` and covariance.
@@ -64,6 +65,11 @@ pub struct Built {
     /// Gravity-direction correction ρ applied to the model's gravity (`g = Exp(ρ) g_config`, from the
     /// `[base-tilt]` table of `[registration] file`).
     pub base_tilt_applied: Option<[f64; 3]>,
+    /// Seconds added to marker timestamps to put them on the IMU clock (`[time-offset] markers-s`, else the
+    /// registration file's; 0 when neither gives one).
+    pub marker_time_offset_s: f64,
+    /// Seconds added to encoder / torque-sensor timestamps (`[time-offset] joints-s`, likewise).
+    pub joint_time_offset_s: f64,
 }
 
 /// What an augmented 3-state block is.
@@ -198,7 +204,12 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     }
     let model = if locked.is_empty() { full } else { load_urdf_locked(&urdf, &locked).map_err(urdf_err)? };
     let mut model = model.with_gravity(Vec3::new(g[0], g[1], g[2]));
-    let (registration_applied, base_tilt_applied) = apply_registration_file(cfg, &mut model)?;
+    let AppliedRegistration { imus: registration_applied, base_tilt: base_tilt_applied, time_offset } =
+        apply_registration_file(cfg, &mut model)?;
+    let marker_time_offset_s =
+        time_offset_of(cfg, "markers-s", cfg.time_offset.markers_s, time_offset.as_ref().and_then(|t| t.markers_s))?;
+    let joint_time_offset_s =
+        time_offset_of(cfg, "joints-s", cfg.time_offset.joints_s, time_offset.as_ref().and_then(|t| t.joints_s))?;
     let n = model.nv;
     let joint_names = model.velocity_names();
     let joint_index = |what: &str, name: &str| -> Result<usize, ConfigError> {
@@ -553,6 +564,8 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         augmented,
         registration_applied,
         base_tilt_applied,
+        marker_time_offset_s,
+        joint_time_offset_s,
     };
     if let Some(t) = release_s {
         built.set_release_time(t);
@@ -560,12 +573,47 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     Ok(built)
 }
 
-type AppliedRegistration = (Vec<(String, [f64; 3])>, Option<[f64; 3]>);
+/// What a registration file applied (or carries) beyond the config.
+#[derive(Default)]
+struct AppliedRegistration {
+    imus: Vec<(String, [f64; 3])>,
+    base_tilt: Option<[f64; 3]>,
+    time_offset: Option<TimeOffsetEntry>,
+}
+
+/// Largest clock offset accepted, s: anything larger is a different recording or a unit mistake (ms).
+const MAX_TIME_OFFSET_S: f64 = 1.0;
+
+/// A stream's clock offset: the config's, else the registration file's; both set is an error (which one
+/// applies would be a guess).
+fn time_offset_of(cfg: &Config, key: &str, config: Option<f64>, file: Option<f64>) -> Result<f64, ConfigError> {
+    let v = match (config, file) {
+        (Some(_), Some(_)) => {
+            return Err(ConfigError::new(
+                &cfg.source,
+                format!(
+                    "[time-offset] {key} is set here and in the [registration] file's [time-offset]; remove one of them"
+                ),
+            ));
+        }
+        (Some(v), None) | (None, Some(v)) => v,
+        (None, None) => 0.0,
+    };
+    if !v.is_finite() || v.abs() > MAX_TIME_OFFSET_S {
+        return Err(ConfigError::new(
+            &cfg.source,
+            format!(
+                "[time-offset] {key} = {v}: must be finite and at most {MAX_TIME_OFFSET_S} s in magnitude (seconds, not ms)"
+            ),
+        ));
+    }
+    Ok(v)
+}
 
 /// Applies `[registration] file` to the IMU frames (and its base tilt to the gravity) of `model`; returns
 /// what was applied.
 fn apply_registration_file(cfg: &Config, model: &mut Model) -> Result<AppliedRegistration, ConfigError> {
-    let Some(rel) = &cfg.registration.file else { return Ok((Vec::new(), None)) };
+    let Some(rel) = &cfg.registration.file else { return Ok(AppliedRegistration::default()) };
     let path = cfg.resolve(rel);
     let text = std::fs::read_to_string(&path).map_err(|e| {
         ConfigError::new(&cfg.source, format!("[registration] file {}: cannot read: {e}", path.display()))
@@ -608,7 +656,7 @@ fn apply_registration_file(cfg: &Config, model: &mut Model) -> Result<AppliedReg
             Some(t.rotation_vector_rad)
         }
     };
-    Ok((applied, tilt))
+    Ok(AppliedRegistration { imus: applied, base_tilt: tilt, time_offset: file.time_offset })
 }
 
 /// Adds the augmented states the config asks for (per IMU in config order: rotation, gyro bias, accel

@@ -60,6 +60,9 @@ pub struct Config {
     /// Innovation gating and divergence checks.
     #[serde(default)]
     pub integrity: Option<IntegritySection>,
+    /// Constant clock offsets of the marker and joint-sensor streams relative to the IMU clock.
+    #[serde(default)]
+    pub time_offset: TimeOffsetSection,
     /// The file this config was read from (set by the loader).
     #[serde(skip)]
     pub source: PathBuf,
@@ -408,12 +411,53 @@ pub struct TruthSection {
     /// Model torque = sign × reference column (the KUKA's torque sensors: −1).
     #[serde(default = "unit")]
     pub tau_sign: f64,
+    /// Added to the reference files' time column to put them on the IMU clock, s (`t_imu = t_ref +
+    /// time-offset-s`). Scoring only: the filter never reads the reference.
+    #[serde(default)]
+    pub time_offset_s: f64,
+    /// The clock the reference was stamped with, so that it takes that stream's `[time-offset]`:
+    /// `"markers"` for a marker-IK reference, `"joints"` for encoders, `"imu"` (default) for none.
+    /// Exclusive with a non-zero `time-offset-s`.
+    #[serde(default)]
+    pub clock: TruthClock,
 }
 
 impl Default for TruthSection {
     fn default() -> Self {
-        Self { q_columns: BTreeMap::new(), tau_columns: BTreeMap::new(), tau_sign: 1.0 }
+        Self {
+            q_columns: BTreeMap::new(),
+            tau_columns: BTreeMap::new(),
+            tau_sign: 1.0,
+            time_offset_s: 0.0,
+            clock: TruthClock::Imu,
+        }
     }
+}
+
+/// `[truth] clock`.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TruthClock {
+    /// The IMU clock (no shift).
+    #[default]
+    Imu,
+    /// The mocap clock: shifted by `[time-offset] markers-s`.
+    Markers,
+    /// The joint sensors' clock: shifted by `[time-offset] joints-s`.
+    Joints,
+}
+
+/// `[time-offset]`: a constant offset of a secondary stream's clock relative to the IMU clock, which
+/// drives the filter. Each value is *added* to that stream's timestamps (`t_imu = t_stream + offset`), so it
+/// is positive when the IMU stamps an event later than the other stream does. `kinefuse calibrate`
+/// estimates them; a registration file's `[time-offset]` is used when the config leaves one out.
+#[derive(Clone, Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct TimeOffsetSection {
+    /// Marker frames, s.
+    pub markers_s: Option<f64>,
+    /// Encoder and torque-sensor rows (the encoders file or the joint-state topic), s.
+    pub joints_s: Option<f64>,
 }
 
 /// `[registration]`: the rotation of each IMU relative to its segment. The URDF frame is the a-priori
@@ -551,6 +595,29 @@ pub struct RegistrationFile {
     /// The gravity-direction correction, when it was estimated (`[base-tilt]`).
     #[serde(default)]
     pub base_tilt: Option<BaseTiltEntry>,
+    /// Clock offsets of the secondary streams, when they were estimated.
+    #[serde(default)]
+    pub time_offset: Option<TimeOffsetEntry>,
+}
+
+/// Estimated clock offsets (same meaning as the config's `[time-offset]`).
+#[derive(Clone, Debug, Default, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct TimeOffsetEntry {
+    /// Added to marker timestamps, s.
+    pub markers_s: Option<f64>,
+    /// Added to encoder / torque-sensor timestamps, s.
+    pub joints_s: Option<f64>,
+    /// Standard error of `markers-s`, s (information only).
+    pub markers_sigma_s: Option<f64>,
+    /// Standard error of `joints-s`, s (information only).
+    pub joints_sigma_s: Option<f64>,
+    /// The per-IMU estimates behind `markers-s`, s (information only).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub markers_per_imu_s: BTreeMap<String, f64>,
+    /// The per-IMU estimates behind `joints-s`, s (information only).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub joints_per_imu_s: BTreeMap<String, f64>,
 }
 
 /// A gravity-direction correction: `g = Exp(ρ) g_model` in the model's world frame.
