@@ -85,22 +85,24 @@ fn estimate_time_offsets(
     if cfg.time_offset.markers_s.is_some() {
         from_config.push("markers");
     } else if let Some(o) = marker_offset(&built, &inputs, window, search)? {
-        if let Some(v) = o.offset_s {
-            entry.markers_s = Some(v);
-            entry.markers_sigma_s = o.sigma_s;
-            entry.markers_per_imu_s = o.per_imu.iter().map(|l| (l.imu.clone(), l.lag_s)).collect();
-        }
+        // Not determined: no stale value from the prior file either (it was for the data it was measured on).
+        entry.markers_s = o.offset_s;
+        entry.markers_sigma_s = o.sigma_s;
+        entry.markers_per_imu_s = o.per_imu.iter().map(|l| (l.imu.clone(), l.lag_s)).collect();
         attempts.push(("markers", o));
     }
     if cfg.time_offset.joints_s.is_some() {
         from_config.push("joints");
     } else if let Some(o) = joint_offset(&built, &inputs, window, search)? {
-        if let Some(v) = o.offset_s {
-            entry.joints_s = Some(v);
-            entry.joints_sigma_s = o.sigma_s;
-            entry.joints_per_imu_s = o.per_imu.iter().map(|l| (l.imu.clone(), l.lag_s)).collect();
-        }
+        entry.joints_s = o.offset_s;
+        entry.joints_sigma_s = o.sigma_s;
+        entry.joints_per_imu_s = o.per_imu.iter().map(|l| (l.imu.clone(), l.lag_s)).collect();
         attempts.push(("joints", o));
+    }
+    if !attempts.is_empty() {
+        // Offsets belong to one recording: the estimator warns when the file is loaded for another one.
+        let imu = inputs.imu_path.canonicalize().unwrap_or_else(|_| inputs.imu_path.clone());
+        entry.measured_on_imu = Some(imu.display().to_string());
     }
     let any = entry.markers_s.is_some() || entry.joints_s.is_some();
     Ok(TimeOffsetEstimates { entry: any.then_some(entry), attempts, from_config })
@@ -133,6 +135,7 @@ pub fn calibrate(
     let mut time_offset = prior_file.time_offset.clone();
     let (mut time_offsets, mut time_offsets_from_config) = (Vec::new(), Vec::new());
     if let Some(search) = &opts.time_offset {
+        search.validate().map_err(|e| BatchError::Data(format!("calibrate: {e}")))?;
         let TimeOffsetEstimates { entry, attempts, from_config } =
             estimate_time_offsets(&cfg, &opts.estimate, search, prior_file.time_offset.as_ref())?;
         time_offset = entry;

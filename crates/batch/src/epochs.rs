@@ -57,7 +57,8 @@ impl Window {
     }
 }
 
-fn check_increasing(what: &str, t: &[f64]) -> Result<(), BatchError> {
+/// `t` increases strictly, else an error naming `what` and the sample.
+pub(crate) fn check_increasing(what: &str, t: &[f64]) -> Result<(), BatchError> {
     for (i, w) in t.windows(2).enumerate() {
         if !(w[1] > w[0]) {
             return Err(BatchError::Data(format!(

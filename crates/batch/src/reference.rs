@@ -79,6 +79,13 @@ fn find(files: &[TruthFile], column: &str, offset_s: f64) -> Option<(usize, Vec<
 /// Maps the truth files onto the state with the config's `[truth]` rules.
 pub fn build(cfg: &Config, built: &Built, files: &[TruthFile]) -> Result<Reference, BatchError> {
     let model = &built.setup.model;
+    if !cfg.truth.time_offset_s.is_finite() {
+        return Err(BatchError::Data(format!(
+            "{}: [truth] time-offset-s = {} must be finite",
+            cfg.source.display(),
+            cfg.truth.time_offset_s
+        )));
+    }
     let off = match cfg.truth.clock {
         _ if cfg.truth.time_offset_s != 0.0 && cfg.truth.clock != TruthClock::Imu => {
             return Err(BatchError::Data(format!(

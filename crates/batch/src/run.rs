@@ -165,6 +165,19 @@ pub fn estimate_config(
     };
     // Release (zero-torque tightening) time: flag > config > detection rule.
     let mut warnings = inputs.warnings.clone();
+    if let Some(measured) = &built.time_offset_measured_on {
+        let canon = |p: &Path| p.canonicalize().unwrap_or_else(|_| p.to_path_buf());
+        if canon(Path::new(measured)) != canon(&inputs.imu_path) {
+            warnings.push(format!(
+                "the [registration] file's [time-offset] (markers {:+.2} ms, joints {:+.2} ms) was measured on {measured}, \
+                 not on this run's IMU file {}: clock offsets belong to one recording (remove the file's [time-offset] \
+                 table, or run kinefuse calibrate on this recording)",
+                built.marker_time_offset_s * 1e3,
+                built.joint_time_offset_s * 1e3,
+                inputs.imu_path.display()
+            ));
+        }
+    }
     if opts.zero_torque_from_s.is_some() && built.zero_torque.is_empty() {
         return Err(BatchError::Data(format!(
             "--zero-torque-from: {} has no [zero-torque.tighten] section (the variance to apply after release)",

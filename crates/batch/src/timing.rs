@@ -4,7 +4,8 @@
 //! `|ω|` can be compared with the angular speed of its segment computed from another stream *without* the
 //! IMU's registration: from the markers on the same segment (a least-squares rotation fit per frame) or
 //! from the joint encoders and the model's kinematics, differentiated by a least-squares slope over ±25 ms
-//! (symmetric, so it adds no lag of its own).
+//! (rounded to whole samples, at least two each side) from symmetric sample pairs only, so it adds no lag
+//! of its own even where samples are missing.
 //! The lag `d` that maximises the correlation of `|ω_gyro|(t)` with `|ω_ref|(t − d)` is the offset to add to
 //! that stream's timestamps (`[time-offset] markers-s` / `joints-s`): positive when the IMU stamps an event
 //! later. Per-IMU lags are searched on a grid, refined with a parabola through the peak, and averaged; the
@@ -33,6 +34,28 @@ pub struct LagSearch {
 impl Default for LagSearch {
     fn default() -> Self {
         Self { max_s: 0.1, step_s: 0.0005, min_correlation: 0.9 }
+    }
+}
+
+/// Largest `max_s` accepted, s: the configs refuse offsets beyond 1 s (a unit mistake or another recording).
+pub const MAX_SEARCH_S: f64 = 1.0;
+
+impl LagSearch {
+    /// Checks the settings (`step_s < max_s ≤ 1 s`, finite, correlation in (0, 1]).
+    pub fn validate(&self) -> Result<(), String> {
+        if !(self.step_s.is_finite() && self.step_s > 0.0) {
+            return Err(format!("time-offset search step {} s must be positive", self.step_s));
+        }
+        if !(self.max_s.is_finite() && self.max_s > self.step_s && self.max_s <= MAX_SEARCH_S) {
+            return Err(format!(
+                "largest time offset searched {} s must be above the step ({} s) and at most {MAX_SEARCH_S} s (seconds, not ms)",
+                self.max_s, self.step_s
+            ));
+        }
+        if !(self.min_correlation > 0.0 && self.min_correlation <= 1.0) {
+            return Err(format!("minimum correlation {} must be in (0, 1]", self.min_correlation));
+        }
+        Ok(())
     }
 }
 
@@ -122,10 +145,8 @@ fn correlation(gyro: &Signal, reference: &Signal, lag_s: f64, max_gap_s: f64) ->
 
 /// The lag maximising the correlation, or why there is none.
 fn best_lag(gyro: &Signal, reference: &Signal, search: &LagSearch) -> Result<(f64, f64, usize), String> {
+    search.validate()?;
     let step = search.step_s;
-    if !(step > 0.0 && search.max_s > step) {
-        return Err(format!("invalid search (max {} s, step {} s)", search.max_s, step));
-    }
     let max_gap = 3.0 * reference.median_step_s();
     let k_max = (search.max_s / step).round() as i64;
     let grid: Vec<(f64, f64, usize)> = (-k_max..=k_max)
@@ -141,7 +162,9 @@ fn best_lag(gyro: &Signal, reference: &Signal, search: &LagSearch) -> Result<(f6
         .filter(|(_, g)| g.1.is_finite())
         .max_by(|a, b| a.1.1.total_cmp(&b.1.1))
         .ok_or("no overlap between the two signals (or no motion)")?;
-    if i == 0 || i + 1 == grid.len() {
+    // A peak at the grid's end, or beside lags with no correlation (too little overlap there), is not a
+    // maximum that was bracketed.
+    if i == 0 || i + 1 == grid.len() || !grid[i - 1].1.is_finite() || !grid[i + 1].1.is_finite() {
         return Err(format!("the correlation peaks at the search limit ({d:+.4} s); widen the search"));
     }
     if c < search.min_correlation {
@@ -150,18 +173,30 @@ fn best_lag(gyro: &Signal, reference: &Signal, search: &LagSearch) -> Result<(f6
     // Parabola through the peak and its neighbours.
     let (cm, cp) = (grid[i - 1].1, grid[i + 1].1);
     let den = cm - 2.0 * c + cp;
-    let shift = if cm.is_finite() && cp.is_finite() && den < 0.0 { 0.5 * (cm - cp) / den } else { 0.0 };
+    let shift = if den < 0.0 { 0.5 * (cm - cp) / den } else { 0.0 };
     Ok((d + shift.clamp(-0.5, 0.5) * step, c, n))
 }
 
-/// `|ω|` of every configured gyroscope inside `window`: `(imu name, frame, signal)`.
-fn gyro_speeds(built: &Built, inputs: &Inputs, window: Window) -> Vec<(String, FrameIndex, Signal)> {
+/// `|ω|` of every configured gyroscope inside `window`: `(imu name, frame, signal)`; IMUs without one go to
+/// `skipped` with the reason.
+fn gyro_speeds(
+    built: &Built,
+    inputs: &Inputs,
+    window: Window,
+    skipped: &mut Vec<(String, String)>,
+) -> Vec<(String, FrameIndex, Signal)> {
     let rec = &inputs.imu;
     let mut out = Vec::new();
     for (name, gi, _) in &built.imus {
-        let Some(gi) = gi else { continue };
+        let Some(gi) = gi else {
+            skipped.push((name.clone(), "no gyroscope configured".into()));
+            continue;
+        };
         let SensorKind::Gyroscope { frame } = built.setup.sensors[*gi].kind else { continue };
-        let Some(ch) = rec.imus.iter().find(|c| &c.name == name) else { continue };
+        let Some(ch) = rec.imus.iter().find(|c| &c.name == name) else {
+            skipped.push((name.clone(), format!("not in {}", inputs.imu_path.display())));
+            continue;
+        };
         let (mut t, mut v) = (Vec::new(), Vec::new());
         for (row, &ts) in rec.time_s.iter().enumerate() {
             if window.contains(ts) {
@@ -203,10 +238,10 @@ fn fit_rotation(body: &[Vec3], world: &[Vec3]) -> Option<Mat3> {
         h += (b - bc) * (w - wc).transpose();
         spread += (b - bc) * (b - bc).transpose();
     }
-    let ev = spread.symmetric_eigenvalues();
-    let mut ev: Vec<f64> = ev.iter().copied().collect();
+    let e = spread.symmetric_eigenvalues();
+    let mut ev = [e[0], e[1], e[2]];
     ev.sort_by(f64::total_cmp);
-    if ev[1] < 1e-4 {
+    if !(ev[1] >= 1e-4) {
         return None;
     }
     let svd = h.svd(true, true);
@@ -216,36 +251,31 @@ fn fit_rotation(body: &[Vec3], world: &[Vec3]) -> Option<Mat3> {
     Some(v * Mat3::from_diagonal(&Vec3::new(1.0, 1.0, d)) * u.transpose())
 }
 
-/// Least-squares slope at sample `i` of increments `inc(k)` (value at `i + k` minus value at `i`, `None` =
-/// missing) over `k ∈ [−half, half]`: `Σ Δt_k inc_k / Σ Δt_k²` — a first-derivative Savitzky–Golay filter, zero
-/// phase (no lag of its own), exact for a quadratic. Needs two samples each side.
+/// Least-squares slope at sample `i` of increments `inc(j)` (value at `j` minus value at `i`, `None` =
+/// missing) over the pairs `i ± k`, `k ∈ 1..=half`, where both samples exist: `Σ Δt inc / Σ Δt²`. A
+/// first-derivative Savitzky–Golay filter; using only complete pairs keeps it zero phase (no lag of its own)
+/// and exact for a quadratic on a uniform grid when samples are missing. Needs two pairs.
 fn slope<V>(t_s: &[f64], i: usize, half: usize, mut inc: impl FnMut(usize) -> Option<V>) -> Option<V>
 where
     V: std::ops::Mul<f64, Output = V> + std::ops::Add<Output = V>,
 {
-    let (lo, hi) = (i.checked_sub(half)?, i + half);
-    if hi >= t_s.len() {
-        return None;
-    }
-    let (mut acc, mut den, mut before, mut after) = (None::<V>, 0.0, 0, 0);
-    for j in lo..=hi {
-        if j == i {
-            continue;
+    let (mut acc, mut den, mut pairs) = (None::<V>, 0.0, 0);
+    for k in 1..=half {
+        let (Some(a), b) = (i.checked_sub(k), i + k) else { break };
+        if b >= t_s.len() {
+            break;
         }
-        let Some(v) = inc(j) else { continue };
-        let dt = t_s[j] - t_s[i];
-        den += dt * dt;
+        let (Some(va), Some(vb)) = (inc(a), inc(b)) else { continue };
+        let (da, db) = (t_s[a] - t_s[i], t_s[b] - t_s[i]);
+        den += da * da + db * db;
+        let term = va * da + vb * db;
         acc = Some(match acc {
-            None => v * dt,
-            Some(a) => a + v * dt,
+            None => term,
+            Some(x) => x + term,
         });
-        if j < i {
-            before += 1;
-        } else {
-            after += 1;
-        }
+        pairs += 1;
     }
-    (before >= 2 && after >= 2 && den > 0.0).then(|| acc.map(|a| a * (1.0 / den))).flatten()
+    (pairs >= 2 && den > 0.0).then(|| acc.map(|a| a * (1.0 / den))).flatten()
 }
 
 /// Angular speed from rotations sampled at `t_s` (`None` = not available): the least-squares slope of the
@@ -261,7 +291,7 @@ fn speed_from_rotations(t_s: &[f64], r: &[Option<Mat3>], half: usize) -> Signal 
     Signal { t_s: t_s.to_vec(), v }
 }
 
-/// Samples each side of the ±25 ms differentiation window at `step_s` (at least 2).
+/// Samples each side of the ±25 ms differentiation window at `step_s` (rounded; at least 2).
 fn half_window(step_s: f64) -> usize {
     ((0.025 / step_s).round() as usize).max(2)
 }
@@ -289,33 +319,34 @@ pub fn marker_offset(
         let f = &model.frames[frame];
         cols.push((k, f.parent_joint, f.placement.translation));
     }
+    crate::epochs::check_increasing(&inputs.imu_path.display().to_string(), &inputs.imu.time_s)?;
+    crate::epochs::check_increasing(&trial.source.display().to_string(), &trial.time_s)?;
     let step = Signal { t_s: trial.time_s.clone(), v: Vec::new() }.median_step_s();
     if !(step > 0.0) {
         return Err(BatchError::Data(format!("{}: fewer than two marker frames", trial.source.display())));
     }
     let mut out = StreamOffset::default();
-    for (imu, frame, gyro) in gyro_speeds(built, inputs, window) {
+    let (mut b, mut w) = (Vec::new(), Vec::new());
+    for (imu, frame, gyro) in gyro_speeds(built, inputs, window, &mut out.skipped) {
         let body_joint = model.frames[frame].parent_joint;
         let on_body: Vec<_> = cols.iter().filter(|c| c.1 == body_joint).collect();
         if on_body.len() < 3 {
             out.skipped.push((imu, format!("{} marker(s) on its segment (3 needed)", on_body.len())));
             continue;
         }
-        let rotations: Vec<Option<Mat3>> = trial
-            .positions_m
-            .iter()
-            .map(|frame_pos| {
-                let (mut b, mut w) = (Vec::new(), Vec::new());
-                for (k, _, p) in &on_body {
-                    let m = frame_pos[*k];
-                    if m.iter().all(|v| v.is_finite()) {
-                        b.push(*p);
-                        w.push(Vec3::new(m[0], m[1], m[2]));
-                    }
+        let mut rotations: Vec<Option<Mat3>> = Vec::with_capacity(trial.positions_m.len());
+        for frame_pos in &trial.positions_m {
+            b.clear();
+            w.clear();
+            for (k, _, p) in &on_body {
+                let m = frame_pos[*k];
+                if m.iter().all(|v| v.is_finite()) {
+                    b.push(*p);
+                    w.push(Vec3::new(m[0], m[1], m[2]));
                 }
-                fit_rotation(&b, &w)
-            })
-            .collect();
+            }
+            rotations.push(fit_rotation(&b, &w));
+        }
         let reference = speed_from_rotations(&trial.time_s, &rotations, half_window(step));
         match best_lag(&gyro, &reference, search) {
             Ok((lag_s, correlation, samples)) => out.per_imu.push(ImuLag { imu, lag_s, correlation, samples }),
@@ -347,6 +378,8 @@ pub fn joint_offset(
         return Ok(None);
     }
     let t = table.time()?.to_vec();
+    crate::epochs::check_increasing(&inputs.imu_path.display().to_string(), &inputs.imu.time_s)?;
+    crate::epochs::check_increasing(&table.source.display().to_string(), &t)?;
     let step = Signal { t_s: t.clone(), v: Vec::new() }.median_step_s();
     if !(step > 0.0) {
         return Err(BatchError::Data(format!("{}: fewer than two encoder rows", table.source.display())));
@@ -354,7 +387,7 @@ pub fn joint_offset(
     let half = half_window(step);
     let mut data = Data::new(model);
     let mut out = StreamOffset::default();
-    for (imu, frame, gyro) in gyro_speeds(built, inputs, window) {
+    for (imu, frame, gyro) in gyro_speeds(built, inputs, window, &mut out.skipped) {
         let body_joint = model.frames[frame].parent_joint;
         let support = &model.supports[body_joint];
         if model.nq != model.nv {
@@ -406,16 +439,17 @@ mod tests {
     #[test]
     fn a_known_lag_between_differently_sampled_signals_is_found_below_the_grid_step() {
         let f = |t: f64| (2.0 * t).sin().abs() * 3.0 + 0.3 * (7.0 * t).cos();
-        let d = 0.0073;
         let tg: Vec<f64> = (0..1200).map(|k| k as f64 / 128.0).collect();
         let tr: Vec<f64> = (0..4000).map(|k| k as f64 / 400.0 - 0.5).collect();
-        // gyro(t) = reference(t − d): the gyro stamps events d later.
-        let gyro = sig(&tg, |t| f(t - d));
-        let reference = sig(&tr, f);
-        let (lag, c, n) = best_lag(&gyro, &reference, &LagSearch { step_s: 0.002, ..LagSearch::default() })
-            .unwrap_or_else(|e| panic!("{e}"));
-        assert!((lag - d).abs() < 3e-4, "lag {lag}");
-        assert!(c > 0.999 && n > 1000, "{c} {n}");
+        for d in [0.0073, -0.0121, 0.0] {
+            // gyro(t) = reference(t − d): the gyro stamps events d later.
+            let gyro = sig(&tg, |t| f(t - d));
+            let reference = sig(&tr, f);
+            let (lag, c, n) = best_lag(&gyro, &reference, &LagSearch { step_s: 0.002, ..LagSearch::default() })
+                .unwrap_or_else(|e| panic!("{e}"));
+            assert!((lag - d).abs() < 3e-4, "lag {lag} for {d}");
+            assert!(c > 0.999 && n > 1000, "{c} {n}");
+        }
     }
 
     #[test]
@@ -423,8 +457,12 @@ mod tests {
         let tg: Vec<f64> = (0..500).map(|k| k as f64 / 100.0).collect();
         let flat = sig(&tg, |_| 1.0);
         let e = best_lag(&flat, &flat, &LagSearch::default()).unwrap_err();
-        assert!(e.contains("no overlap") || e.contains("motion"), "{e}");
+        assert_eq!(e, "no overlap between the two signals (or no motion)");
+        // Overlap only near one end of the search: the peak there is not bracketed.
+        let short: Vec<f64> = (0..40).map(|k| 10.0 + k as f64 / 100.0).collect();
         let f = |t: f64| (3.0 * t).sin();
+        let e = best_lag(&sig(&short, f), &sig(&tg, f), &LagSearch::default()).unwrap_err();
+        assert!(e.contains("no overlap") || e.contains("search limit"), "{e}");
         let gyro = sig(&tg, |t| f(t - 0.3));
         let e = best_lag(&gyro, &sig(&tg, f), &LagSearch::default()).unwrap_err();
         assert!(e.contains("search limit"), "{e}");
@@ -450,5 +488,34 @@ mod tests {
         assert!((c.sigma_s.unwrap_or(0.0) - 0.001).abs() < 1e-12);
         let one = combine(StreamOffset { per_imu: vec![lag(0.006)], ..StreamOffset::default() });
         assert_eq!((one.offset_s, one.sigma_s), (Some(0.006), None));
+    }
+
+    #[test]
+    fn the_slope_has_no_lag_of_its_own_when_samples_are_missing() {
+        // A quadratic sampled at 100 Hz with holes on one side only: the slope is still exact.
+        let t: Vec<f64> = (0..41).map(|k| k as f64 * 0.01).collect();
+        let f = |t: f64| 2.0 * t * t - 3.0 * t + 1.0;
+        let i = 20;
+        let missing = [17usize, 18, 24];
+        let d = slope(&t, i, 5, |j| (!missing.contains(&j)).then(|| f(t[j]) - f(t[i]))).unwrap();
+        assert!((d - (4.0 * t[i] - 3.0)).abs() < 1e-9, "{d}");
+        // Fewer than two complete pairs: no slope.
+        assert!(slope(&t, i, 5, |j| (j == 19 || j == 21).then_some(0.0)).is_none());
+        assert!(slope(&t, 1, 5, |j| Some(t[j] - t[1])).is_none());
+    }
+
+    #[test]
+    fn search_settings_outside_their_range_are_refused() {
+        for bad in [
+            LagSearch { max_s: f64::NAN, ..LagSearch::default() },
+            LagSearch { max_s: f64::INFINITY, ..LagSearch::default() },
+            LagSearch { max_s: 5.0, ..LagSearch::default() },
+            LagSearch { max_s: 0.0004, ..LagSearch::default() },
+            LagSearch { step_s: 0.0, ..LagSearch::default() },
+            LagSearch { min_correlation: 1.5, ..LagSearch::default() },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
+        }
+        assert!(LagSearch::default().validate().is_ok());
     }
 }

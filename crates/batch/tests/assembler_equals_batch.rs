@@ -113,3 +113,61 @@ fn online_assembly_equals_batch_with_a_marker_clock_offset() {
         }
     }
 }
+
+/// The same for the joint stream (`[time-offset] joints-s`): the bundled KUKA trial's encoders and torque
+/// sensors, fed interleaved with the IMU rows in stamp order.
+#[test]
+fn online_assembly_equals_batch_with_a_joint_clock_offset() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let cfg = kinefuse_config::load(root.join("config/pipeline/kuka-encoders-estimator.toml")).unwrap();
+    let inputs = load(&cfg, &Overrides::default()).unwrap();
+    let mut built = kinefuse_config::build(&cfg, None).unwrap();
+    let w = Window { start_s: cfg.filter.start_s, end_s: cfg.filter.end_s };
+    let assoc = 0.5 * cfg.filter.dt_s;
+    let table = inputs.encoders.as_ref().unwrap();
+    let tj = table.time().unwrap();
+    let cols: Vec<(&str, &[f64])> =
+        built.joint_sensors.iter().map(|(c, _)| (c.as_str(), table.require(c).unwrap())).collect();
+    let (plain, _) = build(&built, &inputs, w, assoc).unwrap();
+    for offset_s in [0.0213, -0.0094] {
+        built.joint_time_offset_s = offset_s;
+        let (batch, stats) = build(&built, &inputs, w, assoc).unwrap();
+        assert!(stats.encoder_rows_fused + stats.encoder_rows_own_epoch > 1000, "{stats:?}");
+        let moved = batch
+            .iter()
+            .zip(&plain)
+            .filter(|(a, b)| {
+                a.t_s != b.t_s
+                    || a.obs.len() != b.obs.len()
+                    || a.obs.iter().zip(&b.obs).any(|(x, y)| x.values != y.values)
+            })
+            .count();
+        assert!(moved > 100, "offset {offset_s}: only {moved} epochs changed");
+        let mut a = Assembler::new(&built, w, assoc, false, true);
+        let imu = &inputs.imu;
+        let mut live = Vec::new();
+        let (mut i, mut r) = (0usize, 0usize);
+        while i < imu.time_s.len() || r < tj.len() {
+            if r >= tj.len() || (i < imu.time_s.len() && imu.time_s[i] <= tj[r]) {
+                for ch in &imu.imus {
+                    a.push_imu(i as u64, imu.time_s[i], &ch.name, ch.gyro_radps[i], ch.accel_mps2[i]);
+                    live.extend(a.pop_ready());
+                }
+                i += 1;
+                if i == imu.time_s.len() {
+                    a.end_imu();
+                }
+            } else {
+                a.push_joints(tj[r], cols.iter().map(|(c, v)| (*c, v[r])));
+                r += 1;
+                if r == tj.len() {
+                    a.end_joints();
+                }
+            }
+            live.extend(a.pop_ready());
+        }
+        live.extend(a.pop_ready());
+        assert!(a.is_drained());
+        assert_same(&live, &batch, &format!("joints offset {offset_s}"));
+    }
+}

@@ -171,6 +171,8 @@ fn a_zero_offset_is_the_plain_filter_bit_for_bit_and_calibrate_writes_what_the_e
     trial(&dir, D);
     let plain = run(&config(&dir, "plain.toml", ""));
     let zero = run(&config(&dir, "zero.toml", "[time-offset]\nmarkers-s = 0.0\njoints-s = 0.0\n"));
+    assert_eq!(plain.result.t_s.len(), zero.result.t_s.len());
+    assert!(same_bits(&plain.result.t_s, &zero.result.t_s));
     for (a, b) in plain.result.x.iter().zip(&zero.result.x) {
         assert!(same_bits(a, b));
     }
@@ -182,10 +184,29 @@ fn a_zero_offset_is_the_plain_filter_bit_for_bit_and_calibrate_writes_what_the_e
     let t = cal.passes[0].registration.time_offset.clone().unwrap();
     let m = t.markers_s.unwrap();
     assert!((m - D).abs() < 1e-3 && t.joints_s.is_none() && t.markers_per_imu_s.len() == 3, "{t:?}");
+    let imu = dir.join("imu.csv").canonicalize().unwrap();
+    assert_eq!(t.measured_on_imu.as_deref(), Some(imu.display().to_string().as_str()));
     let file = dir.join("registration.toml");
     kinefuse_batch::calibrate::write_registration(&file, &cal.passes[0].registration).unwrap();
     let loads = config(&dir, "loads.toml", &format!("[registration]\nfile = {}\n", toml_path(&file)));
     assert_eq!(kinefuse_config::build(&kinefuse_config::load(&loads).unwrap(), None).unwrap().marker_time_offset_s, m);
+    // Loaded for the recording it was measured on: no warning. For another recording (here a copy in another
+    // folder): the run says that the offset belongs to a different one.
+    let measured = |w: &[String]| w.iter().any(|m| m.contains("[time-offset]") && m.contains("measured on"));
+    assert!(!measured(&run(&loads).warnings));
+    let other = dir.join("other");
+    std::fs::create_dir_all(&other).unwrap();
+    for f in ["imu.csv", "markers.trc", "truth.csv"] {
+        std::fs::copy(dir.join(f), other.join(f)).unwrap();
+    }
+    let ov = Overrides {
+        imu: Some(other.join("imu.csv")),
+        markers: Some(other.join("markers.trc")),
+        encoders: None,
+        truth: vec![other.join("truth.csv")],
+    };
+    let o = estimate(&loads, &EstimateOptions { overrides: ov, ..EstimateOptions::default() }, &mut |_, _| {}).unwrap();
+    assert!(measured(&o.warnings), "{:#?}", o.warnings);
 
     // The config's own value wins over estimation, and stating it in both places is refused.
     let set = config(&dir, "set.toml", "[registration]\nsigma0-deg = 2\n[time-offset]\nmarkers-s = 0.004\n");
@@ -193,13 +214,19 @@ fn a_zero_offset_is_the_plain_filter_bit_for_bit_and_calibrate_writes_what_the_e
         calibrate(&kinefuse_config::load(&set).unwrap(), &opts, &dir.join("scratch2"), &mut |_, _, _| {}).unwrap();
     assert_eq!(cal.time_offsets_from_config, vec!["markers"]);
     assert!(cal.time_offsets.is_empty());
+    // Nothing estimated, nothing written: the config's value stays the only one.
+    assert!(cal.passes[0].registration.time_offset.as_ref().is_none_or(|t| t.markers_s.is_none()), "{cal:?}");
     let both = config(
         &dir,
         "both.toml",
         &format!("[registration]\nfile = {}\n[time-offset]\nmarkers-s = 0.004\n", toml_path(&file)),
     );
     let e = kinefuse_config::build(&kinefuse_config::load(&both).unwrap(), None).err().unwrap().to_string();
-    assert!(e.contains("markers-s") && e.contains("remove one"), "{e}");
+    assert!(e.contains("markers-s") && e.contains("remove one") && e.contains("registration.toml"), "{e}");
+    // A search wider than any accepted offset is refused before anything runs.
+    let wide = CalibrateOptions { time_offset: Some(LagSearch { max_s: 100.0, ..LagSearch::default() }), ..opts };
+    let e = calibrate(&cfg, &wide, &dir.join("scratch3"), &mut |_, _, _| {}).err().unwrap().to_string();
+    assert!(e.contains("not ms"), "{e}");
 }
 
 #[test]
@@ -234,6 +261,15 @@ fn the_bundled_kuka_trial_has_the_imu_to_encoder_delay_the_dataset_readme_report
     let d = o.offset_s.unwrap();
     assert!((d - 0.021).abs() < 0.002, "{d} s");
     assert!(o.sigma_s.unwrap() < 0.001, "{o:?}");
+    // `[truth] clock = "joints"` (the shipped config) moves the encoder reference by that offset.
+    assert_eq!(cfg.truth.clock, kinefuse_config::TruthClock::Joints);
+    let plain = kinefuse_batch::reference::build(&cfg, &built, &inputs.truth).unwrap();
+    let mut shifted_built = built.clone();
+    shifted_built.joint_time_offset_s = d;
+    let shifted = kinefuse_batch::reference::build(&cfg, &shifted_built, &inputs.truth).unwrap();
+    let (a, b) = (plain.q[1].as_ref().unwrap(), shifted.q[1].as_ref().unwrap());
+    assert_eq!(a.v, b.v);
+    assert!(a.t_s.iter().zip(&b.t_s).all(|(x, y)| (y - x - d).abs() < 1e-12));
 }
 
 /// `--imu` of one trial with the markers / reference still taken from the config's `[data]` (another trial's

@@ -70,6 +70,8 @@ pub struct Built {
     pub marker_time_offset_s: f64,
     /// Seconds added to encoder / torque-sensor timestamps (`[time-offset] joints-s`, likewise).
     pub joint_time_offset_s: f64,
+    /// The IMU recording the registration file's `[time-offset]` was measured on, when it applies one.
+    pub time_offset_measured_on: Option<String>,
 }
 
 /// What an augmented 3-state block is.
@@ -206,10 +208,14 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     let mut model = model.with_gravity(Vec3::new(g[0], g[1], g[2]));
     let AppliedRegistration { imus: registration_applied, base_tilt: base_tilt_applied, time_offset } =
         apply_registration_file(cfg, &mut model)?;
+    let file_offset = |f: fn(&TimeOffsetEntry) -> Option<f64>| time_offset.as_ref().and_then(f);
     let marker_time_offset_s =
-        time_offset_of(cfg, "markers-s", cfg.time_offset.markers_s, time_offset.as_ref().and_then(|t| t.markers_s))?;
-    let joint_time_offset_s =
-        time_offset_of(cfg, "joints-s", cfg.time_offset.joints_s, time_offset.as_ref().and_then(|t| t.joints_s))?;
+        time_offset_of(cfg, "markers-s", cfg.time_offset.markers_s, file_offset(|t| t.markers_s))?;
+    let joint_time_offset_s = time_offset_of(cfg, "joints-s", cfg.time_offset.joints_s, file_offset(|t| t.joints_s))?;
+    let time_offset_measured_on = time_offset
+        .as_ref()
+        .filter(|t| t.markers_s.is_some() || t.joints_s.is_some())
+        .and_then(|t| t.measured_on_imu.clone());
     let n = model.nv;
     let joint_names = model.velocity_names();
     let joint_index = |what: &str, name: &str| -> Result<usize, ConfigError> {
@@ -566,6 +572,7 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         base_tilt_applied,
         marker_time_offset_s,
         joint_time_offset_s,
+        time_offset_measured_on,
     };
     if let Some(t) = release_s {
         built.set_release_time(t);
@@ -587,24 +594,26 @@ const MAX_TIME_OFFSET_S: f64 = 1.0;
 /// A stream's clock offset: the config's, else the registration file's; both set is an error (which one
 /// applies would be a guess).
 fn time_offset_of(cfg: &Config, key: &str, config: Option<f64>, file: Option<f64>) -> Result<f64, ConfigError> {
-    let v = match (config, file) {
+    let file_name =
+        || cfg.registration.file.as_ref().map_or_else(String::new, |f| cfg.resolve(f).display().to_string());
+    let (v, from) = match (config, file) {
         (Some(_), Some(_)) => {
             return Err(ConfigError::new(
                 &cfg.source,
                 format!(
-                    "[time-offset] {key} is set here and in the [registration] file's [time-offset]; remove one of them"
+                    "[time-offset] {key} is set here and in the [time-offset] table of [registration] file {}; remove one of them",
+                    file_name()
                 ),
             ));
         }
-        (Some(v), None) | (None, Some(v)) => v,
-        (None, None) => 0.0,
+        (Some(v), None) => (v, format!("[time-offset] {key}")),
+        (None, Some(v)) => (v, format!("[registration] file {}: [time-offset] {key}", file_name())),
+        (None, None) => return Ok(0.0),
     };
     if !v.is_finite() || v.abs() > MAX_TIME_OFFSET_S {
         return Err(ConfigError::new(
             &cfg.source,
-            format!(
-                "[time-offset] {key} = {v}: must be finite and at most {MAX_TIME_OFFSET_S} s in magnitude (seconds, not ms)"
-            ),
+            format!("{from} = {v}: must be finite and at most {MAX_TIME_OFFSET_S} s in magnitude (seconds, not ms)"),
         ));
     }
     Ok(v)

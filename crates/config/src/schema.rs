@@ -618,6 +618,10 @@ pub struct TimeOffsetEntry {
     /// The per-IMU estimates behind `joints-s`, s (information only).
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub joints_per_imu_s: BTreeMap<String, f64>,
+    /// The IMU recording the offsets were measured on (absolute path). Offsets belong to one recording:
+    /// `kinefuse estimate` warns when the file is loaded for another IMU file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub measured_on_imu: Option<String>,
 }
 
 /// A gravity-direction correction: `g = Exp(ρ) g_model` in the model's world frame.
