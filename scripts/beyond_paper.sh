@@ -55,6 +55,15 @@ for t in 1 2 3; do
   run pendulum-imu-markers+time-offset "$OUT/configs/pendulum-imu-markers-aligned-T$t.toml" "T$t" "${a[@]}" --markers "$d/markers.trc"
   run pendulum-imu-markers+time-offset+smooth "$OUT/configs/pendulum-imu-markers-aligned-T$t.toml" "T$t" "${a[@]}" --markers "$d/markers.trc" --smooth
   run pendulum-imu+aligned-scoring "$OUT/configs/pendulum-imu-aligned-T$t.toml" "T$t" "${a[@]}"
+  # With markers on every segment the IMU rotation about the joint axis is observable: estimate it too.
+  variant "pendulum-imu-markers-aligned-registration-T$t" pendulum-imu-markers \
+    "[time-offset]\nmarkers-s = $off\n[registration]\nestimate = true\nsigma0-deg = 5"
+  run pendulum-imu-markers+time-offset+registration "$OUT/configs/pendulum-imu-markers-aligned-registration-T$t.toml" "T$t" "${a[@]}" --markers "$d/markers.trc"
+  run pendulum-imu-markers+time-offset+registration+smooth "$OUT/configs/pendulum-imu-markers-aligned-registration-T$t.toml" "T$t" "${a[@]}" --markers "$d/markers.trc" --smooth
+  variant "pendulum-imu-markers-aligned-registration-lever-T$t" pendulum-imu-markers \
+    "[time-offset]\nmarkers-s = $off\n[registration]\nestimate = true\nsigma0-deg = 5\n[lever-arm]\nsigma0-m = 0.02"
+  run pendulum-imu-markers+time-offset+registration+lever-arm "$OUT/configs/pendulum-imu-markers-aligned-registration-lever-T$t.toml" "T$t" "${a[@]}" --markers "$d/markers.trc"
+  run pendulum-imu-markers+time-offset+registration+lever-arm+smooth "$OUT/configs/pendulum-imu-markers-aligned-registration-lever-T$t.toml" "T$t" "${a[@]}" --markers "$d/markers.trc" --smooth
 done
 k1=(--imu "$TCMA/trials/kuka_T1/imu.csv" --truth "$TCMA/trials/kuka_T1/encoders.csv" --end 19.985)
 run kuka-imu config/tcma/kuka-imu.toml T1 "${k1[@]}"
@@ -90,5 +99,10 @@ for t in 1 2 3; do
   k=(--imu "$d/imu.csv" --truth "$d/encoders.csv" --end "$end")
   run "$base+aligned-scoring" "$OUT/configs/$base-aligned-T$t.toml" "T$t" "${k[@]}"
   run "$base+aligned-scoring+smooth" "$OUT/configs/$base-aligned-T$t.toml" "T$t" "${k[@]}" --smooth
+  if [ "$t" = 1 ]; then
+    variant kuka-imu-aligned-lever-T1 kuka-imu "[time-offset]\njoints-s = $off\n[lever-arm]\nsigma0-m = 0.02"
+    run kuka-imu+aligned-scoring+lever-arm "$OUT/configs/kuka-imu-aligned-lever-T1.toml" T1 "${k[@]}"
+    run kuka-imu+aligned-scoring+lever-arm+smooth "$OUT/configs/kuka-imu-aligned-lever-T1.toml" T1 "${k[@]}" --smooth
+  fi
 done
 "$K" report "$OUT"/*/*/summary.json

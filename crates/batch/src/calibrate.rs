@@ -147,17 +147,18 @@ pub fn calibrate(
         write_registration(&file, &prior_file)?;
         cfg.registration.file = Some(std::path::absolute(&file).unwrap_or(file));
     }
-    // The corrections already in the config's registration file are the starting point.
-    let mut prior: Vec<(String, [f64; 3])> = Vec::new();
+    // The corrections in the registration file each pass starts from (the config's, then the previous
+    // pass's) are what its model carries: the estimates are on top of them.
     let mut passes = Vec::new();
     let mut warnings = Vec::new();
     for pass in 0..opts.passes {
         let outcome = estimate_config(cfg.clone(), &opts.estimate, &mut |d, t| progress(pass, d, t))?;
         if pass == 0 {
-            prior = outcome.built.registration_applied.clone();
             warnings = outcome.warnings.clone();
         }
-        let mut registration = registration_of(&outcome, &prior, pass + 1);
+        let prior = outcome.built.registration_applied.clone();
+        let prior_levers = outcome.built.lever_arm_applied.clone();
+        let mut registration = registration_of(&outcome, &prior, &prior_levers, pass + 1);
         // IMUs whose registration was not estimated keep the correction they came with.
         for (name, d) in &prior {
             if !registration.imus.iter().any(|e| e.name == *name) {
@@ -165,6 +166,7 @@ pub fn calibrate(
                     name: name.clone(),
                     rotation_vector_rad: *d,
                     angle_deg: Vec3::new(d[0], d[1], d[2]).norm().to_degrees(),
+                    lever_arm_m: prior_levers.iter().find(|(n, _)| n == name).map(|(_, l)| *l),
                     ..RegistrationEntry::default()
                 });
             }
@@ -185,14 +187,18 @@ pub fn calibrate(
         let file = scratch_dir.join(format!("registration.pass{}.toml", pass + 1));
         write_registration(&file, &registration)?;
         cfg.registration.file = Some(std::path::absolute(&file).unwrap_or(file));
-        prior = registration.imus.iter().map(|e| (e.name.clone(), e.rotation_vector_rad)).collect();
         passes.push(CalibrationPass { registration, max_q_rmsd_deg: max_q });
     }
     Ok(Calibration { passes, time_offsets, time_offsets_from_config, warnings })
 }
 
 /// The total registration `Exp(δ_prior) Exp(δ_est)` per IMU after a run with `[registration] estimate`.
-fn registration_of(o: &Outcome, prior: &[(String, [f64; 3])], pass: usize) -> RegistrationFile {
+fn registration_of(
+    o: &Outcome,
+    prior: &[(String, [f64; 3])],
+    prior_levers: &[(String, [f64; 3])],
+    pass: usize,
+) -> RegistrationFile {
     let (Some(x), Some(sd)) = (o.result.x.last(), o.result.sd.last()) else { return RegistrationFile::default() };
     let mut file = RegistrationFile {
         description: format!(
@@ -220,31 +226,44 @@ fn registration_of(o: &Outcome, prior: &[(String, [f64; 3])], pass: usize) -> Re
             gravity_mps2: Some([g.x, g.y, g.z]),
         });
     }
-    for a in o.built.augmented.iter().filter(|a| a.kind == AugmentKind::Rotation) {
-        let est = Vec3::new(x[a.state], x[a.state + 1], x[a.state + 2]);
+    // Every IMU with a rotation or a lever-arm block, in config order.
+    let block = |imu: &str, kind: AugmentKind| o.built.augmented.iter().find(|a| a.imu == imu && a.kind == kind);
+    for imu in &o.config.imus {
+        let (rot, lever) = (block(&imu.name, AugmentKind::Rotation), block(&imu.name, AugmentKind::LeverArm));
+        if rot.is_none() && lever.is_none() {
+            continue;
+        }
+        let est = rot.map_or(Vec3::zeros(), |a| Vec3::new(x[a.state], x[a.state + 1], x[a.state + 2]));
         let before =
-            prior.iter().find(|(n, _)| *n == a.imu).map_or(Vec3::zeros(), |(_, d)| Vec3::new(d[0], d[1], d[2]));
+            prior.iter().find(|(n, _)| *n == imu.name).map_or(Vec3::zeros(), |(_, d)| Vec3::new(d[0], d[1], d[2]));
         let total = log_so3(&(exp_so3(&before) * exp_so3(&est)));
-        let imu = o.config.imus.iter().find(|i| i.name == a.imu);
-        let frame_name = imu.and_then(|i| i.frame.clone()).unwrap_or_else(|| a.imu.clone());
+        let frame_name = imu.frame.clone().unwrap_or_else(|| imu.name.clone());
         // The model in `o` already carries `before`; R_segment_imu of the total is that frame times Exp(est).
         let r = model.frame_id(&frame_name).ok().map(|f| {
             let m = model.frames[f].placement.rotation * exp_so3(&est);
             [[m[(0, 0)], m[(0, 1)], m[(0, 2)]], [m[(1, 0)], m[(1, 1)], m[(1, 2)]], [m[(2, 0)], m[(2, 1)], m[(2, 2)]]]
         });
-        let gyro_bias = o
-            .built
-            .augmented
-            .iter()
-            .find(|b| b.kind == AugmentKind::GyroBias && b.imu == a.imu)
-            .map(|b| [x[b.state], x[b.state + 1], x[b.state + 2]]);
+        let gyro_bias = block(&imu.name, AugmentKind::GyroBias).map(|b| [x[b.state], x[b.state + 1], x[b.state + 2]]);
+        let prior_lever = prior_levers.iter().find(|(n, _)| *n == imu.name).map(|(_, l)| Vec3::from(*l));
+        // δp is in the model's IMU axes (the URDF's turned by `before`): in URDF axes it is Exp(before) δp.
+        let lever_total = match lever {
+            Some(a) => {
+                let d = exp_so3(&before) * Vec3::new(x[a.state], x[a.state + 1], x[a.state + 2]);
+                Some(prior_lever.unwrap_or_else(Vec3::zeros) + d)
+            }
+            None => prior_lever,
+        };
         file.imus.push(RegistrationEntry {
-            name: a.imu.clone(),
+            name: imu.name.clone(),
             rotation_vector_rad: [total.x, total.y, total.z],
             angle_deg: total.norm().to_degrees(),
-            sigma_deg: [sd[a.state].to_degrees(), sd[a.state + 1].to_degrees(), sd[a.state + 2].to_degrees()],
+            sigma_deg: rot.map_or([0.0; 3], |a| {
+                [sd[a.state].to_degrees(), sd[a.state + 1].to_degrees(), sd[a.state + 2].to_degrees()]
+            }),
             r_segment_imu: r,
             gyro_bias_radps: gyro_bias,
+            lever_arm_m: lever_total.map(|l| [l.x, l.y, l.z]),
+            lever_arm_sigma_m: lever.map(|a| [sd[a.state], sd[a.state + 1], sd[a.state + 2]]),
         });
     }
     file

@@ -13,7 +13,7 @@ use kinefuse_batch::calibrate::{CalibrateOptions, calibrate, write_registration}
 use kinefuse_batch::run::{EstimateOptions, Outcome, estimate};
 use kinefuse_config::AugmentKind;
 use kinefuse_estimator::so3::{exp_so3, log_so3};
-use kinefuse_model::{Vec3, load_urdf};
+use kinefuse_model::{Model, Vec3, load_urdf};
 use kinefuse_sim::{ImuSpec, SimConfig, simulate};
 
 const RATE: f64 = 100.0;
@@ -34,16 +34,24 @@ fn faults() -> [([f64; 3], [f64; 3]); 3] {
 
 /// Simulates the pendulum with the IMUs mounted as `faults()` says (or ideally), writes the trial.
 fn trial(dir: &TempDir, faulty: bool) -> kinefuse_sim::Trial {
-    let mut model = load_urdf(shared("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
-    let mut imus = Vec::new();
-    for (name, (delta, bias)) in IMUS.iter().zip(faults()) {
-        let mut spec =
-            ImuSpec { gyro_noise_sd_radps: GYRO_SD, accel_noise_sd_mps2: ACCEL_SD, ..ImuSpec::ideal(name, name, RATE) };
+    trial_with(dir, |model, k, spec| {
         if faulty {
-            let f = model.frame_id(name).unwrap();
+            let (delta, bias) = faults()[k];
+            let f = model.frame_id(IMUS[k]).unwrap();
             model.frames[f].placement.rotation *= exp_so3(&Vec3::from(delta));
             spec.gyro_bias_radps = bias;
         }
+    })
+}
+
+/// Simulates the pendulum after `fault(model, k, spec)` has changed IMU `k`'s true mounting or sensor.
+fn trial_with(dir: &TempDir, fault: impl Fn(&mut Model, usize, &mut ImuSpec)) -> kinefuse_sim::Trial {
+    let mut model = load_urdf(shared("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
+    let mut imus = Vec::new();
+    for (k, name) in IMUS.iter().enumerate() {
+        let mut spec =
+            ImuSpec { gyro_noise_sd_radps: GYRO_SD, accel_noise_sd_mps2: ACCEL_SD, ..ImuSpec::ideal(name, name, RATE) };
+        fault(&mut model, k, &mut spec);
         imus.push(spec);
     }
     let cfg = SimConfig {
@@ -189,7 +197,8 @@ fn switched_off_features_reproduce_the_plain_filter_bit_for_bit() {
         &config(
             &dir,
             "off.toml",
-            "[registration]\nestimate = false\n[gyro-bias]\nestimate = false\n[accel-bias]\nestimate = false\n",
+            "[registration]\nestimate = false\n[gyro-bias]\nestimate = false\n[accel-bias]\nestimate = false\n\
+             [lever-arm]\nestimate = false\n",
         ),
         false,
     );
@@ -352,5 +361,142 @@ fn adaptive_torque_noise_recovers_from_a_wrong_random_walk() {
         }
         // The scale moved against the misconfiguration.
         assert!(scales.iter().all(|s| if factor < 1.0 { *s > 10.0 } else { *s < 0.1 }), "{scales:?}");
+    }
+}
+
+/// True lever-arm error per IMU (m, URDF IMU axes), perpendicular to the joint axes: this planar pendulum
+/// turns about parallel axes, so ω × (ω × δp) and α × δp vanish for δp along them and that component is
+/// unobservable (it keeps its prior).
+fn lever_faults(model: &Model) -> Vec<Vec3> {
+    let lengths = [0.03, -0.025, 0.02];
+    IMUS.iter()
+        .zip(lengths)
+        .map(|(name, l)| {
+            let f = &model.frames[model.frame_id(name).unwrap()];
+            let Some(kinefuse_model::JointModel::Revolute { axis, .. }) = model.joints.get(f.parent_joint) else {
+                panic!("{name}: not on a revolute joint")
+            };
+            let a = f.placement.rotation.transpose() * axis;
+            // A unit vector ⟂ a, plus a smaller second one ⟂ both.
+            let u = a.cross(&Vec3::new(0.3, 1.0, 0.2)).normalize();
+            let v = a.cross(&u);
+            u * l + v * (0.5 * l)
+        })
+        .collect()
+}
+
+#[test]
+fn lever_arms_are_recovered_where_the_motion_observes_them() {
+    let nominal = load_urdf(shared("tcma/models/pendulum.urdf")).unwrap();
+    let levers = lever_faults(&nominal);
+    let ideal_dir = TempDir::new("lever_ideal");
+    let ideal_truth = trial(&ideal_dir, false);
+    let ideal = run(&config(&ideal_dir, "c.toml", ""), false);
+    let dir = TempDir::new("lever_faulty");
+    let truth = trial_with(&dir, |model, k, _| {
+        let f = model.frame_id(IMUS[k]).unwrap();
+        let p = &mut model.frames[f].placement;
+        p.translation += p.rotation * levers[k];
+    });
+    let plain = run(&config(&dir, "plain.toml", ""), false);
+    let sigma0 = 0.05;
+    let o = run(&config(&dir, "lever.toml", &format!("[lever-arm]\nsigma0-m = {sigma0}\n")), false);
+    let tau = |o: &Outcome| -> Vec<f64> { o.rmsd.as_ref().unwrap().tau_nm.iter().map(|v| v.unwrap()).collect() };
+    let (t_ideal, t_plain, t_lever) = (tau(&ideal), tau(&plain), tau(&o));
+    let (q_ideal, q_lever) = (q_rmsd_after(&ideal, &ideal_truth, 1.0), q_rmsd_after(&o, &truth, 1.0));
+    println!("tau RMSD ideal {t_ideal:.4?}, wrong lever arms {t_plain:.4?}, estimated {t_lever:.4?} N m");
+    println!("q RMSD after 1 s: ideal {q_ideal:.4?}°, estimated {q_lever:.4?}°");
+    let x = o.result.x.last().unwrap();
+    let sd = o.result.sd.last().unwrap();
+    for (k, truth_lever) in levers.iter().enumerate() {
+        let a = o.built.augmented.iter().find(|a| a.imu == IMUS[k] && a.kind == AugmentKind::LeverArm).unwrap();
+        let est = Vec3::new(x[a.state], x[a.state + 1], x[a.state + 2]);
+        let f = &nominal.frames[nominal.frame_id(IMUS[k]).unwrap()];
+        let Some(kinefuse_model::JointModel::Revolute { axis, .. }) = nominal.joints.get(f.parent_joint) else {
+            unreachable!()
+        };
+        let axis_imu = f.placement.rotation.transpose() * axis;
+        let err = est - truth_lever;
+        let in_plane = (err - axis_imu * axis_imu.dot(&err)).norm();
+        let along = axis_imu.dot(&est);
+        // The variance along the axis stays at the prior's: nothing observed it.
+        let p_axis = {
+            let i = a.state;
+            let p: Vec<f64> = (0..3).map(|c| sd[i + c]).collect();
+            (0..3).map(|c| (axis_imu[c] * p[c]).powi(2)).sum::<f64>().sqrt()
+        };
+        println!(
+            "{}: in-plane error {:.2} mm, along the axis {:.2} mm (sd {:.1} mm)",
+            IMUS[k],
+            in_plane * 1e3,
+            along * 1e3,
+            p_axis * 1e3
+        );
+        assert!(in_plane < 0.002, "{}: lever-arm error {:.2} mm in the plane of motion", IMUS[k], in_plane * 1e3);
+        assert!(along.abs() < 0.002, "{}: the unobserved axial component moved to {along} m", IMUS[k]);
+        assert!(p_axis > 0.9 * sigma0, "{}: the axial component cannot have been observed (sd {p_axis})", IMUS[k]);
+    }
+    for j in 0..3 {
+        assert!(
+            t_plain[j] > 3.0 * t_ideal[j],
+            "joint {j}: the lever arms must matter ({} vs {})",
+            t_plain[j],
+            t_ideal[j]
+        );
+        assert!(t_lever[j] < 1.5 * t_ideal[j] + 0.002, "joint {j}: τ RMSD {} vs ideal {}", t_lever[j], t_ideal[j]);
+        assert!(q_lever[j] < q_ideal[j] + 0.02, "joint {j}: q RMSD {} vs ideal {}", q_lever[j], q_ideal[j]);
+    }
+}
+
+/// `calibrate` with `[lever-arm]` on IMUs that are both rotated (`faults()`) and displaced: the written
+/// lever arms are in the URDF's IMU axes (the rotation estimated in the same passes is undone), and a config
+/// that loads the file, with no augmented states, tracks the torques as the ideal configuration does.
+#[test]
+fn calibrate_writes_lever_arms_in_urdf_axes_that_the_estimator_applies() {
+    let nominal = load_urdf(shared("tcma/models/pendulum.urdf")).unwrap();
+    let levers = lever_faults(&nominal);
+    let dir = TempDir::new("lever_calibrate");
+    trial_with(&dir, |model, k, _| {
+        let f = model.frame_id(IMUS[k]).unwrap();
+        let p = &mut model.frames[f].placement;
+        // The file's convention: displaced along the URDF axes, then turned.
+        p.translation += p.rotation * levers[k];
+        p.rotation *= exp_so3(&Vec3::from(faults()[k].0));
+    });
+    let extra = "[registration]\nsigma0-deg = 20\nlock-unobservable-axis = false\n[lever-arm]\nsigma0-m = 0.05\n";
+    let cfg = kinefuse_config::load(config(&dir, "cal.toml", extra)).unwrap();
+    let opts = CalibrateOptions { estimate: EstimateOptions::default(), passes: 2, time_offset: None };
+    let cal = calibrate(&cfg, &opts, &dir.join("scratch"), &mut |_, _, _| {}).unwrap();
+    let reg = &cal.passes.last().unwrap().registration;
+    for (k, truth_lever) in levers.iter().enumerate() {
+        let e = reg.imus.iter().find(|e| e.name == IMUS[k]).unwrap();
+        let f = &nominal.frames[nominal.frame_id(IMUS[k]).unwrap()];
+        let Some(kinefuse_model::JointModel::Revolute { axis, .. }) = nominal.joints.get(f.parent_joint) else {
+            unreachable!()
+        };
+        let axis_imu = f.placement.rotation.transpose() * axis;
+        let err = Vec3::from(e.lever_arm_m.unwrap()) - truth_lever;
+        let in_plane = (err - axis_imu * axis_imu.dot(&err)).norm();
+        let rot_err =
+            log_so3(&(exp_so3(&Vec3::from(faults()[k].0)).transpose() * exp_so3(&Vec3::from(e.rotation_vector_rad))))
+                .norm()
+                .to_degrees();
+        println!("{}: lever-arm error {:.2} mm in the plane, rotation error {rot_err:.3}°", IMUS[k], in_plane * 1e3);
+        assert!(in_plane < 0.002, "{}: {:.2} mm", IMUS[k], in_plane * 1e3);
+        assert!(rot_err < 1.0, "{}: {rot_err}°", IMUS[k]);
+        assert!(e.lever_arm_sigma_m.is_some());
+    }
+    write_registration(&dir.join("registration.toml"), reg).unwrap();
+    let loaded = run(&config(&dir, "loads.toml", "[registration]\nfile = \"registration.toml\"\n"), false);
+    assert_eq!(loaded.built.lever_arm_applied.len(), 3);
+    let plain = run(&config(&dir, "plain.toml", ""), false);
+    let ideal_dir = TempDir::new("lever_calibrate_ideal");
+    trial(&ideal_dir, false);
+    let ideal = run(&config(&ideal_dir, "c.toml", ""), false);
+    let tau = |o: &Outcome| -> Vec<f64> { o.rmsd.as_ref().unwrap().tau_nm.iter().map(|v| v.unwrap()).collect() };
+    let (t_ideal, t_plain, t_loaded) = (tau(&ideal), tau(&plain), tau(&loaded));
+    println!("tau RMSD ideal {t_ideal:.4?}, URDF {t_plain:.4?}, calibrated file {t_loaded:.4?} N m");
+    for j in 0..3 {
+        assert!(t_loaded[j] < 1.5 * t_ideal[j] + 0.002 && t_plain[j] > 3.0 * t_loaded[j], "joint {j}");
     }
 }

@@ -450,6 +450,16 @@ fn calibrate(a: &CalibrateArgs) -> Result<()> {
             e.name, e.angle_deg, d[0], d[1], d[2], e.sigma_deg[0], e.sigma_deg[1], e.sigma_deg[2]
         );
     }
+    if last.registration.imus.iter().any(|e| e.lever_arm_m.is_some()) {
+        println!("{:<16} {:>30}  {:>24}", "imu", "lever arm (mm, URDF IMU axes)", "1σ (mm)");
+        for e in &last.registration.imus {
+            let Some(l) = e.lever_arm_m else { continue };
+            let sd = e
+                .lever_arm_sigma_m
+                .map_or_else(String::new, |s| format!("{:>7.1} {:>7.1} {:>7.1}", s[0] * 1e3, s[1] * 1e3, s[2] * 1e3));
+            println!("{:<16} {:>9.1} {:>9.1} {:>9.1}    {sd}", e.name, l[0] * 1e3, l[1] * 1e3, l[2] * 1e3);
+        }
+    }
     if let Some(t) = &last.registration.base_tilt {
         let r = t.rotation_vector_rad.map(f64::to_degrees);
         println!(

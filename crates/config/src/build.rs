@@ -62,6 +62,8 @@ pub struct Built {
     pub augmented: Vec<AugmentedState>,
     /// Registration corrections applied to the model's IMU frames (from `[registration] file`).
     pub registration_applied: Vec<(String, [f64; 3])>,
+    /// Lever-arm corrections applied from `[registration] file` per IMU, m (URDF IMU frame axes).
+    pub lever_arm_applied: Vec<(String, [f64; 3])>,
     /// Gravity-direction correction ρ applied to the model's gravity (`g = Exp(ρ) g_config`, from the
     /// `[base-tilt]` table of `[registration] file`).
     pub base_tilt_applied: Option<[f64; 3]>,
@@ -85,6 +87,8 @@ pub enum AugmentKind {
     AccelBias,
     /// Gravity-direction (base tilt) angles about the two horizontal world axes (rad); 2 states.
     BaseTilt,
+    /// Accelerometer position correction δp (m, model IMU frame axes).
+    LeverArm,
 }
 
 impl AugmentKind {
@@ -96,6 +100,7 @@ impl AugmentKind {
             AugmentKind::GyroBias => "gyro_bias",
             AugmentKind::AccelBias => "accel_bias",
             AugmentKind::BaseTilt => "base_tilt",
+            AugmentKind::LeverArm => "lever_arm",
         }
     }
 
@@ -206,8 +211,12 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     }
     let model = if locked.is_empty() { full } else { load_urdf_locked(&urdf, &locked).map_err(urdf_err)? };
     let mut model = model.with_gravity(Vec3::new(g[0], g[1], g[2]));
-    let AppliedRegistration { imus: registration_applied, base_tilt: base_tilt_applied, time_offset } =
-        apply_registration_file(cfg, &mut model)?;
+    let AppliedRegistration {
+        imus: registration_applied,
+        levers: lever_arm_applied,
+        base_tilt: base_tilt_applied,
+        time_offset,
+    } = apply_registration_file(cfg, &mut model)?;
     let file_offset = |f: fn(&TimeOffsetEntry) -> Option<f64>| time_offset.as_ref().and_then(f);
     let marker_time_offset_s =
         time_offset_of(cfg, "markers-s", cfg.time_offset.markers_s, file_offset(|t| t.markers_s))?;
@@ -569,6 +578,7 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         joint_names,
         augmented,
         registration_applied,
+        lever_arm_applied,
         base_tilt_applied,
         marker_time_offset_s,
         joint_time_offset_s,
@@ -584,9 +594,14 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
 #[derive(Default)]
 struct AppliedRegistration {
     imus: Vec<(String, [f64; 3])>,
+    levers: Vec<(String, [f64; 3])>,
     base_tilt: Option<[f64; 3]>,
     time_offset: Option<TimeOffsetEntry>,
 }
+
+/// Longest lever-arm correction accepted, m: an IMU further than this from its URDF position is a different
+/// mounting (or millimetres by mistake).
+const MAX_LEVER_ARM_M: f64 = 0.5;
 
 /// Largest clock offset accepted, s: anything larger is a different recording or a unit mistake (ms).
 const MAX_TIME_OFFSET_S: f64 = 1.0;
@@ -628,7 +643,7 @@ fn apply_registration_file(cfg: &Config, model: &mut Model) -> Result<AppliedReg
         ConfigError::new(&cfg.source, format!("[registration] file {}: cannot read: {e}", path.display()))
     })?;
     let file: RegistrationFile = toml::from_str(&text).map_err(|e| ConfigError::new(&path, e.to_string()))?;
-    let mut applied = Vec::new();
+    let (mut applied, mut levers) = (Vec::new(), Vec::new());
     for e in &file.imus {
         let Some(imu) = cfg.imus.iter().find(|i| i.name == e.name) else {
             return Err(ConfigError::new(
@@ -646,6 +661,21 @@ fn apply_registration_file(cfg: &Config, model: &mut Model) -> Result<AppliedReg
         let frame = model
             .frame_id(frame_name)
             .map_err(|err| ConfigError::new(&path, format!("[[imu]] '{}': {err}", e.name)))?;
+        if let Some(l) = e.lever_arm_m.filter(|l| *l != [0.0; 3]) {
+            if l.iter().any(|v| !v.is_finite()) || Vec3::from(l).norm() > MAX_LEVER_ARM_M {
+                return Err(ConfigError::new(
+                    &path,
+                    format!(
+                        "[[imu]] '{}': lever-arm-m must be finite and at most {MAX_LEVER_ARM_M} m long (metres, not mm)",
+                        e.name
+                    ),
+                ));
+            }
+            // In the URDF's IMU axes: move the origin before the rotation correction turns the axes.
+            let p = &mut model.frames[frame].placement;
+            p.translation += p.rotation * Vec3::from(l);
+            levers.push((e.name.clone(), l));
+        }
         let d = e.rotation_vector_rad;
         let r = &mut model.frames[frame].placement.rotation;
         *r *= exp_so3(&Vec3::new(d[0], d[1], d[2]));
@@ -665,7 +695,7 @@ fn apply_registration_file(cfg: &Config, model: &mut Model) -> Result<AppliedReg
             Some(t.rotation_vector_rad)
         }
     };
-    Ok(AppliedRegistration { imus: applied, base_tilt: tilt, time_offset: file.time_offset })
+    Ok(AppliedRegistration { imus: applied, levers, base_tilt: tilt, time_offset: file.time_offset })
 }
 
 /// Adds the augmented states the config asks for (per IMU in config order: rotation, gyro bias, accel
@@ -696,6 +726,13 @@ fn augment(
     }
     let gb = cfg.gyro_bias.as_ref().filter(|b| b.estimate);
     let ab = cfg.accel_bias.as_ref().filter(|b| b.estimate);
+    let la = cfg.lever_arm.as_ref().filter(|l| l.estimate);
+    if let Some(l) = la {
+        check_names("[lever-arm]", &l.imus)?;
+        if !(l.sigma0_m > 0.0 && l.sigma0_m.is_finite() && l.random_walk_m >= 0.0 && l.random_walk_m.is_finite()) {
+            return Err(ConfigError::new(src, "[lever-arm]: sigma0-m must be > 0 and random-walk-m >= 0"));
+        }
+    }
     if let Some(b) = gb {
         check_names("[gyro-bias]", &b.imus)?;
         if !(b.sigma0_degps > 0.0 && b.sigma0_degps.is_finite() && b.random_walk_degps >= 0.0) {
@@ -744,6 +781,12 @@ fn augment(
         {
             let st = push(name, AugmentKind::AccelBias, b.sigma0_mps2, b.random_walk_mps2, x0, p0);
             sensors[*i].bias_state = Some(st);
+        }
+        if let (Some(l), Some(i)) = (la, ai)
+            && picks(&l.imus, name)
+        {
+            let st = push(name, AugmentKind::LeverArm, l.sigma0_m, l.random_walk_m, x0, p0);
+            sensors[*i].lever_state = Some(st);
         }
     }
     if let Some(t) = cfg.base_tilt.as_ref().filter(|t| t.estimate) {

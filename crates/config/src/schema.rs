@@ -51,6 +51,9 @@ pub struct Config {
     /// Accelerometer biases as slowly varying states.
     #[serde(default)]
     pub accel_bias: Option<AccelBiasSection>,
+    /// Accelerometer lever-arm (position) corrections as states.
+    #[serde(default)]
+    pub lever_arm: Option<LeverArmSection>,
     /// Gravity-direction (base tilt) states.
     #[serde(default)]
     pub base_tilt: Option<BaseTiltSection>,
@@ -535,6 +538,28 @@ pub struct AccelBiasSection {
     pub random_walk_mps2: f64,
 }
 
+/// `[lever-arm]`: a position correction δp (m) of each accelerometer on its segment, in the model's IMU
+/// frame axes, as 3 augmented states: the specific force is read at the model's IMU origin moved by δp.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct LeverArmSection {
+    /// Estimate it (default true when the section is present).
+    #[serde(default = "yes")]
+    pub estimate: bool,
+    /// IMUs with a lever-arm state (default: every `[[imu]]` with an accelerometer).
+    pub imus: Option<Vec<String>>,
+    /// Prior standard deviation per axis, m (default 0.02).
+    #[serde(default = "two_cm")]
+    pub sigma0_m: f64,
+    /// Random-walk standard deviation per nominal step, m (default 0: a constant).
+    #[serde(default)]
+    pub random_walk_m: f64,
+}
+
+fn two_cm() -> f64 {
+    0.02
+}
+
 /// `[adaptive-noise]`: per-axis scale factors on the measurement covariances, estimated from the
 /// innovations by covariance matching with exponential forgetting, and bounded.
 #[derive(Clone, Debug, Deserialize)]
@@ -660,6 +685,13 @@ pub struct RegistrationEntry {
     pub r_segment_imu: Option<[[f64; 3]; 3]>,
     /// Gyroscope bias estimated with it, rad/s (information only).
     pub gyro_bias_radps: Option<[f64; 3]>,
+    /// Position correction of the IMU on its segment, m, in the URDF's IMU frame axes: applied (the frame
+    /// origin moves by `R_segment_imu,URDF · lever-arm-m`). Written by `calibrate` with `[lever-arm]`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lever_arm_m: Option<[f64; 3]>,
+    /// One standard deviation of each lever-arm component, m (information only).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lever_arm_sigma_m: Option<[f64; 3]>,
 }
 
 /// `[initial.static]`: q0 from the first static window of the IMU data.

@@ -26,3 +26,45 @@ fn only_the_last_links_axis_is_locked() {
     cfg.registration.lock_unobservable_axis = Some(false);
     assert!(build(&cfg, None).unwrap().augmented.iter().all(|a| a.locked_axis.is_none()));
 }
+
+/// `[lever-arm]`: one 3-state block per accelerometer on the accelerometer only, its prior from `sigma0-m`;
+/// a typo, a non-positive σ and a registration-file lever arm in millimetres are errors naming the place.
+#[test]
+fn lever_arm_states_and_bad_lever_arm_input() {
+    let base = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/tcma/kuka-imu.toml");
+    let dir = std::env::temp_dir().join(format!("kinefuse-config-lever-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // Data paths made absolute, so that the copy works from the temporary folder.
+    let shared = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared");
+    let text = std::fs::read_to_string(base).unwrap().replace("\"../../../shared", &format!("\"{shared}"));
+    let write = |name: &str, extra: &str| {
+        let p = dir.join(name);
+        std::fs::write(&p, format!("{text}\n{extra}\n")).unwrap();
+        p
+    };
+    let built =
+        build(&load(write("ok.toml", "[lever-arm]\nsigma0-m = 0.01\nimus = [\"imu_link_2\"]")).unwrap(), None).unwrap();
+    let lever: Vec<_> = built.augmented.iter().filter(|a| a.kind == AugmentKind::LeverArm).collect();
+    assert_eq!(lever.len(), 1);
+    assert_eq!(lever[0].imu, "imu_link_2");
+    let with_lever: Vec<_> = built.setup.sensors.iter().filter(|s| s.lever_state.is_some()).collect();
+    assert_eq!(with_lever.len(), 1);
+    assert!(matches!(with_lever[0].kind, kinefuse_estimator::SensorKind::Accelerometer { .. }));
+    assert!((built.initial.p0[(lever[0].state, lever[0].state)] - 1e-4).abs() < 1e-18);
+
+    let e = load(write("typo.toml", "[lever-arm]\nsigma0-mm = 10")).err().unwrap().to_string();
+    assert!(e.contains("sigma0-mm") && e.contains("typo.toml"), "{e}");
+    let e = build(&load(write("zero.toml", "[lever-arm]\nsigma0-m = 0.0")).unwrap(), None).err().unwrap().to_string();
+    assert!(e.contains("[lever-arm]") && e.contains("sigma0-m"), "{e}");
+    std::fs::write(
+        dir.join("mm.toml"),
+        "[[imu]]\nname = \"imu_link_3\"\nrotation-vector-rad = [0.0, 0.0, 0.0]\nlever-arm-m = [12.0, 0.0, 0.0]\n",
+    )
+    .unwrap();
+    let e = build(&load(write("file.toml", "[registration]\nfile = \"mm.toml\"")).unwrap(), None)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("mm.toml") && e.contains("imu_link_3") && e.contains("not mm"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

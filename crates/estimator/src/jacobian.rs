@@ -213,6 +213,29 @@ pub(crate) fn base_tilt_columns(
     }
 }
 
+/// The lever-arm columns of the measurement Jacobian (first `m` rows of `out`) by central differences in
+/// the caller's thread, for the accelerometers among `rows` that have one (the reading is linear in δp, so
+/// the difference is exact up to rounding; it needs the body's ω and α at `x`). Call after
+/// [`augmented_columns`], which zeroes the other sensors' blocks. No-op without lever-arm states.
+pub(crate) fn lever_columns(
+    setup: &FilterSetup,
+    w: &mut Worker,
+    target: Target<'_>,
+    rows: &[Row],
+    x: &[f64],
+    m: usize,
+    out: &mut DMatrix<f64>,
+) {
+    let ld = out.nrows();
+    for r in rows {
+        let Some(i) = setup.sensors[r.sensor].lever_state else { continue };
+        for j in i..i + 3 {
+            let col = &mut out.as_mut_slice()[j * ld..(j + 1) * ld];
+            column(setup, w, target, x, j, setup.options.jacobian_step, m, col);
+        }
+    }
+}
+
 /// The columns of the augmented states (biases, registrations) of the measurement Jacobian, exactly:
 /// zero except in the blocks read by the present rows (see [`crate::SensorSpec`]); `hx` holds `h(x)` of the
 /// present rows. Writes columns `3nv..` of the first `m` rows of `out`.
@@ -269,6 +292,18 @@ pub(crate) fn torque_columns(
         match &s.kind {
             SensorKind::Accelerometer { frame } => {
                 let _ = frame_jacobian(model, &w.data, *frame, ReferenceFrame::Local, &mut w.jac);
+                // A lever arm moves the sensing point by δp: its linear acceleration gains α × δp, so the
+                // q̈-rows become J_lin − [δp]× J_ang (the ω × (ω × δp) term does not depend on τ).
+                if let Some(i) = s.lever_state {
+                    let d = kinefuse_model::Vec3::new(x[i], x[i + 1], x[i + 2]);
+                    for k in 0..n {
+                        let ang = kinefuse_model::Vec3::new(w.jac[(3, k)], w.jac[(4, k)], w.jac[(5, k)]);
+                        let c = d.cross(&ang);
+                        for row in 0..3 {
+                            w.jac[(row, k)] -= c[row];
+                        }
+                    }
+                }
                 for row in 0..3 {
                     for k in 0..n {
                         w.z[k] = w.jac[(row, k)];
@@ -332,6 +367,8 @@ mod tests {
                 g.rotation_state = Some(9 + 6 * k);
                 a.rotation_state = Some(9 + 6 * k);
                 a.bias_state = Some(12 + 6 * k);
+                // Lever arms after the 18 rotation/bias states.
+                a.lever_state = Some(27 + 3 * k);
             }
             sensors.push(g);
             sensors.push(a);
@@ -342,7 +379,7 @@ mod tests {
         sensors.push(SensorSpec::new("t", SensorKind::TorqueSensor { joint: 1, sign: -1.0 }, DMatrix::identity(1, 1)));
         let mut opts = FilterOptions::new(3, 0.01);
         if augmented {
-            opts.process_noise = DVector::zeros(27);
+            opts.process_noise = DVector::zeros(36);
         }
         let setup = FilterSetup::new(model, sensors, opts).unwrap();
         let mut rows = vec![];
@@ -362,6 +399,8 @@ mod tests {
                 x.extend([
                     0.2, -0.1, 0.15, 0.05, 0.0, -0.1, -0.25, 0.3, 0.1, 0.0, 0.1, 0.0, 0.1, 0.1, -0.3, 0.2, 0.0, 0.0,
                 ]);
+                // Lever arms of 2–5 cm.
+                x.extend([0.03, -0.02, 0.01, -0.04, 0.0, 0.02, 0.01, 0.05, -0.03]);
             }
             let ns = x.len();
             let mut numeric = DMatrix::zeros(m, ns);
@@ -377,6 +416,12 @@ mod tests {
                 augmented_columns(&setup, &rows, &x, &hx, m, &mut aug);
                 let d = (aug.columns(9, 18) - numeric.columns(9, 18)).amax();
                 assert!(d < 1e-7, "augmented columns: max |exact - numeric| = {d:e}");
+                // The lever-arm columns (zeroed by augmented_columns, then differenced) are those of the
+                // full numeric Jacobian, and not zero.
+                assert!(aug.columns(27, 9).amax() == 0.0);
+                lever_columns(&setup, &mut workers[0], target, &rows, &x, m, &mut aug);
+                assert!((aug.columns(27, 9) - numeric.columns(27, 9)).amax() == 0.0);
+                assert!(numeric.columns(27, 9).amax() > 0.1, "the accelerometers must depend on the lever arm");
             }
             let diff = (exact.columns(6, 3) - numeric.columns(6, 3)).amax();
             let scale = numeric.columns(6, 3).amax();

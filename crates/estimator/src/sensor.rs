@@ -102,19 +102,33 @@ pub struct SensorSpec {
     /// `Exp(δ)ᵀ h_model(x)`. Gyroscope and accelerometer of one IMU share the same index. `None`: the
     /// model's registration is taken as exact.
     pub rotation_state: Option<usize>,
+    /// State index of a lever-arm correction `δp` (3 states, m) of an accelerometer: the sensing point is
+    /// the model's IMU frame origin moved by `δp` (expressed in the model's IMU frame axes, before any
+    /// rotation correction), so the specific force there is `f + α × δp + ω × (ω × δp)` (frame axes), then
+    /// rotated by `Exp(δ)ᵀ`. Gyroscopes read the same ω everywhere on the body. `None`: the model's
+    /// position is taken as exact.
+    pub lever_state: Option<usize>,
 }
 
 impl SensorSpec {
     /// A sensor with a constant covariance.
     #[must_use]
     pub fn new(name: impl Into<String>, kind: SensorKind, covariance: DMatrix<f64>) -> Self {
-        Self { name: name.into(), kind, covariance, schedule: Vec::new(), bias_state: None, rotation_state: None }
+        Self {
+            name: name.into(),
+            kind,
+            covariance,
+            schedule: Vec::new(),
+            bias_state: None,
+            rotation_state: None,
+            lever_state: None,
+        }
     }
 
-    /// Whether the sensor reads augmented states (bias or registration).
+    /// Whether the sensor reads augmented states (bias, registration or lever arm).
     #[must_use]
     pub fn is_augmented(&self) -> bool {
-        self.bias_state.is_some() || self.rotation_state.is_some()
+        self.bias_state.is_some() || self.rotation_state.is_some() || self.lever_state.is_some()
     }
 
     /// The covariance in force at time `t_s`.
@@ -136,7 +150,13 @@ impl SensorSpec {
             }
             SensorKind::Accelerometer { frame } => {
                 if let Ok(r) = imu_reading(model, data, *frame) {
-                    self.write_imu(&r.specific_force_mps2, x, out);
+                    let mut f = r.specific_force_mps2;
+                    if let Some(i) = self.lever_state {
+                        let d = Vec3::new(x[i], x[i + 1], x[i + 2]);
+                        let w = r.gyro_radps;
+                        f += r.angular_acceleration_radps2.cross(&d) + w.cross(&w.cross(&d));
+                    }
+                    self.write_imu(&f, x, out);
                 }
             }
             SensorKind::Marker { frame, camera_m_world } => {
@@ -167,7 +187,8 @@ impl SensorSpec {
 
     /// Writes `∂h/∂(augmented states)` of this (3-row) sensor into the rows `rows` of `out` given its
     /// prediction `h` (so `Exp(δ)ᵀ v = h − b`): `I` in the bias columns; `[h − b]× J_r(δ)` in the rotation
-    /// columns (from `Exp(δ + ε) ≈ Exp(δ) Exp(J_r(δ) ε)`). Other columns are left untouched.
+    /// columns (from `Exp(δ + ε) ≈ Exp(δ) Exp(J_r(δ) ε)`). Other columns, lever-arm ones included (they
+    /// need the body's ω and α at the linearisation point: `jacobian::lever_columns`), are left untouched.
     pub(crate) fn augmented_columns(&self, x: &[f64], h: &[f64], row0: usize, out: &mut DMatrix<f64>) {
         let mut v = Vec3::new(h[0], h[1], h[2]);
         if let Some(i) = self.bias_state {
@@ -187,5 +208,52 @@ impl SensorSpec {
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use crate::process::dynamics_pass;
+    use kinefuse_model::load_urdf;
+
+    /// A lever-arm state δp reads what the model's accelerometer reads with its frame moved by `R δp`, and
+    /// a rotation state on top rotates that reading; the gyroscope does not see δp.
+    #[test]
+    fn a_lever_arm_is_the_accelerometer_moved_on_its_body() {
+        let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tcma/models/pendulum.urdf");
+        let model = load_urdf(p).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
+        let frame = model.frame_id("imu_middle").unwrap();
+        let d = Vec3::new(0.04, -0.03, 0.02);
+        let mut moved = model.clone();
+        let f = &mut moved.frames[frame];
+        f.placement.translation += f.placement.rotation * d;
+        let delta = [0.1, -0.2, 0.05];
+        // (q, q̇, τ) then the rotation δ at 9 and the lever arm at 12.
+        let mut x = vec![0.3, -0.5, 0.9, 1.0, -2.0, 0.5, 2.0, -1.0, 0.3];
+        x.extend(delta);
+        x.extend([d.x, d.y, d.z]);
+        let mut tau = vec![0.0; 3];
+        let (mut data, mut data_moved) = (Data::new(&model), Data::new(&moved));
+        dynamics_pass(&model, &mut data, &x, None, &mut tau);
+        dynamics_pass(&moved, &mut data_moved, &x, None, &mut tau);
+        let mut acc = SensorSpec::new("a", SensorKind::Accelerometer { frame }, DMatrix::identity(3, 3));
+        let mut out = [0.0; 3];
+        let mut reference = [0.0; 3];
+        acc.lever_state = Some(12);
+        acc.predict(&model, &data, &x, &mut out);
+        let plain = SensorSpec::new("a", SensorKind::Accelerometer { frame }, DMatrix::identity(3, 3));
+        plain.predict(&moved, &data_moved, &x, &mut reference);
+        let diff = (Vec3::from(out) - Vec3::from(reference)).norm();
+        assert!(diff < 1e-12, "{out:?} vs {reference:?}");
+        let mut without = [0.0; 3];
+        plain.predict(&model, &data, &x, &mut without);
+        assert!((Vec3::from(out) - Vec3::from(without)).norm() > 0.05, "the lever arm must matter here");
+        // With the rotation correction as well: Exp(δ)ᵀ of the moved reading.
+        acc.rotation_state = Some(9);
+        acc.predict(&model, &data, &x, &mut out);
+        let rotated = exp_so3(&Vec3::from(delta)).transpose() * Vec3::from(reference);
+        assert!((Vec3::from(out) - rotated).norm() < 1e-12);
     }
 }

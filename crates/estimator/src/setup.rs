@@ -247,6 +247,7 @@ fn augmented_layout(nv: usize, sensors: &[SensorSpec]) -> Result<usize, Estimato
     enum Owner {
         Bias(usize),
         Rotation(usize),
+        Lever(usize),
     }
     let base = 3 * nv;
     let mut blocks: Vec<(usize, Owner)> = Vec::new();
@@ -261,9 +262,17 @@ fn augmented_layout(nv: usize, sensors: &[SensorSpec]) -> Result<usize, Estimato
                 s.name
             )));
         }
-        for (idx, owner) in
-            [(s.bias_state, Owner::Bias(k)), (s.rotation_state, Owner::Rotation(frame.unwrap_or(usize::MAX)))]
-        {
+        if s.lever_state.is_some() && !matches!(s.kind, SensorKind::Accelerometer { .. }) {
+            return Err(EstimatorError::Setup(format!(
+                "sensor '{}': only accelerometers read a lever arm (a gyroscope reads the same ω anywhere on its body)",
+                s.name
+            )));
+        }
+        for (idx, owner) in [
+            (s.bias_state, Owner::Bias(k)),
+            (s.rotation_state, Owner::Rotation(frame.unwrap_or(usize::MAX))),
+            (s.lever_state, Owner::Lever(k)),
+        ] {
             let Some(i) = idx else { continue };
             if i < base {
                 return Err(EstimatorError::Setup(format!(

@@ -31,6 +31,9 @@ pub struct ImuReading {
     pub gyro_radps: Vec3,
     /// Specific force `R_world_frameᵀ (a_origin − g)` in frame axes, m/s² (+|g| up at rest).
     pub specific_force_mps2: Vec3,
+    /// Angular acceleration of the frame in frame axes, rad/s² (with `gyro_radps` it moves the specific force
+    /// to another point of the body: `+ α × r + ω × (ω × r)`).
+    pub angular_acceleration_radps2: Vec3,
 }
 
 #[inline]
@@ -107,7 +110,11 @@ pub fn imu_reading(model: &Model, data: &Data, id: FrameIndex) -> Result<ImuRead
     let a = f.placement.act_inv_motion(&data.a[j]);
     // R_world_frameᵀ g = R_joint_frameᵀ (R_world_jointᵀ g)
     let g_frame = f.placement.rotation.tr_mul(&data.o_m_i[j].rotation.tr_mul(&data.gravity));
-    Ok(ImuReading { gyro_radps: v.angular, specific_force_mps2: a.linear + v.angular.cross(&v.linear) - g_frame })
+    Ok(ImuReading {
+        gyro_radps: v.angular,
+        specific_force_mps2: a.linear + v.angular.cross(&v.linear) - g_frame,
+        angular_acceleration_radps2: a.angular,
+    })
 }
 
 /// Frame Jacobian (6×nv, rows `[linear; angular]`, Pinocchio's layout) in `Local` or
