@@ -372,17 +372,22 @@ fn lever_faults(model: &Model) -> Vec<Vec3> {
     IMUS.iter()
         .zip(lengths)
         .map(|(name, l)| {
-            let f = &model.frames[model.frame_id(name).unwrap()];
-            let Some(kinefuse_model::JointModel::Revolute { axis, .. }) = model.joints.get(f.parent_joint) else {
-                panic!("{name}: not on a revolute joint")
-            };
-            let a = f.placement.rotation.transpose() * axis;
+            let a = joint_axis_in_imu(model, name);
             // A unit vector ⟂ a, plus a smaller second one ⟂ both.
             let u = a.cross(&Vec3::new(0.3, 1.0, 0.2)).normalize();
             let v = a.cross(&u);
             u * l + v * (0.5 * l)
         })
         .collect()
+}
+
+/// The unit axis of the revolute joint that moves IMU frame `name`, in the frame's (URDF) axes.
+fn joint_axis_in_imu(model: &Model, name: &str) -> Vec3 {
+    let f = &model.frames[model.frame_id(name).unwrap()];
+    let Some(kinefuse_model::JointModel::Revolute { axis, .. }) = model.joints.get(f.parent_joint) else {
+        panic!("{name}: not on a revolute joint")
+    };
+    (f.placement.rotation.transpose() * axis).normalize()
 }
 
 #[test]
@@ -393,10 +398,13 @@ fn lever_arms_are_recovered_where_the_motion_observes_them() {
     let ideal_truth = trial(&ideal_dir, false);
     let ideal = run(&config(&ideal_dir, "c.toml", ""), false);
     let dir = TempDir::new("lever_faulty");
+    // Plus 1 cm along each joint axis, which the planar motion cannot see.
+    let axial = 0.01;
     let truth = trial_with(&dir, |model, k, _| {
         let f = model.frame_id(IMUS[k]).unwrap();
+        let a = joint_axis_in_imu(model, IMUS[k]);
         let p = &mut model.frames[f].placement;
-        p.translation += p.rotation * levers[k];
+        p.translation += p.rotation * (levers[k] + a * axial);
     });
     let plain = run(&config(&dir, "plain.toml", ""), false);
     let sigma0 = 0.05;
@@ -411,30 +419,26 @@ fn lever_arms_are_recovered_where_the_motion_observes_them() {
     for (k, truth_lever) in levers.iter().enumerate() {
         let a = o.built.augmented.iter().find(|a| a.imu == IMUS[k] && a.kind == AugmentKind::LeverArm).unwrap();
         let est = Vec3::new(x[a.state], x[a.state + 1], x[a.state + 2]);
-        let f = &nominal.frames[nominal.frame_id(IMUS[k]).unwrap()];
-        let Some(kinefuse_model::JointModel::Revolute { axis, .. }) = nominal.joints.get(f.parent_joint) else {
-            unreachable!()
-        };
-        let axis_imu = f.placement.rotation.transpose() * axis;
+        let axis_imu = joint_axis_in_imu(&nominal, IMUS[k]);
         let err = est - truth_lever;
         let in_plane = (err - axis_imu * axis_imu.dot(&err)).norm();
         let along = axis_imu.dot(&est);
-        // The variance along the axis stays at the prior's: nothing observed it.
-        let p_axis = {
-            let i = a.state;
-            let p: Vec<f64> = (0..3).map(|c| sd[i + c]).collect();
-            (0..3).map(|c| (axis_imu[c] * p[c]).powi(2)).sum::<f64>().sqrt()
-        };
+        // The axis is one of the IMU's own axes here, so the diagonal σ along it is the σ of the component.
+        let c = axis_imu.iamax();
+        assert!(axis_imu[c].abs() > 0.999, "{}: joint axis {axis_imu:?} in IMU axes", IMUS[k]);
+        let sd_axis = sd[a.state + c];
         println!(
-            "{}: in-plane error {:.2} mm, along the axis {:.2} mm (sd {:.1} mm)",
+            "{}: in-plane error {:.3} mm, along the axis {:.2} mm of the true {:.0} mm (sd {:.1} mm)",
             IMUS[k],
             in_plane * 1e3,
             along * 1e3,
-            p_axis * 1e3
+            axial * 1e3,
+            sd_axis * 1e3
         );
-        assert!(in_plane < 0.002, "{}: lever-arm error {:.2} mm in the plane of motion", IMUS[k], in_plane * 1e3);
-        assert!(along.abs() < 0.002, "{}: the unobserved axial component moved to {along} m", IMUS[k]);
-        assert!(p_axis > 0.9 * sigma0, "{}: the axial component cannot have been observed (sd {p_axis})", IMUS[k]);
+        assert!(in_plane < 3e-4, "{}: lever-arm error {:.3} mm in the plane of motion", IMUS[k], in_plane * 1e3);
+        // Unobserved: the estimate stays at the prior (0, σ0) although the truth is 1 cm away.
+        assert!(along.abs() < 5e-4, "{}: the unobserved axial component moved to {along} m", IMUS[k]);
+        assert!(sd_axis > 0.9 * sigma0, "{}: the axial component cannot have been observed (sd {sd_axis})", IMUS[k]);
     }
     for j in 0..3 {
         assert!(
@@ -448,9 +452,10 @@ fn lever_arms_are_recovered_where_the_motion_observes_them() {
     }
 }
 
-/// `calibrate` with `[lever-arm]` on IMUs that are both rotated (`faults()`) and displaced: the written
-/// lever arms are in the URDF's IMU axes (the rotation estimated in the same passes is undone), and a config
-/// that loads the file, with no augmented states, tracks the torques as the ideal configuration does.
+/// `calibrate` with `[lever-arm]` on IMUs that are both rotated (`faults()`) and displaced, starting from a
+/// registration file that already holds the rotations: the pass's model axes are the URDF's turned by them,
+/// so the written lever arm (URDF axes) is right only if calibrate turns δp back. A config that loads the
+/// result, with no augmented states, then tracks the torques as the ideal configuration does.
 #[test]
 fn calibrate_writes_lever_arms_in_urdf_axes_that_the_estimator_applies() {
     let nominal = load_urdf(shared("tcma/models/pendulum.urdf")).unwrap();
@@ -463,27 +468,39 @@ fn calibrate_writes_lever_arms_in_urdf_axes_that_the_estimator_applies() {
         p.translation += p.rotation * levers[k];
         p.rotation *= exp_so3(&Vec3::from(faults()[k].0));
     });
-    let extra = "[registration]\nsigma0-deg = 20\nlock-unobservable-axis = false\n[lever-arm]\nsigma0-m = 0.05\n";
+    let rotations = kinefuse_config::RegistrationFile {
+        imus: IMUS
+            .iter()
+            .zip(faults())
+            .map(|(n, (delta, _))| kinefuse_config::RegistrationEntry {
+                name: (*n).into(),
+                rotation_vector_rad: delta,
+                ..Default::default()
+            })
+            .collect(),
+        ..Default::default()
+    };
+    write_registration(&dir.join("rotations.toml"), &rotations).unwrap();
+    // The lock stays on (default): with δp free, a rotation of the lower IMU about its joint axis would
+    // otherwise trade exactly against the q3 offset (docs/config.md, [lever-arm]).
+    let extra = "[registration]\nfile = \"rotations.toml\"\nsigma0-deg = 2\n[lever-arm]\nsigma0-m = 0.05\n";
     let cfg = kinefuse_config::load(config(&dir, "cal.toml", extra)).unwrap();
-    let opts = CalibrateOptions { estimate: EstimateOptions::default(), passes: 2, time_offset: None };
+    let opts = CalibrateOptions { estimate: EstimateOptions::default(), passes: 1, time_offset: None };
     let cal = calibrate(&cfg, &opts, &dir.join("scratch"), &mut |_, _, _| {}).unwrap();
     let reg = &cal.passes.last().unwrap().registration;
     for (k, truth_lever) in levers.iter().enumerate() {
         let e = reg.imus.iter().find(|e| e.name == IMUS[k]).unwrap();
-        let f = &nominal.frames[nominal.frame_id(IMUS[k]).unwrap()];
-        let Some(kinefuse_model::JointModel::Revolute { axis, .. }) = nominal.joints.get(f.parent_joint) else {
-            unreachable!()
-        };
-        let axis_imu = f.placement.rotation.transpose() * axis;
+        let axis_imu = joint_axis_in_imu(&nominal, IMUS[k]);
         let err = Vec3::from(e.lever_arm_m.unwrap()) - truth_lever;
         let in_plane = (err - axis_imu * axis_imu.dot(&err)).norm();
         let rot_err =
             log_so3(&(exp_so3(&Vec3::from(faults()[k].0)).transpose() * exp_so3(&Vec3::from(e.rotation_vector_rad))))
                 .norm()
                 .to_degrees();
-        println!("{}: lever-arm error {:.2} mm in the plane, rotation error {rot_err:.3}°", IMUS[k], in_plane * 1e3);
-        assert!(in_plane < 0.002, "{}: {:.2} mm", IMUS[k], in_plane * 1e3);
-        assert!(rot_err < 1.0, "{}: {rot_err}°", IMUS[k]);
+        println!("{}: lever-arm error {:.3} mm in the plane, rotation error {rot_err:.4}°", IMUS[k], in_plane * 1e3);
+        // Without turning δp back by the file's 13–18° the error would be ≈ 5–9 mm.
+        assert!(in_plane < 3e-4, "{}: {:.3} mm", IMUS[k], in_plane * 1e3);
+        assert!(rot_err < 0.1, "{}: {rot_err}°", IMUS[k]);
         assert!(e.lever_arm_sigma_m.is_some());
     }
     write_registration(&dir.join("registration.toml"), reg).unwrap();

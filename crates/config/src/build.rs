@@ -699,7 +699,7 @@ fn apply_registration_file(cfg: &Config, model: &mut Model) -> Result<AppliedReg
 }
 
 /// Adds the augmented states the config asks for (per IMU in config order: rotation, gyro bias, accel
-/// bias) to the sensors, the process noise and the initial state.
+/// bias, lever arm; then the base tilt) to the sensors, the process noise and the initial state.
 fn augment(
     cfg: &Config,
     imus: &[(String, Option<usize>, Option<usize>)],
@@ -781,6 +781,15 @@ fn augment(
         {
             let st = push(name, AugmentKind::AccelBias, b.sigma0_mps2, b.random_walk_mps2, x0, p0);
             sensors[*i].bias_state = Some(st);
+        }
+        if let Some(l) = la
+            && ai.is_none()
+            && l.imus.as_ref().is_some_and(|v| v.iter().any(|n| n == name))
+        {
+            return Err(ConfigError::new(
+                src,
+                format!("[lever-arm] imus: '{name}' has no accelerometer (a lever arm moves only the specific force)"),
+            ));
         }
         if let (Some(l), Some(i)) = (la, ai)
             && picks(&l.imus, name)

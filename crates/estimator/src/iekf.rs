@@ -620,7 +620,7 @@ impl Iekf {
                 }
             }
             augmented_columns(&setup, &ws.rows, ws.x_it.as_slice(), ws.hx.as_slice(), m, &mut ws.h);
-            lever_columns(&setup, &mut ws.workers[0], target, &ws.rows, ws.x_it.as_slice(), m, &mut ws.h);
+            lever_columns(&setup, &mut ws.workers[0], target, &ws.rows, ws.x_it.as_slice(), &mut ws.h);
             base_tilt_columns(&setup, &mut ws.workers[0], target, ws.x_it.as_slice(), m, &mut ws.h);
             let hm = ws.h.view((0, 0), (m, n));
             hm.transpose_to(&mut ws.ht.view_mut((0, 0), (n, m)));

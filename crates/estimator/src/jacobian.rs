@@ -86,7 +86,7 @@ pub(crate) fn evaluate(
     }
     match target {
         Target::Process { dt } => {
-            // The augmented states (biases, registrations) are random walks: carried over.
+            // The augmented states (biases, registrations, lever arms) are random walks: carried over.
             let ns = setup.state_dim();
             propagate(model, data, rk, setup.damping(), &x[..3 * n], dt, setup.options.substeps, &mut out[..3 * n]);
             out[3 * n..ns].copy_from_slice(&x[3 * n..ns]);
@@ -213,30 +213,42 @@ pub(crate) fn base_tilt_columns(
     }
 }
 
-/// The lever-arm columns of the measurement Jacobian (first `m` rows of `out`) by central differences in
-/// the caller's thread, for the accelerometers among `rows` that have one (the reading is linear in δp, so
-/// the difference is exact up to rounding; it needs the body's ω and α at `x`). Call after
-/// [`augmented_columns`], which zeroes the other sensors' blocks. No-op without lever-arm states.
+/// The lever-arm columns of the measurement Jacobian (first `m` rows of `out`), exactly: the reading is
+/// linear in δp, `∂h/∂δp = Exp(δ)ᵀ ([α]× + [ω]×[ω]×)` with the IMU frame's ω and α at `x` (one dynamics pass
+/// in `w`). Call after [`augmented_columns`], which zeroes the other sensors' blocks. No-op without
+/// lever-arm rows.
 pub(crate) fn lever_columns(
     setup: &FilterSetup,
     w: &mut Worker,
     target: Target<'_>,
     rows: &[Row],
     x: &[f64],
-    m: usize,
     out: &mut DMatrix<f64>,
 ) {
-    let ld = out.nrows();
+    use crate::so3::{exp_so3, skew};
+    use kinefuse_model::{Vec3, imu_reading};
+    if !rows.iter().any(|r| setup.sensors[r.sensor].lever_state.is_some()) {
+        return;
+    }
+    evaluate(setup, &mut w.data, &mut w.rk, &mut w.tau, target, x, &mut w.plus);
     for r in rows {
-        let Some(i) = setup.sensors[r.sensor].lever_state else { continue };
-        for j in i..i + 3 {
-            let col = &mut out.as_mut_slice()[j * ld..(j + 1) * ld];
-            column(setup, w, target, x, j, setup.options.jacobian_step, m, col);
+        let s = &setup.sensors[r.sensor];
+        let (Some(i), SensorKind::Accelerometer { frame }) = (s.lever_state, &s.kind) else { continue };
+        let Ok(reading) = imu_reading(&setup.model, &w.data, *frame) else { continue };
+        let wx = skew(&reading.gyro_radps);
+        let mut d = skew(&reading.angular_acceleration_radps2) + wx * wx;
+        if let Some(k) = s.rotation_state {
+            d = exp_so3(&Vec3::new(x[k], x[k + 1], x[k + 2])).transpose() * d;
+        }
+        for row in 0..3 {
+            for c in 0..3 {
+                out[(r.offset + row, i + c)] = d[(row, c)];
+            }
         }
     }
 }
 
-/// The columns of the augmented states (biases, registrations) of the measurement Jacobian, exactly:
+/// The columns of the bias and registration states of the measurement Jacobian, exactly:
 /// zero except in the blocks read by the present rows (see [`crate::SensorSpec`]); `hx` holds `h(x)` of the
 /// present rows. Writes columns `3nv..` of the first `m` rows of `out`.
 pub(crate) fn augmented_columns(
@@ -419,8 +431,9 @@ mod tests {
                 // The lever-arm columns (zeroed by augmented_columns, then differenced) are those of the
                 // full numeric Jacobian, and not zero.
                 assert!(aug.columns(27, 9).amax() == 0.0);
-                lever_columns(&setup, &mut workers[0], target, &rows, &x, m, &mut aug);
-                assert!((aug.columns(27, 9) - numeric.columns(27, 9)).amax() == 0.0);
+                lever_columns(&setup, &mut workers[0], target, &rows, &x, &mut aug);
+                let d = (aug.columns(27, 9) - numeric.columns(27, 9)).amax();
+                assert!(d < 1e-7, "lever-arm columns: max |exact - numeric| = {d:e}");
                 assert!(numeric.columns(27, 9).amax() > 0.1, "the accelerometers must depend on the lever arm");
             }
             let diff = (exact.columns(6, 3) - numeric.columns(6, 3)).amax();

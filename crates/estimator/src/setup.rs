@@ -258,7 +258,7 @@ fn augmented_layout(nv: usize, sensors: &[SensorSpec]) -> Result<usize, Estimato
         };
         if s.is_augmented() && frame.is_none() {
             return Err(EstimatorError::Setup(format!(
-                "sensor '{}': only gyroscopes and accelerometers can have bias or registration states",
+                "sensor '{}': only gyroscopes and accelerometers can have bias, registration or lever-arm states",
                 s.name
             )));
         }
