@@ -20,7 +20,6 @@ use kinefuse_estimator::so3::{exp_so3, log_so3};
 use kinefuse_model::Vec3;
 
 use crate::BatchError;
-use crate::epochs::Window;
 use crate::run::{EstimateOptions, Outcome, estimate_config};
 use crate::timing::{LagSearch, StreamOffset, joint_offset, marker_offset};
 
@@ -78,8 +77,7 @@ fn estimate_time_offsets(
     let inputs = crate::inputs::load(cfg, &opts.overrides)?;
     let names = inputs.markers.as_ref().map(|m| m.marker_names.clone());
     let built = kinefuse_config::build(cfg, names.as_deref())?;
-    let window =
-        Window { start_s: opts.window.start_s.or(cfg.filter.start_s), end_s: opts.window.end_s.or(cfg.filter.end_s) };
+    let window = opts.window_for(cfg);
     let mut entry = prior.cloned().unwrap_or_default();
     let (mut attempts, mut from_config) = (Vec::new(), Vec::new());
     if cfg.time_offset.markers_s.is_some() {
@@ -108,15 +106,6 @@ fn estimate_time_offsets(
     Ok(TimeOffsetEstimates { entry: any.then_some(entry), attempts, from_config })
 }
 
-/// Reads the registration file a config names (an empty one without).
-fn read_registration(cfg: &Config) -> Result<RegistrationFile, BatchError> {
-    let Some(rel) = &cfg.registration.file else { return Ok(RegistrationFile::default()) };
-    let path = cfg.resolve(rel);
-    let text = std::fs::read_to_string(&path)
-        .map_err(|e| BatchError::Data(format!("[registration] file {}: cannot read: {e}", path.display())))?;
-    toml::from_str(&text).map_err(|e| BatchError::Data(format!("{}: {e}", path.display())))
-}
-
 /// Runs the passes; the last one's registration is the result.
 pub fn calibrate(
     config: &Config,
@@ -131,7 +120,8 @@ pub fn calibrate(
         .map_err(|e| BatchError::Output { path: scratch_dir.to_path_buf(), message: e.to_string() })?;
     let mut cfg = config.clone();
     cfg.registration.estimate = true;
-    let mut prior_file = read_registration(&cfg)?;
+    // The config's registration file (an empty one without) is the starting point.
+    let mut prior_file = kinefuse_config::read_registration_file(&cfg)?.map(|(_, f)| f).unwrap_or_default();
     let mut time_offset = prior_file.time_offset.clone();
     let (mut time_offsets, mut time_offsets_from_config) = (Vec::new(), Vec::new());
     if let Some(search) = &opts.time_offset {

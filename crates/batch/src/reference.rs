@@ -79,30 +79,25 @@ fn find(files: &[TruthFile], column: &str, offset_s: f64) -> Option<(usize, Vec<
 /// Maps the truth files onto the state with the config's `[truth]` rules.
 pub fn build(cfg: &Config, built: &Built, files: &[TruthFile]) -> Result<Reference, BatchError> {
     let model = &built.setup.model;
-    if !cfg.truth.time_offset_s.is_finite() {
+    // The stream offsets were checked when the config was built; the reference's own one is checked here.
+    let own = cfg.truth.time_offset_s;
+    if !own.is_finite() || own.abs() > 1.0 {
         return Err(BatchError::Data(format!(
-            "{}: [truth] time-offset-s = {} must be finite",
-            cfg.source.display(),
-            cfg.truth.time_offset_s
+            "{}: [truth] time-offset-s = {own}: must be finite and at most 1 s in magnitude (seconds, not ms)",
+            cfg.source.display()
         )));
     }
     let off = match cfg.truth.clock {
-        _ if cfg.truth.time_offset_s != 0.0 && cfg.truth.clock != TruthClock::Imu => {
+        _ if own != 0.0 && cfg.truth.clock != TruthClock::Imu => {
             return Err(BatchError::Data(format!(
                 "{}: [truth] sets both clock and time-offset-s; keep one of them",
                 cfg.source.display()
             )));
         }
-        TruthClock::Imu => cfg.truth.time_offset_s,
+        TruthClock::Imu => own,
         TruthClock::Markers => built.marker_time_offset_s,
         TruthClock::Joints => built.joint_time_offset_s,
     };
-    if !off.is_finite() || off.abs() > 1.0 {
-        return Err(BatchError::Data(format!(
-            "{}: [truth] time-offset-s = {off}: must be finite and at most 1 s in magnitude (seconds, not ms)",
-            cfg.source.display()
-        )));
-    }
     let mut r = Reference::default();
     for (k, joint) in built.joint_names.iter().enumerate() {
         let jid = k + 1;

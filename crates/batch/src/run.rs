@@ -112,6 +112,17 @@ pub struct EstimateOptions {
     pub smooth: bool,
 }
 
+impl EstimateOptions {
+    /// The measurement window: each bound of [`Self::window`] where given, else the config's `[filter]`.
+    #[must_use]
+    pub fn window_for(&self, config: &kinefuse_config::Config) -> Window {
+        Window {
+            start_s: self.window.start_s.or(config.filter.start_s),
+            end_s: self.window.end_s.or(config.filter.end_s),
+        }
+    }
+}
+
 /// Everything an `estimate` job produced.
 #[derive(Debug)]
 pub struct Outcome {
@@ -159,10 +170,7 @@ pub fn estimate_config(
     let inputs = crate::inputs::load(&config, &opts.overrides)?;
     let names = inputs.markers.as_ref().map(|m| m.marker_names.clone());
     let mut built = kinefuse_config::build(&config, names.as_deref())?;
-    let window = Window {
-        start_s: opts.window.start_s.or(config.filter.start_s),
-        end_s: opts.window.end_s.or(config.filter.end_s),
-    };
+    let window = opts.window_for(&config);
     // Release (zero-torque tightening) time: flag > config > detection rule.
     let mut warnings = inputs.warnings.clone();
     if let Some(measured) = &built.time_offset_measured_on {

@@ -104,15 +104,16 @@ impl Signal {
         }
         Some(v0 + (v1 - v0) * (t - t0) / (t1 - t0))
     }
+}
 
-    fn median_step_s(&self) -> f64 {
-        let mut d: Vec<f64> = self.t_s.windows(2).map(|w| w[1] - w[0]).collect();
-        if d.is_empty() {
-            return f64::NAN;
-        }
-        d.sort_by(f64::total_cmp);
-        d[d.len() / 2]
+/// Median sample interval of a time column, s (NaN for fewer than two samples).
+fn median_step_s(t_s: &[f64]) -> f64 {
+    let mut d: Vec<f64> = t_s.windows(2).map(|w| w[1] - w[0]).collect();
+    if d.is_empty() {
+        return f64::NAN;
     }
+    d.sort_by(f64::total_cmp);
+    d[d.len() / 2]
 }
 
 /// Pearson correlation of `gyro(t)` with `reference(t − lag)` over the samples where both exist.
@@ -147,7 +148,7 @@ fn correlation(gyro: &Signal, reference: &Signal, lag_s: f64, max_gap_s: f64) ->
 fn best_lag(gyro: &Signal, reference: &Signal, search: &LagSearch) -> Result<(f64, f64, usize), String> {
     search.validate()?;
     let step = search.step_s;
-    let max_gap = 3.0 * reference.median_step_s();
+    let max_gap = 3.0 * median_step_s(&reference.t_s);
     let k_max = (search.max_s / step).round() as i64;
     let grid: Vec<(f64, f64, usize)> = (-k_max..=k_max)
         .map(|k| {
@@ -321,7 +322,7 @@ pub fn marker_offset(
     }
     crate::epochs::check_increasing(&inputs.imu_path.display().to_string(), &inputs.imu.time_s)?;
     crate::epochs::check_increasing(&trial.source.display().to_string(), &trial.time_s)?;
-    let step = Signal { t_s: trial.time_s.clone(), v: Vec::new() }.median_step_s();
+    let step = median_step_s(&trial.time_s);
     if !(step > 0.0) {
         return Err(BatchError::Data(format!("{}: fewer than two marker frames", trial.source.display())));
     }
@@ -380,7 +381,7 @@ pub fn joint_offset(
     let t = table.time()?.to_vec();
     crate::epochs::check_increasing(&inputs.imu_path.display().to_string(), &inputs.imu.time_s)?;
     crate::epochs::check_increasing(&table.source.display().to_string(), &t)?;
-    let step = Signal { t_s: t.clone(), v: Vec::new() }.median_step_s();
+    let step = median_step_s(&t);
     if !(step > 0.0) {
         return Err(BatchError::Data(format!("{}: fewer than two encoder rows", table.source.display())));
     }

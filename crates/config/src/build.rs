@@ -634,15 +634,22 @@ fn time_offset_of(cfg: &Config, key: &str, config: Option<f64>, file: Option<f64
     Ok(v)
 }
 
-/// Applies `[registration] file` to the IMU frames (and its base tilt to the gravity) of `model`; returns
-/// what was applied.
-fn apply_registration_file(cfg: &Config, model: &mut Model) -> Result<AppliedRegistration, ConfigError> {
-    let Some(rel) = &cfg.registration.file else { return Ok(AppliedRegistration::default()) };
+/// Reads the `[registration] file` a config names: its resolved path and contents, `None` without one. An
+/// unreadable file is an error naming the config, a malformed one an error naming the file.
+pub fn read_registration_file(cfg: &Config) -> Result<Option<(std::path::PathBuf, RegistrationFile)>, ConfigError> {
+    let Some(rel) = &cfg.registration.file else { return Ok(None) };
     let path = cfg.resolve(rel);
     let text = std::fs::read_to_string(&path).map_err(|e| {
         ConfigError::new(&cfg.source, format!("[registration] file {}: cannot read: {e}", path.display()))
     })?;
-    let file: RegistrationFile = toml::from_str(&text).map_err(|e| ConfigError::new(&path, e.to_string()))?;
+    let file = toml::from_str(&text).map_err(|e| ConfigError::new(&path, e.to_string()))?;
+    Ok(Some((path, file)))
+}
+
+/// Applies `[registration] file` to the IMU frames (and its base tilt to the gravity) of `model`; returns
+/// what was applied.
+fn apply_registration_file(cfg: &Config, model: &mut Model) -> Result<AppliedRegistration, ConfigError> {
+    let Some((path, file)) = read_registration_file(cfg)? else { return Ok(AppliedRegistration::default()) };
     let (mut applied, mut levers) = (Vec::new(), Vec::new());
     for e in &file.imus {
         let Some(imu) = cfg.imus.iter().find(|i| i.name == e.name) else {

@@ -428,8 +428,8 @@ mod tests {
                 augmented_columns(&setup, &rows, &x, &hx, m, &mut aug);
                 let d = (aug.columns(9, 18) - numeric.columns(9, 18)).amax();
                 assert!(d < 1e-7, "augmented columns: max |exact - numeric| = {d:e}");
-                // The lever-arm columns (zeroed by augmented_columns, then differenced) are those of the
-                // full numeric Jacobian, and not zero.
+                // The exact lever-arm columns (zeroed by augmented_columns, then written) match central
+                // differences, and are not zero.
                 assert!(aug.columns(27, 9).amax() == 0.0);
                 lever_columns(&setup, &mut workers[0], target, &rows, &x, &mut aug);
                 let d = (aug.columns(27, 9) - numeric.columns(27, 9)).amax();

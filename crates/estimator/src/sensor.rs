@@ -255,5 +255,11 @@ mod tests {
         acc.predict(&model, &data, &x, &mut out);
         let rotated = exp_so3(&Vec3::from(delta)).transpose() * Vec3::from(reference);
         assert!((Vec3::from(out) - rotated).norm() < 1e-12);
+        // The gyroscope of the moved frame reads what the unmoved one does.
+        let gyro = SensorSpec::new("g", SensorKind::Gyroscope { frame }, DMatrix::identity(3, 3));
+        let (mut g, mut g_moved) = ([0.0; 3], [0.0; 3]);
+        gyro.predict(&model, &data, &x, &mut g);
+        gyro.predict(&moved, &data_moved, &x, &mut g_moved);
+        assert!((Vec3::from(g) - Vec3::from(g_moved)).norm() < 1e-12);
     }
 }
