@@ -40,6 +40,18 @@ pub struct Data {
     pub mass_chol: DMatrix<f64>,
     /// Frame Jacobian scratch/output, 6×nv, rows `[linear; angular]`.
     pub jacobian: Matrix6xX<f64>,
+    /// `∂τ/∂q` (nv×nv, [`rnea_derivatives`](crate::rnea_derivatives)).
+    pub dtau_dq: DMatrix<f64>,
+    /// `∂τ/∂q̇` (nv×nv).
+    pub dtau_dv: DMatrix<f64>,
+    /// `∂q̈/∂q` (nv×nv, [`aba_derivatives`](crate::aba_derivatives)).
+    pub ddq_dq: DMatrix<f64>,
+    /// `∂q̈/∂q̇` (nv×nv).
+    pub ddq_dv: DMatrix<f64>,
+    /// `∂q̈/∂τ = M⁻¹` (nv×nv, full symmetric).
+    pub minv: DMatrix<f64>,
+    /// World-frame quantities of the last derivative pass.
+    pub deriv: crate::derivatives::DerivativeData,
     pub(crate) ycrb: Vec<Inertia>,
     pub(crate) ia: Vec<ArticulatedInertia>,
     pub(crate) pa: Vec<Force>,
@@ -70,6 +82,12 @@ impl Data {
             mass_matrix: DMatrix::zeros(nv, nv),
             mass_chol: DMatrix::zeros(nv, nv),
             jacobian: Matrix6xX::zeros(nv),
+            dtau_dq: DMatrix::zeros(nv, nv),
+            dtau_dv: DMatrix::zeros(nv, nv),
+            ddq_dq: DMatrix::zeros(nv, nv),
+            ddq_dv: DMatrix::zeros(nv, nv),
+            minv: DMatrix::zeros(nv, nv),
+            deriv: crate::derivatives::DerivativeData::new(n, nv),
             ycrb: vec![Inertia::ZERO; n],
             ia: vec![ArticulatedInertia::default(); n],
             pa: vec![Force::ZERO; n],

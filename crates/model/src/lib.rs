@@ -30,6 +30,7 @@
 mod aba;
 mod crba;
 mod data;
+mod derivatives;
 mod error;
 mod frames;
 mod kinematics;
@@ -44,6 +45,7 @@ pub use urdf_rs;
 pub use aba::{aba, cholesky_in_place, cholesky_solve_in_place, forward_dynamics_cholesky};
 pub use crba::crba;
 pub use data::Data;
+pub use derivatives::{DerivativeData, FrameDerivatives, aba_derivatives, kinematics_derivatives, rnea_derivatives};
 pub use error::ModelError;
 pub use frames::{
     ImuReading, ReferenceFrame, frame_acceleration, frame_classical_acceleration, frame_jacobian, frame_placement,
