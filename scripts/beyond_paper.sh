@@ -1,22 +1,23 @@
 #!/usr/bin/env bash
 # Issue #7 ablations on the TCMA recordings: each beyond-the-paper feature switched on alone and together
 # (docs/results.md, "Beyond the paper", is written from this output). Usage: scripts/beyond_paper.sh [OUT_DIR]
+# TCMA=<folder> runs on another copy of the dataset (default: the bundled data/tcma).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-TCMA=${TCMA:-../shared/data/tcma}
+TCMA=${TCMA:-data/tcma}
 OUT=${1:-out/beyond}
-SHARED=$(cd "$TCMA/../.." && pwd)
+TCMA_ABS=$(cd "$TCMA" && pwd)
 cargo build --release -q -p kinefuse-cli
 K=target/release/kinefuse
 mkdir -p "$OUT/configs"
-# variant NAME BASE EXTRA-TOML: BASE with EXTRA appended, data paths made absolute.
+# variant NAME BASE EXTRA-TOML: BASE with EXTRA appended, data paths made absolute (into $TCMA).
 variant() {
-  sed "s#\"../../../shared#\"$SHARED#g" "config/tcma/$2.toml" > "$OUT/configs/$1.toml"
+  sed "s#\"../../data/tcma/#\"$TCMA_ABS/#g" "config/tcma/$2.toml" > "$OUT/configs/$1.toml"
   printf '\n%b\n' "$3" >> "$OUT/configs/$1.toml"
 }
 # without NAME BASE SECTION: BASE with its last section SECTION (to the end of the file) removed.
 without() {
-  sed "s#\"../../../shared#\"$SHARED#g; /^\[$3\]/,\$d" "config/tcma/$2.toml" > "$OUT/configs/$1.toml"
+  sed "s#\"../../data/tcma/#\"$TCMA_ABS/#g; /^\[$3\]/,\$d" "config/tcma/$2.toml" > "$OUT/configs/$1.toml"
 }
 variant pendulum-imu-adaptive pendulum-imu '[adaptive-noise]'
 variant pendulum-imu-registration pendulum-imu '[registration]\nestimate = true\nsigma0-deg = 5'

@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# Runs every shipped TCMA config on every trial of ../shared/data/tcma it applies to, then tabulates the
+# Runs every shipped TCMA config on every trial of data/tcma (or $TCMA) it applies to, then tabulates the
 # RMSDs (docs/results.md is written from this output). Usage: scripts/tcma_results.sh [OUT_DIR]
 set -euo pipefail
 cd "$(dirname "$0")/.."
-TCMA=${TCMA:-../shared/data/tcma}
+TCMA=${TCMA:-data/tcma}
 OUT=${1:-out/tcma}
 cargo build --release -q -p kinefuse-cli
 K=target/release/kinefuse

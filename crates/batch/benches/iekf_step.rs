@@ -67,8 +67,8 @@ fn time_steps(c: &Case, iters: u64) -> Duration {
 }
 
 fn bench(cr: &mut Criterion) {
-    let shared = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared");
-    assert!(shared.is_dir(), "the benchmark needs ../shared beside the checkout");
+    let tcma = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/tcma");
+    assert!(tcma.is_dir(), "the benchmark reads the bundled TCMA trials in data/tcma");
     let mut g = cr.benchmark_group("iekf_step");
     for (name, config) in [
         ("pendulum_imu", "config/tcma/pendulum-imu.toml"),

@@ -143,7 +143,7 @@ pub fn load(cfg: &Config, ov: &Overrides) -> Result<Inputs, BatchError> {
     // silently wrong.
     let mut warnings = Vec::new();
     if let Some(imu_file) = &ov.imu {
-        // Canonical (the files were just read): `config/tcma/../../../shared/x` and `../shared/x` are one folder.
+        // Canonical (the files were just read): `config/tcma/../../data/x` and `data/x` are one folder.
         let folder = |p: &Path| {
             p.canonicalize().or_else(|_| std::path::absolute(p)).ok().and_then(|a| a.parent().map(Path::to_path_buf))
         };

@@ -7,15 +7,15 @@ mod common;
 
 use std::path::{Path, PathBuf};
 
-use common::{TempDir, repo, shared, toml_path};
+use common::{TempDir, data, repo, toml_path};
 use kinefuse_batch::run::{EstimateOptions, estimate};
 
 fn pendulum_urdf() -> PathBuf {
-    shared("tcma/models/pendulum.urdf")
+    data("tcma/models/pendulum.urdf")
 }
 
 fn pendulum_imu() -> PathBuf {
-    shared("tcma/trials/pendulum_T1/imu.csv")
+    data("tcma/trials/pendulum_T1/imu.csv")
 }
 
 /// A small valid IMU-only pendulum config; `imu_section` replaces the `[[imu]]` entries, `extra` is
@@ -124,7 +124,7 @@ fn unknown_frame_suggests_the_close_name() {
     let msg = err(&cfg, &EstimateOptions::default());
     has(&msg, &["frame.toml", "imu_midle", "did you mean", "imu_middle"]);
     // The same for a marker whose frame comes from a wrong prefix.
-    let markers = format!("[data]\nmarkers = {}\n", toml_path(&shared("tcma/trials/pendulum_T1/markers.trc")));
+    let markers = format!("[data]\nmarkers = {}\n", toml_path(&data("tcma/trials/pendulum_T1/markers.trc")));
     let text = config(
         &pendulum_imu(),
         IMUS,
@@ -139,7 +139,7 @@ fn unknown_frame_suggests_the_close_name() {
 #[test]
 fn configured_marker_missing_from_the_trc_lists_the_trcs_markers() {
     let dir = TempDir::new("marker");
-    let trc = shared("tcma/trials/pendulum_T1/markers.trc");
+    let trc = data("tcma/trials/pendulum_T1/markers.trc");
     // `Ghost` has a frame (so the config itself is valid) but no column in the TRC.
     let text = config(
         &pendulum_imu(),

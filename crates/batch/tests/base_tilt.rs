@@ -9,7 +9,7 @@
 
 mod common;
 
-use common::{TempDir, q_rmsd_after, same_bits, shared, toml_path};
+use common::{TempDir, data, q_rmsd_after, same_bits, toml_path};
 use kinefuse_batch::calibrate::{CalibrateOptions, calibrate};
 use kinefuse_batch::run::{EstimateOptions, Outcome, estimate};
 use kinefuse_config::AugmentKind;
@@ -37,7 +37,7 @@ fn tilted_gravity() -> Vec3 {
 
 /// Simulates the tilted robot (optionally at rest for the first `rest_s`) and writes the trial.
 fn trial(dir: &TempDir, rest_s: f64) -> kinefuse_sim::Trial {
-    let mut model = load_urdf(shared("tcma/models/iiwa7.urdf")).unwrap().with_gravity(tilted_gravity());
+    let mut model = load_urdf(data("tcma/models/iiwa7.urdf")).unwrap().with_gravity(tilted_gravity());
     // Light viscous friction keeps the undamped arm from pumping energy into the light wrist joints
     // (which otherwise spin up within seconds); the estimator does not model it, its τ states absorb it.
     model.damping = vec![0.5, 0.5, 0.2, 0.2, 0.05, 0.05];
@@ -114,7 +114,7 @@ q-columns = {{ {q} }}
 tau-columns = {{ {tau} }}
 {extra}
 "#,
-        urdf = toml_path(&shared("tcma/models/iiwa7.urdf")),
+        urdf = toml_path(&data("tcma/models/iiwa7.urdf")),
         gx = g.x,
         gy = g.y,
         gz = g.z,

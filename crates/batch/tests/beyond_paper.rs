@@ -8,7 +8,7 @@
 
 mod common;
 
-use common::{TempDir, q_rmsd_after, same_bits, shared, toml_path, zoh_torque};
+use common::{TempDir, data, q_rmsd_after, same_bits, toml_path, zoh_torque};
 use kinefuse_batch::calibrate::{CalibrateOptions, calibrate, write_registration};
 use kinefuse_batch::run::{EstimateOptions, Outcome, estimate};
 use kinefuse_config::AugmentKind;
@@ -46,7 +46,7 @@ fn trial(dir: &TempDir, faulty: bool) -> kinefuse_sim::Trial {
 
 /// Simulates the pendulum after `fault(model, k, spec)` has changed IMU `k`'s true mounting or sensor.
 fn trial_with(dir: &TempDir, fault: impl Fn(&mut Model, usize, &mut ImuSpec)) -> kinefuse_sim::Trial {
-    let mut model = load_urdf(shared("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
+    let mut model = load_urdf(data("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
     let mut imus = Vec::new();
     for (k, name) in IMUS.iter().enumerate() {
         let mut spec =
@@ -109,7 +109,7 @@ q-columns = {{ q1 = "q_q1", q2 = "q_q2", q3 = "q_q3" }}
 tau-columns = {{ q1 = "tau_q1", q2 = "tau_q2", q3 = "tau_q3" }}
 {extra}
 "#,
-        urdf = toml_path(&shared("tcma/models/pendulum.urdf")),
+        urdf = toml_path(&data("tcma/models/pendulum.urdf")),
     );
     dir.write(name, &text)
 }
@@ -392,7 +392,7 @@ fn joint_axis_in_imu(model: &Model, name: &str) -> Vec3 {
 
 #[test]
 fn lever_arms_are_recovered_where_the_motion_observes_them() {
-    let nominal = load_urdf(shared("tcma/models/pendulum.urdf")).unwrap();
+    let nominal = load_urdf(data("tcma/models/pendulum.urdf")).unwrap();
     let levers = lever_faults(&nominal);
     let ideal_dir = TempDir::new("lever_ideal");
     let ideal_truth = trial(&ideal_dir, false);
@@ -458,7 +458,7 @@ fn lever_arms_are_recovered_where_the_motion_observes_them() {
 /// result, with no augmented states, then tracks the torques as the ideal configuration does.
 #[test]
 fn calibrate_writes_lever_arms_in_urdf_axes_that_the_estimator_applies() {
-    let nominal = load_urdf(shared("tcma/models/pendulum.urdf")).unwrap();
+    let nominal = load_urdf(data("tcma/models/pendulum.urdf")).unwrap();
     let levers = lever_faults(&nominal);
     let dir = TempDir::new("lever_calibrate");
     trial_with(&dir, |model, k, _| {

@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{TempDir, repo};
+use common::{TempDir, data, data_dir, repo};
 use kinefuse_batch::inputs::Overrides;
 use kinefuse_batch::run::{EstimateOptions, Outcome, estimate};
 use kinefuse_estimator::StepStatus;
@@ -20,14 +20,13 @@ gate = { marker = 0.9999, imu-distance = 60.0 }
 fn config(dir: &TempDir, name: &str, extra: &str) -> std::path::PathBuf {
     let base = std::fs::read_to_string(repo("config/pipeline/pendulum-estimator.toml")).unwrap();
     // Make the bundled data paths absolute (the copy lives in a temporary folder).
-    let data = repo("data/tcma_pendulum_T1");
-    let text = base.replace("../../data/tcma_pendulum_T1", &data.display().to_string()) + extra;
+    let text = base.replace("\"../../data/", &format!("\"{}/", data_dir().display())) + extra;
     dir.write(name, &text)
 }
 
 fn corrupt(dir: &TempDir) -> (std::path::PathBuf, std::path::PathBuf) {
-    let data = repo("data/tcma_pendulum_T1");
-    let mut markers = kinefuse_io::read_trc(&data.join("markers.trc")).unwrap();
+    let trial = data("tcma/trials/pendulum_T1");
+    let mut markers = kinefuse_io::read_trc(&trial.join("markers.trc")).unwrap();
     let name = |n: &str| markers.marker_names.iter().position(|m| m == n).unwrap();
     let (a, b, ghost) = (name("MiddleO"), name("LowerO"), name("UpperX"));
     for (i, t) in markers.time_s.clone().iter().enumerate() {
@@ -41,7 +40,7 @@ fn corrupt(dir: &TempDir) -> (std::path::PathBuf, std::path::PathBuf) {
     }
     let trc = dir.join("markers_faulty.trc");
     kinefuse_io::write_trc(&trc, &markers).unwrap();
-    let mut imu = kinefuse_io::read_imu_csv(&data.join("imu.csv")).unwrap();
+    let mut imu = kinefuse_io::read_imu_csv(&trial.join("imu.csv")).unwrap();
     let k = imu.names().iter().position(|n| *n == "imu_middle").unwrap();
     for (i, t) in imu.time_s.clone().iter().enumerate() {
         if (6.0..6.06).contains(t) {

@@ -6,7 +6,7 @@ mod common;
 
 use std::sync::Arc;
 
-use common::{repo, same_bits, shared};
+use common::{repo, same_bits};
 use kinefuse_batch::epochs::{self, Window};
 use kinefuse_batch::run::{EstimateOptions, RunResult, estimate, run};
 use kinefuse_estimator::{FilterSetup, Iekf, StepReport};
@@ -48,7 +48,7 @@ fn assert_same(r: &RunResult, epochs: &[epochs::Epoch], hand: &(Vec<Vec<f64>>, V
 
 #[test]
 fn estimate_and_run_equal_manual_stepping() {
-    shared("tcma/trials/pendulum_T1/markers.trc");
+    repo("data/tcma/trials/pendulum_T1/markers.trc");
     // IMU + markers + zero-torque rows + the tightened prior from a given time (schedules), with the
     // markers' own epochs at the start of the window: every kind of epoch the runner produces.
     let opts = EstimateOptions {

@@ -20,7 +20,7 @@
 
 mod common;
 
-use common::{TempDir, shared, toml_path};
+use common::{TempDir, data, toml_path};
 use kinefuse_batch::run::{EstimateOptions, estimate};
 use kinefuse_model::{Vec3, load_urdf};
 use kinefuse_sim::{ImuSpec, SimConfig, TorqueProfile, simulate};
@@ -40,7 +40,7 @@ fn zoh_torque() -> TorqueProfile {
 
 #[test]
 fn noisy_imus_recover_q_and_tau() {
-    let urdf = shared("tcma/models/pendulum.urdf");
+    let urdf = data("tcma/models/pendulum.urdf");
     let model = load_urdf(&urdf).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
     let q0 = [0.3, -0.2, 0.4];
     let imu = |name: &str| ImuSpec {

@@ -18,7 +18,7 @@
 
 mod common;
 
-use common::{repo, shared};
+use common::{data, repo};
 use kinefuse_batch::epochs::Window;
 use kinefuse_batch::run::{EstimateOptions, Outcome, estimate};
 use kinefuse_estimator::StepStatus;
@@ -54,7 +54,7 @@ fn window_to(end_s: f64) -> EstimateOptions {
 
 fn pendulum_files() {
     for f in ["imu.csv", "markers.trc", "ik.mot", "id.sto"] {
-        shared(&format!("tcma/trials/pendulum_T1/{f}"));
+        repo(&format!("data/tcma/trials/pendulum_T1/{f}"));
     }
 }
 
@@ -92,14 +92,14 @@ fn pendulum_imu_and_imu_markers() {
 fn kuka_imu_on_trial_1() {
     let t1 = "tcma/trials/kuka_T1";
     let mut opts = window_to(2.0);
-    opts.overrides.imu = Some(shared(&format!("{t1}/imu.csv")));
-    opts.overrides.truth = vec![shared(&format!("{t1}/encoders.csv"))];
+    opts.overrides.imu = Some(data(&format!("{t1}/imu.csv")));
+    opts.overrides.truth = vec![data(&format!("{t1}/encoders.csv"))];
     let o = run("config/tcma/kuka-imu.toml", &opts);
     assert!(o.inputs.imu_path.ends_with("kuka_T1/imu.csv"), "the override replaced the config's T2");
     assert_eq!(o.result.t_s.len(), 201, "100 Hz, 0 … 2 s");
     assert!(o.result.reports.iter().all(|r| r.rows == 36), "6 IMUs × 6 rows");
     // q-from-truth: q0 is the first encoder sample (kuka_T1/encoders.csv).
-    let enc = kinefuse_io::read_csv_table(&shared(&format!("{t1}/encoders.csv"))).unwrap();
+    let enc = kinefuse_io::read_csv_table(&data(&format!("{t1}/encoders.csv"))).unwrap();
     for j in 0..6 {
         let first = enc.require(&format!("q{}", j + 1)).unwrap()[0];
         assert!((o.x0[j] - first).abs() < 1e-12, "joint {j}: x0 {} vs first encoder sample {first}", o.x0[j]);
@@ -118,8 +118,8 @@ fn kuka_imu_on_trial_1() {
 fn kuka_t2_self_calibrating_from_the_imus_alone() {
     let opts = EstimateOptions {
         overrides: kinefuse_batch::inputs::Overrides {
-            imu: Some(shared("tcma/trials/kuka_T2/imu.csv")),
-            truth: vec![shared("tcma/trials/kuka_T2/encoders.csv")],
+            imu: Some(data("tcma/trials/kuka_T2/imu.csv")),
+            truth: vec![data("tcma/trials/kuka_T2/encoders.csv")],
             ..Default::default()
         },
         smooth: true,

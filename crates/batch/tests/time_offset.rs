@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::{TempDir, repo, same_bits, shared, toml_path};
+use common::{TempDir, data, repo, same_bits, toml_path};
 use kinefuse_batch::calibrate::{CalibrateOptions, calibrate};
 use kinefuse_batch::epochs::Window;
 use kinefuse_batch::inputs::{Overrides, load};
@@ -26,7 +26,7 @@ const MARKERS: [&str; 12] = [
 
 /// Simulates the trial (IMUs late by `late_s`) into `dir`.
 fn trial(dir: &TempDir, late_s: f64) {
-    let model = load_urdf(shared("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
+    let model = load_urdf(data("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
     let imus = IMUS
         .iter()
         .map(|n| ImuSpec {
@@ -91,7 +91,7 @@ q-columns = {{ q1 = "q_q1", q2 = "q_q2", q3 = "q_q3" }}
 tau-columns = {{ q1 = "tau_q1", q2 = "tau_q2", q3 = "tau_q3" }}
 {extra}
 "#,
-        urdf = toml_path(&shared("tcma/models/pendulum.urdf")),
+        urdf = toml_path(&data("tcma/models/pendulum.urdf")),
         names = names.join(", "),
     );
     dir.write(name, &text)
@@ -250,7 +250,7 @@ fn offsets_in_milliseconds_by_mistake_and_a_doubly_given_truth_clock_are_refused
 
 #[test]
 fn the_bundled_kuka_trial_has_the_imu_to_encoder_delay_the_dataset_readme_reports() {
-    // README (../shared/data/tcma): "Residual IMU-encoder delay (not applied): T1 +21 ms", from the gyro
+    // README (data/tcma/README.md): "Residual IMU-encoder delay (not applied): T1 +21 ms", from the gyro
     // residual after registration; this estimate uses only the angular speeds.
     let cfg = kinefuse_config::load(repo("config/pipeline/kuka-encoders-estimator.toml")).unwrap();
     let inputs = load(&cfg, &Overrides::default()).unwrap();
@@ -274,11 +274,11 @@ fn the_bundled_kuka_trial_has_the_imu_to_encoder_delay_the_dataset_readme_report
 
 /// `--imu` of one trial with the markers / reference still taken from the config's `[data]` (another trial's
 /// folder) would fuse or score two recordings against each other: the run says so. The same folder reached by
-/// another path (`config/tcma/../../../shared/…` vs `…/shared/…`) is not a mismatch.
+/// another path (`config/tcma/../../data/…` vs `crates/batch/../../data/…`) is not a mismatch.
 #[test]
 fn an_imu_file_from_another_trial_than_the_configs_markers_and_reference_is_warned_about() {
     let cfg = kinefuse_config::load(repo("config/tcma/pendulum-imu-markers.toml")).unwrap();
-    let other = Overrides { imu: Some(shared("tcma/trials/pendulum_T2/imu.csv")), ..Overrides::default() };
+    let other = Overrides { imu: Some(data("tcma/trials/pendulum_T2/imu.csv")), ..Overrides::default() };
     let w = load(&cfg, &other).unwrap().warnings;
     assert_eq!(w.len(), 3, "{w:#?}");
     for what in ["markers", "truth"] {
@@ -288,12 +288,12 @@ fn an_imu_file_from_another_trial_than_the_configs_markers_and_reference_is_warn
         );
     }
     assert!(w.iter().all(|m| m.contains("pendulum_T2/imu.csv") && m.contains("pendulum_T1")), "{w:#?}");
-    let same = Overrides { imu: Some(shared("tcma/trials/pendulum_T1/imu.csv")), ..Overrides::default() };
+    let same = Overrides { imu: Some(repo("data/tcma/trials/pendulum_T1/imu.csv")), ..Overrides::default() };
     assert!(load(&cfg, &same).unwrap().warnings.is_empty());
     let all = Overrides {
-        imu: Some(shared("tcma/trials/pendulum_T2/imu.csv")),
-        markers: Some(shared("tcma/trials/pendulum_T2/markers.trc")),
-        truth: vec![shared("tcma/trials/pendulum_T2/ik.mot")],
+        imu: Some(data("tcma/trials/pendulum_T2/imu.csv")),
+        markers: Some(data("tcma/trials/pendulum_T2/markers.trc")),
+        truth: vec![data("tcma/trials/pendulum_T2/ik.mot")],
         ..Overrides::default()
     };
     assert!(load(&cfg, &all).unwrap().warnings.is_empty());

@@ -36,7 +36,7 @@ fn failed(out: &Output) -> String {
 #[test]
 fn trc_to_c3d_to_trc_in_mm() {
     let dir = temp_dir("markers");
-    let trc = repo().join("data/tcma_pendulum_T1/markers.trc");
+    let trc = repo().join("data/tcma/trials/pendulum_T1/markers.trc");
     let c3d = dir.join("markers.c3d");
     let back = dir.join("back_mm.trc");
     let s = ok(&convert(&[&trc, &c3d], &[]));
@@ -97,7 +97,7 @@ fn imu_exports_to_wide_csv() {
 #[test]
 fn unsupported_pairs_and_broken_inputs_are_clear_errors() {
     let dir = temp_dir("errors");
-    let trc = repo().join("data/tcma_pendulum_T1/markers.trc");
+    let trc = repo().join("data/tcma/trials/pendulum_T1/markers.trc");
     let e = failed(&convert(&[&trc, &dir.join("x.csv")], &[]));
     assert!(e.contains("cannot convert `.trc` to `.csv`") && e.contains("supported:"), "{e}");
     let e = failed(&convert(&[&trc, &dir.join("x.c3d")], &["--units", "mm"]));

@@ -30,8 +30,8 @@ truth = ["{enc}"]
 [recorder]
 out = "{out}"
 "#,
-        imu = r.join("data/tcma_kuka_T1/imu.csv").display(),
-        enc = r.join("data/tcma_kuka_T1/encoders.csv").display(),
+        imu = r.join("data/tcma/trials/kuka_T1/imu.csv").display(),
+        enc = r.join("data/tcma/trials/kuka_T1/encoders.csv").display(),
         est = est.display(),
         out = dir.join("rec").display(),
     );
@@ -53,8 +53,8 @@ out = "{out}"
 
     let rec: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("recorder.json")).unwrap()).unwrap();
-    let imu = kinefuse_io::read_imu_csv(&r.join("data/tcma_kuka_T1/imu.csv")).unwrap();
-    let enc = kinefuse_io::read_csv_table(&r.join("data/tcma_kuka_T1/encoders.csv")).unwrap();
+    let imu = kinefuse_io::read_imu_csv(&r.join("data/tcma/trials/kuka_T1/imu.csv")).unwrap();
+    let enc = kinefuse_io::read_csv_table(&r.join("data/tcma/trials/kuka_T1/encoders.csv")).unwrap();
     for (topic, n) in [
         ("imu", (imu.n_samples() * imu.imus.len()) as u64),
         ("joints", enc.n_rows() as u64),

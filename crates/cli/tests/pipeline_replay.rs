@@ -29,8 +29,8 @@ config = "{est}"
 [recorder]
 out = "{out}"
 "#,
-        imu = r.join("data/tcma_pendulum_T1/imu.csv").display(),
-        trc = r.join("data/tcma_pendulum_T1/markers.trc").display(),
+        imu = r.join("data/tcma/trials/pendulum_T1/imu.csv").display(),
+        trc = r.join("data/tcma/trials/pendulum_T1/markers.trc").display(),
         est = r.join("config/pipeline/pendulum-estimator.toml").display(),
         out = dir.join("rec").display(),
     );
@@ -60,8 +60,8 @@ fn lossless_replay_equals_offline_estimate_and_loses_nothing() {
     // Nothing lost: the recorder saw every sample, without sequence gaps.
     let rec: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("recorder.json")).unwrap()).unwrap();
-    let imu = kinefuse_io::read_imu_csv(&repo().join("data/tcma_pendulum_T1/imu.csv")).unwrap();
-    let trc = kinefuse_io::read_trc(&repo().join("data/tcma_pendulum_T1/markers.trc")).unwrap();
+    let imu = kinefuse_io::read_imu_csv(&repo().join("data/tcma/trials/pendulum_T1/imu.csv")).unwrap();
+    let trc = kinefuse_io::read_trc(&repo().join("data/tcma/trials/pendulum_T1/markers.trc")).unwrap();
     let expect = [
         ("imu", (imu.n_samples() * imu.imus.len()) as u64),
         ("mocap", trc.n_frames() as u64),

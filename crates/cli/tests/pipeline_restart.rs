@@ -40,8 +40,8 @@ out = "{out}"
 flush-interval-s = 0.05
 "#,
         pid = std::process::id(),
-        imu = r.join("data/tcma_pendulum_T1/imu.csv").display(),
-        trc = r.join("data/tcma_pendulum_T1/markers.trc").display(),
+        imu = r.join("data/tcma/trials/pendulum_T1/imu.csv").display(),
+        trc = r.join("data/tcma/trials/pendulum_T1/markers.trc").display(),
         est = r.join("config/pipeline/pendulum-estimator.toml").display(),
         out = dir.join("rec").display(),
     );

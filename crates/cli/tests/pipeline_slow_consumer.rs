@@ -32,7 +32,7 @@ config = "{est}"
 topics = ["imu", "estimate", "events"]
 out = "{out}"
 "#,
-        imu = r.join("data/tcma_pendulum_T1/imu.csv").display(),
+        imu = r.join("data/tcma/trials/pendulum_T1/imu.csv").display(),
         est = r.join("config/pipeline/pendulum-estimator.toml").display(),
         out = dir.join("rec").display(),
     );

@@ -45,8 +45,8 @@ config = "{est}"
 [recorder]
 out = "{out}"
 "#,
-        imu = r.join("data/tcma_pendulum_T1/imu.csv").display(),
-        trc = r.join("data/tcma_pendulum_T1/markers.trc").display(),
+        imu = r.join("data/tcma/trials/pendulum_T1/imu.csv").display(),
+        trc = r.join("data/tcma/trials/pendulum_T1/markers.trc").display(),
         est = est.display(),
         out = dir.join("rec").display(),
     );

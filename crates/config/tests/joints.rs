@@ -1,10 +1,13 @@
 //! `[model] joints` selects the estimated joints; the others are locked at `[model] locked` (default 0).
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::path::Path;
 
 fn cfg(model_extra: &str) -> String {
-    let urdf = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tcma/models/pendulum.urdf");
+    let urdf = common::data("tcma/models/pendulum.urdf");
+    let urdf = urdf.display();
     format!(
         r#"[model]
 urdf = "{urdf}"

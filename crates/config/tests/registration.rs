@@ -2,6 +2,8 @@
 //! link's correction about its joint axis is held (nothing distal tells it from the joint angle).
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use kinefuse_config::{AugmentKind, build, load};
 
 #[test]
@@ -35,8 +37,8 @@ fn lever_arm_states_and_bad_lever_arm_input() {
     let dir = std::env::temp_dir().join(format!("kinefuse-config-lever-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     // Data paths made absolute, so that the copy works from the temporary folder.
-    let shared = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared");
-    let text = std::fs::read_to_string(base).unwrap().replace("\"../../../shared", &format!("\"{shared}"));
+    let data = common::data_dir();
+    let text = std::fs::read_to_string(base).unwrap().replace("\"../../data/", &format!("\"{}/", data.display()));
     let write = |name: &str, extra: &str| {
         let p = dir.join(name);
         std::fs::write(&p, format!("{text}\n{extra}\n")).unwrap();

@@ -367,7 +367,7 @@ mod tests {
     }
 
     fn exact_torque_columns_check(augmented: bool) {
-        let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tcma/models/pendulum.urdf");
+        let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/tcma/models/pendulum.urdf");
         let model = load_urdf(p).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
         let mut sensors = vec![];
         for (k, name) in ["imu_upper", "imu_middle", "imu_lower"].iter().enumerate() {

@@ -222,7 +222,7 @@ mod tests {
     /// a rotation state on top rotates that reading; the gyroscope does not see δp.
     #[test]
     fn a_lever_arm_is_the_accelerometer_moved_on_its_body() {
-        let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tcma/models/pendulum.urdf");
+        let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../data/tcma/models/pendulum.urdf");
         let model = load_urdf(p).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
         let frame = model.frame_id("imu_middle").unwrap();
         let d = Vec3::new(0.04, -0.03, 0.02);

@@ -1007,7 +1007,7 @@ mod tests {
     const Q_TRUE: [f64; 6] = [0.3, 0.5, -0.4, 0.8, 0.2, -0.6];
 
     fn tcma() -> Option<PathBuf> {
-        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/tcma");
+        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/tcma");
         if p.is_dir() {
             Some(p)
         } else {

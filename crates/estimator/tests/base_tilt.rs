@@ -2,6 +2,8 @@
 //! measurement and process models against a model built with the tilted gravity, and setup errors.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::sync::Arc;
 
 use kinefuse_estimator::so3::exp_so3;
@@ -9,10 +11,8 @@ use kinefuse_estimator::{BaseTilt, FilterOptions, FilterSetup, Iekf, Observation
 use kinefuse_model::{Model, Vec3, load_urdf};
 use nalgebra::{DMatrix, DVector};
 
-const TCMA: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tcma/models");
-
 fn kuka() -> Model {
-    load_urdf(format!("{TCMA}/iiwa7.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
+    load_urdf(common::data("tcma/models/iiwa7.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
 }
 
 fn imus(model: &Model) -> Vec<SensorSpec> {
@@ -46,7 +46,8 @@ fn the_vertical_first_joint_is_the_yaw_gauge() {
     assert_eq!(BaseTilt::yaw_gauge_joints(&kuka(), 0.087), vec![0]);
     // The pendulum's joints are horizontal: no yaw gauge (the tilt about a horizontal first joint's axis is
     // held in the config instead, see kinefuse-config's base_tilt test).
-    let pendulum = load_urdf(format!("{TCMA}/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
+    let pendulum =
+        load_urdf(common::data("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
     assert!(BaseTilt::yaw_gauge_joints(&pendulum, 0.087).is_empty());
 }
 

@@ -17,6 +17,8 @@
 //! prediction only (they are `h = τ_j`, the same as a torque sensor with sign 1).
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::sync::Arc;
 
 use kinefuse_estimator::{
@@ -25,13 +27,11 @@ use kinefuse_estimator::{
 use kinefuse_model::{Model, Vec3, load_urdf};
 use nalgebra::{DMatrix, DVector};
 
-const URDF: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tcma/models/pendulum.urdf");
 const DT: f64 = 1.0 / 128.0;
 const T1: f64 = DT;
 
 fn pendulum() -> Model {
-    assert!(std::path::Path::new(URDF).is_file(), "shared data missing: {URDF} (these tests need ../shared)");
-    load_urdf(URDF).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
+    load_urdf(common::data("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
 }
 
 /// IMUs with the TCMA noise levels (R = cov × 150), two markers, an encoder and a torque sensor.

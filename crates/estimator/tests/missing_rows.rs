@@ -3,6 +3,8 @@
 //! apart. Also: the number of Jacobian threads does not change a step.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::sync::Arc;
 
 use kinefuse_estimator::{
@@ -11,7 +13,6 @@ use kinefuse_estimator::{
 use kinefuse_model::{Model, Se3, Vec3, load_urdf};
 use nalgebra::{DMatrix, DVector};
 
-const URDF: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tcma/models/pendulum.urdf");
 const DT: f64 = 1.0 / 128.0;
 /// The 16 markers of `config/tcma/pendulum-imu-markers.toml`.
 const MARKERS: [&str; 16] = [
@@ -20,8 +21,7 @@ const MARKERS: [&str; 16] = [
 ];
 
 fn pendulum() -> Model {
-    assert!(std::path::Path::new(URDF).is_file(), "shared data missing: {URDF} (these tests need ../shared)");
-    load_urdf(URDF).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
+    load_urdf(common::data("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
 }
 
 /// IMUs, the markers (except `skip`), zero-torque rows: the TCMA IMU + markers setup.

@@ -2,6 +2,8 @@
 //! step at the filter's own time predicts nothing.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::sync::Arc;
 
 use kinefuse_estimator::{
@@ -10,12 +12,10 @@ use kinefuse_estimator::{
 use kinefuse_model::{Vec3, load_urdf};
 use nalgebra::{DMatrix, DVector};
 
-const URDF: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tcma/models/pendulum.urdf");
 const DT: f64 = 1.0 / 128.0;
 
 fn setup() -> Arc<FilterSetup> {
-    assert!(std::path::Path::new(URDF).is_file(), "shared data missing: {URDF}");
-    let model = load_urdf(URDF).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
+    let model = load_urdf(common::data("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
     let mut s = Vec::new();
     for name in ["imu_upper", "imu_lower"] {
         let frame = model.frame_id(name).unwrap();

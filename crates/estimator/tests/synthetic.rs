@@ -1,6 +1,8 @@
 //! Noise-free synthetic trials: the filter recovers q and τ from ideal IMU signals.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::sync::Arc;
 
 use kinefuse_estimator::*;
@@ -8,8 +10,7 @@ use kinefuse_model::{Data, Model, Vec3, aba, imu_reading, load_urdf};
 use nalgebra::{DMatrix, DVector};
 
 fn pendulum() -> Model {
-    let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tcma/models/pendulum.urdf");
-    load_urdf(p).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
+    load_urdf(common::data("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
 }
 
 /// Ideal gyro + accelerometer of the three pendulum IMUs along a trajectory driven by smooth torques.

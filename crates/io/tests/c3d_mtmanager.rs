@@ -1,7 +1,9 @@
 //! C3D: TRC → C3D → read back (the bundled pendulum trial); MT Manager: a small export written here.
 #![allow(clippy::unwrap_used)]
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::PathBuf;
 
 use kinefuse_io::c3d::{read_c3d, write_c3d};
 use kinefuse_io::mtmanager::read_mtmanager_imu;
@@ -16,7 +18,7 @@ fn scratch(name: &str) -> PathBuf {
 
 #[test]
 fn trc_to_c3d_round_trip_on_the_bundled_trial() {
-    let trc = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/tcma_pendulum_T1/markers.trc");
+    let trc = common::data("tcma/trials/pendulum_T1/markers.trc");
     let mut trial = read_trc(&trc).unwrap();
     // Occlude one observation so the invalid-point path is exercised.
     trial.positions_m[5][3] = [f64::NAN; 3];

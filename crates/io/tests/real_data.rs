@@ -1,4 +1,4 @@
-//! Reads every real file of the shared datasets and checks facts stated in their READMEs.
+//! Reads every real file of the bundled datasets (`data/`) and checks facts stated in their READMEs.
 #![allow(clippy::unwrap_used)]
 
 mod common;

@@ -19,7 +19,7 @@ fn inputs(n: usize, seed: u64) -> Vec<f64> {
 }
 
 fn bench(c: &mut Criterion) {
-    let urdf = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/reference/kuka_iiwa_model.urdf");
+    let urdf = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/reference/kuka_iiwa_model.urdf");
     let model = load_urdf(&urdf).unwrap();
     let mut data = Data::new(&model);
     let (q, v, a, tau) = (inputs(7, 1), inputs(7, 2), inputs(7, 3), inputs(7, 4));

@@ -1,10 +1,8 @@
-//! Golden tests against Pinocchio 4.1 (`../shared/data/reference/iiwa_reference.json`, schema in its README).
+//! Golden tests against Pinocchio 4.1 (`data/reference/iiwa_reference.json`, schema in its README).
 //! Set `KINEFUSE_REFERENCE_JSON` to run the same checks on another file of the same schema.
 #![allow(clippy::unwrap_used)]
 
 mod common;
-
-use std::path::PathBuf;
 
 use common::{assert_close, assert_slice_close};
 use kinefuse_model::*;
@@ -19,9 +17,7 @@ struct Reference {
 }
 
 fn load() -> Reference {
-    let path = std::env::var_os("KINEFUSE_REFERENCE_JSON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| common::shared_dir().join("data/reference/iiwa_reference.json"));
+    let path = common::reference_json();
     let text = std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let json: Value = serde_json::from_str(&text).unwrap();
     assert!(json["schema"].as_str().unwrap().starts_with("iiwa-pinocchio-reference/1"));

@@ -32,7 +32,7 @@ const BRANCHED: &str = r#"<robot name="branched">
 </robot>"#;
 
 fn iiwa() -> Model {
-    load_urdf(common::shared_dir().join("data/reference/kuka_iiwa_model.urdf")).unwrap()
+    load_urdf(common::data("reference/kuka_iiwa_model.urdf")).unwrap()
 }
 fn branched() -> Model {
     parse_urdf(BRANCHED).unwrap().with_gravity(Vec3::new(0.1, -9.7, 0.3))

@@ -1,7 +1,9 @@
 //! Energy conservation of the integrator (TCMA triple pendulum) and the trial files.
 #![allow(clippy::unwrap_used)]
 
-use std::path::{Path, PathBuf};
+mod common;
+
+use std::path::PathBuf;
 
 use kinefuse_io::{ImuRecording, MarkerTrial, read_csv_table, read_imu_csv, read_trc};
 use kinefuse_model::{Data, Model, Vec3, load_urdf};
@@ -10,9 +12,7 @@ use kinefuse_sim::{
 };
 
 fn tcma_pendulum() -> Model {
-    let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tcma/models/pendulum.urdf");
-    assert!(Path::new(p).is_file(), "missing {p} (shared/ must sit beside the checkout)");
-    load_urdf(p).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
+    load_urdf(common::data("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
 }
 
 /// Zero torque, no damping, dt = 1e-4, 2 s: the mechanical energy drifts by less than 1e-8 of the
@@ -43,9 +43,7 @@ fn zero_torque_conserves_energy() {
 /// With URDF damping `d` and zero torque, energy falls at the rate `Σ d_i q̇_i²` (power balance).
 #[test]
 fn damping_dissipates_energy_at_the_right_rate() {
-    let urdf =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tcma/models/pendulum.urdf"))
-            .unwrap();
+    let urdf = std::fs::read_to_string(common::data("tcma/models/pendulum.urdf")).unwrap();
     let urdf = urdf.replace("<axis xyz=\"0 0 1\"/>", "<axis xyz=\"0 0 1\"/><dynamics damping=\"0.2\" friction=\"0\"/>");
     let m = kinefuse_model::parse_urdf(&urdf).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
     let cfg = SimConfig {
@@ -123,9 +121,7 @@ fn assert_markers_eq(a: &MarkerTrial, b: &MarkerTrial) {
 
 #[test]
 fn write_dir_round_trips_through_kinefuse_io() {
-    let urdf =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/tcma/models/pendulum.urdf"))
-            .unwrap();
+    let urdf = std::fs::read_to_string(common::data("tcma/models/pendulum.urdf")).unwrap();
     let urdf =
         urdf.replace("<axis xyz=\"0 0 1\"/>", "<axis xyz=\"0 0 1\"/><dynamics damping=\"0.05\" friction=\"0\"/>");
     let m = kinefuse_model::parse_urdf(&urdf).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));

@@ -1,6 +1,8 @@
 //! Independent cross-check against OpenSim 4.6: the 3-link pendulum of
-//! `shared/data/opensim_pendulum/` (see its README.md), simulated there with accuracy 1e-10.
+//! `data/opensim_pendulum/` (see its README.md), simulated there with accuracy 1e-10.
 #![allow(clippy::unwrap_used)]
+
+mod common;
 
 use std::path::PathBuf;
 
@@ -9,13 +11,7 @@ use kinefuse_model::{Data, Model, Vec3, aba, forward_kinematics_acc, imu_reading
 use kinefuse_sim::{ImuSpec, SimConfig, TorqueProfile, Trial, simulate};
 
 fn dir() -> PathBuf {
-    let p = PathBuf::from(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/opensim_pendulum"));
-    assert!(
-        p.join("truth.csv").is_file(),
-        "OpenSim dataset missing at {} (shared/ must sit beside the checkout)",
-        p.display()
-    );
-    p
+    common::data("opensim_pendulum")
 }
 
 fn model() -> Model {

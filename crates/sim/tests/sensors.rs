@@ -2,15 +2,15 @@
 //! consistency of the ideal readings with the ground truth, and configuration errors.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use kinefuse_model::{Data, Model, Vec3, forward_kinematics_acc, imu_reading, load_urdf, parse_urdf, rnea};
 use kinefuse_sim::{
     ImuSpec, MarkerSpec, SimConfig, SimError, TorqueProfile, Trial, simulate, simulate_with_truth_rate,
 };
 
 fn pendulum3() -> Model {
-    let p = concat!(env!("CARGO_MANIFEST_DIR"), "/../../../shared/data/opensim_pendulum/pendulum3.urdf");
-    assert!(std::path::Path::new(p).is_file(), "missing {p} (shared/ must sit beside the checkout)");
-    load_urdf(p).unwrap().with_gravity(Vec3::new(0.0, 0.0, -9.81))
+    load_urdf(common::data("opensim_pendulum/pendulum3.urdf")).unwrap().with_gravity(Vec3::new(0.0, 0.0, -9.81))
 }
 
 fn torque() -> TorqueProfile {
@@ -273,11 +273,7 @@ fn different_rates_share_a_union_grid() {
 fn ideal_readings_are_the_model_at_the_true_state() {
     // The accelerometer contains the q̈ of the true torque: the ideal readings equal imu_reading at
     // (q, q̇, q̈) of the truth, and rnea(q, q̇, q̈) = τ + τ_damping.
-    let urdf = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../../shared/data/opensim_pendulum/pendulum3.urdf"
-    ))
-    .unwrap();
+    let urdf = std::fs::read_to_string(common::data("opensim_pendulum/pendulum3.urdf")).unwrap();
     let damped =
         urdf.replace("<axis xyz=\"1 0 0\"/>", "<axis xyz=\"1 0 0\"/><dynamics damping=\"0.3\" friction=\"0\"/>");
     let m = parse_urdf(&damped).unwrap().with_gravity(Vec3::new(0.0, 0.0, -9.81));

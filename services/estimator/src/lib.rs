@@ -583,7 +583,7 @@ mod tests {
     }
 
     fn pendulum_imu() -> ImuRecording {
-        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/tcma_pendulum_T1/imu.csv");
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/tcma/trials/pendulum_T1/imu.csv");
         kinefuse_io::read_imu_csv(&p).unwrap()
     }
 

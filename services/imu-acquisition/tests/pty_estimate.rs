@@ -81,7 +81,7 @@ fn imu_only_config(dir: &Path) -> std::path::PathBuf {
     let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
     let text = std::fs::read_to_string(repo.join("config/pipeline/pendulum-estimator.toml")).unwrap();
     assert!(text.contains("[markers]"), "the shipped config uses markers: they are removed here");
-    let data = repo.join("data/tcma_pendulum_T1/").canonicalize().unwrap();
+    let data = repo.join("data").canonicalize().unwrap();
     let mut out = String::new();
     let mut in_markers = false;
     for line in text.lines() {
@@ -91,7 +91,7 @@ fn imu_only_config(dir: &Path) -> std::path::PathBuf {
         if in_markers || line.starts_with("markers =") {
             continue;
         }
-        out.push_str(&line.replace("../../data/tcma_pendulum_T1/", &format!("{}/", data.display())));
+        out.push_str(&line.replace("\"../../data/", &format!("\"{}/", data.display())));
         out.push('\n');
     }
     let path = dir.join("pendulum-imu-only.toml");

@@ -3,13 +3,19 @@
 
 use std::path::PathBuf;
 
-/// Path of a file under the shared data folder (`/work/shared/data` next to the repo). Panics
-/// (test failure, never a skip) when the folder or the file is missing.
+/// The bundled datasets: `<repo>/data`, or the folder named by `KINEFUSE_DATA_DIR` (another copy of the
+/// same layout, data/README.md).
+pub fn data_dir() -> PathBuf {
+    std::env::var_os("KINEFUSE_DATA_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data"))
+}
+
+/// A file of the bundled datasets, `data_dir()/<rel>` (e.g. `tcma/trials/kuka_T1/imu.csv`). Panics (a
+/// test failure, never a skip) when it is missing.
 pub fn data(rel: &str) -> PathBuf {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data");
-    assert!(root.is_dir(), "shared data folder {} is missing: these tests need the real recordings", root.display());
-    let p = root.join(rel);
-    assert!(p.is_file(), "shared data file {} is missing", p.display());
+    let p = data_dir().join(rel);
+    assert!(p.is_file(), "data file {} is missing (see data/README.md)", p.display());
     p
 }
 

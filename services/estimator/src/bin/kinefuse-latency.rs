@@ -7,7 +7,7 @@
 //!   received − newest input published; compute = the filter step's own time (in the message); transport =
 //!   latency − compute.
 //!
-//! `kinefuse-latency [--rates 100,1000] [--seconds 5] [--tcma ../shared/data/tcma]`
+//! `kinefuse-latency [--rates 100,1000] [--seconds 5] [--tcma data/tcma]` (from the repository root)
 #![allow(clippy::unwrap_used)]
 
 use std::path::PathBuf;
@@ -28,8 +28,8 @@ struct Args {
     /// Seconds per measurement.
     #[arg(long, default_value_t = 5.0)]
     seconds: f64,
-    /// The TCMA dataset folder.
-    #[arg(long, default_value = "../shared/data/tcma")]
+    /// The TCMA dataset folder (default: the bundled copy, relative to the repository root).
+    #[arg(long, default_value = "data/tcma")]
     tcma: PathBuf,
 }
 

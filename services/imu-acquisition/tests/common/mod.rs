@@ -18,7 +18,7 @@ pub const DEADLINE: Duration = Duration::from_secs(10);
 
 /// A bundled file of the TCMA pendulum trial 1.
 pub fn bundled(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/tcma_pendulum_T1").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/tcma/trials/pendulum_T1").join(name)
 }
 
 /// A scratch folder, removed when dropped.
