@@ -183,12 +183,23 @@ struct EstimateArgs {
     /// Last measurement time used (s), overriding the config.
     #[arg(long, value_name = "S")]
     end: Option<f64>,
+    /// Jacobians, overriding the config's `[filter]`: `exact` (analytic derivatives) or `numeric`
+    /// (central differences, the reference path).
+    #[arg(long, value_enum)]
+    jacobian: Option<JacobianArg>,
     /// Output folder (created).
     #[arg(long)]
     out: PathBuf,
     /// No progress bar or table.
     #[arg(long, short)]
     quiet: bool,
+}
+
+/// `--jacobian`.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum JacobianArg {
+    Exact,
+    Numeric,
 }
 
 #[derive(Args)]
@@ -237,7 +248,18 @@ fn estimate(a: &EstimateArgs) -> Result<()> {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
     };
-    let outcome = kinefuse_batch::run::estimate(&a.config, &opts, &mut progress)
+    let mut config =
+        kinefuse_config::load(&a.config).with_context(|| format!("estimate with {}", a.config.display()))?;
+    if let Some(j) = a.jacobian {
+        use kinefuse_config::{JacobianName, MeasurementJacobianName, ProcessJacobianName};
+        config.filter.jacobian = Some(match j {
+            JacobianArg::Exact => JacobianName::Exact,
+            JacobianArg::Numeric => JacobianName::Numeric,
+        });
+        config.filter.process_jacobian = ProcessJacobianName::default();
+        config.filter.measurement_jacobian = MeasurementJacobianName::default();
+    }
+    let outcome = kinefuse_batch::run::estimate_config(config, &opts, &mut progress)
         .with_context(|| format!("estimate with {}", a.config.display()))?;
     bar.finish_and_clear();
     let s = kinefuse_batch::output::write(&a.out, &outcome).with_context(|| format!("writing {}", a.out.display()))?;

@@ -9,8 +9,8 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::ConfigError;
 use crate::schema::{
-    Config, Cov3, CovarianceUpdateName, MeasurementJacobianName, PerJoint, ProcessJacobianName, RegistrationFile,
-    TimeOffsetEntry,
+    Config, Cov3, CovarianceUpdateName, JacobianName, MeasurementJacobianName, PerJoint, ProcessJacobianName,
+    RegistrationFile, TimeOffsetEntry,
 };
 
 /// Initial state `(q, q̇, τ)` and covariance.
@@ -399,13 +399,26 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         CovarianceUpdateName::Joseph => CovarianceUpdate::Joseph,
         CovarianceUpdateName::Simple => CovarianceUpdate::Simple,
     };
-    opts.process_jacobian = match f.process_jacobian {
+    let (process_jacobian, measurement_jacobian) = match f.jacobian {
+        None => (f.process_jacobian, f.measurement_jacobian),
+        Some(_)
+            if f.process_jacobian != ProcessJacobianName::default()
+                || f.measurement_jacobian != MeasurementJacobianName::default() =>
+        {
+            return bad("jacobian", "set either `jacobian` or `process-jacobian` / `measurement-jacobian`, not both");
+        }
+        Some(JacobianName::Exact) => (ProcessJacobianName::Exact, MeasurementJacobianName::Exact),
+        Some(JacobianName::Numeric) => (ProcessJacobianName::Flow, MeasurementJacobianName::Numeric),
+    };
+    opts.process_jacobian = match process_jacobian {
         ProcessJacobianName::Flow => ProcessJacobian::Flow,
         ProcessJacobianName::Linearised => ProcessJacobian::Linearised,
+        ProcessJacobianName::Exact => ProcessJacobian::Exact,
     };
-    opts.measurement_jacobian = match f.measurement_jacobian {
+    opts.measurement_jacobian = match measurement_jacobian {
         MeasurementJacobianName::Numeric => MeasurementJacobian::Numeric,
         MeasurementJacobianName::ExactTorque => MeasurementJacobian::ExactTorque,
+        MeasurementJacobianName::Exact => MeasurementJacobian::Exact,
     };
     if let Some(a) = cfg.adaptive_noise.as_ref().filter(|a| a.enabled) {
         let kinds = a.sensors.clone().unwrap_or_else(|| vec!["gyro".into(), "accel".into(), "marker".into()]);

@@ -155,6 +155,9 @@ pub struct FilterSection {
     /// (τ columns exactly: measurements are affine in τ at fixed q, q̇).
     #[serde(default)]
     pub measurement_jacobian: MeasurementJacobianName,
+    /// Both Jacobians: `exact` (analytic derivatives) or `numeric` (central differences). Cannot be
+    /// combined with `process-jacobian` / `measurement-jacobian`.
+    pub jacobian: Option<JacobianName>,
     /// Apply URDF `<dynamics damping>` in the process model.
     #[serde(default)]
     pub joint_damping: bool,
@@ -196,6 +199,8 @@ pub enum ProcessJacobianName {
     Flow,
     /// RK4 on the linearised dynamics.
     Linearised,
+    /// Chain rule through the RK4 stages with analytic dynamics derivatives.
+    Exact,
 }
 
 /// Measurement Jacobian form.
@@ -207,6 +212,18 @@ pub enum MeasurementJacobianName {
     Numeric,
     /// Exact τ columns.
     ExactTorque,
+    /// Every joint-state column from analytic derivatives.
+    Exact,
+}
+
+/// Both Jacobians at once (`jacobian = …`).
+#[derive(Clone, Copy, Debug, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum JacobianName {
+    /// Analytic derivatives for `G` and `H` (`process-jacobian = "exact"`, `measurement-jacobian = "exact"`).
+    Exact,
+    /// Central differences for both (`"flow"`, `"numeric"`): the reference path.
+    Numeric,
 }
 
 /// One value for every joint, or one per joint (in model joint order).

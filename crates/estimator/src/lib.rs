@@ -10,6 +10,7 @@
 //! [`Observation`]s and call [`Iekf::step`] — the same code path for batch and live runs.
 
 mod error;
+mod exact;
 mod iekf;
 pub mod integrity;
 mod jacobian;

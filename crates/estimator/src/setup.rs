@@ -26,6 +26,10 @@ pub enum ProcessJacobian {
     /// linearisation: `G = I + A + A²/2 + A³/6 + A⁴/24`, `A = J dt` — the paper's `F = expm(J dt)` to fourth
     /// order, at a quarter of the dynamics evaluations.
     Linearised,
+    /// Exact: the chain rule through the RK4 stages with the analytic ABA derivatives at each stage
+    /// (`kinefuse_model::aba_derivatives`); the prior is the same as the numeric paths'. Base-tilt columns
+    /// stay central differences.
+    Exact,
 }
 
 /// How the measurement Jacobian `H = ∂h/∂x` is formed.
@@ -37,6 +41,10 @@ pub enum MeasurementJacobian {
     /// Central differences for the q and q̇ columns; the τ columns exactly (`J_lin M⁻¹` for
     /// accelerometers, `±e_j` for torque rows): measurements are affine in τ at fixed (q, q̇).
     ExactTorque,
+    /// Every joint-state column exactly, from one analytic derivative pass (ABA derivatives and frame
+    /// velocity/acceleration derivatives); the augmented columns as on the other paths (biases,
+    /// registrations and lever arms exact, base tilt by central differences).
+    Exact,
 }
 
 /// Numeric options of the filter.

@@ -179,13 +179,7 @@ pub fn kinematics_derivatives(
 /// Derivatives of inverse dynamics `τ = RNEA(q, q̇, q̈)`: writes `data.dtau_dq` (`∂τ/∂q`), `data.dtau_dv`
 /// (`∂τ/∂q̇`), `data.mass_matrix` (`∂τ/∂q̈ = M`, full symmetric) and `data.tau`, and leaves the placements
 /// and the world-frame quantities of [`DerivativeData`] in `data.deriv`. Allocates nothing.
-pub fn rnea_derivatives(
-    model: &Model,
-    data: &mut Data,
-    q: &[f64],
-    qd: &[f64],
-    qdd: &[f64],
-) -> Result<(), ModelError> {
+pub fn rnea_derivatives(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], qdd: &[f64]) -> Result<(), ModelError> {
     check_len("q", q, model.nq)?;
     check_len("v", qd, model.nv)?;
     check_len("a", qdd, model.nv)?;
@@ -294,7 +288,11 @@ impl FrameDerivatives {
             .get(id)
             .ok_or_else(|| ModelError::UnknownFrame { name: format!("#{id}"), candidates: vec![] })?;
         if self.dv_dq.ncols() != model.nv {
-            return Err(ModelError::SizeMismatch { what: "frame derivative columns", expected: model.nv, found: self.dv_dq.ncols() });
+            return Err(ModelError::SizeMismatch {
+                what: "frame derivative columns",
+                expected: model.nv,
+                found: self.dv_dq.ncols(),
+            });
         }
         let j = f.parent_joint;
         let d = &data.deriv;
