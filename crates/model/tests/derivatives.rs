@@ -78,7 +78,10 @@ fn central(h: f64, mut f: impl FnMut(f64) -> Vec<f64>) -> Vec<f64> {
 fn assert_column(what: &str, exact: impl Fn(usize) -> f64, fd: &[f64], scale: f64) {
     for (r, want) in fd.iter().enumerate() {
         let got = exact(r);
-        assert!((got - want).abs() <= 1e-6 * scale.max(1.0), "{what} row {r}: exact {got:.12e}, central difference {want:.12e}");
+        assert!(
+            (got - want).abs() <= 1e-6 * scale.max(1.0),
+            "{what} row {r}: exact {got:.12e}, central difference {want:.12e}"
+        );
     }
 }
 
@@ -124,7 +127,12 @@ fn rnea_and_aba_derivatives_match_central_differences() {
                         }
                         aba(&m, &mut fd_data, &q2, &v2, &t2).unwrap().as_slice().to_vec()
                     });
-                    assert_column(&format!("{name} case {case} dqdd_d{which} col {col}"), |r| mat[(r, col)], &fd, scale);
+                    assert_column(
+                        &format!("{name} case {case} dqdd_d{which} col {col}"),
+                        |r| mat[(r, col)],
+                        &fd,
+                        scale,
+                    );
                 }
             }
         }
@@ -168,7 +176,11 @@ fn frame_derivatives_match_central_differences() {
                     for (which, dv, da) in [("q", &fdv.dv_dq, &fdv.da_dq), ("v", &fdv.dv_dv, &fdv.da_dv)] {
                         let fd = central(1e-6, |s| {
                             let (mut q2, mut v2) = (q.clone(), qd.clone());
-                            if which == "q" { q2[col] += s } else { v2[col] += s }
+                            if which == "q" {
+                                q2[col] += s
+                            } else {
+                                v2[col] += s
+                            }
                             frame_motion(&m, &mut fd_data, id, &q2, &v2, &qdd)
                         });
                         assert_column(&what(&format!("dv_d{which}")), |r| dv[(r, col)], &fd[..6], 10.0);
