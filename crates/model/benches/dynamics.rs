@@ -48,6 +48,18 @@ fn bench(c: &mut Criterion) {
             forward_dynamics_cholesky(&model, &mut data, black_box(&q), black_box(&v), black_box(&tau)).unwrap();
         })
     });
+    // Analytic derivatives (Pinocchio 4.1 on this kind of machine: computeRNEADerivatives 2.9 µs,
+    // computeABADerivatives 3.7 µs, ABA 1.6 µs; docs/performance.md).
+    g.bench_function("rnea_derivatives", |b| {
+        b.iter(|| {
+            rnea_derivatives(&model, &mut data, black_box(&q), black_box(&v), black_box(&a)).unwrap();
+        })
+    });
+    g.bench_function("aba_derivatives", |b| {
+        b.iter(|| {
+            aba_derivatives(&model, &mut data, black_box(&q), black_box(&v), black_box(&tau)).unwrap();
+        })
+    });
     let imu = model.frame_id("lbr_iiwa_link_7").unwrap();
     g.bench_function("aba_plus_imu_reading", |b| {
         b.iter(|| {
