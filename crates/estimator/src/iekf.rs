@@ -19,12 +19,19 @@ use std::sync::Arc;
 use nalgebra::{DMatrix, DVector, DVectorView};
 
 use crate::error::EstimatorError;
+use crate::integrity::Gate;
 use crate::jacobian::{
     KinLevel, Row, Target, Worker, augmented_columns, base_tilt_columns, evaluate, jacobian, lever_columns,
     torque_columns,
 };
 use crate::sensor::SensorKind;
-use crate::setup::{CovarianceUpdate, FilterSetup, MeasurementJacobian, ProcessJacobian};
+use crate::setup::{AdaptiveNoise, CovarianceUpdate, FilterSetup, MeasurementJacobian, ProcessJacobian};
+
+mod monitor;
+mod noise;
+
+use monitor::IntegrityMonitor;
+use noise::NoiseAdaptation;
 
 /// A measurement of one sensor at the step's time. Only the first `dim` values are read; any non-finite
 /// value (e.g. an occluded marker's NaN) makes the whole block absent.
@@ -97,6 +104,8 @@ pub struct StepReport {
 #[derive(Debug)]
 struct Workspace {
     workers: Vec<Worker>,
+    /// Scratch of the exact (analytic) Jacobians.
+    exact: crate::exact::ExactScratch,
     g: DMatrix<f64>,
     h: DMatrix<f64>,
     ht: DMatrix<f64>,
@@ -130,6 +139,7 @@ impl Workspace {
         let threads = setup.options.threads;
         Self {
             workers: (0..threads).map(|_| Worker::new(setup, cap)).collect(),
+            exact: crate::exact::ExactScratch::new(setup),
             g: DMatrix::zeros(n, n),
             h: DMatrix::zeros(cap, n),
             ht: DMatrix::zeros(n, cap),
@@ -161,6 +171,238 @@ impl Workspace {
     }
 }
 
+/// The step's stages that work on the workspace alone.
+impl Workspace {
+    /// `G = ∂Φ/∂x` at `x` over `dt` into `g`. Joint-state columns by central differences; the augmented
+    /// states are random walks, so their columns are exactly the identity block of Φ (zero in J).
+    fn process_jacobian(&mut self, setup: &FilterSetup, pool: Option<&rayon::ThreadPool>, x: &[f64], dt: f64) {
+        let n = setup.state_dim();
+        let base = setup.joint_state_dim();
+        if n > base {
+            self.g.columns_mut(base, n - base).fill(0.0);
+        }
+        match setup.options.process_jacobian {
+            ProcessJacobian::Flow => {
+                jacobian(setup, &mut self.workers, pool, Target::Process { dt }, x, n, base, &mut self.g);
+                // The base tilt moves gravity, so it drives q̈: its columns are not the identity (their own
+                // diagonal is, exactly, after the loop below).
+                base_tilt_columns(setup, &mut self.workers[0], Target::Process { dt }, x, n, &mut self.g);
+                for i in base..n {
+                    self.g[(i, i)] = 1.0;
+                }
+            }
+            ProcessJacobian::Exact => {
+                let w = &mut self.workers[0];
+                if !crate::exact::process_jacobian(
+                    setup,
+                    &mut w.data,
+                    &mut self.exact,
+                    x,
+                    dt,
+                    &mut w.minus,
+                    &mut self.g,
+                ) {
+                    // M(q) not positive definite at a stage: the reference path's columns instead.
+                    jacobian(setup, &mut self.workers, pool, Target::Process { dt }, x, n, base, &mut self.g);
+                }
+                base_tilt_columns(setup, &mut self.workers[0], Target::Process { dt }, x, n, &mut self.g);
+                for i in base..n {
+                    self.g[(i, i)] = 1.0;
+                }
+            }
+            ProcessJacobian::Linearised => {
+                // J = ∂f/∂x into g, then G = I + A(I + A/2(I + A/3(I + A/4))), A = J dt (Horner).
+                jacobian(setup, &mut self.workers, pool, Target::Dynamics, x, n, base, &mut self.g);
+                base_tilt_columns(setup, &mut self.workers[0], Target::Dynamics, x, n, &mut self.g);
+                self.g *= dt;
+                self.a.copy_from(&self.g);
+                self.a /= 4.0;
+                for i in 0..n {
+                    self.a[(i, i)] += 1.0;
+                }
+                for div in [3.0, 2.0, 1.0] {
+                    self.tmp_nn.gemm(1.0 / div, &self.g, &self.a, 0.0);
+                    for i in 0..n {
+                        self.tmp_nn[(i, i)] += 1.0;
+                    }
+                    std::mem::swap(&mut self.a, &mut self.tmp_nn);
+                }
+                std::mem::swap(&mut self.g, &mut self.a);
+            }
+        }
+    }
+
+    /// Stacks the rows present at `t_s` into `rows` and `y`: every observation whose values are all finite
+    /// (others flag [`StepStatus::DROPPED_NON_FINITE`]), then the zero-torque rows in force. Returns the
+    /// row count and the kinematics level the rows need.
+    fn gather_rows(
+        &mut self,
+        setup: &FilterSetup,
+        observations: &[Observation],
+        t_s: f64,
+        report: &mut StepReport,
+    ) -> Result<(usize, KinLevel), EstimatorError> {
+        let mut m = 0usize;
+        self.rows.clear();
+        let push = |ws: &mut Workspace, sensor: usize, vals: &[f64], m: &mut usize| {
+            let d = vals.len();
+            ws.rows.push(Row { sensor, offset: *m });
+            ws.y.rows_mut(*m, d).copy_from_slice(vals);
+            *m += d;
+        };
+        for o in observations {
+            let Some(s) = setup.sensors.get(o.sensor) else {
+                return Err(EstimatorError::UnknownSensor { index: o.sensor, count: setup.sensors.len() });
+            };
+            let vals = &o.values[..s.kind.dim()];
+            if vals.iter().any(|v| !v.is_finite()) {
+                report.status.0 |= StepStatus::DROPPED_NON_FINITE;
+                continue;
+            }
+            push(self, o.sensor, vals, &mut m);
+        }
+        for (i, s) in setup.sensors.iter().enumerate() {
+            if let SensorKind::ZeroTorque { from_s, .. } = s.kind
+                && t_s >= from_s
+            {
+                push(self, i, &[0.0], &mut m);
+            }
+        }
+        let level = self.rows.iter().fold(KinLevel::None, |level, r| {
+            let k = &setup.sensors[r.sensor].kind;
+            let need = if k.needs_acceleration() {
+                KinLevel::Dynamics
+            } else if k.needs_velocity() {
+                KinLevel::Velocity
+            } else if k.is_state_only() {
+                KinLevel::None
+            } else {
+                KinLevel::Placement
+            };
+            level.max(need)
+        });
+        Ok((m, level))
+    }
+
+    /// `h(x⁽ⁱ⁾)` into `hx` and `H = ∂h/∂x` at `x⁽ⁱ⁾` into `h` (first `m` rows), by the configured
+    /// [`MeasurementJacobian`], then the columns of the augmented states, lever arms and base tilt.
+    fn linearise(&mut self, setup: &FilterSetup, pool: Option<&rayon::ThreadPool>, level: KinLevel, m: usize) {
+        let target = Target::Measure { rows: &self.rows, level };
+        let x = self.x_it.as_slice();
+        {
+            let w = &mut self.workers[0];
+            evaluate(setup, &mut w.data, &mut w.rk, &mut w.tau, target, x, &mut w.plus);
+            self.hx.rows_mut(0, m).copy_from_slice(&w.plus[..m]);
+        }
+        let base = setup.joint_state_dim();
+        match setup.options.measurement_jacobian {
+            MeasurementJacobian::Numeric => {
+                jacobian(setup, &mut self.workers, pool, target, x, m, base, &mut self.h);
+            }
+            MeasurementJacobian::Exact => {
+                let w = &mut self.workers[0];
+                if !crate::exact::measurement_jacobian(
+                    setup,
+                    &mut w.data,
+                    &mut self.exact,
+                    &self.rows,
+                    level,
+                    x,
+                    m,
+                    &mut self.h,
+                ) {
+                    jacobian(setup, &mut self.workers, pool, target, x, m, base, &mut self.h);
+                }
+            }
+            MeasurementJacobian::ExactTorque => {
+                let nv = setup.nv();
+                jacobian(setup, &mut self.workers, pool, target, x, m, 2 * nv, &mut self.h);
+                if !torque_columns(setup, &mut self.workers[0], &self.rows, x, m, &mut self.h) {
+                    jacobian(setup, &mut self.workers, pool, target, x, m, base, &mut self.h);
+                }
+            }
+        }
+        augmented_columns(setup, &self.rows, x, self.hx.as_slice(), m, &mut self.h);
+        lever_columns(setup, &mut self.workers[0], target, &self.rows, x, &mut self.h);
+        base_tilt_columns(setup, &mut self.workers[0], target, x, m, &mut self.h);
+    }
+
+    /// `S = H P̌ Hᵀ + R` of the first `m` rows into `s` (`Hᵀ` into `ht`, `P̌ Hᵀ` into `pht`).
+    fn innovation_covariance(&mut self, m: usize, n: usize) {
+        let hm = self.h.view((0, 0), (m, n));
+        hm.transpose_to(&mut self.ht.view_mut((0, 0), (n, m)));
+        let htm = self.ht.view((0, 0), (n, m));
+        self.pht.view_mut((0, 0), (n, m)).gemm(1.0, &self.p_pred, &htm, 0.0);
+        let phtm = self.pht.view((0, 0), (n, m));
+        self.s.view_mut((0, 0), (m, m)).gemm_tr(1.0, &htm, &phtm, 0.0);
+        self.s.view_mut((0, 0), (m, m)).zip_apply(&self.r.view((0, 0), (m, m)), |s, r| *s += r);
+    }
+
+    /// The innovation gate at the prior (`ν = y − h(x̌)`, `S` of the first iteration): rejected blocks leave
+    /// the step, the rows are compacted and `R`, `S` rebuilt for the rest. Returns the rows left.
+    #[allow(clippy::too_many_arguments)]
+    fn gate(
+        &mut self,
+        setup: &FilterSetup,
+        monitor: &IntegrityMonitor,
+        gate: &Gate,
+        noise_scale: &[[f64; 3]],
+        t_s: f64,
+        m: usize,
+        report: &mut StepReport,
+    ) -> usize {
+        let n = setup.state_dim();
+        let (s, y, hx) = (&self.s, &self.y, &self.hx);
+        monitor.gate(gate, setup, &self.rows, |offset, d| block_mahalanobis(s, offset, d, y, hx), &mut self.kept);
+        let rejected = self.rows.len() - self.kept.len();
+        if rejected == 0 {
+            return m;
+        }
+        report.rejected = rejected;
+        report.status.0 |= StepStatus::GATED;
+        let m = compact_rows(&mut self.rows, &self.kept, setup, &mut self.y, &mut self.hx, &mut self.h, n);
+        report.rows = m;
+        if m > 0 {
+            fill_r(setup, &self.rows, m, t_s, noise_scale, &mut self.r);
+            self.innovation_covariance(m, n);
+        }
+        m
+    }
+
+    /// One Gauss–Newton step from `x_it` with this iteration's `S`: its Cholesky factor, the linearised
+    /// innovation `ν = y − h(x⁽ⁱ⁾) − H (x̌ − x⁽ⁱ⁾)`, `K = P̌ Hᵀ S⁻¹` and `x⁽ⁱ⁺¹⁾ = x̌ + K ν` into `x_it`; the
+    /// prior NIS on the `first` iteration. Returns the relative step, `None` when `S` is not positive
+    /// definite.
+    fn gauss_newton_step(&mut self, m: usize, n: usize, first: bool, report: &mut StepReport) -> Option<f64> {
+        let hm = self.h.view((0, 0), (m, n));
+        let phtm = self.pht.view((0, 0), (n, m));
+        if !cholesky_leading(&mut self.s, m) {
+            return None;
+        }
+        self.dx.copy_from(&self.x_pred);
+        self.dx -= &self.x_it;
+        let mut nu = self.nu.rows_mut(0, m);
+        nu.copy_from(&self.y.rows(0, m));
+        nu -= &self.hx.rows(0, m);
+        nu.gemv(-1.0, &hm, &self.dx, 1.0);
+        if first {
+            report.nis = mahalanobis(&self.s, m, self.nu.rows(0, m), &mut self.z);
+        }
+        // Kᵀ = S⁻¹ (P̌Hᵀ)ᵀ, column by column.
+        phtm.transpose_to(&mut self.kt.view_mut((0, 0), (m, n)));
+        let ld_kt = self.kt.nrows();
+        for col in self.kt.as_mut_slice().chunks_mut(ld_kt).take(n) {
+            cholesky_solve(&self.s, m, &mut col[..m]);
+        }
+        self.kt.view((0, 0), (m, n)).transpose_to(&mut self.k.view_mut((0, 0), (n, m)));
+        self.x_new.copy_from(&self.x_pred);
+        self.x_new.gemv(1.0, &self.k.view((0, 0), (n, m)), &self.nu.rows(0, m), 1.0);
+        let step = self.x_new.metric_distance(&self.x_it) / self.x_it.norm().max(1.0);
+        std::mem::swap(&mut self.x_it, &mut self.x_new);
+        Some(step)
+    }
+}
+
 /// A running filter: state `x = (q, q̇, τ)`, covariance `P`, time. Create one per stream.
 #[derive(Debug)]
 pub struct Iekf {
@@ -172,22 +414,21 @@ pub struct Iekf {
     pool: Option<rayon::ThreadPool>,
     steps: u64,
     history: Option<History>,
-    /// Adaptive-noise scale per sensor axis and the number of updates per sensor.
-    noise_scale: Vec<[f64; 3]>,
-    noise_updates: Vec<u64>,
-    /// Adaptive τ random walk: per-state factor on Q (1 except τ), and the updates counted for it.
-    q_scale: DVector<f64>,
-    q_updates: u64,
-    /// Initial covariance (for [`crate::integrity::NisReset`]).
-    p0: DMatrix<f64>,
-    /// χ² gate thresholds per gated kind and block dimension 0..=3.
-    gate_threshold: [[f64; 4]; 3],
-    /// Ring of `(nis, rows)` of the last steps for the NIS reset, and its sums.
-    nis_ring: Vec<(f64, f64)>,
-    nis_head: usize,
-    nis_sum: (f64, f64),
-    /// Consecutive steps whose every gated block was rejected.
-    gated_run: usize,
+    /// Adaptive measurement noise and τ random walk.
+    noise: NoiseAdaptation,
+    /// Innovation gate, covariance checks and the NIS reset.
+    monitor: IntegrityMonitor,
+}
+
+/// How the Gauss–Newton iterations ended.
+enum Iterated {
+    /// The last iterate is in `x_it`; `H`, `K` and `R` of the last iteration are in the workspace, with
+    /// this many rows.
+    Updated(usize),
+    /// No usable update: `S` not positive definite, no iteration run, or a non-finite iterate.
+    Skipped,
+    /// Every block failed the innovation gate.
+    AllGated,
 }
 
 /// What one filter step leaves for a fixed-interval smoother (see [`crate::smoother`]).
@@ -318,10 +559,8 @@ impl Iekf {
         };
         let cap = setup.max_rows().max(1);
         let ws = Workspace::new(&setup, cap);
-        let setup_sensors = setup.sensors.len();
-        let integrity = &setup.options.integrity;
-        let gate_threshold = integrity.gate.as_ref().map_or([[f64::INFINITY; 4]; 3], |g| g.thresholds());
-        let nis_window = integrity.nis_reset.as_ref().map_or(0, |r| r.window_steps);
+        let noise = NoiseAdaptation::new(setup.sensors.len(), n);
+        let monitor = IntegrityMonitor::new(&setup.options.integrity, p0);
         Ok(Self {
             x: DVector::from_column_slice(x0),
             p: p0.clone(),
@@ -331,16 +570,8 @@ impl Iekf {
             setup,
             steps: 0,
             history: None,
-            noise_scale: vec![[1.0; 3]; setup_sensors],
-            noise_updates: vec![0; setup_sensors],
-            q_scale: DVector::from_element(n, 1.0),
-            q_updates: 0,
-            p0: p0.clone(),
-            gate_threshold,
-            nis_ring: Vec::with_capacity(nis_window),
-            nis_head: 0,
-            nis_sum: (0.0, 0.0),
-            gated_run: 0,
+            noise,
+            monitor,
         })
     }
 
@@ -404,12 +635,38 @@ impl Iekf {
             return Err(EstimatorError::TimeWentBackwards { t_s, filter_t_s: self.t_s });
         }
         let setup = Arc::clone(&self.setup);
-        let n = setup.state_dim();
         let dt = t_s - self.t_s;
         let mut report = StepReport { t_s, ..StepReport::default() };
+        self.reserve_rows(observations)?;
+        if dt > 0.0 {
+            self.predict(t_s, dt)?;
+        } else {
+            self.ws.x_pred.copy_from(&self.x);
+            self.ws.p_pred.copy_from(&self.p);
+        }
+        let (m, level) = self.ws.gather_rows(&setup, observations, t_s, &mut report)?;
+        report.rows = m;
+        if m == 0 {
+            return Ok(self.finish_early(report, StepStatus::PREDICT_ONLY, dt));
+        }
+        fill_r(&setup, &self.ws.rows, m, t_s, &self.noise.scale, &mut self.ws.r);
+        let m = match self.iterate(m, level, t_s, &mut report) {
+            Iterated::Updated(m) => m,
+            Iterated::Skipped => return Ok(self.finish_early(report, StepStatus::UPDATE_SKIPPED, dt)),
+            Iterated::AllGated => return Ok(self.finish_early(report, StepStatus::PREDICT_ONLY, dt)),
+        };
+        self.update_covariance(m);
+        self.x.copy_from(&self.ws.x_it);
+        if let Some(a) = &setup.options.adaptive_noise {
+            self.adapt_noise(a, m, level, t_s, dt);
+        }
+        Ok(self.finish(report, dt))
+    }
 
-        // Rows this step can carry at most: grow the workspace now, before anything is computed in it
-        // (only when one step repeats a sensor; never in the hot path otherwise).
+    /// Grows the workspace to the rows this step can carry at most, before anything is computed in it
+    /// (only when one step repeats a sensor; never in the hot path otherwise).
+    fn reserve_rows(&mut self, observations: &[Observation]) -> Result<(), EstimatorError> {
+        let setup = &*self.setup;
         let mut needed = 0usize;
         for o in observations {
             let Some(spec) = setup.sensors.get(o.sensor) else {
@@ -419,288 +676,67 @@ impl Iekf {
         }
         needed += setup.sensors.iter().filter(|s| s.kind.is_virtual()).count();
         if needed > self.ws.capacity() {
-            self.ws = Workspace::new(&setup, needed.max(2 * self.ws.capacity()));
+            self.ws = Workspace::new(setup, needed.max(2 * self.ws.capacity()));
         }
+        Ok(())
+    }
 
-        // 1. Predict.
+    /// Prediction over `dt > 0`: `x̌ = Φ(x̂)`, `G`, and `P̌ = G P̂ Gᵀ + Q·dt/dt_nominal` (with the adaptive τ
+    /// factors). A non-finite `x̌` is an error that leaves the filter at its previous state.
+    fn predict(&mut self, t_s: f64, dt: f64) -> Result<(), EstimatorError> {
+        let setup = &*self.setup;
+        let n = setup.state_dim();
         let ws = &mut self.ws;
-        if dt > 0.0 {
-            {
-                let w = &mut ws.workers[0];
-                evaluate(
-                    &setup,
-                    &mut w.data,
-                    &mut w.rk,
-                    &mut w.tau,
-                    Target::Process { dt },
-                    self.x.as_slice(),
-                    &mut w.plus,
-                );
-                ws.x_pred.as_mut_slice().copy_from_slice(&w.plus[..n]);
-            }
-            if ws.x_pred.iter().any(|v| !v.is_finite()) {
-                return Err(EstimatorError::NonFiniteState { t_s });
-            }
-            let pool = self.pool.as_ref();
-            // Joint-state columns by central differences; the augmented states are random walks, so their
-            // columns are exactly the identity block of Φ (zero in J).
-            let base = setup.joint_state_dim();
-            if n > base {
-                ws.g.columns_mut(base, n - base).fill(0.0);
-            }
-            match setup.options.process_jacobian {
-                ProcessJacobian::Flow => {
-                    jacobian(
-                        &setup,
-                        &mut ws.workers,
-                        pool,
-                        Target::Process { dt },
-                        self.x.as_slice(),
-                        n,
-                        base,
-                        &mut ws.g,
-                    );
-                    // The base tilt moves gravity, so it drives q̈: its columns are not the identity (their
-                    // own diagonal is, exactly, after the loop below).
-                    base_tilt_columns(
-                        &setup,
-                        &mut ws.workers[0],
-                        Target::Process { dt },
-                        self.x.as_slice(),
-                        n,
-                        &mut ws.g,
-                    );
-                    for i in base..n {
-                        ws.g[(i, i)] = 1.0;
-                    }
-                }
-                ProcessJacobian::Linearised => {
-                    // J = ∂f/∂x into g, then G = I + A(I + A/2(I + A/3(I + A/4))), A = J dt (Horner).
-                    jacobian(&setup, &mut ws.workers, pool, Target::Dynamics, self.x.as_slice(), n, base, &mut ws.g);
-                    base_tilt_columns(&setup, &mut ws.workers[0], Target::Dynamics, self.x.as_slice(), n, &mut ws.g);
-                    ws.g *= dt;
-                    ws.a.copy_from(&ws.g);
-                    ws.a /= 4.0;
-                    for i in 0..n {
-                        ws.a[(i, i)] += 1.0;
-                    }
-                    for div in [3.0, 2.0, 1.0] {
-                        ws.tmp_nn.gemm(1.0 / div, &ws.g, &ws.a, 0.0);
-                        for i in 0..n {
-                            ws.tmp_nn[(i, i)] += 1.0;
-                        }
-                        std::mem::swap(&mut ws.a, &mut ws.tmp_nn);
-                    }
-                    std::mem::swap(&mut ws.g, &mut ws.a);
-                }
-            }
-            ws.tmp_nn.gemm(1.0, &ws.g, &self.p, 0.0);
-            ws.g.transpose_to(&mut ws.at);
-            ws.p_pred.gemm(1.0, &ws.tmp_nn, &ws.at, 0.0);
-            let scale = dt / setup.options.dt_nominal_s;
-            if setup.options.adaptive_noise.as_ref().is_some_and(|a| a.torque) {
-                ws.q_scale_used.copy_from(&self.q_scale);
-                for i in 0..n {
-                    ws.p_pred[(i, i)] += setup.options.process_noise[i] * scale * self.q_scale[i];
-                }
-            } else {
-                for i in 0..n {
-                    ws.p_pred[(i, i)] += setup.options.process_noise[i] * scale;
-                }
+        {
+            let w = &mut ws.workers[0];
+            let x = self.x.as_slice();
+            evaluate(setup, &mut w.data, &mut w.rk, &mut w.tau, Target::Process { dt }, x, &mut w.plus);
+            ws.x_pred.as_mut_slice().copy_from_slice(&w.plus[..n]);
+        }
+        if ws.x_pred.iter().any(|v| !v.is_finite()) {
+            return Err(EstimatorError::NonFiniteState { t_s });
+        }
+        ws.process_jacobian(setup, self.pool.as_ref(), self.x.as_slice(), dt);
+        ws.tmp_nn.gemm(1.0, &ws.g, &self.p, 0.0);
+        ws.g.transpose_to(&mut ws.at);
+        ws.p_pred.gemm(1.0, &ws.tmp_nn, &ws.at, 0.0);
+        let scale = dt / setup.options.dt_nominal_s;
+        if setup.options.adaptive_noise.as_ref().is_some_and(|a| a.torque) {
+            ws.q_scale_used.copy_from(&self.noise.q_scale);
+            for i in 0..n {
+                ws.p_pred[(i, i)] += setup.options.process_noise[i] * scale * self.noise.q_scale[i];
             }
         } else {
-            ws.x_pred.copy_from(&self.x);
-            ws.p_pred.copy_from(&self.p);
-        }
-
-        // 2. Gather present rows.
-        let mut m = 0usize;
-        ws.rows.clear();
-        let mut level = KinLevel::None;
-        let push = |ws: &mut Workspace, sensor: usize, vals: &[f64], m: &mut usize| {
-            let d = vals.len();
-            ws.rows.push(Row { sensor, offset: *m });
-            ws.y.rows_mut(*m, d).copy_from_slice(vals);
-            *m += d;
-        };
-        for o in observations {
-            let Some(s) = setup.sensors.get(o.sensor) else {
-                return Err(EstimatorError::UnknownSensor { index: o.sensor, count: setup.sensors.len() });
-            };
-            let d = s.kind.dim();
-            let vals = &o.values[..d];
-            if vals.iter().any(|v| !v.is_finite()) {
-                report.status.0 |= StepStatus::DROPPED_NON_FINITE;
-                continue;
-            }
-            push(ws, o.sensor, vals, &mut m);
-        }
-        for (i, s) in setup.sensors.iter().enumerate() {
-            if let SensorKind::ZeroTorque { from_s, .. } = s.kind
-                && t_s >= from_s
-            {
-                push(ws, i, &[0.0], &mut m);
+            for i in 0..n {
+                ws.p_pred[(i, i)] += setup.options.process_noise[i] * scale;
             }
         }
-        for r in &ws.rows {
-            let k = &setup.sensors[r.sensor].kind;
-            let need = if k.needs_acceleration() {
-                KinLevel::Dynamics
-            } else if k.needs_velocity() {
-                KinLevel::Velocity
-            } else if k.is_state_only() {
-                KinLevel::None
-            } else {
-                KinLevel::Placement
-            };
-            level = level.max(need);
-        }
-        report.rows = m;
-        if m == 0 {
-            self.x.copy_from(&ws.x_pred);
-            self.p.copy_from(&ws.p_pred);
-            report.status.0 |= StepStatus::PREDICT_ONLY;
-            self.check_integrity(&mut report);
-            self.finish_step(t_s, dt > 0.0, dt);
-            return Ok(report);
-        }
+        Ok(())
+    }
 
-        // R (block diagonal) for the present rows.
-        fill_r(&setup, &ws.rows, m, t_s, &self.noise_scale, &mut ws.r);
-
-        // 3. Gauss–Newton iterations.
+    /// Gauss–Newton iterations from the prior over the `m` gathered rows (`R` filled); the innovation
+    /// gate runs on the first.
+    fn iterate(&mut self, mut m: usize, level: KinLevel, t_s: f64, report: &mut StepReport) -> Iterated {
+        let setup = &*self.setup;
+        let n = setup.state_dim();
+        let ws = &mut self.ws;
         ws.x_it.copy_from(&ws.x_pred);
-        let mut updated = false;
         let gate = setup.options.integrity.gate.as_ref().filter(|g| self.steps >= g.after_steps);
+        let mut updated = false;
         for it in 0..setup.options.max_iterations {
-            let target = Target::Measure { rows: &ws.rows, level };
-            {
-                let w = &mut ws.workers[0];
-                evaluate(&setup, &mut w.data, &mut w.rk, &mut w.tau, target, ws.x_it.as_slice(), &mut w.plus);
-                ws.hx.rows_mut(0, m).copy_from_slice(&w.plus[..m]);
-            }
-            let base = setup.joint_state_dim();
-            match setup.options.measurement_jacobian {
-                MeasurementJacobian::Numeric => {
-                    jacobian(
-                        &setup,
-                        &mut ws.workers,
-                        self.pool.as_ref(),
-                        target,
-                        ws.x_it.as_slice(),
-                        m,
-                        base,
-                        &mut ws.h,
-                    );
-                }
-                MeasurementJacobian::ExactTorque => {
-                    let nv = setup.nv();
-                    jacobian(
-                        &setup,
-                        &mut ws.workers,
-                        self.pool.as_ref(),
-                        target,
-                        ws.x_it.as_slice(),
-                        m,
-                        2 * nv,
-                        &mut ws.h,
-                    );
-                    if !torque_columns(&setup, &mut ws.workers[0], &ws.rows, ws.x_it.as_slice(), m, &mut ws.h) {
-                        jacobian(
-                            &setup,
-                            &mut ws.workers,
-                            self.pool.as_ref(),
-                            target,
-                            ws.x_it.as_slice(),
-                            m,
-                            base,
-                            &mut ws.h,
-                        );
-                    }
-                }
-            }
-            augmented_columns(&setup, &ws.rows, ws.x_it.as_slice(), ws.hx.as_slice(), m, &mut ws.h);
-            lever_columns(&setup, &mut ws.workers[0], target, &ws.rows, ws.x_it.as_slice(), &mut ws.h);
-            base_tilt_columns(&setup, &mut ws.workers[0], target, ws.x_it.as_slice(), m, &mut ws.h);
-            let hm = ws.h.view((0, 0), (m, n));
-            hm.transpose_to(&mut ws.ht.view_mut((0, 0), (n, m)));
-            let htm = ws.ht.view((0, 0), (n, m));
-            ws.pht.view_mut((0, 0), (n, m)).gemm(1.0, &ws.p_pred, &htm, 0.0);
-            let phtm = ws.pht.view((0, 0), (n, m));
-            ws.s.view_mut((0, 0), (m, m)).gemm_tr(1.0, &htm, &phtm, 0.0);
-            ws.s.view_mut((0, 0), (m, m)).zip_apply(&ws.r.view((0, 0), (m, m)), |s, r| *s += r);
+            ws.linearise(setup, self.pool.as_ref(), level, m);
+            ws.innovation_covariance(m, n);
             if it == 0
                 && let Some(g) = gate
             {
-                // Innovation gate per block at the prior (ν = y − h(x̌)); rejected blocks leave the step.
-                ws.kept.clear();
-                for r in &ws.rows {
-                    let kind = &setup.sensors[r.sensor].kind;
-                    let d = kind.dim();
-                    let pass = match crate::integrity::Gate::kind_index(kind) {
-                        Some(k) if g.threshold_of(kind).is_some() => {
-                            block_mahalanobis(&ws.s, r.offset, d, &ws.y, &ws.hx) <= self.gate_threshold[k][d]
-                        }
-                        _ => true,
-                    };
-                    if pass {
-                        ws.kept.push(*r);
-                    }
-                }
-                let rejected = ws.rows.len() - ws.kept.len();
-                if rejected > 0 {
-                    report.rejected = rejected;
-                    report.status.0 |= StepStatus::GATED;
-                    m = compact_rows(&mut ws.rows, &ws.kept, &setup, &mut ws.y, &mut ws.hx, &mut ws.h, n);
-                    report.rows = m;
-                    if m == 0 {
-                        self.x.copy_from(&ws.x_pred);
-                        self.p.copy_from(&ws.p_pred);
-                        report.status.0 |= StepStatus::PREDICT_ONLY;
-                        self.check_integrity(&mut report);
-                        self.finish_step(t_s, dt > 0.0, dt);
-                        return Ok(report);
-                    }
-                    fill_r(&setup, &ws.rows, m, t_s, &self.noise_scale, &mut ws.r);
-                    let hm = ws.h.view((0, 0), (m, n));
-                    hm.transpose_to(&mut ws.ht.view_mut((0, 0), (n, m)));
-                    let htm = ws.ht.view((0, 0), (n, m));
-                    ws.pht.view_mut((0, 0), (n, m)).gemm(1.0, &ws.p_pred, &htm, 0.0);
-                    let phtm = ws.pht.view((0, 0), (n, m));
-                    ws.s.view_mut((0, 0), (m, m)).gemm_tr(1.0, &htm, &phtm, 0.0);
-                    ws.s.view_mut((0, 0), (m, m)).zip_apply(&ws.r.view((0, 0), (m, m)), |s, r| *s += r);
+                m = ws.gate(setup, &self.monitor, g, &self.noise.scale, t_s, m, report);
+                if m == 0 {
+                    return Iterated::AllGated;
                 }
             }
-            let hm = ws.h.view((0, 0), (m, n));
-            let phtm = ws.pht.view((0, 0), (n, m));
-            if !cholesky_leading(&mut ws.s, m) {
-                // At a later iteration H is already the new iterate's while K is the previous one's: the
-                // pair cannot form a consistent covariance, so the whole update is skipped.
-                report.status.0 |= StepStatus::UPDATE_SKIPPED;
-                updated = false;
-                break;
-            }
-            // ν = y − h(x⁽ⁱ⁾) − H (x̌ − x⁽ⁱ⁾)
-            ws.dx.copy_from(&ws.x_pred);
-            ws.dx -= &ws.x_it;
-            let mut nu = ws.nu.rows_mut(0, m);
-            nu.copy_from(&ws.y.rows(0, m));
-            nu -= &ws.hx.rows(0, m);
-            nu.gemv(-1.0, &hm, &ws.dx, 1.0);
-            if it == 0 {
-                report.nis = mahalanobis(&ws.s, m, ws.nu.rows(0, m), &mut ws.z);
-            }
-            // Kᵀ = S⁻¹ (P̌Hᵀ)ᵀ, column by column.
-            phtm.transpose_to(&mut ws.kt.view_mut((0, 0), (m, n)));
-            let ld_kt = ws.kt.nrows();
-            for col in ws.kt.as_mut_slice().chunks_mut(ld_kt).take(n) {
-                cholesky_solve(&ws.s, m, &mut col[..m]);
-            }
-            ws.kt.view((0, 0), (m, n)).transpose_to(&mut ws.k.view_mut((0, 0), (n, m)));
-            ws.x_new.copy_from(&ws.x_pred);
-            ws.x_new.gemv(1.0, &ws.k.view((0, 0), (n, m)), &ws.nu.rows(0, m), 1.0);
-            let step = ws.x_new.metric_distance(&ws.x_it) / ws.x_it.norm().max(1.0);
-            std::mem::swap(&mut ws.x_it, &mut ws.x_new);
+            // At a later iteration H is already the new iterate's while K is the previous one's: that pair
+            // cannot form a consistent covariance, so a failure skips the whole update.
+            let Some(step) = ws.gauss_newton_step(m, n, it == 0, report) else { return Iterated::Skipped };
             report.iterations = it + 1;
             updated = true;
             if setup.options.tolerance > 0.0 && step < setup.options.tolerance {
@@ -711,22 +747,23 @@ impl Iekf {
             }
         }
         if !updated || ws.x_it.iter().any(|v| !v.is_finite()) {
-            report.status.0 |= StepStatus::UPDATE_SKIPPED;
-            self.x.copy_from(&ws.x_pred);
-            self.p.copy_from(&ws.p_pred);
-            self.check_integrity(&mut report);
-            self.finish_step(t_s, dt > 0.0, dt);
-            return Ok(report);
+            return Iterated::Skipped;
         }
+        Iterated::Updated(m)
+    }
 
-        // 4. Covariance: A = I − K H.
+    /// Posterior covariance from `K`, `H` (and `R`) of the last iteration: `A = I − K H`, then the Joseph
+    /// form `A P̌ Aᵀ + K R Kᵀ` or the simple `A P̌`, symmetrised.
+    fn update_covariance(&mut self, m: usize) {
+        let n = self.x.len();
+        let ws = &mut self.ws;
         let km = ws.k.view((0, 0), (n, m));
         ws.a.gemm(-1.0, &km, &ws.h.view((0, 0), (m, n)), 0.0);
         for i in 0..n {
             ws.a[(i, i)] += 1.0;
         }
         ws.tmp_nn.gemm(1.0, &ws.a, &ws.p_pred, 0.0);
-        match setup.options.covariance_update {
+        match self.setup.options.covariance_update {
             CovarianceUpdate::Joseph => {
                 ws.a.transpose_to(&mut ws.at);
                 self.p.gemm(1.0, &ws.tmp_nn, &ws.at, 0.0);
@@ -742,124 +779,52 @@ impl Iekf {
                 self.p[(j, i)] = v;
             }
         }
-        self.x.copy_from(&ws.x_it);
-        if let Some(a) = &setup.options.adaptive_noise {
-            // Posterior residual ε = y − h(x̂) (into nu) and diag(H P̂ Hᵀ) (into z), H of the last iterate.
-            let w = &mut ws.workers[0];
-            let target = Target::Measure { rows: &ws.rows, level };
-            evaluate(&setup, &mut w.data, &mut w.rk, &mut w.tau, target, self.x.as_slice(), &mut w.plus);
-            for i in 0..m {
-                ws.nu[i] = ws.y[i] - w.plus[i];
-            }
-            ws.kt.view_mut((0, 0), (m, n)).gemm(1.0, &ws.h.view((0, 0), (m, n)), &self.p, 0.0);
-            for i in 0..m {
-                ws.z[i] = (0..n).map(|j| ws.kt[(i, j)] * ws.h[(i, j)]).sum();
-            }
-            adapt_noise(
-                &setup,
-                a,
-                &ws.rows,
-                ws.nu.as_slice(),
-                ws.z.as_slice(),
-                t_s,
-                &mut self.noise_scale,
-                &mut self.noise_updates,
-            );
-            if a.torque && dt > 0.0 {
-                // Covariance matching of the τ random walk from this update's corrections Δτ = τ̂ − τ̌.
-                self.q_updates += 1;
-                if self.q_updates > a.warmup_steps {
-                    let lambda = (1.0 / (self.q_updates - a.warmup_steps) as f64).max(1.0 / a.window_steps);
-                    let nv = setup.nv();
-                    let scale = dt / setup.options.dt_nominal_s;
-                    for i in 2 * nv..3 * nv {
-                        let q0 = setup.options.process_noise[i] * scale;
-                        if q0 > 0.0 {
-                            // Q̂ = Δτ² + P̂ − (P̌ − Q_used): unbiased without a steady state (Myers–Tapley).
-                            let d = self.x[i] - ws.x_pred[i];
-                            let q_used = q0 * ws.q_scale_used[i];
-                            let q_hat = d * d + self.p[(i, i)] - (ws.p_pred[(i, i)] - q_used);
-                            let v = (1.0 - lambda) * self.q_scale[i] + lambda * q_hat / q0;
-                            self.q_scale[i] = v.clamp(1.0 / a.max_ratio, a.max_ratio);
-                        }
-                    }
-                }
-            }
+    }
+
+    /// Adaptive noise after an update: `R` scales from the posterior residual `ε = y − h(x̂)` and
+    /// `diag(H P̂ Hᵀ)` (`H` of the last iterate), and the τ random walk from the τ corrections.
+    fn adapt_noise(&mut self, a: &AdaptiveNoise, m: usize, level: KinLevel, t_s: f64, dt: f64) {
+        let setup = &*self.setup;
+        let n = setup.state_dim();
+        let ws = &mut self.ws;
+        // ε into nu, diag(H P̂ Hᵀ) into z.
+        let w = &mut ws.workers[0];
+        let target = Target::Measure { rows: &ws.rows, level };
+        evaluate(setup, &mut w.data, &mut w.rk, &mut w.tau, target, self.x.as_slice(), &mut w.plus);
+        for i in 0..m {
+            ws.nu[i] = ws.y[i] - w.plus[i];
         }
+        ws.kt.view_mut((0, 0), (m, n)).gemm(1.0, &ws.h.view((0, 0), (m, n)), &self.p, 0.0);
+        for i in 0..m {
+            ws.z[i] = (0..n).map(|j| ws.kt[(i, j)] * ws.h[(i, j)]).sum();
+        }
+        self.noise.adapt_measurement(setup, a, &ws.rows, ws.nu.as_slice(), ws.z.as_slice(), t_s);
+        if a.torque && dt > 0.0 {
+            let prior = (&ws.x_pred, &ws.p_pred);
+            self.noise.adapt_torque(setup, a, dt, (&self.x, &self.p), prior, &ws.q_scale_used);
+        }
+    }
+
+    /// Ends a step without an update: the estimate is the prediction, `flag` says why.
+    fn finish_early(&mut self, mut report: StepReport, flag: u32, dt: f64) -> StepReport {
+        self.x.copy_from(&self.ws.x_pred);
+        self.p.copy_from(&self.ws.p_pred);
+        report.status.0 |= flag;
+        self.finish(report, dt)
+    }
+
+    /// The integrity checks, then the step is counted (and recorded for a smoother).
+    fn finish(&mut self, mut report: StepReport, dt: f64) -> StepReport {
         self.check_integrity(&mut report);
-        self.finish_step(t_s, dt > 0.0, dt);
-        Ok(report)
+        self.finish_step(report.t_s, dt > 0.0, dt);
+        report
     }
 
     /// Divergence checks after an update (see [`crate::integrity`]).
     fn check_integrity(&mut self, report: &mut StepReport) {
-        let n = self.x.len();
-        // Covariance: a non-positive or non-finite diagonal means the update broke it.
-        if (0..n).any(|i| !(self.p[(i, i)] > 0.0 && self.p[(i, i)].is_finite())) {
-            self.p.copy_from(&self.ws.p_pred);
-            report.status.0 |= StepStatus::COVARIANCE_REPAIRED;
-        }
-        let setup = &self.setup;
-        let integrity = &setup.options.integrity;
-        if integrity.clamp_to_limits {
-            let model = &setup.model;
-            for j in 0..model.nv {
-                let (lo, hi) = (model.lower_limits[j], model.upper_limits[j]);
-                if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                    continue;
-                }
-                let q = self.x[j];
-                let c = q.clamp(lo, hi);
-                if c != q {
-                    self.x[j] = c;
-                    self.p[(j, j)] += (q - c) * (q - c);
-                    report.status.0 |= StepStatus::LIMIT_CLAMPED;
-                }
-            }
-        }
-        if let Some(r) = &integrity.nis_reset
-            && r.window_steps > 0
-        {
-            let mut reset = false;
-            if report.rows > 0 {
-                self.gated_run = 0;
-                let entry = (report.nis, report.rows as f64);
-                if self.nis_ring.len() < r.window_steps {
-                    self.nis_ring.push(entry);
-                } else {
-                    self.nis_ring[self.nis_head] = entry;
-                }
-                self.nis_head = (self.nis_head + 1) % r.window_steps;
-                // Sums from the ring itself (no drift from adding and subtracting outliers).
-                self.nis_sum = self.nis_ring.iter().fold((0.0, 0.0), |a, e| (a.0 + e.0, a.1 + e.1));
-                reset =
-                    self.nis_ring.len() == r.window_steps && self.nis_sum.0 > r.max_mean_nis_per_row * self.nis_sum.1;
-            } else if report.rejected > 0 {
-                // Every block failed the gate: a diverged filter rejects everything, so a window of such
-                // steps resets too.
-                self.gated_run += 1;
-                reset = self.gated_run >= r.window_steps;
-            }
-            if reset {
-                let base = setup.joint_state_dim();
-                for i in 0..n {
-                    for j in 0..n {
-                        if i < base || j < base {
-                            self.p[(i, j)] = if i < base && j < base { self.p0[(i, j)] } else { 0.0 };
-                        }
-                    }
-                }
-                for i in base..n {
-                    self.p[(i, i)] = self.p[(i, i)].max(self.p0[(i, i)]);
-                }
-                self.nis_ring.clear();
-                self.nis_head = 0;
-                self.nis_sum = (0.0, 0.0);
-                self.gated_run = 0;
-                // The τ random-walk adaptation warms up again after the covariance jump.
-                self.q_updates = 0;
-                report.status.0 |= StepStatus::RESET;
-            }
+        if self.monitor.check(&self.setup, &mut self.x, &mut self.p, &self.ws.p_pred, report) {
+            // The τ random-walk adaptation warms up again after the covariance jump.
+            self.noise.restart_torque_warmup();
         }
     }
 
@@ -867,13 +832,13 @@ impl Iekf {
     #[must_use]
     pub fn torque_noise_scale(&self) -> Vec<f64> {
         let nv = self.setup.nv();
-        self.q_scale.as_slice()[2 * nv..3 * nv].to_vec()
+        self.noise.q_scale.as_slice()[2 * nv..3 * nv].to_vec()
     }
 
     /// The adaptive-noise scale factors of a sensor's axes (1 without adaptation).
     #[must_use]
     pub fn noise_scale(&self, sensor: usize) -> Option<[f64; 3]> {
-        self.noise_scale.get(sensor).copied()
+        self.noise.scale.get(sensor).copied()
     }
 
     /// Predicted readings `h(x)` of the given sensors at the current state (for residual reports),
@@ -901,40 +866,6 @@ impl Iekf {
             out,
         );
         Ok(())
-    }
-}
-
-/// One covariance-matching update of the noise scales (see [`crate::AdaptiveNoise`]); `eps` is the
-/// posterior residual and `hph` the diagonal of `H P̂ Hᵀ`, both in stacked-row order.
-#[allow(clippy::too_many_arguments)]
-fn adapt_noise(
-    setup: &FilterSetup,
-    a: &crate::setup::AdaptiveNoise,
-    rows: &[Row],
-    eps: &[f64],
-    hph: &[f64],
-    t_s: f64,
-    scale: &mut [[f64; 3]],
-    updates: &mut [u64],
-) {
-    for r in rows {
-        let s = &setup.sensors[r.sensor];
-        if !a.applies_to(&s.kind) {
-            continue;
-        }
-        updates[r.sensor] += 1;
-        let k = updates[r.sensor];
-        if k <= a.warmup_steps {
-            continue;
-        }
-        let lambda = (1.0 / (k - a.warmup_steps) as f64).max(1.0 / a.window_steps);
-        let r0 = s.covariance_at(t_s);
-        for i in 0..s.kind.dim() {
-            let row = r.offset + i;
-            let ratio = (eps[row] * eps[row] + hph[row]) / r0[(i, i)];
-            let v = (1.0 - lambda) * scale[r.sensor][i] + lambda * ratio;
-            scale[r.sensor][i] = v.clamp(1.0 / a.max_ratio, a.max_ratio);
-        }
     }
 }
 
