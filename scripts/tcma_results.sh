@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Runs every shipped TCMA config on every trial of data/tcma (or $TCMA) it applies to, then tabulates the
 # RMSDs (docs/results.md is written from this output). Usage: scripts/tcma_results.sh [OUT_DIR]
+# Extra `kinefuse estimate` arguments for every run in ESTIMATE_ARGS, e.g. ESTIMATE_ARGS="--jacobian numeric".
 set -euo pipefail
 cd "$(dirname "$0")/.."
 TCMA=${TCMA:-data/tcma}
@@ -9,7 +10,8 @@ cargo build --release -q -p kinefuse-cli
 K=target/release/kinefuse
 run() { # name config trial extra-args...
   local name=$1 cfg=$2 trial=$3; shift 3
-  "$K" estimate -q --config "$cfg" --out "$OUT/$name/$trial" "$@"
+  # shellcheck disable=SC2086
+  "$K" estimate -q --config "$cfg" --out "$OUT/$name/$trial" "$@" ${ESTIMATE_ARGS:-}
 }
 for t in 1 2 3; do
   d=$TCMA/trials/pendulum_T$t

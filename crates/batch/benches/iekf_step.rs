@@ -1,8 +1,9 @@
 //! One IEKF step (predict + update with the configured iterations) on real TCMA data: the pendulum
 //! (3 IMUs), the KUKA with 6 IMUs, and the KUKA with 6 IMUs + 24 markers — the reference Jacobians
-//! (central differences of the RK4 step and of h) sequential and with the columns on 2 threads, and the fast
-//! path (RK4 on the linearised dynamics, exact τ columns); and the KUKA with its IMU registration estimated
-//! (augmented states). Filters are rebuilt and advanced to epoch 200 outside the timed region.
+//! (central differences of the RK4 step and of h) sequential and with the columns on 2 threads, the fast
+//! path (RK4 on the linearised dynamics, exact τ columns) and the exact path (analytic derivatives, the
+//! default); the KUKA with its IMU registration estimated (augmented states); and the 38-DoF OpenSim human
+//! with 17 IMUs (and + 51 markers). Filters are rebuilt and advanced to epoch 200 outside the timed region.
 #![allow(clippy::unwrap_used, missing_docs)]
 
 use std::path::{Path, PathBuf};
@@ -22,17 +23,32 @@ struct Case {
     t0: f64,
 }
 
-fn case(config: &str, threads: usize, fast: bool) -> Case {
+/// Which Jacobians a case uses.
+#[derive(Clone, Copy)]
+enum JacobianPath {
+    /// Central differences of Φ and h (`jacobian = "numeric"`).
+    Reference,
+    /// RK4 on the numerically linearised dynamics, exact τ columns.
+    Fast,
+    /// Analytic derivatives (`jacobian = "exact"`).
+    Exact,
+}
+
+fn case(config: &str, threads: usize, path: JacobianPath) -> Case {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
     let cfg = kinefuse_config::load(root.join(config)).unwrap();
     let inputs = load(&cfg, &Overrides::default()).unwrap();
     let names = inputs.markers.as_ref().map(|m| m.marker_names.clone());
     let mut built = kinefuse_config::build(&cfg, names.as_deref()).unwrap();
     built.setup.options.threads = threads;
-    if fast {
-        built.setup.options.process_jacobian = kinefuse_estimator::ProcessJacobian::Linearised;
-        built.setup.options.measurement_jacobian = kinefuse_estimator::MeasurementJacobian::ExactTorque;
-    }
+    use kinefuse_estimator::{MeasurementJacobian as M, ProcessJacobian as P};
+    let (p, m) = match path {
+        JacobianPath::Reference => (P::Flow, M::Numeric),
+        JacobianPath::Fast => (P::Linearised, M::ExactTorque),
+        JacobianPath::Exact => (P::Exact, M::Exact),
+    };
+    built.setup.options.process_jacobian = p;
+    built.setup.options.measurement_jacobian = m;
     let w = Window { start_s: cfg.filter.start_s, end_s: cfg.filter.end_s };
     let (epochs, _) = kinefuse_batch::epochs::build(&built, &inputs, w, 0.5 * cfg.filter.dt_s).unwrap();
     let reference = kinefuse_batch::reference::build(&cfg, &built, &inputs.truth).unwrap();
@@ -76,9 +92,18 @@ fn bench(cr: &mut Criterion) {
         ("kuka_imu_24_markers", "config/tcma/kuka-imu-markers.toml"),
         // 18 joint states + 6 × 3 registration states (issue #7).
         ("kuka_imu_registration", "config/tcma/kuka-imu-registration.toml"),
+        // 38 DoF, 17 IMUs (issue #13): 114 states, 102 rows; with markers 255 rows.
+        ("human38_imu", "config/human/human38-imu.toml"),
+        ("human38_imu_51_markers", "config/human/human38-imu-markers.toml"),
     ] {
-        for (variant, threads, fast) in [("reference", 1, false), ("reference", 2, false), ("fast", 1, true)] {
-            let c = case(config, threads, fast);
+        let human = name.starts_with("human");
+        let variants: &[(&str, usize, JacobianPath)] = if human {
+            &[("fast", 1, JacobianPath::Fast), ("exact", 1, JacobianPath::Exact)]
+        } else {
+            &[("reference", 1, JacobianPath::Reference), ("reference", 2, JacobianPath::Reference), ("fast", 1, JacobianPath::Fast), ("exact", 1, JacobianPath::Exact)]
+        };
+        for &(variant, threads, path) in variants {
+            let c = case(config, threads, path);
             g.bench_function(format!("{name}/{variant}/threads_{threads}"), |b| {
                 b.iter_custom(|iters| time_steps(&c, iters))
             });

@@ -147,12 +147,13 @@ pub struct FilterSection {
     /// `joseph` (default) or `simple` (`(I − KH) P̌`, as the published code).
     #[serde(default)]
     pub covariance_update: CovarianceUpdateName,
-    /// Process Jacobian: `flow` (central differences of the RK4 step, default) or `linearised`
-    /// (central differences of the dynamics, then RK4 on the linearisation: the paper's expm(J dt)).
+    /// Process Jacobian: `exact` (analytic, through the RK4 stages; default), `flow` (central differences
+    /// of the RK4 step) or `linearised` (central differences of the dynamics, then RK4 on the
+    /// linearisation: the paper's expm(J dt)).
     #[serde(default)]
     pub process_jacobian: ProcessJacobianName,
-    /// Measurement Jacobian: `numeric` (central differences everywhere, default) or `exact-torque`
-    /// (τ columns exactly: measurements are affine in τ at fixed q, q̇).
+    /// Measurement Jacobian: `exact` (analytic; default), `numeric` (central differences everywhere) or
+    /// `exact-torque` (τ columns exactly, the others numeric).
     #[serde(default)]
     pub measurement_jacobian: MeasurementJacobianName,
     /// Both Jacobians: `exact` (analytic derivatives) or `numeric` (central differences). Cannot be
@@ -195,11 +196,11 @@ pub enum CovarianceUpdateName {
 #[serde(rename_all = "kebab-case")]
 pub enum ProcessJacobianName {
     /// Central differences of the RK4 step.
-    #[default]
     Flow,
     /// RK4 on the linearised dynamics.
     Linearised,
-    /// Chain rule through the RK4 stages with analytic dynamics derivatives.
+    /// Chain rule through the RK4 stages with analytic dynamics derivatives (default).
+    #[default]
     Exact,
 }
 
@@ -208,11 +209,11 @@ pub enum ProcessJacobianName {
 #[serde(rename_all = "kebab-case")]
 pub enum MeasurementJacobianName {
     /// Central differences in every column.
-    #[default]
     Numeric,
     /// Exact τ columns.
     ExactTorque,
-    /// Every joint-state column from analytic derivatives.
+    /// Every joint-state column from analytic derivatives (default).
+    #[default]
     Exact,
 }
 

@@ -20,7 +20,6 @@ pub enum CovarianceUpdate {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum ProcessJacobian {
     /// Central differences of the discrete RK4 step `Φ` itself (the reference; 2·3nv propagations).
-    #[default]
     Flow,
     /// Central differences of the continuous dynamics `J = ∂f/∂x` at the prior, then RK4 applied to the
     /// linearisation: `G = I + A + A²/2 + A³/6 + A⁴/24`, `A = J dt` — the paper's `F = expm(J dt)` to fourth
@@ -28,7 +27,9 @@ pub enum ProcessJacobian {
     Linearised,
     /// Exact: the chain rule through the RK4 stages with the analytic ABA derivatives at each stage
     /// (`kinefuse_model::aba_derivatives`); the prior is the same as the numeric paths'. Base-tilt columns
-    /// stay central differences.
+    /// stay central differences. The default: on every TCMA trial it gives the numeric path's RMSD to
+    /// 1e-8 ° / 1e-9 N m (`scripts/jacobian_compare.sh`).
+    #[default]
     Exact,
 }
 
@@ -36,14 +37,14 @@ pub enum ProcessJacobian {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum MeasurementJacobian {
     /// Central differences in every column (the reference).
-    #[default]
     Numeric,
     /// Central differences for the q and q̇ columns; the τ columns exactly (`J_lin M⁻¹` for
     /// accelerometers, `±e_j` for torque rows): measurements are affine in τ at fixed (q, q̇).
     ExactTorque,
     /// Every joint-state column exactly, from one analytic derivative pass (ABA derivatives and frame
     /// velocity/acceleration derivatives); the augmented columns as on the other paths (biases,
-    /// registrations and lever arms exact, base tilt by central differences).
+    /// registrations and lever arms exact, base tilt by central differences). The default.
+    #[default]
     Exact,
 }
 
