@@ -182,29 +182,12 @@ impl Workspace {
             self.g.columns_mut(base, n - base).fill(0.0);
         }
         match setup.options.process_jacobian {
-            ProcessJacobian::Flow => {
+            // Exact reaches here only when `exact_prediction` failed (M(q) not positive definite at a stage):
+            // the reference path's columns instead.
+            ProcessJacobian::Flow | ProcessJacobian::Exact => {
                 jacobian(setup, &mut self.workers, pool, Target::Process { dt }, x, n, base, &mut self.g);
                 // The base tilt moves gravity, so it drives q̈: its columns are not the identity (their own
                 // diagonal is, exactly, after the loop below).
-                base_tilt_columns(setup, &mut self.workers[0], Target::Process { dt }, x, n, &mut self.g);
-                for i in base..n {
-                    self.g[(i, i)] = 1.0;
-                }
-            }
-            ProcessJacobian::Exact => {
-                let w = &mut self.workers[0];
-                if !crate::exact::process_jacobian(
-                    setup,
-                    &mut w.data,
-                    &mut self.exact,
-                    x,
-                    dt,
-                    &mut w.minus,
-                    &mut self.g,
-                ) {
-                    // M(q) not positive definite at a stage: the reference path's columns instead.
-                    jacobian(setup, &mut self.workers, pool, Target::Process { dt }, x, n, base, &mut self.g);
-                }
                 base_tilt_columns(setup, &mut self.workers[0], Target::Process { dt }, x, n, &mut self.g);
                 for i in base..n {
                     self.g[(i, i)] = 1.0;
@@ -230,6 +213,30 @@ impl Workspace {
                 std::mem::swap(&mut self.g, &mut self.a);
             }
         }
+    }
+
+    /// The exact path's prediction: the prior `x̌ = Φ(x)` into `x_pred` and `G` in one pass through the RK4
+    /// stages (the same prior as [`evaluate`]'s, bit for bit). `false` when `M(q)` is not positive definite at
+    /// a stage: nothing usable was written and the caller takes the separate passes.
+    fn exact_prediction(&mut self, setup: &FilterSetup, x: &[f64], dt: f64) -> bool {
+        let n = setup.state_dim();
+        let base = setup.joint_state_dim();
+        let w = &mut self.workers[0];
+        if !crate::exact::process_jacobian(setup, &mut w.data, &mut self.exact, x, dt, &mut w.plus, &mut self.g) {
+            return false;
+        }
+        // The augmented states are random walks: carried over, identity columns (the base tilt's are not).
+        w.plus[base..n].copy_from_slice(&x[base..n]);
+        self.x_pred.as_mut_slice().copy_from_slice(&w.plus[..n]);
+        if n > base {
+            self.g.columns_mut(base, n - base).fill(0.0);
+            self.g.view_mut((base, 0), (n - base, base)).fill(0.0);
+        }
+        base_tilt_columns(setup, &mut self.workers[0], Target::Process { dt }, x, n, &mut self.g);
+        for i in base..n {
+            self.g[(i, i)] = 1.0;
+        }
+        true
     }
 
     /// Stacks the rows present at `t_s` into `rows` and `y`: every observation whose values are all finite
@@ -687,7 +694,10 @@ impl Iekf {
         let setup = &*self.setup;
         let n = setup.state_dim();
         let ws = &mut self.ws;
-        {
+        // The exact path computes the prior and G in one pass through the RK4 stages.
+        let fused = setup.options.process_jacobian == ProcessJacobian::Exact
+            && ws.exact_prediction(setup, self.x.as_slice(), dt);
+        if !fused {
             let w = &mut ws.workers[0];
             let x = self.x.as_slice();
             evaluate(setup, &mut w.data, &mut w.rk, &mut w.tau, Target::Process { dt }, x, &mut w.plus);
@@ -696,7 +706,9 @@ impl Iekf {
         if ws.x_pred.iter().any(|v| !v.is_finite()) {
             return Err(EstimatorError::NonFiniteState { t_s });
         }
-        ws.process_jacobian(setup, self.pool.as_ref(), self.x.as_slice(), dt);
+        if !fused {
+            ws.process_jacobian(setup, self.pool.as_ref(), self.x.as_slice(), dt);
+        }
         ws.tmp_nn.gemm(1.0, &ws.g, &self.p, 0.0);
         ws.g.transpose_to(&mut ws.at);
         ws.p_pred.gemm(1.0, &ws.tmp_nn, &ws.at, 0.0);
