@@ -294,44 +294,64 @@ impl Workspace {
     /// `h(x⁽ⁱ⁾)` into `hx` and `H = ∂h/∂x` at `x⁽ⁱ⁾` into `h` (first `m` rows), by the configured
     /// [`MeasurementJacobian`], then the columns of the augmented states, lever arms and base tilt.
     fn linearise(&mut self, setup: &FilterSetup, pool: Option<&rayon::ThreadPool>, level: KinLevel, m: usize) {
+        let base = setup.joint_state_dim();
+        let exact =
+            setup.options.measurement_jacobian == MeasurementJacobian::Exact && self.exact_measurement(setup, level, m);
         let target = Target::Measure { rows: &self.rows, level };
         let x = self.x_it.as_slice();
-        {
+        if !exact {
             let w = &mut self.workers[0];
             evaluate(setup, &mut w.data, &mut w.rk, &mut w.tau, target, x, &mut w.plus);
             self.hx.rows_mut(0, m).copy_from_slice(&w.plus[..m]);
-        }
-        let base = setup.joint_state_dim();
-        match setup.options.measurement_jacobian {
-            MeasurementJacobian::Numeric => {
-                jacobian(setup, &mut self.workers, pool, target, x, m, base, &mut self.h);
-            }
-            MeasurementJacobian::Exact => {
-                let w = &mut self.workers[0];
-                if !crate::exact::measurement_jacobian(
-                    setup,
-                    &mut w.data,
-                    &mut self.exact,
-                    &self.rows,
-                    level,
-                    x,
-                    m,
-                    &mut self.h,
-                ) {
+            match setup.options.measurement_jacobian {
+                // Exact reaches here only when M(q) was not positive definite.
+                MeasurementJacobian::Numeric | MeasurementJacobian::Exact => {
                     jacobian(setup, &mut self.workers, pool, target, x, m, base, &mut self.h);
                 }
-            }
-            MeasurementJacobian::ExactTorque => {
-                let nv = setup.nv();
-                jacobian(setup, &mut self.workers, pool, target, x, m, 2 * nv, &mut self.h);
-                if !torque_columns(setup, &mut self.workers[0], &self.rows, x, m, &mut self.h) {
-                    jacobian(setup, &mut self.workers, pool, target, x, m, base, &mut self.h);
+                MeasurementJacobian::ExactTorque => {
+                    let nv = setup.nv();
+                    jacobian(setup, &mut self.workers, pool, target, x, m, 2 * nv, &mut self.h);
+                    if !torque_columns(setup, &mut self.workers[0], &self.rows, x, m, &mut self.h) {
+                        jacobian(setup, &mut self.workers, pool, target, x, m, base, &mut self.h);
+                    }
                 }
             }
         }
         augmented_columns(setup, &self.rows, x, self.hx.as_slice(), m, &mut self.h);
         lever_columns(setup, &mut self.workers[0], target, &self.rows, x, &mut self.h);
         base_tilt_columns(setup, &mut self.workers[0], target, x, m, &mut self.h);
+    }
+
+    /// The exact path: H's joint-state columns at `x⁽ⁱ⁾` and, with accelerometer rows, `h(x⁽ⁱ⁾)` from the
+    /// same ABA-derivative pass (its ABA leaves the velocities and accelerations the sensors read: the
+    /// readings are those of [`evaluate`], bit for bit). `false` when `M(q)` is not positive definite.
+    fn exact_measurement(&mut self, setup: &FilterSetup, level: KinLevel, m: usize) -> bool {
+        let x = self.x_it.as_slice();
+        let w = &mut self.workers[0];
+        let ok = crate::exact::measurement_jacobian(
+            setup,
+            &mut w.data,
+            &mut self.exact,
+            &self.rows,
+            level,
+            x,
+            m,
+            &mut self.h,
+        );
+        if !ok {
+            return false;
+        }
+        if level == KinLevel::Dynamics {
+            for r in &self.rows {
+                let s = &setup.sensors[r.sensor];
+                s.predict(&setup.model, &w.data, x, &mut w.plus[r.offset..r.offset + s.kind.dim()]);
+            }
+        } else {
+            let target = Target::Measure { rows: &self.rows, level };
+            evaluate(setup, &mut w.data, &mut w.rk, &mut w.tau, target, x, &mut w.plus);
+        }
+        self.hx.rows_mut(0, m).copy_from_slice(&w.plus[..m]);
+        true
     }
 
     /// `S = H P̌ Hᵀ + R` of the first `m` rows into `s` (`Hᵀ` into `ht`, `P̌ Hᵀ` into `pht`).
