@@ -129,6 +129,23 @@ pub enum ModelError {
         /// Given length.
         found: usize,
     },
+    /// The OpenSim `.osim` file could not be read or is not well-formed XML.
+    #[error("{path}: cannot read OpenSim model: {message}")]
+    OsimParse {
+        /// File (or `<string>`).
+        path: PathBuf,
+        /// What went wrong, with the line (and the element left open, for a truncated file).
+        message: String,
+    },
+    /// An element of an OpenSim model outside the supported subset (see [`crate::load_osim`]), or
+    /// inconsistent (a missing body, an unknown frame path, a bad number).
+    #[error("OpenSim model: {element}: {reason}")]
+    Osim {
+        /// The element: its type, its name and its line, e.g. `CustomJoint 'knee_r' (line 951)`.
+        element: String,
+        /// What is wrong.
+        reason: String,
+    },
     /// The mass matrix was not positive definite (Cholesky pivot at `index`).
     #[error("mass matrix not positive definite (pivot {index})")]
     NotPositiveDefinite {

@@ -35,6 +35,7 @@ mod error;
 mod frames;
 mod kinematics;
 mod model;
+mod osim;
 mod rnea;
 pub mod spatial;
 mod urdf;
@@ -54,6 +55,9 @@ pub use frames::{
 pub use kinematics::{forward_kinematics, forward_kinematics_acc, forward_kinematics_vel};
 pub use model::{
     AxisAlignment, Frame, FrameIndex, FrameKind, JointIndex, JointModel, JointParams, Model, ModelBuilder,
+};
+pub use osim::{
+    OsimCoordinate, OsimImu, OsimModel, import_osim, load_osim, load_osim_detailed, load_osim_locked, parse_osim,
 };
 pub use rnea::{generalized_gravity, nonlinear_effects, rnea};
 pub use spatial::{Force, Inertia, Mat3, Motion, Se3, Vec3};
