@@ -32,7 +32,7 @@ enum Command {
     /// Estimate each IMU's rotation relative to its segment from the recorded motion (no reference data)
     /// and write a registration file that estimator configs load with `[registration] file`.
     Calibrate(CalibrateArgs),
-    /// Print a model summary and a short dynamics check (forward then inverse dynamics).
+    /// Print a model summary (URDF or .osim) and a short dynamics check (forward then inverse dynamics).
     Model(ModelArgs),
     /// Run a pipeline: start its services (acquisition, mocap ingestion, estimator, recorder) as processes.
     Run(RunArgs),
@@ -204,11 +204,12 @@ enum JacobianArg {
 
 #[derive(Args)]
 struct ModelArgs {
-    /// URDF file.
-    urdf: PathBuf,
-    /// Gravity in the world frame, m/s² (URDF cannot store it).
-    #[arg(long, value_name = "GX,GY,GZ", default_value = "0,0,-9.81", allow_hyphen_values = true, value_parser = parse_vec3)]
-    gravity: [f64; 3],
+    /// URDF file, or OpenSim model (`.osim`, by extension).
+    model: PathBuf,
+    /// Gravity in the world frame, m/s² [default: 0,0,-9.81 for a URDF, which cannot store it; the model's
+    /// own for an .osim].
+    #[arg(long, value_name = "GX,GY,GZ", allow_hyphen_values = true, value_parser = parse_vec3)]
+    gravity: Option<[f64; 3]>,
 }
 
 fn parse_vec3(s: &str) -> std::result::Result<[f64; 3], String> {
@@ -292,8 +293,13 @@ fn estimate(a: &EstimateArgs) -> Result<()> {
 
 fn model(a: &ModelArgs) -> Result<()> {
     use kinefuse_model::*;
-    let g = Vec3::new(a.gravity[0], a.gravity[1], a.gravity[2]);
-    let m = load_urdf(&a.urdf).with_context(|| format!("loading {}", a.urdf.display()))?.with_gravity(g);
+    let is_osim = a.model.extension().is_some_and(|e| e.eq_ignore_ascii_case("osim"));
+    let m = if is_osim { load_osim(&a.model) } else { load_urdf(&a.model) }
+        .with_context(|| format!("loading {}", a.model.display()))?;
+    let m = match a.gravity {
+        Some(g) => m.with_gravity(Vec3::new(g[0], g[1], g[2])),
+        None => m,
+    };
     print!("{}", m.summary());
     for w in &m.warnings {
         println!("  warning: {w}");

@@ -4,13 +4,13 @@ use kinefuse_estimator::so3::exp_so3;
 use kinefuse_estimator::{
     CovarianceUpdate, FilterOptions, FilterSetup, MeasurementJacobian, ProcessJacobian, SensorKind, SensorSpec,
 };
-use kinefuse_model::{Mat3, Model, Se3, Vec3, load_urdf, load_urdf_locked};
+use kinefuse_model::{Mat3, Model, Se3, Vec3, load_osim_detailed, load_osim_locked, load_urdf, load_urdf_locked};
 use nalgebra::{DMatrix, DVector};
 
 use crate::ConfigError;
 use crate::schema::{
-    Config, Cov3, CovarianceUpdateName, JacobianName, MeasurementJacobianName, PerJoint, ProcessJacobianName,
-    RegistrationFile, TimeOffsetEntry,
+    Config, Cov3, CovarianceUpdateName, JacobianName, MeasurementJacobianName, ModelFormat, PerJoint,
+    ProcessJacobianName, RegistrationFile, TimeOffsetEntry,
 };
 
 /// Initial state `(q, q̇, τ)` and covariance.
@@ -176,11 +176,23 @@ fn vec_len(cfg: &Config, what: &str, v: &[f64], n: usize) -> Result<Vec<f64>, Co
 /// `available_markers`: marker names in the data, used when `[markers] names` is absent.
 pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built, ConfigError> {
     let src = &cfg.source;
-    let urdf = cfg.resolve(&cfg.model.urdf);
-    let g = cfg.model.gravity_mps2;
-    let urdf_err =
-        |e: kinefuse_model::ModelError| ConfigError::new(src, format!("[model] urdf = {}: {e}", urdf.display()));
-    let full: Model = load_urdf(&urdf).map_err(urdf_err)?;
+    let (format, file) = cfg.model.file().map_err(|m| ConfigError::new(src, m))?;
+    let model_file = cfg.resolve(file);
+    let model_err = |e: kinefuse_model::ModelError| {
+        ConfigError::new(src, format!("[model] {} = {}: {e}", format.key(), model_file.display()))
+    };
+    let load_locked = |locked: &[(String, f64)]| match format {
+        ModelFormat::Urdf => load_urdf_locked(&model_file, locked),
+        ModelFormat::Osim => load_osim_locked(&model_file, locked),
+    };
+    // Default positions of locked joints: 0 for a URDF, the coordinate's `default_value` for an .osim.
+    let (full, defaults): (Model, std::collections::BTreeMap<String, f64>) = match format {
+        ModelFormat::Urdf => (load_urdf(&model_file).map_err(model_err)?, Default::default()),
+        ModelFormat::Osim => {
+            let m = load_osim_detailed(&model_file, &[]).map_err(model_err)?;
+            (m.model, m.coordinates.iter().map(|c| (c.name.clone(), c.default_value)).collect())
+        }
+    };
     let all_joints = full.velocity_names();
     let mut locked: Vec<(String, f64)> = Vec::new();
     if let Some(keep) = &cfg.model.joints {
@@ -189,7 +201,7 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
                 return Err(ConfigError::new(
                     src,
                     format!(
-                        "[model] joints: '{j}' is not a movable joint of the URDF (it has: {})",
+                        "[model] joints: '{j}' is not a movable joint of the model (it has: {})",
                         all_joints.join(", ")
                     ),
                 ));
@@ -197,7 +209,8 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         }
         for j in &all_joints {
             if !keep.contains(j) {
-                locked.push((j.clone(), cfg.model.locked.get(j).copied().unwrap_or(0.0)));
+                let q = cfg.model.locked.get(j).or(defaults.get(j)).copied().unwrap_or(0.0);
+                locked.push((j.clone(), q));
             }
         }
     }
@@ -209,8 +222,11 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
             ));
         }
     }
-    let model = if locked.is_empty() { full } else { load_urdf_locked(&urdf, &locked).map_err(urdf_err)? };
-    let mut model = model.with_gravity(Vec3::new(g[0], g[1], g[2]));
+    let model = if locked.is_empty() { full } else { load_locked(&locked).map_err(model_err)? };
+    let mut model = match cfg.model.gravity_mps2 {
+        Some(g) => model.with_gravity(Vec3::new(g[0], g[1], g[2])),
+        None => model,
+    };
     let AppliedRegistration {
         imus: registration_applied,
         levers: lever_arm_applied,

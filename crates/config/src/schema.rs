@@ -82,24 +82,55 @@ impl Config {
     }
 }
 
-/// `[model]`.
+/// `[model]`: exactly one of `urdf` and `osim`.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case")]
 pub struct ModelSection {
     /// URDF file.
-    pub urdf: PathBuf,
-    /// Gravity in the world frame, m/s² (URDF cannot store it). Default `[0, 0, -9.81]` (ROS, Z up).
-    #[serde(default = "default_gravity")]
-    pub gravity_mps2: [f64; 3],
-    /// Joints to estimate, in URDF order (default: every movable joint). The others are locked.
+    pub urdf: Option<PathBuf>,
+    /// OpenSim 4 model (`.osim`), read directly (`kinefuse_model::load_osim`: the supported subset is
+    /// documented there). Its coordinates are the joints.
+    pub osim: Option<PathBuf>,
+    /// Gravity in the world frame, m/s². Default: a URDF cannot store it, so `[0, 0, -9.81]` (ROS, Z up);
+    /// an `.osim` model's own `<gravity>`.
+    pub gravity_mps2: Option<[f64; 3]>,
+    /// Joints to estimate, in model order (default: every movable joint). The others are locked.
     pub joints: Option<Vec<String>>,
     /// Positions of locked joints, rad or m (default 0 for each locked joint).
     #[serde(default)]
     pub locked: BTreeMap<String, f64>,
 }
 
-fn default_gravity() -> [f64; 3] {
-    [0.0, 0.0, -9.81]
+/// Where `[model]` reads the multibody model from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ModelFormat {
+    /// `urdf = "…"`.
+    Urdf,
+    /// `osim = "…"`.
+    Osim,
+}
+
+impl ModelFormat {
+    /// The config key (`urdf` or `osim`).
+    #[must_use]
+    pub fn key(self) -> &'static str {
+        match self {
+            ModelFormat::Urdf => "urdf",
+            ModelFormat::Osim => "osim",
+        }
+    }
+}
+
+impl ModelSection {
+    /// The model file and its format, or the message for a section that gives both or neither.
+    pub fn file(&self) -> Result<(ModelFormat, &Path), String> {
+        match (&self.urdf, &self.osim) {
+            (Some(u), None) => Ok((ModelFormat::Urdf, u)),
+            (None, Some(o)) => Ok((ModelFormat::Osim, o)),
+            (Some(_), Some(_)) => Err("[model]: give exactly one of `urdf` and `osim` (both are given)".to_string()),
+            (None, None) => Err("[model]: give the model file, `urdf = \"…\"` or `osim = \"…\"`".to_string()),
+        }
+    }
 }
 
 /// `[data]`: default inputs.
