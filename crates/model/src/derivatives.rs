@@ -206,39 +206,58 @@ pub fn aba_derivatives(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], ta
     backward_pass(model, data);
     minv_from_mass_matrix(data)?;
     // ∂q̈/∂x = −M⁻¹ ∂τ/∂x (M⁻¹ symmetric).
-    data.ddq_dq.gemm(-1.0, &data.minv, &data.dtau_dq, 0.0);
-    data.ddq_dv.gemm(-1.0, &data.minv, &data.dtau_dv, 0.0);
+    neg_product(&data.minv, &data.dtau_dq, &mut data.ddq_dq);
+    neg_product(&data.minv, &data.dtau_dv, &mut data.ddq_dv);
     Ok(())
 }
 
-/// `data.minv = data.mass_matrix⁻¹` through the Cholesky factor (written to `data.mass_chol`).
+/// `data.minv = data.mass_matrix⁻¹` through the Cholesky factor (written to `data.mass_chol`): for each
+/// column `j`, `L z = e_j` then `Lᵀ x = z`, both down contiguous columns of the column-major `L`.
 fn minv_from_mass_matrix(data: &mut Data) -> Result<(), ModelError> {
     crate::aba::cholesky_in_place(&data.mass_matrix, &mut data.mass_chol)?;
     let n = data.minv.nrows();
-    data.minv.fill(0.0);
-    for j in 0..n {
-        data.minv[(j, j)] = 1.0;
-    }
-    let l = &data.mass_chol;
-    // Forward substitution L Z = I, column by column (Z lower triangular), then Lᵀ X = Z.
-    for j in 0..n {
-        let col = &mut data.minv.as_mut_slice()[j * n..(j + 1) * n];
-        for i in j..n {
-            let mut s = col[i];
-            for k in j..i {
-                s -= l[(i, k)] * col[k];
+    let l = data.mass_chol.as_slice();
+    for (j, x) in data.minv.as_mut_slice().chunks_exact_mut(n).enumerate() {
+        x.fill(0.0);
+        x[j] = 1.0;
+        // Forward: z_k /= L_kk, then z_i -= L_ik z_k below it (z is zero above j).
+        for k in j..n {
+            let col = &l[k * n..(k + 1) * n];
+            let zk = x[k] / col[k];
+            x[k] = zk;
+            for (xi, lik) in x[k + 1..].iter_mut().zip(&col[k + 1..]) {
+                *xi -= lik * zk;
             }
-            col[i] = s / l[(i, i)];
         }
+        // Backward: x_i = (z_i − Σ_{k>i} L_ki x_k) / L_ii, L's column i holding the L_ki.
         for i in (0..n).rev() {
-            let mut s = col[i];
-            for k in (i + 1)..n {
-                s -= l[(k, i)] * col[k];
-            }
-            col[i] = s / l[(i, i)];
+            let col = &l[i * n..(i + 1) * n];
+            let dot: f64 = col[i + 1..].iter().zip(&x[i + 1..]).map(|(a, b)| a * b).sum();
+            x[i] = (x[i] - dot) / col[i];
         }
     }
     Ok(())
+}
+
+/// `out = −a b` for square column-major matrices of size `n` (small `n`: plain loops beat a packed GEMM).
+fn neg_product(a: &nalgebra::DMatrix<f64>, b: &nalgebra::DMatrix<f64>, out: &mut nalgebra::DMatrix<f64>) {
+    let n = a.nrows();
+    if n > 16 {
+        out.gemm(-1.0, a, b, 0.0);
+        return;
+    }
+    let (a, b) = (a.as_slice(), b.as_slice());
+    for (j, oc) in out.as_mut_slice().chunks_exact_mut(n).enumerate() {
+        oc.fill(0.0);
+        for k in 0..n {
+            let bkj = b[j * n + k];
+            if bkj != 0.0 {
+                for (o, aik) in oc.iter_mut().zip(&a[k * n..(k + 1) * n]) {
+                    *o -= aik * bkj;
+                }
+            }
+        }
+    }
 }
 
 /// Derivatives of a frame's spatial velocity `ν` and acceleration `α` (Featherstone, gravity offset
