@@ -100,7 +100,12 @@ fn bench(cr: &mut Criterion) {
         let variants: &[(&str, usize, JacobianPath)] = if human {
             &[("fast", 1, JacobianPath::Fast), ("exact", 1, JacobianPath::Exact)]
         } else {
-            &[("reference", 1, JacobianPath::Reference), ("reference", 2, JacobianPath::Reference), ("fast", 1, JacobianPath::Fast), ("exact", 1, JacobianPath::Exact)]
+            &[
+                ("reference", 1, JacobianPath::Reference),
+                ("reference", 2, JacobianPath::Reference),
+                ("fast", 1, JacobianPath::Fast),
+                ("exact", 1, JacobianPath::Exact),
+            ]
         };
         for &(variant, threads, path) in variants {
             let c = case(config, threads, path);
