@@ -21,10 +21,14 @@ use crate::run::Outcome;
 pub struct JointRmsd {
     /// Joint name.
     pub joint: String,
-    /// Angle RMSD, degrees.
+    /// Angle RMSD, degrees; for a prismatic joint (e.g. an OpenSim pelvis translation) metres (`q_unit`).
     pub q_deg: Option<f64>,
-    /// Torque RMSD, N m.
+    /// Torque RMSD, N m; for a prismatic joint the force in N (`tau_unit`).
     pub tau_nm: Option<f64>,
+    /// Unit of `q_deg`: `"deg"` (revolute) or `"m"` (prismatic).
+    pub q_unit: &'static str,
+    /// Unit of `tau_nm`: `"N m"` (revolute) or `"N"` (prismatic).
+    pub tau_unit: &'static str,
 }
 
 /// `summary.json`.
@@ -124,7 +128,17 @@ pub fn summary(o: &Outcome) -> Summary {
             .joint_names
             .iter()
             .enumerate()
-            .map(|(j, name)| JointRmsd { joint: name.clone(), q_deg: m.q_deg[j], tau_nm: m.tau_nm[j] })
+            .map(|(j, name)| {
+                let prismatic =
+                    matches!(o.built.setup.model.joints.get(j + 1), Some(kinefuse_model::JointModel::Prismatic { .. }));
+                JointRmsd {
+                    joint: name.clone(),
+                    q_deg: m.q_deg[j],
+                    tau_nm: m.tau_nm[j],
+                    q_unit: if prismatic { "m" } else { "deg" },
+                    tau_unit: if prismatic { "N" } else { "N m" },
+                }
+            })
             .collect()
     };
     let rmsd: Vec<JointRmsd> = o.rmsd.as_ref().map(table).unwrap_or_default();

@@ -275,10 +275,10 @@ fn estimate(a: &EstimateArgs) -> Result<()> {
             a.out.join("states.csv").display()
         );
         if !s.rmsd.is_empty() {
-            println!("{:<16} {:>12} {:>12}", "joint", "RMSD q [deg]", "RMSD tau [N m]");
-            let f = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.3}"));
+            println!("{:<16} {:>14} {:>14}", "joint", "RMSD q", "RMSD tau");
+            let f = |v: Option<f64>, unit: &str| v.map_or("-".to_string(), |v| format!("{v:.3} {unit}"));
             for j in &s.rmsd {
-                println!("{:<16} {:>12} {:>12}", j.joint, f(j.q_deg), f(j.tau_nm));
+                println!("{:<16} {:>14} {:>14}", j.joint, f(j.q_deg, j.q_unit), f(j.tau_nm, j.tau_unit));
             }
         }
         if let Some(t) = s.zero_torque_tightened_from_s {
