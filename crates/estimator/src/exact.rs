@@ -128,7 +128,7 @@ pub(crate) fn process_jacobian(
         s.phi_q[(i, i)] = 1.0;
         s.phi_v[(i, n + i)] = 1.0;
     }
-    for _ in 0..substeps {
+    for substep in 0..substeps {
         s.sum_q.fill(0.0);
         s.sum_v.fill(0.0);
         for stage in 0..4 {
@@ -148,19 +148,7 @@ pub(crate) fn process_jacobian(
             }
             s.stage_q[stage].copy_from_slice(&s.v);
             s.stage_v[stage].copy_from_slice(data.ddq.as_slice());
-            // Stage point sensitivity P = Φ + c K_prev; K = (P_v, A_q P_q + A_v P_v + [0 0 M⁻¹]).
-            s.pq.copy_from(&s.phi_q);
-            s.pv.copy_from(&s.phi_v);
-            if stage > 0 {
-                add_scaled(&mut s.pq, c, &s.kq);
-                add_scaled(&mut s.pv, c, &s.kv);
-            }
-            damped_av(data, damping, &mut s.av);
-            s.kq.copy_from(&s.pv);
-            s.kv.gemm(1.0, &data.ddq_dq, &s.pq, 0.0);
-            s.kv.gemm(1.0, &s.av, &s.pv, 1.0);
-            let mut kv_tau = s.kv.columns_mut(2 * n, n);
-            kv_tau += &data.minv;
+            stage_sensitivity(s, data, damping, substep == 0, stage, c);
             let w = if stage == 0 || stage == 3 { 1.0 } else { 2.0 };
             add_scaled(&mut s.sum_q, w, &s.kq);
             add_scaled(&mut s.sum_v, w, &s.kv);
@@ -182,6 +170,42 @@ pub(crate) fn process_jacobian(
         tau_rows[(i, 2 * n + i)] = 1.0;
     }
     true
+}
+
+/// The stage's sensitivity `K = (P_v, A_q P_q + A_v P_v + [0 0 M⁻¹])` at its point `P = Φ + c K_prev` into
+/// `s.kq`, `s.kv` (the derivative pass of the stage point in `data`). On the first sub-step
+/// `Φ = ([I 0 0], [0 I 0])`: stage 0 needs no product (`K = ([0 I 0], [A_q A_v M⁻¹])`) and stage 1 only
+/// `A_v P_v` (`A_q P_q = [A_q, c A_q, 0]`), 5 products of nv × nv by nv × 3nv per step instead of 8.
+fn stage_sensitivity(s: &mut ExactScratch, data: &Data, damping: Option<&[f64]>, first: bool, stage: usize, c: f64) {
+    damped_av(data, damping, &mut s.av);
+    let n = s.av.nrows();
+    if first && stage == 0 {
+        s.kq.fill(0.0);
+        for i in 0..n {
+            s.kq[(i, n + i)] = 1.0;
+        }
+        s.kv.columns_mut(0, n).copy_from(&data.ddq_dq);
+        s.kv.columns_mut(n, n).copy_from(&s.av);
+        s.kv.columns_mut(2 * n, n).copy_from(&data.minv);
+        return;
+    }
+    s.pv.copy_from(&s.phi_v);
+    add_scaled(&mut s.pv, c, &s.kv);
+    if first && stage == 1 {
+        s.kq.copy_from(&s.pv);
+        s.kv.gemm(1.0, &s.av, &s.pv, 0.0);
+        s.kv.columns_mut(0, n).zip_apply(&data.ddq_dq, |k, a| *k += a);
+        s.kv.columns_mut(n, n).zip_apply(&data.ddq_dq, |k, a| *k += c * a);
+    } else {
+        s.pq.copy_from(&s.phi_q);
+        if stage > 0 {
+            add_scaled(&mut s.pq, c, &s.kq);
+        }
+        s.kq.copy_from(&s.pv);
+        s.kv.gemm(1.0, &data.ddq_dq, &s.pq, 0.0);
+        s.kv.gemm(1.0, &s.av, &s.pv, 1.0);
+    }
+    s.kv.columns_mut(2 * n, n).zip_apply(&data.minv, |k, m| *k += m);
 }
 
 /// Writes columns `0..3nv` of the first `m` rows of `h` (the present `rows`) exactly at `x`. Returns
