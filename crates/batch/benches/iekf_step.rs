@@ -4,6 +4,10 @@
 //! path (RK4 on the linearised dynamics, exact τ columns) and the exact path (analytic derivatives, the
 //! default); the KUKA with its IMU registration estimated (augmented states); and the 38-DoF OpenSim human
 //! with 17 IMUs (and + 51 markers). Filters are rebuilt and advanced to epoch 200 outside the timed region.
+//!
+//! The group `iekf_algebra` times the forms of the Kalman algebra (`covariance-update`) on the exact path,
+//! where the algebra is the larger share of a step, and faer's parallelism (2 threads against 1) at the
+//! largest sizes.
 #![allow(clippy::unwrap_used, missing_docs)]
 
 use std::path::{Path, PathBuf};
@@ -13,7 +17,7 @@ use std::time::{Duration, Instant};
 use criterion::{Criterion, criterion_group, criterion_main};
 use kinefuse_batch::epochs::{Epoch, Window};
 use kinefuse_batch::inputs::{Overrides, load};
-use kinefuse_estimator::{FilterSetup, Iekf};
+use kinefuse_estimator::{CovarianceUpdate, FilterSetup, Iekf};
 
 struct Case {
     setup: Arc<FilterSetup>,
@@ -21,6 +25,8 @@ struct Case {
     p0: nalgebra::DMatrix<f64>,
     epochs: Vec<Epoch>,
     t0: f64,
+    /// Threads of the Kalman algebra ([`Iekf::set_algebra_threads`]).
+    algebra_threads: usize,
 }
 
 /// Which Jacobians a case uses.
@@ -59,7 +65,7 @@ fn case(config: &str, threads: usize, path: JacobianPath) -> Case {
             x0[j] = s.as_ref().unwrap().at_clamped(t0);
         }
     }
-    Case { setup: Arc::new(built.setup), x0, p0: built.initial.p0, epochs, t0 }
+    Case { setup: Arc::new(built.setup), x0, p0: built.initial.p0, epochs, t0, algebra_threads: 1 }
 }
 
 fn time_steps(c: &Case, iters: u64) -> Duration {
@@ -68,6 +74,7 @@ fn time_steps(c: &Case, iters: u64) -> Duration {
     let mut left = iters as usize;
     while left > 0 {
         let mut f = Iekf::new(Arc::clone(&c.setup), &c.x0, &c.p0, c.t0).unwrap();
+        f.set_algebra_threads(c.algebra_threads);
         for e in &c.epochs[..START] {
             f.step(e.t_s, &e.obs).unwrap();
         }
@@ -117,5 +124,40 @@ fn bench(cr: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench);
+fn algebra(cr: &mut Criterion) {
+    let mut g = cr.benchmark_group("iekf_algebra");
+    g.sample_size(30).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(4));
+    let forms = [
+        ("joseph", CovarianceUpdate::Joseph),
+        ("symmetric", CovarianceUpdate::Symmetric),
+        ("information", CovarianceUpdate::Information),
+    ];
+    for (name, config, par) in [
+        ("pendulum_imu", "config/tcma/pendulum-imu.toml", false),
+        ("kuka_imu", "config/tcma/kuka-imu.toml", false),
+        ("kuka_imu_24_markers", "config/tcma/kuka-imu-markers.toml", true),
+        ("kuka_imu_registration", "config/tcma/kuka-imu-registration.toml", false),
+        ("human38_imu", "config/human/human38-imu.toml", true),
+        ("human38_imu_51_markers", "config/human/human38-imu-markers.toml", true),
+    ] {
+        for (form, update) in forms {
+            let mut c = case(config, 1, JacobianPath::Exact);
+            Arc::get_mut(&mut c.setup).unwrap().options.covariance_update = update;
+            g.bench_function(format!("{name}/exact/{form}/algebra_threads_1"), |b| {
+                b.iter_custom(|iters| time_steps(&c, iters))
+            });
+        }
+        if par {
+            // The default form (auto), its kernels on 2 threads.
+            let mut c = case(config, 1, JacobianPath::Exact);
+            c.algebra_threads = 2;
+            g.bench_function(format!("{name}/exact/auto/algebra_threads_2"), |b| {
+                b.iter_custom(|iters| time_steps(&c, iters))
+            });
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench, algebra);
 criterion_main!(benches);

@@ -412,8 +412,11 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     opts.joint_damping = f.joint_damping;
     opts.jacobian_step = f.jacobian_step;
     opts.covariance_update = match f.covariance_update {
+        CovarianceUpdateName::Auto => CovarianceUpdate::Auto,
         CovarianceUpdateName::Joseph => CovarianceUpdate::Joseph,
         CovarianceUpdateName::Simple => CovarianceUpdate::Simple,
+        CovarianceUpdateName::Symmetric => CovarianceUpdate::Symmetric,
+        CovarianceUpdateName::Information => CovarianceUpdate::Information,
     };
     let (process_jacobian, measurement_jacobian) = match f.jacobian {
         None => (f.process_jacobian, f.measurement_jacobian),

@@ -175,7 +175,9 @@ pub struct FilterSection {
     /// Threads for Jacobian columns (1 = sequential).
     #[serde(default = "one")]
     pub threads: usize,
-    /// `joseph` (default) or `simple` (`(I − KH) P̌`, as the published code).
+    /// `auto` (default: `symmetric` up to 2 rows per state, `information` above), `joseph`, `simple`
+    /// (`(I − KH) P̌`, as the published code), `symmetric` (`P̌ − WᵀW`) or `information`
+    /// (`(P̌⁻¹ + HᵀR⁻¹H)⁻¹`).
     #[serde(default)]
     pub covariance_update: CovarianceUpdateName,
     /// Process Jacobian: `exact` (analytic, through the RK4 stages; default), `flow` (central differences
@@ -215,11 +217,17 @@ fn default_jac_step() -> f64 {
 #[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
 pub enum CovarianceUpdateName {
-    /// Joseph form.
+    /// `symmetric` or `information`, whichever is cheaper at the step's row count.
     #[default]
+    Auto,
+    /// Joseph form.
     Joseph,
     /// `(I − KH) P̌`.
     Simple,
+    /// `P̌ − WᵀW`, `W = L⁻¹ H P̌`.
+    Symmetric,
+    /// `(P̌⁻¹ + HᵀR⁻¹H)⁻¹`.
+    Information,
 }
 
 /// Process Jacobian form.

@@ -8,15 +8,16 @@
 //!    zero-torque rows in force at `t`. Absent rows are simply not stacked.
 //! 3. **Iterate** (Gauss–Newton) `x⁽ⁱ⁺¹⁾ = x̌ + K (y − h(x⁽ⁱ⁾) − H (x̌ − x⁽ⁱ⁾))`, `K = P̌Hᵀ(HP̌Hᵀ + R)⁻¹`
 //!    with `H = ∂h/∂x` at `x⁽ⁱ⁾`, for `max_iterations` or until the relative step is below `tolerance`.
-//!    `HP̌Hᵀ + R` is factorised by Cholesky, never inverted.
-//! 4. **Covariance** by the Joseph form with `K`, `H` of the last iteration, then symmetrised.
+//!    The algebra is faer's (`algebra`): `HP̌Hᵀ + R` is factorised by Cholesky, never inverted, or, with
+//!    many more rows than states, the information form `(P̌⁻¹ + HᵀR⁻¹H)⁻¹` is used instead.
+//! 4. **Covariance** once, from `H` of the last iteration, by the configured [`CovarianceUpdate`](crate::CovarianceUpdate).
 //!
 //! A non-positive-definite innovation covariance skips the update (the prediction is kept) and flags the
 //! step; a non-finite prediction is an error that leaves the filter at its previous state.
 
 use std::sync::Arc;
 
-use nalgebra::{DMatrix, DVector, DVectorView};
+use nalgebra::{DMatrix, DVector};
 
 use crate::error::EstimatorError;
 use crate::integrity::Gate;
@@ -25,11 +26,13 @@ use crate::jacobian::{
     torque_columns,
 };
 use crate::sensor::SensorKind;
-use crate::setup::{AdaptiveNoise, CovarianceUpdate, FilterSetup, MeasurementJacobian, ProcessJacobian};
+use crate::setup::{AdaptiveNoise, FilterSetup, MeasurementJacobian, ProcessJacobian};
 
+mod algebra;
 mod monitor;
 mod noise;
 
+use algebra::KalmanAlgebra;
 use monitor::IntegrityMonitor;
 use noise::NoiseAdaptation;
 
@@ -108,19 +111,14 @@ struct Workspace {
     exact: crate::exact::ExactScratch,
     g: DMatrix<f64>,
     h: DMatrix<f64>,
-    ht: DMatrix<f64>,
     /// The Q factors used by the last prediction (adaptive τ random walk).
     q_scale_used: DVector<f64>,
     p_pred: DMatrix<f64>,
     tmp_nn: DMatrix<f64>,
     a: DMatrix<f64>,
-    at: DMatrix<f64>,
-    pht: DMatrix<f64>,
-    s: DMatrix<f64>,
-    kt: DMatrix<f64>,
-    k: DMatrix<f64>,
     r: DMatrix<f64>,
-    kr: DMatrix<f64>,
+    /// S, its factor, the gain and the posterior (faer).
+    alg: KalmanAlgebra,
     x_pred: DVector<f64>,
     x_it: DVector<f64>,
     x_new: DVector<f64>,
@@ -134,7 +132,7 @@ struct Workspace {
 }
 
 impl Workspace {
-    fn new(setup: &FilterSetup, cap: usize) -> Self {
+    fn new(setup: &FilterSetup, cap: usize, par: faer::Par) -> Self {
         let n = setup.state_dim();
         let threads = setup.options.threads;
         Self {
@@ -142,18 +140,12 @@ impl Workspace {
             exact: crate::exact::ExactScratch::new(setup),
             g: DMatrix::zeros(n, n),
             h: DMatrix::zeros(cap, n),
-            ht: DMatrix::zeros(n, cap),
             q_scale_used: DVector::from_element(n, 1.0),
             p_pred: DMatrix::zeros(n, n),
             tmp_nn: DMatrix::zeros(n, n),
             a: DMatrix::zeros(n, n),
-            at: DMatrix::zeros(n, n),
-            pht: DMatrix::zeros(n, cap),
-            s: DMatrix::zeros(cap, cap),
-            kt: DMatrix::zeros(cap, n),
-            k: DMatrix::zeros(n, cap),
             r: DMatrix::zeros(cap, cap),
-            kr: DMatrix::zeros(n, cap),
+            alg: KalmanAlgebra::new(n, cap, par),
             x_pred: DVector::zeros(n),
             x_it: DVector::zeros(n),
             x_new: DVector::zeros(n),
@@ -354,15 +346,17 @@ impl Workspace {
         true
     }
 
-    /// `S = H P̌ Hᵀ + R` of the first `m` rows into `s` (`Hᵀ` into `ht`, `P̌ Hᵀ` into `pht`).
-    fn innovation_covariance(&mut self, m: usize, n: usize) {
-        let hm = self.h.view((0, 0), (m, n));
-        hm.transpose_to(&mut self.ht.view_mut((0, 0), (n, m)));
-        let htm = self.ht.view((0, 0), (n, m));
-        self.pht.view_mut((0, 0), (n, m)).gemm(1.0, &self.p_pred, &htm, 0.0);
-        let phtm = self.pht.view((0, 0), (n, m));
-        self.s.view_mut((0, 0), (m, m)).gemm_tr(1.0, &htm, &phtm, 0.0);
-        self.s.view_mut((0, 0), (m, m)).zip_apply(&self.r.view((0, 0), (m, m)), |s, r| *s += r);
+    /// `R` (block diagonal, with the adaptive-noise scales) of the first `m` rows, and its block factors
+    /// for the information form.
+    fn noise_covariance(&mut self, setup: &FilterSetup, noise_scale: &[[f64; 3]], t_s: f64, m: usize) {
+        fill_r(setup, &self.rows, m, t_s, noise_scale, &mut self.r);
+        self.alg.factor_noise(setup, &self.rows, &self.r, m);
+    }
+
+    /// The innovation covariance `S = H P̌ Hᵀ + R` of the first `m` rows at this linearisation (or, in the
+    /// information form, `H L_P`).
+    fn innovation_covariance(&mut self, m: usize) {
+        self.alg.linearised(&self.h, &self.p_pred, &self.r, m);
     }
 
     /// The innovation gate at the prior (`ν = y − h(x̌)`, `S` of the first iteration): rejected blocks leave
@@ -379,8 +373,9 @@ impl Workspace {
         report: &mut StepReport,
     ) -> usize {
         let n = setup.state_dim();
-        let (s, y, hx) = (&self.s, &self.y, &self.hx);
-        monitor.gate(gate, setup, &self.rows, |offset, d| block_mahalanobis(s, offset, d, y, hx), &mut self.kept);
+        let (alg, r, y, hx) = (&self.alg, &self.r, &self.y, &self.hx);
+        let block_nis = |o: usize, d: usize| block_mahalanobis(&alg.block(r, o, d), o, d, y, hx);
+        monitor.gate(gate, setup, &self.rows, block_nis, &mut self.kept);
         let rejected = self.rows.len() - self.kept.len();
         if rejected == 0 {
             return m;
@@ -390,40 +385,34 @@ impl Workspace {
         let m = compact_rows(&mut self.rows, &self.kept, setup, &mut self.y, &mut self.hx, &mut self.h, n);
         report.rows = m;
         if m > 0 {
-            fill_r(setup, &self.rows, m, t_s, noise_scale, &mut self.r);
-            self.innovation_covariance(m, n);
+            self.noise_covariance(setup, noise_scale, t_s, m);
+            self.innovation_covariance(m);
         }
         m
     }
 
-    /// One Gauss–Newton step from `x_it` with this iteration's `S`: its Cholesky factor, the linearised
-    /// innovation `ν = y − h(x⁽ⁱ⁾) − H (x̌ − x⁽ⁱ⁾)`, `K = P̌ Hᵀ S⁻¹` and `x⁽ⁱ⁺¹⁾ = x̌ + K ν` into `x_it`; the
-    /// prior NIS on the `first` iteration. Returns the relative step, `None` when `S` is not positive
-    /// definite.
-    fn gauss_newton_step(&mut self, m: usize, n: usize, first: bool, report: &mut StepReport) -> Option<f64> {
-        let hm = self.h.view((0, 0), (m, n));
-        let phtm = self.pht.view((0, 0), (n, m));
-        if !cholesky_leading(&mut self.s, m) {
-            return None;
-        }
+    /// One Gauss–Newton step from `x_it` with this iteration's linearisation: the linearised innovation
+    /// `ν = y − h(x⁽ⁱ⁾) − H (x̌ − x⁽ⁱ⁾)`, then `x⁽ⁱ⁺¹⁾ = x̌ + K ν` into `x_it` ([`KalmanAlgebra::gauss_newton`]);
+    /// the prior NIS on the `first` iteration. Returns the relative step, `None` when the innovation
+    /// covariance is not positive definite.
+    fn gauss_newton_step(
+        &mut self,
+        setup: &FilterSetup,
+        m: usize,
+        first: bool,
+        report: &mut StepReport,
+    ) -> Option<f64> {
+        let n = self.x_pred.len();
         self.dx.copy_from(&self.x_pred);
         self.dx -= &self.x_it;
         let mut nu = self.nu.rows_mut(0, m);
         nu.copy_from(&self.y.rows(0, m));
         nu -= &self.hx.rows(0, m);
-        nu.gemv(-1.0, &hm, &self.dx, 1.0);
+        nu.gemv(-1.0, &self.h.view((0, 0), (m, n)), &self.dx, 1.0);
+        let nis = self.alg.gauss_newton(setup, &self.rows, &self.nu, &self.x_pred, &mut self.x_new, m)?;
         if first {
-            report.nis = mahalanobis(&self.s, m, self.nu.rows(0, m), &mut self.z);
+            report.nis = nis;
         }
-        // Kᵀ = S⁻¹ (P̌Hᵀ)ᵀ, column by column.
-        phtm.transpose_to(&mut self.kt.view_mut((0, 0), (m, n)));
-        let ld_kt = self.kt.nrows();
-        for col in self.kt.as_mut_slice().chunks_mut(ld_kt).take(n) {
-            cholesky_solve(&self.s, m, &mut col[..m]);
-        }
-        self.kt.view((0, 0), (m, n)).transpose_to(&mut self.k.view_mut((0, 0), (n, m)));
-        self.x_new.copy_from(&self.x_pred);
-        self.x_new.gemv(1.0, &self.k.view((0, 0), (n, m)), &self.nu.rows(0, m), 1.0);
         let step = self.x_new.metric_distance(&self.x_it) / self.x_it.norm().max(1.0);
         std::mem::swap(&mut self.x_it, &mut self.x_new);
         Some(step)
@@ -492,72 +481,6 @@ pub struct History {
     pub steps: Vec<HistoryStep>,
 }
 
-/// In-place lower Cholesky of the leading `m × m` block of `s` (column-major, leading dimension
-/// `s.nrows()`), right-looking so the inner loops run down contiguous columns. `false` when not positive
-/// definite.
-fn cholesky_leading(s: &mut DMatrix<f64>, m: usize) -> bool {
-    let ld = s.nrows();
-    let a = s.as_mut_slice();
-    for j in 0..m {
-        let d = a[j * ld + j];
-        if !(d > 0.0 && d.is_finite()) {
-            return false;
-        }
-        let d = d.sqrt();
-        a[j * ld + j] = d;
-        let inv = 1.0 / d;
-        for v in &mut a[j * ld + j + 1..j * ld + m] {
-            *v *= inv;
-        }
-        // Update the trailing columns k > j with column j.
-        let (head, tail) = a.split_at_mut((j + 1) * ld);
-        let col_j = &head[j * ld..j * ld + m];
-        for k in (j + 1)..m {
-            let ljk = col_j[k];
-            if ljk != 0.0 {
-                let col_k = &mut tail[(k - j - 1) * ld..(k - j - 1) * ld + m];
-                for (dst, src) in col_k[k..m].iter_mut().zip(&col_j[k..m]) {
-                    *dst -= src * ljk;
-                }
-            }
-        }
-    }
-    true
-}
-
-/// Solves `L Lᵀ z = b` in place for the leading `m` entries of `b`, with `L` from [`cholesky_leading`].
-fn cholesky_solve(l: &DMatrix<f64>, m: usize, b: &mut [f64]) {
-    let ld = l.nrows();
-    let a = l.as_slice();
-    for k in 0..m {
-        let col = &a[k * ld..k * ld + m];
-        let zk = b[k] / col[k];
-        b[k] = zk;
-        for (dst, lik) in b[k + 1..m].iter_mut().zip(&col[k + 1..m]) {
-            *dst -= lik * zk;
-        }
-    }
-    for i in (0..m).rev() {
-        let col = &a[i * ld..i * ld + m];
-        let dot: f64 = col[i + 1..m].iter().zip(&b[i + 1..m]).map(|(x, y)| x * y).sum();
-        b[i] = (b[i] - dot) / col[i];
-    }
-}
-
-/// `νᵀ S⁻¹ ν` via the forward substitution `L z = ν` (`z` is scratch of length ≥ m).
-fn mahalanobis(l: &DMatrix<f64>, m: usize, nu: DVectorView<'_, f64>, z: &mut DVector<f64>) -> f64 {
-    let mut acc = 0.0;
-    for i in 0..m {
-        let mut v = nu[i];
-        for k in 0..i {
-            v -= l[(i, k)] * z[k];
-        }
-        z[i] = v / l[(i, i)];
-        acc += z[i] * z[i];
-    }
-    acc
-}
-
 impl Iekf {
     /// A filter at time `t0_s` with state `x0` (length 3·nv) and covariance `p0` (3nv × 3nv).
     pub fn new(setup: Arc<FilterSetup>, x0: &[f64], p0: &DMatrix<f64>, t0_s: f64) -> Result<Self, EstimatorError> {
@@ -585,7 +508,7 @@ impl Iekf {
             None
         };
         let cap = setup.max_rows().max(1);
-        let ws = Workspace::new(&setup, cap);
+        let ws = Workspace::new(&setup, cap, faer::Par::Seq);
         let noise = NoiseAdaptation::new(setup.sensors.len(), n);
         let monitor = IntegrityMonitor::new(&setup.options.integrity, p0);
         Ok(Self {
@@ -656,6 +579,13 @@ impl Iekf {
         self.steps
     }
 
+    /// Threads for the Kalman algebra (faer's `Par`): 1 (the default) runs it on the calling thread, more
+    /// splits faer's kernels over rayon's global pool. The Jacobian columns have their own setting
+    /// ([`crate::FilterOptions::threads`]).
+    pub fn set_algebra_threads(&mut self, threads: usize) {
+        self.ws.alg.set_par(if threads > 1 { faer::Par::rayon(threads) } else { faer::Par::Seq });
+    }
+
     /// Predicts to `t_s` and updates with `observations` (all taken at `t_s`).
     pub fn step(&mut self, t_s: f64, observations: &[Observation]) -> Result<StepReport, EstimatorError> {
         if !t_s.is_finite() || t_s < self.t_s {
@@ -676,7 +606,8 @@ impl Iekf {
         if m == 0 {
             return Ok(self.finish_early(report, StepStatus::PREDICT_ONLY, dt));
         }
-        fill_r(&setup, &self.ws.rows, m, t_s, &self.noise.scale, &mut self.ws.r);
+        self.ws.alg.begin(setup.options.covariance_update, m, &self.ws.p_pred);
+        self.ws.noise_covariance(&setup, &self.noise.scale, t_s, m);
         let m = match self.iterate(m, level, t_s, &mut report) {
             Iterated::Updated(m) => m,
             Iterated::Skipped => return Ok(self.finish_early(report, StepStatus::UPDATE_SKIPPED, dt)),
@@ -703,7 +634,7 @@ impl Iekf {
         }
         needed += setup.sensors.iter().filter(|s| s.kind.is_virtual()).count();
         if needed > self.ws.capacity() {
-            self.ws = Workspace::new(setup, needed.max(2 * self.ws.capacity()));
+            self.ws = Workspace::new(setup, needed.max(2 * self.ws.capacity()), self.ws.alg.par());
         }
         Ok(())
     }
@@ -729,9 +660,7 @@ impl Iekf {
         if !fused {
             ws.process_jacobian(setup, self.pool.as_ref(), self.x.as_slice(), dt);
         }
-        ws.tmp_nn.gemm(1.0, &ws.g, &self.p, 0.0);
-        ws.g.transpose_to(&mut ws.at);
-        ws.p_pred.gemm(1.0, &ws.tmp_nn, &ws.at, 0.0);
+        ws.alg.propagate(&ws.g, &self.p, &mut ws.p_pred);
         let scale = dt / setup.options.dt_nominal_s;
         if setup.options.adaptive_noise.as_ref().is_some_and(|a| a.torque) {
             ws.q_scale_used.copy_from(&self.noise.q_scale);
@@ -750,14 +679,13 @@ impl Iekf {
     /// gate runs on the first.
     fn iterate(&mut self, mut m: usize, level: KinLevel, t_s: f64, report: &mut StepReport) -> Iterated {
         let setup = &*self.setup;
-        let n = setup.state_dim();
         let ws = &mut self.ws;
         ws.x_it.copy_from(&ws.x_pred);
         let gate = setup.options.integrity.gate.as_ref().filter(|g| self.steps >= g.after_steps);
         let mut updated = false;
         for it in 0..setup.options.max_iterations {
             ws.linearise(setup, self.pool.as_ref(), level, m);
-            ws.innovation_covariance(m, n);
+            ws.innovation_covariance(m);
             if it == 0
                 && let Some(g) = gate
             {
@@ -768,7 +696,7 @@ impl Iekf {
             }
             // At a later iteration H is already the new iterate's while K is the previous one's: that pair
             // cannot form a consistent covariance, so a failure skips the whole update.
-            let Some(step) = ws.gauss_newton_step(m, n, it == 0, report) else { return Iterated::Skipped };
+            let Some(step) = ws.gauss_newton_step(setup, m, it == 0, report) else { return Iterated::Skipped };
             report.iterations = it + 1;
             updated = true;
             if setup.options.tolerance > 0.0 && step < setup.options.tolerance {
@@ -784,40 +712,18 @@ impl Iekf {
         Iterated::Updated(m)
     }
 
-    /// Posterior covariance from `K`, `H` (and `R`) of the last iteration: `A = I − K H`, then the Joseph
-    /// form `A P̌ Aᵀ + K R Kᵀ` or the simple `A P̌`, symmetrised.
+    /// Posterior covariance from the last iteration's linearisation, by the configured
+    /// [`CovarianceUpdate`](crate::CovarianceUpdate) (or the information form, see [`KalmanAlgebra::begin`]).
     fn update_covariance(&mut self, m: usize) {
-        let n = self.x.len();
         let ws = &mut self.ws;
-        let km = ws.k.view((0, 0), (n, m));
-        ws.a.gemm(-1.0, &km, &ws.h.view((0, 0), (m, n)), 0.0);
-        for i in 0..n {
-            ws.a[(i, i)] += 1.0;
-        }
-        ws.tmp_nn.gemm(1.0, &ws.a, &ws.p_pred, 0.0);
-        match self.setup.options.covariance_update {
-            CovarianceUpdate::Joseph => {
-                ws.a.transpose_to(&mut ws.at);
-                self.p.gemm(1.0, &ws.tmp_nn, &ws.at, 0.0);
-                ws.kr.view_mut((0, 0), (n, m)).gemm(1.0, &km, &ws.r.view((0, 0), (m, m)), 0.0);
-                self.p.gemm(1.0, &ws.kr.view((0, 0), (n, m)), &ws.kt.view((0, 0), (m, n)), 1.0);
-            }
-            CovarianceUpdate::Simple => self.p.copy_from(&ws.tmp_nn),
-        }
-        for i in 0..n {
-            for j in 0..i {
-                let v = 0.5 * (self.p[(i, j)] + self.p[(j, i)]);
-                self.p[(i, j)] = v;
-                self.p[(j, i)] = v;
-            }
-        }
+        let update = self.setup.options.covariance_update;
+        ws.alg.posterior(update, &self.setup, &ws.rows, &ws.h, &ws.r, &ws.p_pred, &mut self.p, m);
     }
 
     /// Adaptive noise after an update: `R` scales from the posterior residual `ε = y − h(x̂)` and
     /// `diag(H P̂ Hᵀ)` (`H` of the last iterate), and the τ random walk from the τ corrections.
     fn adapt_noise(&mut self, a: &AdaptiveNoise, m: usize, level: KinLevel, t_s: f64, dt: f64) {
         let setup = &*self.setup;
-        let n = setup.state_dim();
         let ws = &mut self.ws;
         // ε into nu, diag(H P̂ Hᵀ) into z.
         let w = &mut ws.workers[0];
@@ -826,10 +732,7 @@ impl Iekf {
         for i in 0..m {
             ws.nu[i] = ws.y[i] - w.plus[i];
         }
-        ws.kt.view_mut((0, 0), (m, n)).gemm(1.0, &ws.h.view((0, 0), (m, n)), &self.p, 0.0);
-        for i in 0..m {
-            ws.z[i] = (0..n).map(|j| ws.kt[(i, j)] * ws.h[(i, j)]).sum();
-        }
+        ws.alg.diag_hph(&ws.h, &self.p, m, &mut ws.z);
         self.noise.adapt_measurement(setup, a, &ws.rows, ws.nu.as_slice(), ws.z.as_slice(), t_s);
         if a.torque && dt > 0.0 {
             let prior = (&ws.x_pred, &ws.p_pred);
@@ -920,23 +823,25 @@ fn fill_r(setup: &FilterSetup, rows: &[Row], m: usize, t_s: f64, noise_scale: &[
     }
 }
 
-/// `ν_bᵀ S_bb⁻¹ ν_b` of one block (`d` ≤ 3 rows from `offset`), `ν = y − hx`; ∞ when `S_bb` is singular.
-fn block_mahalanobis(s: &DMatrix<f64>, offset: usize, d: usize, y: &DVector<f64>, hx: &DVector<f64>) -> f64 {
-    let mut a = nalgebra::Matrix3::<f64>::identity();
-    let mut v = nalgebra::Vector3::<f64>::zeros();
+/// `ν_bᵀ S_bb⁻¹ ν_b` of one block (`d` ≤ 3 rows from `offset`, `S_bb` given by its lower triangle),
+/// `ν = y − hx`; ∞ when `S_bb` is not positive definite.
+fn block_mahalanobis(s_bb: &[[f64; 3]; 3], offset: usize, d: usize, y: &DVector<f64>, hx: &DVector<f64>) -> f64 {
+    let mut a = [0.0; 9];
+    let mut v = [0.0; 3];
     for i in 0..d {
         v[i] = y[offset + i] - hx[offset + i];
-        for j in 0..d {
-            a[(i, j)] = s[(offset + i, offset + j)];
+        for j in 0..=i {
+            a[j * 3 + i] = s_bb[i][j];
         }
     }
-    match a.cholesky() {
-        Some(c) => {
-            let z = c.solve(&v);
-            v.dot(&z)
-        }
-        None => f64::INFINITY,
+    let mut l = faer::MatMut::from_column_major_slice_with_stride_mut(&mut a, d, d, 3);
+    let mut z = faer::MatMut::from_column_major_slice_mut(&mut v[..d], d, 1);
+    let mut buf = [std::mem::MaybeUninit::<u8>::uninit(); 256];
+    if !crate::linalg::cholesky_in_place(l.as_mut(), faer::Par::Seq, faer::dyn_stack::MemStack::new(&mut buf)) {
+        return f64::INFINITY;
     }
+    faer::linalg::triangular_solve::solve_lower_triangular_in_place(l.as_ref(), z.as_mut(), faer::Par::Seq);
+    (0..d).map(|i| z[(i, 0)] * z[(i, 0)]).sum()
 }
 
 /// Keeps only the `kept` blocks (in order): moves their rows of `y`, `hx` and `H` (first `n` columns) up,

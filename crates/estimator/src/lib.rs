@@ -14,6 +14,7 @@ mod exact;
 mod iekf;
 pub mod integrity;
 mod jacobian;
+mod linalg;
 pub mod process;
 mod sensor;
 mod setup;

@@ -6,14 +6,26 @@ use nalgebra::{DMatrix, DVector};
 use crate::error::EstimatorError;
 use crate::sensor::{SensorKind, SensorSpec};
 
-/// How the posterior covariance is formed.
+/// How the posterior covariance (and, for the information form, the gain) is formed. All forms agree
+/// in exact arithmetic; they differ in cost and in rounding.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum CovarianceUpdate {
-    /// Joseph form `(I − KH) P̌ (I − KH)ᵀ + K R Kᵀ`: symmetric and positive semi-definite by construction.
+    /// [`Symmetric`](Self::Symmetric) up to twice as many rows as states, [`Information`](Self::Information)
+    /// above: the cheaper of the two at every step.
     #[default]
+    Auto,
+    /// Joseph form `(I − KH) P̌ (I − KH)ᵀ + K R Kᵀ`: symmetric and positive semi-definite by construction
+    /// whatever the gain's rounding.
     Joseph,
     /// `(I − KH) P̌`, as the published MATLAB code does (kept for reproduction studies).
     Simple,
+    /// `P̌ − WᵀW` with `W = L⁻¹ H P̌`, `S = L Lᵀ`: one triangular solve and one symmetric rank-k update,
+    /// exactly symmetric.
+    Symmetric,
+    /// Information form `P̂ = (P̌⁻¹ + HᵀR⁻¹H)⁻¹`, states × states instead of rows × rows (as `L_P M⁻¹ L_Pᵀ`,
+    /// `M = I + BᵀB`, `B = L_R⁻¹ H L_P`); the gain from the same factors. Falls back to
+    /// [`Symmetric`](Self::Symmetric) at a step whose `P̌` is not positive definite.
+    Information,
 }
 
 /// How the process Jacobian `G = ∂Φ/∂x` is formed.
@@ -209,7 +221,7 @@ impl AdaptiveNoise {
 
 impl FilterOptions {
     /// Defaults for a model with `nv` joints sampled every `dt_nominal_s`: 2 iterations, RK4 in one step,
-    /// τ random walk 1 (N m)² per step, Joseph form, sequential Jacobians.
+    /// τ random walk 1 (N m)² per step, [`CovarianceUpdate::Auto`], sequential Jacobians.
     #[must_use]
     pub fn new(nv: usize, dt_nominal_s: f64) -> Self {
         let mut q = DVector::zeros(3 * nv);
@@ -223,7 +235,7 @@ impl FilterOptions {
             jacobian_step: 6e-6,
             threads: 1,
             joint_damping: false,
-            covariance_update: CovarianceUpdate::Joseph,
+            covariance_update: CovarianceUpdate::Auto,
             process_jacobian: ProcessJacobian::Flow,
             measurement_jacobian: MeasurementJacobian::Numeric,
             adaptive_noise: None,
@@ -324,7 +336,7 @@ fn check_cov(name: &str, c: &DMatrix<f64>, dim: usize) -> Result<(), EstimatorEr
     if c.iter().any(|v| !v.is_finite()) || (c - c.transpose()).amax() > 1e-12 * c.amax().max(1e-300) {
         return Err(EstimatorError::Setup(format!("sensor '{name}': covariance must be finite and symmetric")));
     }
-    if c.clone().cholesky().is_none() {
+    if !crate::linalg::is_positive_definite(crate::linalg::view(c, dim, dim)) {
         return Err(EstimatorError::Setup(format!("sensor '{name}': covariance is not positive definite")));
     }
     Ok(())

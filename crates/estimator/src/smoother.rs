@@ -59,7 +59,7 @@ pub fn rts_smooth(setup: &FilterSetup, history: &History) -> Result<Vec<Smoothed
                 }
             }
             // Cᵀ = P̌⁻¹ G P̂ (P̌ and P̂ symmetric); tmp holds G P̂.
-            let chol = p_pred.clone().cholesky().ok_or_else(|| {
+            let chol = crate::linalg::Cholesky::of(&p_pred).ok_or_else(|| {
                 EstimatorError::Smoother(format!(
                     "step {} (t = {} s): predicted covariance not positive definite",
                     k + 1,

@@ -637,7 +637,7 @@ impl Problem<'_> {
                 h[(j, j)] = self.prior_info[j];
             }
         }
-        Ok(h.cholesky().ok_or(StaticInitError::Singular)?.inverse())
+        Ok(crate::linalg::Cholesky::of(&h).ok_or(StaticInitError::Singular)?.inverse())
     }
 
     /// Levenberg–Marquardt (Marquardt scaling) from `q_start`.
@@ -663,8 +663,8 @@ impl Problem<'_> {
                     rhs[j] = 0.0;
                 }
             }
-            let Some(chol) = damped.cholesky() else { return Err(StaticInitError::Singular) };
-            let step = chol.solve(&rhs);
+            let Some(chol) = crate::linalg::Cholesky::of(&damped) else { return Err(StaticInitError::Singular) };
+            let step = chol.solve_vec(&rhs);
             let mut q_new: Vec<f64> = (0..n).map(|j| q[j] + step[j]).collect();
             self.wrap(&mut q_new);
             let cost_new = self.cost(&q_new)?;
@@ -765,14 +765,15 @@ pub fn solve_static_init(
         let cov_mean =
             imu.specific_force_sample_cov_mps2sq.map_or(Mat3::zeros(), |c| c / imu.sample_count.max(1) as f64);
         let cov = cov_mean + Mat3::identity() * floor2;
-        let w = cov.try_inverse().filter(|w| w.iter().all(|c| c.is_finite()) && cov.cholesky().is_some()).ok_or_else(
-            || {
+        let positive_definite =
+            crate::linalg::is_positive_definite(faer::MatRef::from_column_major_slice(cov.as_slice(), 3, 3));
+        let w =
+            cov.try_inverse().filter(|w| w.iter().all(|c| c.is_finite()) && positive_definite).ok_or_else(|| {
                 StaticInitError::InvalidInput(format!(
                     "IMU #{k} ('{name}'): the specific-force covariance is not positive definite (no sample \
                      covariance and force_floor_std_mps2 = 0?)"
                 ))
-            },
-        )?;
+            })?;
         prepared.push(Prepared { frame: imu.frame, f_meas: imu.specific_force_mean_mps2, w });
     }
     let revolute: Vec<bool> = {

@@ -95,46 +95,75 @@ pub fn forward_dynamics_cholesky<'d>(
     Ok(&data.ddq)
 }
 
-/// Lower Cholesky factor `L` of a symmetric positive-definite `m` (`m = L Lᵀ`) into `l` (same size).
+/// Lower Cholesky factor `L` of a symmetric positive-definite `m` (`m = L Lᵀ`) into `l` (same size; the
+/// strict upper triangle is zeroed), by faer's `llt`. Only the lower triangle of `m` is read. No allocation
+/// for `nv` up to a few hundred (faer's scratch is on the stack).
 pub fn cholesky_in_place(m: &nalgebra::DMatrix<f64>, l: &mut nalgebra::DMatrix<f64>) -> Result<(), ModelError> {
+    use faer::dyn_stack::{MemBuffer, MemStack};
+    use faer::linalg::cholesky::llt::factor::{LltError, cholesky_in_place as llt, cholesky_in_place_scratch};
     let n = m.nrows();
+    let mut lf = faer::MatMut::from_column_major_slice_mut(l.as_mut_slice(), n, n);
+    lf.copy_from_triangular_lower(faer::MatRef::from_column_major_slice(m.as_slice(), n, n));
+    let req = cholesky_in_place_scratch::<f64>(n, faer::Par::Seq, Default::default());
+    let mut on_stack = [std::mem::MaybeUninit::<u8>::uninit(); 4096];
+    let mut heap;
+    let stack = if MemStack::new(&mut on_stack).can_hold(req) {
+        MemStack::new(&mut on_stack)
+    } else {
+        heap = MemBuffer::new(req);
+        MemStack::new(&mut heap)
+    };
+    let result = llt(lf.as_mut(), Default::default(), faer::Par::Seq, stack, Default::default());
     for j in 0..n {
-        let mut d = m[(j, j)];
-        for k in 0..j {
-            d -= l[(j, k)] * l[(j, k)];
-        }
-        if !(d > 0.0) {
-            return Err(ModelError::NotPositiveDefinite { index: j });
-        }
-        let d = d.sqrt();
-        l[(j, j)] = d;
-        for i in (j + 1)..n {
-            let mut s = m[(i, j)];
-            for k in 0..j {
-                s -= l[(i, k)] * l[(j, k)];
-            }
-            l[(i, j)] = s / d;
-            l[(j, i)] = 0.0;
+        for i in 0..j {
+            lf[(i, j)] = 0.0;
         }
     }
-    Ok(())
+    match result {
+        Err(LltError::NonPositivePivot { index }) => Err(ModelError::NotPositiveDefinite { index }),
+        Ok(_) => match (0..n).find(|&j| !lf[(j, j)].is_finite()) {
+            Some(index) => Err(ModelError::NotPositiveDefinite { index }),
+            None => Ok(()),
+        },
+    }
 }
 
-/// Solves `L Lᵀ x = b` in place.
+/// Solves `L Lᵀ x = b` in place (`L` from [`cholesky_in_place`]), by faer's triangular solves.
 pub fn cholesky_solve_in_place(l: &nalgebra::DMatrix<f64>, b: &mut DVector<f64>) {
+    use faer::linalg::triangular_solve::{solve_lower_triangular_in_place, solve_upper_triangular_in_place};
     let n = l.nrows();
-    for i in 0..n {
-        let mut s = b[i];
-        for k in 0..i {
-            s -= l[(i, k)] * b[k];
-        }
-        b[i] = s / l[(i, i)];
-    }
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in (i + 1)..n {
-            s -= l[(k, i)] * b[k];
-        }
-        b[i] = s / l[(i, i)];
+    let lf = faer::MatRef::from_column_major_slice(l.as_slice(), n, n);
+    let mut x = faer::MatMut::from_column_major_slice_mut(b.as_mut_slice(), n, 1);
+    solve_lower_triangular_in_place(lf, x.as_mut(), faer::Par::Seq);
+    solve_upper_triangular_in_place(lf.transpose(), x, faer::Par::Seq);
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cholesky_factors_solves_and_reports_the_failing_pivot() {
+        let m = nalgebra::DMatrix::from_row_slice(3, 3, &[4.0, 1.0, 0.5, 1.0, 3.0, 0.2, 0.5, 0.2, 2.0]);
+        let mut l = nalgebra::DMatrix::from_element(3, 3, f64::NAN);
+        cholesky_in_place(&m, &mut l).unwrap();
+        assert!((&l * l.transpose() - &m).amax() < 1e-14);
+        assert_eq!((l[(0, 1)], l[(0, 2)], l[(1, 2)]), (0.0, 0.0, 0.0));
+        let b = DVector::from_vec(vec![1.0, -2.0, 0.5]);
+        let mut x = b.clone();
+        cholesky_solve_in_place(&l, &mut x);
+        assert!((&m * x - b).amax() < 1e-14);
+        let mut bad = m.clone();
+        bad[(2, 2)] = 0.0;
+        assert!(matches!(cholesky_in_place(&bad, &mut l), Err(ModelError::NotPositiveDefinite { index: 2 })));
+        bad[(1, 1)] = f64::NAN;
+        assert!(matches!(cholesky_in_place(&bad, &mut l), Err(ModelError::NotPositiveDefinite { index: 1 })));
+        // Large enough for the heap scratch.
+        let n = 600;
+        let big = nalgebra::DMatrix::from_fn(n, n, |i, j| if i == j { 2.0 } else { 1.0 / (n as f64) });
+        let mut lb = nalgebra::DMatrix::zeros(n, n);
+        cholesky_in_place(&big, &mut lb).unwrap();
+        assert!((&lb * lb.transpose() - &big).amax() < 1e-12);
     }
 }
