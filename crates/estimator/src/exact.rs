@@ -13,7 +13,7 @@ use kinefuse_model::{Data, FrameDerivatives, Model, Vec3, aba_derivatives, kinem
 use nalgebra::{DMatrix, Matrix3, Matrix3xX};
 
 use crate::jacobian::{KinLevel, Row};
-use crate::process::effective_torque;
+use crate::process::{Rk4Scratch, Stage, effective_torque, propagate_with};
 use crate::sensor::SensorKind;
 use crate::setup::FilterSetup;
 use crate::so3::{exp_so3, skew};
@@ -22,10 +22,28 @@ use crate::so3::{exp_so3, skew};
 #[derive(Clone, Debug)]
 pub(crate) struct ExactScratch {
     fd: FrameDerivatives,
-    /// Sensitivities of the current `(q, q̇)` to the step's initial joint state (nv × 3nv each).
+    /// The RK4 stage points of the exact prediction ([`propagate_with`]).
+    rk: Rk4Scratch,
+    /// The process Jacobian's sensitivities through the stages.
+    sens: Sensitivity,
+    /// `∂q̈/∂q̇` with the damping term (measurement rows).
+    av: DMatrix<f64>,
+    /// Accelerometer partials (3 × nv): at fixed q̈ (`pq3`, `pv3`) and `A = ∂f/∂q̈`.
+    pq3: Matrix3xX<f64>,
+    pv3: Matrix3xX<f64>,
+    a3: Matrix3xX<f64>,
+    out3: Matrix3xX<f64>,
+    tau_eff: Vec<f64>,
+    zero: Vec<f64>,
+}
+
+/// Sensitivities of the RK4 step to its initial joint state `x₀` (nv × 3nv each).
+#[derive(Clone, Debug)]
+struct Sensitivity {
+    /// Of the current sub-step's start `(q, q̇)`.
     phi_q: DMatrix<f64>,
     phi_v: DMatrix<f64>,
-    /// Stage sensitivities `∂k/∂x₀` of the previous stage and their weighted sums.
+    /// `∂k/∂x₀` of the last stage, and the sub-step's weighted sums of them.
     kq: DMatrix<f64>,
     kv: DMatrix<f64>,
     sum_q: DMatrix<f64>,
@@ -33,49 +51,35 @@ pub(crate) struct ExactScratch {
     /// Stage point sensitivities.
     pq: DMatrix<f64>,
     pv: DMatrix<f64>,
-    /// `∂q̈/∂q̇` with the damping term.
+    /// `∂q̈/∂q̇` with the damping term at the stage point.
     av: DMatrix<f64>,
-    /// Accelerometer partials (3 × nv): at fixed q̈ (`pq3`, `pv3`) and `A = ∂f/∂q̈`.
-    pq3: Matrix3xX<f64>,
-    pv3: Matrix3xX<f64>,
-    a3: Matrix3xX<f64>,
-    out3: Matrix3xX<f64>,
-    q: Vec<f64>,
-    v: Vec<f64>,
-    tau: Vec<f64>,
-    tau_eff: Vec<f64>,
-    zero: Vec<f64>,
-    stage_q: [Vec<f64>; 4],
-    stage_v: [Vec<f64>; 4],
 }
 
 impl ExactScratch {
     pub(crate) fn new(setup: &FilterSetup) -> Self {
         let n = setup.nv();
         let z = || DMatrix::zeros(n, 3 * n);
-        let v = || vec![0.0; n];
         Self {
             fd: FrameDerivatives::new(&setup.model),
-            phi_q: z(),
-            phi_v: z(),
-            kq: z(),
-            kv: z(),
-            sum_q: z(),
-            sum_v: z(),
-            pq: z(),
-            pv: z(),
+            rk: Rk4Scratch::new(n),
+            sens: Sensitivity {
+                phi_q: z(),
+                phi_v: z(),
+                kq: z(),
+                kv: z(),
+                sum_q: z(),
+                sum_v: z(),
+                pq: z(),
+                pv: z(),
+                av: DMatrix::zeros(n, n),
+            },
             av: DMatrix::zeros(n, n),
             pq3: Matrix3xX::zeros(n),
             pv3: Matrix3xX::zeros(n),
             a3: Matrix3xX::zeros(n),
             out3: Matrix3xX::zeros(n),
-            q: v(),
-            v: v(),
-            tau: v(),
-            tau_eff: v(),
-            zero: v(),
-            stage_q: [v(), v(), v(), v()],
-            stage_v: [v(), v(), v(), v()],
+            tau_eff: vec![0.0; n],
+            zero: vec![0.0; n],
         }
     }
 }
@@ -100,7 +104,7 @@ fn damped_av(data: &Data, damping: Option<&[f64]>, av: &mut DMatrix<f64>) {
     }
 }
 
-/// One RK4 prediction `x_out = Φ(x_in)` (the same arithmetic as [`crate::process::propagate`], so the
+/// One RK4 prediction `x_out = Φ(x_in)` (through [`propagate_with`], the code of [`crate::process::propagate`], so the
 /// same prior) and its exact Jacobian: rows and columns `0..3nv` of `g` (the τ rows are `[0 0 I]`).
 /// Returns `false` when `M(q)` is not positive definite at a stage (`g` is then unusable).
 pub(crate) fn process_jacobian(
@@ -115,53 +119,32 @@ pub(crate) fn process_jacobian(
     let model = &setup.model;
     let n = model.nv;
     let damping = setup.damping();
-    let substeps = setup.options.substeps.max(1);
-    let h = dt / substeps as f64;
     if let Some(t) = &setup.base_tilt {
         data.gravity = t.gravity(x_in);
     }
-    x_out[..3 * n].copy_from_slice(&x_in[..3 * n]);
-    s.tau.copy_from_slice(&x_in[2 * n..3 * n]);
-    s.phi_q.fill(0.0);
-    s.phi_v.fill(0.0);
-    for i in 0..n {
-        s.phi_q[(i, i)] = 1.0;
-        s.phi_v[(i, n + i)] = 1.0;
-    }
-    for substep in 0..substeps {
-        s.sum_q.fill(0.0);
-        s.sum_v.fill(0.0);
-        for stage in 0..4 {
-            let c = match stage {
-                0 => 0.0,
-                3 => h,
-                _ => 0.5 * h,
-            };
-            for k in 0..n {
-                let (dq, dv) = if stage == 0 { (0.0, 0.0) } else { (s.stage_q[stage - 1][k], s.stage_v[stage - 1][k]) };
-                s.q[k] = x_out[k] + c * dq;
-                s.v[k] = x_out[n + k] + c * dv;
-            }
-            effective_torque(&s.tau, &s.v, damping, &mut s.tau_eff);
-            if aba_derivatives(model, data, &s.q, &s.v, &s.tau_eff).is_err() {
+    let sens = &mut s.sens;
+    sens.start(n);
+    let ok = propagate_with(
+        model,
+        data,
+        &mut s.rk,
+        damping,
+        &x_in[..3 * n],
+        dt,
+        setup.options.substeps,
+        &mut x_out[..3 * n],
+        |at, data, q, v, tau_eff| {
+            if aba_derivatives(model, data, q, v, tau_eff).is_err() {
                 return false;
             }
-            s.stage_q[stage].copy_from_slice(&s.v);
-            s.stage_v[stage].copy_from_slice(data.ddq.as_slice());
-            stage_sensitivity(s, data, damping, substep == 0, stage, c);
-            let w = if stage == 0 || stage == 3 { 1.0 } else { 2.0 };
-            add_scaled(&mut s.sum_q, w, &s.kq);
-            add_scaled(&mut s.sum_v, w, &s.kv);
-        }
-        for k in 0..n {
-            let kq = &s.stage_q;
-            let kv = &s.stage_v;
-            x_out[k] += h / 6.0 * (kq[0][k] + 2.0 * kq[1][k] + 2.0 * kq[2][k] + kq[3][k]);
-            x_out[n + k] += h / 6.0 * (kv[0][k] + 2.0 * kv[1][k] + 2.0 * kv[2][k] + kv[3][k]);
-        }
-        add_scaled(&mut s.phi_q, h / 6.0, &s.sum_q);
-        add_scaled(&mut s.phi_v, h / 6.0, &s.sum_v);
+            sens.stage(data, damping, at);
+            true
+        },
+    );
+    if !ok {
+        return false;
     }
+    let s = &s.sens;
     g.view_mut((0, 0), (n, 3 * n)).copy_from(&s.phi_q);
     g.view_mut((n, 0), (n, 3 * n)).copy_from(&s.phi_v);
     let mut tau_rows = g.view_mut((2 * n, 0), (n, 3 * n));
@@ -172,11 +155,41 @@ pub(crate) fn process_jacobian(
     true
 }
 
+impl Sensitivity {
+    /// `Φ = ([I 0 0], [0 I 0])` at the start of the step.
+    fn start(&mut self, n: usize) {
+        self.phi_q.fill(0.0);
+        self.phi_v.fill(0.0);
+        for i in 0..n {
+            self.phi_q[(i, i)] = 1.0;
+            self.phi_v[(i, n + i)] = 1.0;
+        }
+    }
+
+    /// One stage, after the derivative pass of its point in `data`: its `K` (`stage_k`), added with the RK4
+    /// weight (1, 2, 2, 1) to the sub-step's sums, which the last stage folds into `Φ += h/6 Σ w K`.
+    fn stage(&mut self, data: &Data, damping: Option<&[f64]>, at: Stage) {
+        if at.stage == 0 {
+            self.sum_q.fill(0.0);
+            self.sum_v.fill(0.0);
+        }
+        stage_k(self, data, damping, at.substep == 0, at.stage, at.c);
+        let w = if at.stage == 0 || at.stage == 3 { 1.0 } else { 2.0 };
+        add_scaled(&mut self.sum_q, w, &self.kq);
+        add_scaled(&mut self.sum_v, w, &self.kv);
+        if at.stage == 3 {
+            // c = h at the last stage.
+            add_scaled(&mut self.phi_q, at.c / 6.0, &self.sum_q);
+            add_scaled(&mut self.phi_v, at.c / 6.0, &self.sum_v);
+        }
+    }
+}
+
 /// The stage's sensitivity `K = (P_v, A_q P_q + A_v P_v + [0 0 M⁻¹])` at its point `P = Φ + c K_prev` into
 /// `s.kq`, `s.kv` (the derivative pass of the stage point in `data`). On the first sub-step
 /// `Φ = ([I 0 0], [0 I 0])`: stage 0 needs no product (`K = ([0 I 0], [A_q A_v M⁻¹])`) and stage 1 only
 /// `A_v P_v` (`A_q P_q = [A_q, c A_q, 0]`), 5 products of nv × nv by nv × 3nv per step instead of 8.
-fn stage_sensitivity(s: &mut ExactScratch, data: &Data, damping: Option<&[f64]>, first: bool, stage: usize, c: f64) {
+fn stage_k(s: &mut Sensitivity, data: &Data, damping: Option<&[f64]>, first: bool, stage: usize, c: f64) {
     damped_av(data, damping, &mut s.av);
     let n = s.av.nrows();
     if first && stage == 0 {

@@ -60,12 +60,43 @@ pub fn propagate(
     substeps: usize,
     x_out: &mut [f64],
 ) {
+    // Sizes are fixed by construction; an error of ABA here is impossible, so it is ignored.
+    propagate_with(model, data, s, damping, x_in, dt, substeps, x_out, |_, data, q, v, tau| {
+        let _ = aba(model, data, q, v, tau);
+        true
+    });
+}
+
+/// Where [`propagate_with`] evaluates the dynamics: stage `stage` (0..4) of sub-step `substep`, at the
+/// point `x + c k_prev` (`c` = 0, h/2, h/2, h).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Stage {
+    pub substep: usize,
+    pub stage: usize,
+    pub c: f64,
+}
+
+/// [`propagate`] with the dynamics of each stage point evaluated by `dynamics(stage, data, q, q̇, τ_eff)`,
+/// which must leave `q̈` in `data.ddq` (plain ABA for [`propagate`]; ABA derivatives for the exact process
+/// Jacobian, which accumulates its sensitivities there). Stops and returns `false` when `dynamics` does.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn propagate_with(
+    model: &Model,
+    data: &mut Data,
+    s: &mut Rk4Scratch,
+    damping: Option<&[f64]>,
+    x_in: &[f64],
+    dt: f64,
+    substeps: usize,
+    x_out: &mut [f64],
+    mut dynamics: impl FnMut(Stage, &mut Data, &[f64], &[f64], &[f64]) -> bool,
+) -> bool {
     let n = model.nv;
     x_out.copy_from_slice(x_in);
     let substeps = substeps.max(1);
     let h = dt / substeps as f64;
-    s.tau.copy_from_slice(&x_in[2 * n..]);
-    for _ in 0..substeps {
+    s.tau.copy_from_slice(&x_in[2 * n..3 * n]);
+    for substep in 0..substeps {
         let (q0, rest) = x_out.split_at_mut(n);
         let (v0, _) = rest.split_at_mut(n);
         for stage in 0..4 {
@@ -80,7 +111,9 @@ pub fn propagate(
                 s.v[k] = v0[k] + c * dv;
             }
             effective_torque(&s.tau, &s.v, damping, &mut s.tau_eff);
-            let _ = aba(model, data, &s.q, &s.v, &s.tau_eff);
+            if !dynamics(Stage { substep, stage, c }, data, &s.q, &s.v, &s.tau_eff) {
+                return false;
+            }
             s.kq[stage].copy_from_slice(&s.v);
             s.kv[stage].copy_from_slice(data.ddq.as_slice());
         }
@@ -89,4 +122,5 @@ pub fn propagate(
             v0[k] += h / 6.0 * (s.kv[0][k] + 2.0 * s.kv[1][k] + 2.0 * s.kv[2][k] + s.kv[3][k]);
         }
     }
+    true
 }
