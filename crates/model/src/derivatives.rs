@@ -85,9 +85,9 @@ fn apply_b(aa: &Mat3, la: &Mat3, m: &Motion) -> Force {
     Force { angular: aa * m.angular, linear: la * m.angular }
 }
 
-/// Forward pass in world coordinates: placements, `S`, `Ṡ`, `ψ`, `v`, `a`, body inertias, forces and
-/// Coriolis blocks.
-fn forward_pass(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], qdd: &[f64]) {
+/// Forward pass in world coordinates: placements, `S`, `Ṡ`, `ψ`, `v`, `a`, and with `dynamics` the body
+/// inertias, forces and Coriolis blocks the backward pass sums (frame derivatives need only the kinematics).
+fn forward_pass(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], qdd: &[f64], dynamics: bool) {
     let d = &mut data.deriv;
     d.o_v[0] = Motion::ZERO;
     d.o_a[0] = Motion::new(Vec3::zeros(), -data.gravity);
@@ -105,13 +105,15 @@ fn forward_pass(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], qdd: &[f6
         let sdot = vp.cross_motion(&s);
         let a = ap + s.scale(qdd[iv]) + sdot.scale(qd[iv]);
         d.o_psi[i] = ap.cross_motion(&s) + vp.cross_motion(&sdot);
-        let y = o.act_inertia(&model.inertias[i]);
-        let momentum = y.apply(&v);
-        d.o_fc[i] = y.apply(&a) + v.cross_force(&momentum);
-        let (baa, bla) = coriolis_blocks(&y, &v, &momentum);
-        d.o_baa[i] = baa;
-        d.o_bla[i] = bla;
-        d.o_yc[i] = y;
+        if dynamics {
+            let y = o.act_inertia(&model.inertias[i]);
+            let momentum = y.apply(&v);
+            d.o_fc[i] = y.apply(&a) + v.cross_force(&momentum);
+            let (baa, bla) = coriolis_blocks(&y, &v, &momentum);
+            d.o_baa[i] = baa;
+            d.o_bla[i] = bla;
+            d.o_yc[i] = y;
+        }
         d.o_s[i] = s;
         d.o_sdot[i] = sdot;
         d.o_v[i] = v;
@@ -172,7 +174,7 @@ pub fn kinematics_derivatives(
     check_len("q", q, model.nq)?;
     check_len("v", qd, model.nv)?;
     check_len("a", qdd, model.nv)?;
-    forward_pass(model, data, q, qd, qdd);
+    forward_pass(model, data, q, qd, qdd, false);
     Ok(())
 }
 
@@ -183,7 +185,7 @@ pub fn rnea_derivatives(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], q
     check_len("q", q, model.nq)?;
     check_len("v", qd, model.nv)?;
     check_len("a", qdd, model.nv)?;
-    forward_pass(model, data, q, qd, qdd);
+    forward_pass(model, data, q, qd, qdd, true);
     // Entries between joints on different branches are structural zeros: never written, zero since Data::new.
     backward_pass(model, data);
     Ok(())
@@ -201,7 +203,7 @@ pub fn aba_derivatives(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], ta
     // q̈ through a buffer of its own (`take` of a Vec moves it, no allocation).
     let mut qdd = std::mem::take(&mut data.deriv.qdd);
     qdd.copy_from_slice(data.ddq.as_slice());
-    forward_pass(model, data, q, qd, &qdd);
+    forward_pass(model, data, q, qd, &qdd, true);
     data.deriv.qdd = qdd;
     backward_pass(model, data);
     minv_from_mass_matrix(data)?;

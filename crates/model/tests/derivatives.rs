@@ -210,3 +210,25 @@ fn derivative_outputs_are_sized_from_the_model() {
     let z = vec![0.0; m.nv];
     assert!(rnea_derivatives(&m, &mut d, &z[..3], &z, &z).is_err(), "a short q is an error, not a panic");
 }
+
+/// `kinematics_derivatives` (the forward pass without inertias and forces) gives the frame derivatives of
+/// the full RNEA-derivative pass, bit for bit.
+#[test]
+fn kinematics_derivatives_give_the_frame_derivatives_of_the_full_pass() {
+    let mut rng = Rng(3);
+    for (name, m) in models() {
+        let n = m.nv;
+        let (q, qd, qdd) = (rng.vec(n, -1.2, 1.2), rng.vec(n, -2.0, 2.0), rng.vec(n, -3.0, 3.0));
+        let (mut full, mut kin) = (Data::new(&m), Data::new(&m));
+        rnea_derivatives(&m, &mut full, &q, &qd, &qdd).unwrap();
+        kinematics_derivatives(&m, &mut kin, &q, &qd, &qdd).unwrap();
+        let (mut a, mut b) = (FrameDerivatives::new(&m), FrameDerivatives::new(&m));
+        for id in 1..m.frames.len() {
+            a.compute(&m, &full, id).unwrap();
+            b.compute(&m, &kin, id).unwrap();
+            for (x, y) in [(&a.dv_dq, &b.dv_dq), (&a.dv_dv, &b.dv_dv), (&a.da_dq, &b.da_dq), (&a.da_dv, &b.da_dv)] {
+                assert_eq!(x, y, "{name} frame {id}");
+            }
+        }
+    }
+}
