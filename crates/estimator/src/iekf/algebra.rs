@@ -315,15 +315,13 @@ impl KalmanAlgebra {
         match update {
             CovarianceUpdate::Joseph => self.joseph(setup, rows, h, r, p_pred, p, m),
             CovarianceUpdate::Simple => {
-                // (I − KH) P̌ = P̌ − K (H P̌), Kᵀ = S⁻¹ H P̌.
-                let l = self.s.as_ref().submatrix(0, 0, m, m);
+                // (I − KH) P̌ = P̌ − K (H P̌).
+                self.gain_transposed(m, n);
+                let kt = self.kt.as_ref().submatrix(0, 0, m, n);
                 let hp = self.hp.as_ref().submatrix(0, 0, m, n);
-                let mut kt = self.kt.as_mut().submatrix_mut(0, 0, m, n);
-                kt.copy_from(hp);
-                linalg::cholesky_solve_in_place(l, kt.rb_mut(), par);
                 let mut out = view_mut(p, n, n);
                 out.copy_from(view(p_pred, n, n));
-                matmul(out.rb_mut(), Accum::Add, kt.rb().transpose(), hp, -1.0, par);
+                matmul(out.rb_mut(), Accum::Add, kt.transpose(), hp, -1.0, par);
                 symmetrise(out);
             }
             CovarianceUpdate::Symmetric | CovarianceUpdate::Auto | CovarianceUpdate::Information => {
@@ -337,6 +335,14 @@ impl KalmanAlgebra {
                 mirror_lower(out);
             }
         }
+    }
+
+    /// `Kᵀ = S⁻¹ H P̌` (m × n) into `kt`, from the Cholesky factor of `S` and `H P̌` of the last iteration.
+    fn gain_transposed(&mut self, m: usize, n: usize) {
+        let l = self.s.as_ref().submatrix(0, 0, m, m);
+        let mut kt = self.kt.as_mut().submatrix_mut(0, 0, m, n);
+        kt.copy_from(self.hp.as_ref().submatrix(0, 0, m, n));
+        linalg::cholesky_solve_in_place(l, kt.rb_mut(), self.par);
     }
 
     /// Joseph form `(I − KH) P̌ (I − KH)ᵀ + K R Kᵀ` with `Kᵀ = S⁻¹ H P̌` (`R` block diagonal), symmetrised.
@@ -353,11 +359,8 @@ impl KalmanAlgebra {
     ) {
         let n = p.nrows();
         let par = self.par;
-        let l = self.s.as_ref().submatrix(0, 0, m, m);
-        let mut kt = self.kt.as_mut().submatrix_mut(0, 0, m, n);
-        kt.copy_from(self.hp.as_ref().submatrix(0, 0, m, n));
-        linalg::cholesky_solve_in_place(l, kt.rb_mut(), par);
-        let kt = kt.rb();
+        self.gain_transposed(m, n);
+        let kt = self.kt.as_ref().submatrix(0, 0, m, n);
         // A = I − K H, then A P̌ Aᵀ.
         let mut a = self.nn.as_mut();
         a.fill(0.0);
