@@ -376,7 +376,7 @@ fn marker_rows(
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-    use crate::jacobian::{Target, Worker, augmented_columns, jacobian, lever_columns};
+    use crate::jacobian::{Target, Worker, all_rows, augmented_columns, jacobian, lever_columns};
     use crate::sensor::SensorSpec;
     use crate::setup::FilterOptions;
     use kinefuse_model::{Se3, load_urdf};
@@ -490,12 +490,7 @@ mod tests {
     fn measurement_jacobian_matches_central_differences() {
         for (name, setup) in cases() {
             let ns = setup.state_dim();
-            let mut rows = vec![];
-            let mut m = 0;
-            for (i, s) in setup.sensors.iter().enumerate() {
-                rows.push(Row { sensor: i, offset: m });
-                m += s.kind.dim();
-            }
+            let (rows, m) = all_rows(&setup);
             let mut workers = vec![Worker::new(&setup, m)];
             let mut scratch = ExactScratch::new(&setup);
             for seed in [1, 2] {

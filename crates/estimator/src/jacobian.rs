@@ -10,6 +10,18 @@ use crate::process::{Rk4Scratch, dynamics_pass, propagate};
 use crate::sensor::SensorKind;
 use crate::setup::FilterSetup;
 
+/// Every sensor of `setup` present once, stacked in order: the rows and their count (tests).
+#[cfg(test)]
+pub(crate) fn all_rows(setup: &FilterSetup) -> (Vec<Row>, usize) {
+    let mut rows = vec![];
+    let mut m = 0;
+    for (i, s) in setup.sensors.iter().enumerate() {
+        rows.push(Row { sensor: i, offset: m });
+        m += s.kind.dim();
+    }
+    (rows, m)
+}
+
 /// One present measurement block: sensor index and its first row in the stacked vector.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Row {
@@ -394,12 +406,7 @@ mod tests {
             opts.process_noise = DVector::zeros(36);
         }
         let setup = FilterSetup::new(model, sensors, opts).unwrap();
-        let mut rows = vec![];
-        let mut m = 0;
-        for (i, s) in setup.sensors.iter().enumerate() {
-            rows.push(Row { sensor: i, offset: m });
-            m += s.kind.dim();
-        }
+        let (rows, m) = all_rows(&setup);
         let mut workers = vec![Worker::new(&setup, m)];
         let target = Target::Measure { rows: &rows, level: KinLevel::Dynamics };
         for mut x in [
