@@ -172,9 +172,10 @@ fn vec_len(cfg: &Config, what: &str, v: &[f64], n: usize) -> Result<Vec<f64>, Co
     }
 }
 
-/// Loads the model, maps every configured sensor to model frames/joints and checks the numbers.
-/// `available_markers`: marker names in the data, used when `[markers] names` is absent.
-pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built, ConfigError> {
+/// Loads the `[model]` a config names: the URDF or .osim, with the joints left out of `[model] joints` locked
+/// at their `locked` positions (URDF: 0, .osim: the coordinate's `default_value`) and `gravity-mps2` applied.
+/// The `[registration] file` is not applied (that is [`build`]'s job). Errors name the config and the key.
+pub fn load_model(cfg: &Config) -> Result<Model, ConfigError> {
     let src = &cfg.source;
     let (format, file) = cfg.model.file().map_err(|m| ConfigError::new(src, m))?;
     let model_file = cfg.resolve(file);
@@ -223,10 +224,17 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         }
     }
     let model = if locked.is_empty() { full } else { load_locked(&locked).map_err(model_err)? };
-    let mut model = match cfg.model.gravity_mps2 {
+    Ok(match cfg.model.gravity_mps2 {
         Some(g) => model.with_gravity(Vec3::new(g[0], g[1], g[2])),
         None => model,
-    };
+    })
+}
+
+/// Loads the model, maps every configured sensor to model frames/joints and checks the numbers.
+/// `available_markers`: marker names in the data, used when `[markers] names` is absent.
+pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built, ConfigError> {
+    let src = &cfg.source;
+    let mut model = load_model(cfg)?;
     let AppliedRegistration {
         imus: registration_applied,
         levers: lever_arm_applied,

@@ -7,7 +7,9 @@
 mod build;
 mod schema;
 
-pub use build::{AugmentKind, AugmentedState, Built, InitialState, ReleaseDetect, build, read_registration_file};
+pub use build::{
+    AugmentKind, AugmentedState, Built, InitialState, ReleaseDetect, build, load_model, read_registration_file,
+};
 pub use schema::*;
 
 use std::path::{Path, PathBuf};
