@@ -1,7 +1,7 @@
 //! Pure sensor-protocol decoders for kinefuse.
 //!
 //! Every decoder here works on bytes (or text lines) already received: nothing in this crate opens a
-//! serial port or a socket, except the optional live SocketCAN reader behind the `socketcan` feature.
+//! serial port or a socket, except the live SocketCAN reader [`can::socket`] (Linux only).
 //!
 //! - [`xbus`]: Xsens Xbus frames, MTData2 payloads, command builders and the configuration handshake.
 //! - [`vectornav`]: VectorNav binary output frames (CRC-16/XMODEM).

@@ -250,6 +250,12 @@ impl DbcDecoder {
         self.messages.get(&(id, extended))
     }
 
+    /// True when some message of the DBC has a signal of this name.
+    #[must_use]
+    pub fn has_signal(&self, name: &str) -> bool {
+        self.messages.values().any(|m| m.signals.iter().any(|s| s.name == name))
+    }
+
     /// Number of messages.
     #[must_use]
     pub fn len(&self) -> usize {

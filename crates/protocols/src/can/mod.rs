@@ -1,7 +1,10 @@
-//! CAN: candump logs, DBC-driven signal decoding, the Xsens MTi CAN sample assembler and frame sources.
+//! CAN: candump logs, DBC-driven signal decoding, the Xsens MTi CAN sample assembler and frame sources (a
+//! candump log or stream; a live SocketCAN interface on Linux).
 
 pub mod candump;
 pub mod dbc;
+#[cfg(target_os = "linux")]
+pub mod socket;
 pub mod source;
 pub mod xsens;
 

@@ -69,6 +69,45 @@ impl CanImuMapping {
     }
 }
 
+/// The DBC does not have what the mapping needs (the device's output, the DBC and the mapping disagree).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("the DBC does not match the signal mapping: {0}")]
+pub struct DbcMismatch(pub String);
+
+impl CanImuMapping {
+    /// Checks the mapping against a DBC: the DBC must have the sample-start message (`sample-start-id`), the
+    /// sample-time signal, and the three gyro or the three accelerometer signals. The counter, status and
+    /// quaternion signals are optional.
+    ///
+    /// # Errors
+    /// [`DbcMismatch`] listing what is missing.
+    pub fn check_dbc(&self, dbc: &DbcDecoder) -> Result<(), DbcMismatch> {
+        let mut problems = Vec::new();
+        if dbc.message(self.sample_start_id, false).is_none() {
+            problems.push(format!("no message with id 0x{:03X} (sample-start-id)", self.sample_start_id));
+        }
+        if !dbc.has_signal(&self.sample_time) {
+            problems.push(format!("no signal `{}` (sample-time)", self.sample_time));
+        }
+        let missing = |names: &[String]| names.iter().filter(|n| !dbc.has_signal(n)).cloned().collect::<Vec<_>>();
+        let (gyro, accel) = (missing(&self.gyro), missing(&self.accel));
+        if gyro.len() == 3 && accel.len() == 3 {
+            problems.push(format!(
+                "no gyro signal ({}) and no accelerometer signal ({})",
+                gyro.join(", "),
+                accel.join(", ")
+            ));
+        } else {
+            for (what, m) in [("gyro", gyro), ("accel", accel)] {
+                if !m.is_empty() && m.len() < 3 {
+                    problems.push(format!("{what} signals {} missing", m.join(", ")));
+                }
+            }
+        }
+        if problems.is_empty() { Ok(()) } else { Err(DbcMismatch(problems.join("; "))) }
+    }
+}
+
 #[derive(Clone, Copy, Debug)]
 enum Slot {
     SampleTime,
@@ -113,6 +152,8 @@ pub struct XsensCanAssembler {
     last_counter: Option<u16>,
     stats: DecodeStats,
     last_error: Option<String>,
+    length_mismatches: u64,
+    last_mismatch: Option<String>,
 }
 
 impl XsensCanAssembler {
@@ -138,7 +179,17 @@ impl XsensCanAssembler {
         for i in 0..4 {
             slots.insert(mapping.quaternion_wxyz[i].clone(), Slot::Quat(i));
         }
-        Self { dbc, mapping, slots, pending: None, last_counter: None, stats: DecodeStats::default(), last_error: None }
+        Self {
+            dbc,
+            mapping,
+            slots,
+            pending: None,
+            last_counter: None,
+            stats: DecodeStats::default(),
+            last_error: None,
+            length_mismatches: 0,
+            last_mismatch: None,
+        }
     }
 
     fn emit(&mut self) -> Option<CanSample> {
@@ -161,6 +212,7 @@ impl XsensCanAssembler {
 
     /// Feeds one record; returns the previous sample when this record starts a new one.
     pub fn push(&mut self, rec: &CanRecord) -> Option<CanSample> {
+        self.check_length(rec);
         let values = match self.dbc.decode(&rec.frame) {
             Ok(Some(v)) => v.iter().filter_map(|v| self.slots.get(v.name).map(|s| (*s, v.value))).collect::<Vec<_>>(),
             Ok(None) => {
@@ -209,6 +261,30 @@ impl XsensCanAssembler {
         done
     }
 
+    /// Counts a data frame whose length is not its DBC message's (a shorter one is also dropped as
+    /// `malformed` by the decoding; a longer one is decoded).
+    fn check_length(&mut self, rec: &CanRecord) {
+        let f = &rec.frame;
+        let Some(m) = self.dbc.message(f.id, f.extended) else { return };
+        if f.rtr || f.data.len() as u64 == m.size_bytes {
+            return;
+        }
+        self.length_mismatches += 1;
+        self.last_mismatch = Some(format!(
+            "CAN id 0x{:03X} ({}): {} data bytes, the DBC declares {}",
+            f.id,
+            m.name,
+            f.data.len(),
+            m.size_bytes
+        ));
+    }
+
+    /// Data frames whose length differs from their DBC message's, and the last of them in words.
+    #[must_use]
+    pub fn length_mismatches(&self) -> (u64, Option<&str>) {
+        (self.length_mismatches, self.last_mismatch.as_deref())
+    }
+
     /// Emits the last sample at the end of the input.
     pub fn finish(&mut self) -> Option<CanSample> {
         self.emit()
@@ -226,5 +302,50 @@ impl XsensCanAssembler {
     #[must_use]
     pub fn last_error(&self) -> Option<&str> {
         self.last_error.as_deref()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::can::candump::parse_line;
+
+    #[test]
+    fn the_shipped_dbc_fits_the_default_mapping_and_others_are_named() {
+        let dbc = DbcDecoder::parse(XSENS_MTI_DBC).expect("shipped DBC");
+        assert_eq!(CanImuMapping::default().check_dbc(&dbc), Ok(()));
+        let renamed = CanImuMapping {
+            sample_start_id: 0x105,
+            gyro: ["gx".into(), "gyrY".into(), "gyrZ".into()],
+            ..CanImuMapping::default()
+        };
+        let e = renamed.check_dbc(&dbc).expect_err("mismatch").to_string();
+        assert!(e.contains("no message with id 0x105") && e.contains("gyro signals gx missing"), "{e}");
+        let none = CanImuMapping {
+            sample_time: "t".into(),
+            gyro: ["a".into(), "b".into(), "c".into()],
+            accel: ["d".into(), "e".into(), "f".into()],
+            ..CanImuMapping::default()
+        };
+        let e = none.check_dbc(&dbc).expect_err("mismatch").to_string();
+        assert!(e.contains("no signal `t`") && e.contains("no gyro signal (a, b, c) and no accelerometer"), "{e}");
+    }
+
+    #[test]
+    fn frames_of_another_length_than_the_dbc_are_counted() {
+        let mut asm = XsensCanAssembler::xsens_default().expect("shipped DBC");
+        for (n, line) in
+            ["(1.0) can0 005#00000001", "(1.0) can0 034#FFECFFD509D20000", "(1.0) can0 032#FFFD"].iter().enumerate()
+        {
+            let rec = parse_line(line, n as u64 + 1).expect("line").expect("record");
+            assert!(asm.push(&rec).is_none());
+        }
+        let s = asm.finish().expect("one sample");
+        // The long acceleration frame is decoded, the short rate-of-turn frame is not.
+        assert!(s.frame.specific_force_mps2.is_some() && s.frame.gyro_radps.is_none());
+        let (n, last) = asm.length_mismatches();
+        assert_eq!(n, 2);
+        assert_eq!(last, Some("CAN id 0x032 (RateOfTurn): 2 data bytes, the DBC declares 6"));
+        assert_eq!(asm.stats().malformed, 1);
     }
 }
