@@ -29,10 +29,12 @@ use crate::sensor::SensorKind;
 use crate::setup::{AdaptiveNoise, FilterSetup, MeasurementJacobian, ProcessJacobian};
 
 mod algebra;
+mod checkpoint;
 mod monitor;
 mod noise;
 
 use algebra::KalmanAlgebra;
+pub use checkpoint::Checkpoint;
 use monitor::IntegrityMonitor;
 use noise::NoiseAdaptation;
 

@@ -12,15 +12,15 @@ use crate::setup::FilterSetup;
 #[derive(Debug)]
 pub(super) struct IntegrityMonitor {
     /// Initial covariance (for [`crate::integrity::NisReset`]).
-    p0: DMatrix<f64>,
+    pub(super) p0: DMatrix<f64>,
     /// χ² gate thresholds per gated kind and block dimension 0..=3.
     gate_threshold: [[f64; 4]; 3],
     /// Ring of `(nis, rows)` of the last steps for the NIS reset, and its sums.
-    nis_ring: Vec<(f64, f64)>,
-    nis_head: usize,
-    nis_sum: (f64, f64),
+    pub(super) nis_ring: Vec<(f64, f64)>,
+    pub(super) nis_head: usize,
+    pub(super) nis_sum: (f64, f64),
     /// Consecutive steps whose every gated block was rejected.
-    gated_run: usize,
+    pub(super) gated_run: usize,
 }
 
 impl IntegrityMonitor {

@@ -29,6 +29,29 @@ impl NoiseAdaptation {
         }
     }
 
+    /// Copies the scales and counts out (for a checkpoint), reusing the buffers.
+    pub(super) fn save(
+        &self,
+        scale: &mut Vec<[f64; 3]>,
+        updates: &mut Vec<u64>,
+        q_scale: &mut Vec<f64>,
+        q_updates: &mut u64,
+    ) {
+        scale.clone_from(&self.scale);
+        updates.clone_from(&self.updates);
+        q_scale.clear();
+        q_scale.extend(self.q_scale.iter().copied());
+        *q_updates = self.q_updates;
+    }
+
+    /// Takes the scales and counts of a checkpoint (lengths checked by the caller).
+    pub(super) fn load(&mut self, scale: &[[f64; 3]], updates: &[u64], q_scale: &[f64], q_updates: u64) {
+        self.scale.copy_from_slice(scale);
+        self.updates.copy_from_slice(updates);
+        self.q_scale.copy_from_slice(q_scale);
+        self.q_updates = q_updates;
+    }
+
     /// The τ random-walk adaptation warms up again (after a covariance reset).
     pub(super) fn restart_torque_warmup(&mut self) {
         self.q_updates = 0;

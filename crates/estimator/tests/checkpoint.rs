@@ -1,0 +1,144 @@
+//! A filter resumed from a checkpoint of another (the byte form in between) steps on bit for bit like the
+//! filter it was taken from, with adaptive noise and the NIS reset running; bad checkpoints are errors.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use std::sync::Arc;
+
+use kinefuse_estimator::integrity::{Integrity, NisReset};
+use kinefuse_estimator::*;
+use kinefuse_model::{Data, Model, Vec3, imu_reading, load_urdf};
+use nalgebra::{DMatrix, DVector};
+
+fn pendulum() -> Model {
+    load_urdf(common::data("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
+}
+
+fn sensors(model: &Model) -> Vec<SensorSpec> {
+    let mut s = vec![];
+    for name in ["imu_upper", "imu_middle", "imu_lower"] {
+        let frame = model.frame_id(name).unwrap();
+        s.push(SensorSpec::new(
+            format!("{name}.gyro"),
+            SensorKind::Gyroscope { frame },
+            DMatrix::identity(3, 3) * 1e-4,
+        ));
+        s.push(SensorSpec::new(
+            format!("{name}.accel"),
+            SensorKind::Accelerometer { frame },
+            DMatrix::identity(3, 3) * 1e-2,
+        ));
+    }
+    s
+}
+
+/// Readings of a swinging pendulum (kinematics only: q, q̇, q̈ prescribed), with a deterministic wobble
+/// standing in for noise so that the adaptive scales move.
+fn readings(model: &Model, sensors: &[SensorSpec], steps: usize, dt: f64) -> Vec<Vec<Observation>> {
+    let mut data = Data::new(model);
+    (1..=steps)
+        .map(|k| {
+            let t = k as f64 * dt;
+            let q: Vec<f64> = (0..3).map(|j| 0.4 * (1.3 * t + j as f64).sin()).collect();
+            let v: Vec<f64> = (0..3).map(|j| 0.52 * (1.3 * t + j as f64).cos()).collect();
+            let a: Vec<f64> = (0..3).map(|j| -0.676 * (1.3 * t + j as f64).sin()).collect();
+            kinefuse_model::forward_kinematics_acc(model, &mut data, &q, &v, &a).unwrap();
+            let wobble = 0.02 * (37.0 * t).sin();
+            sensors
+                .iter()
+                .enumerate()
+                .map(|(i, s)| {
+                    let r = match s.kind {
+                        SensorKind::Gyroscope { frame } => imu_reading(model, &data, frame).unwrap().gyro_radps,
+                        SensorKind::Accelerometer { frame } => {
+                            imu_reading(model, &data, frame).unwrap().specific_force_mps2
+                        }
+                        _ => unreachable!(),
+                    };
+                    Observation::vec3(i, [r.x + wobble, r.y - wobble, r.z])
+                })
+                .collect()
+        })
+        .collect()
+}
+
+fn filter(model: Model, sensors: Vec<SensorSpec>, dt: f64) -> Iekf {
+    let mut opts = FilterOptions::new(3, dt);
+    opts.process_noise = DVector::from_vec(vec![0.0, 0.0, 0.0, 1e-6, 1e-6, 1e-6, 0.05, 0.05, 0.05]);
+    opts.adaptive_noise = Some(AdaptiveNoise {
+        window_steps: 20.0,
+        max_ratio: 10.0,
+        warmup_steps: 5,
+        gyroscopes: true,
+        accelerometers: true,
+        markers: false,
+        torque: true,
+    });
+    opts.integrity = Integrity {
+        nis_reset: Some(NisReset { window_steps: 15, max_mean_nis_per_row: 30.0 }),
+        ..Integrity::default()
+    };
+    let setup = Arc::new(FilterSetup::new(model, sensors, opts).unwrap());
+    let p0 = DMatrix::from_diagonal(&DVector::from_vec(vec![1e-2, 1e-2, 1e-2, 1e-1, 1e-1, 1e-1, 10.0, 10.0, 10.0]));
+    Iekf::new(setup, &[0.1, -0.1, 0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], &p0, 0.0).unwrap()
+}
+
+fn bits(f: &Iekf) -> Vec<u64> {
+    f.state().iter().chain(f.covariance().iter()).map(|v| v.to_bits()).collect()
+}
+
+#[test]
+fn a_resumed_filter_steps_on_bit_for_bit() {
+    let model = pendulum();
+    let s = sensors(&model);
+    let dt = 0.01;
+    let obs = readings(&model, &s, 200, dt);
+    let mut whole = filter(model.clone(), s.clone(), dt);
+    let mut first = filter(model, s, dt);
+    for (k, o) in obs.iter().enumerate().take(120) {
+        whole.step((k + 1) as f64 * dt, o).unwrap();
+        first.step((k + 1) as f64 * dt, o).unwrap();
+    }
+    let mut bytes = Vec::new();
+    first.checkpoint().write_bytes(&mut bytes);
+    let (c, used) = Checkpoint::read_bytes(&bytes).unwrap();
+    assert_eq!(used, bytes.len());
+    assert_eq!(c, first.checkpoint());
+    assert!(c.nis_ring.len() == 15 && c.noise_updates.iter().all(|u| *u > 0), "the monitored state is exercised");
+    let mut resumed = Iekf::resume(Arc::clone(first.setup()), &c).unwrap();
+    drop(first);
+    assert_eq!(resumed.steps(), 120);
+    for (k, o) in obs.iter().enumerate().skip(120) {
+        let t = (k + 1) as f64 * dt;
+        let a = whole.step(t, o).unwrap();
+        let b = resumed.step(t, o).unwrap();
+        assert_eq!((a.status.0, a.nis.to_bits()), (b.status.0, b.nis.to_bits()), "step {k}");
+        assert_eq!(bits(&whole), bits(&resumed), "step {k}");
+    }
+    assert_eq!(whole.noise_scale(0), resumed.noise_scale(0));
+    assert_eq!(whole.torque_noise_scale(), resumed.torque_noise_scale());
+}
+
+#[test]
+fn bad_checkpoints_are_errors() {
+    let model = pendulum();
+    let s = sensors(&model);
+    let f = filter(model.clone(), s.clone(), 0.01);
+    let mut bytes = Vec::new();
+    f.checkpoint().write_bytes(&mut bytes);
+    for cut in [0, 7, 8, 40, bytes.len() - 1] {
+        let e = Checkpoint::read_bytes(&bytes[..cut]).unwrap_err().to_string();
+        assert!(e.contains("checkpoint"), "{e}");
+    }
+    let mut wrong = bytes.clone();
+    wrong[0] = b'X';
+    assert!(Checkpoint::read_bytes(&wrong).unwrap_err().to_string().contains("not a kinefuse filter checkpoint"));
+    // Another filter shape (two sensors fewer).
+    let smaller = filter(model, s[..4].to_vec(), 0.01);
+    let e = Iekf::resume(Arc::clone(smaller.setup()), &f.checkpoint()).unwrap_err().to_string();
+    assert!(e.contains("6 sensors, this filter 9 and 4"), "{e}");
+    let mut c = f.checkpoint();
+    c.p[0] = f64::NAN;
+    assert!(Iekf::resume(Arc::clone(f.setup()), &c).is_err());
+}
