@@ -30,11 +30,13 @@ use crate::setup::{AdaptiveNoise, FilterSetup, MeasurementJacobian, ProcessJacob
 
 mod algebra;
 mod checkpoint;
+mod innovations;
 mod monitor;
 mod noise;
 
 use algebra::KalmanAlgebra;
 pub use checkpoint::Checkpoint;
+pub use innovations::BlockInnovation;
 use monitor::IntegrityMonitor;
 use noise::NoiseAdaptation;
 
@@ -436,6 +438,8 @@ pub struct Iekf {
     noise: NoiseAdaptation,
     /// Innovation gate, covariance checks and the NIS reset.
     monitor: IntegrityMonitor,
+    /// The last step's per-block prior innovations, when recorded ([`Iekf::record_innovations`]).
+    innovations: Option<Vec<BlockInnovation>>,
 }
 
 /// How the Gauss–Newton iterations ended.
@@ -524,6 +528,7 @@ impl Iekf {
             history: None,
             noise,
             monitor,
+            innovations: None,
         })
     }
 
@@ -596,6 +601,9 @@ impl Iekf {
         let setup = Arc::clone(&self.setup);
         let dt = t_s - self.t_s;
         let mut report = StepReport { t_s, ..StepReport::default() };
+        if let Some(rec) = &mut self.innovations {
+            rec.clear();
+        }
         self.reserve_rows(observations)?;
         if dt > 0.0 {
             self.predict(t_s, dt)?;
@@ -689,9 +697,17 @@ impl Iekf {
             ws.linearise(setup, self.pool.as_ref(), level, m);
             ws.innovation_covariance(m);
             if it == 0
+                && let Some(rec) = &mut self.innovations
+            {
+                ws.block_innovations(setup, rec);
+            }
+            if it == 0
                 && let Some(g) = gate
             {
                 m = ws.gate(setup, &self.monitor, g, &self.noise.scale, t_s, m, report);
+                if let Some(rec) = &mut self.innovations {
+                    innovations::mark_gated(rec, &ws.kept);
+                }
                 if m == 0 {
                     return Iterated::AllGated;
                 }

@@ -23,6 +23,7 @@ pub mod so3;
 pub mod static_init;
 
 pub use error::EstimatorError;
+pub use iekf::BlockInnovation;
 pub use iekf::{Checkpoint, History, HistoryStep, Iekf, Observation, StepReport, StepStatus};
 pub use jacobian::Row;
 pub use sensor::{SensorKind, SensorSpec};
