@@ -6,7 +6,14 @@
 //! * `states.mot` — OpenSim motion: the joint angles in degrees (coordinate = joint name).
 //! * `tau.sto` — OpenSim storage of the joint torques, `<joint>_moment` (N m; `<joint>_force` in N for prismatic
 //!   joints), as Inverse Dynamics writes.
-//! * `summary.json` — steps, wall time, real-time factor, RMSD per joint when a reference was given.
+//! * `summary.json` — steps, wall time, real-time factor, RMSD per joint when a reference was given; the
+//!   joints and sensors with their kinds and units, the reference files, the kinefuse version.
+//! * `innovations.csv` (only when the run recorded them, `estimate --innovations` / `--report`) — per step
+//!   and sensor the prior innovation `ν = y − h(x̌)` (`nu_<sensor>_<axis>`, the sensor's units), its
+//!   `√S_ii` (`sd_nu_<sensor>_<axis>`), the block NIS `ν_bᵀ S_bb⁻¹ ν_b` (`nis_<sensor>`, χ² with the
+//!   block's rows as degrees of freedom) and `gated_<sensor>` (1 when the innovation gate rejected it);
+//!   empty cells where the sensor had no rows at that step. Axis suffixes `_x`, `_y`, `_z` for 3-row
+//!   sensors, none for 1-row sensors.
 
 use std::path::Path;
 
@@ -76,6 +83,36 @@ pub struct Summary {
     pub max_q_rmsd_deg: Option<f64>,
     /// Largest torque RMSD, N m.
     pub max_tau_rmsd_nm: Option<f64>,
+    /// Version of kinefuse that wrote this summary.
+    pub kinefuse_version: &'static str,
+    /// Reference files the RMSD was computed against (absolute paths).
+    pub truth: Vec<String>,
+    /// Joints in state order, with their kinds.
+    pub joints: Vec<JointInfo>,
+    /// Configured sensors in setup order (the order of `innovations.csv`), with their kinds and units.
+    pub sensors: Vec<SensorInfo>,
+}
+
+/// A joint of `summary.json`'s `joints`.
+#[derive(Debug, Serialize)]
+pub struct JointInfo {
+    /// Joint name (the `q_<joint>` … columns of `states.csv`).
+    pub name: String,
+    /// `"revolute"` (q in rad, τ in N m) or `"prismatic"` (q in m, τ in N).
+    pub kind: &'static str,
+}
+
+/// A sensor of `summary.json`'s `sensors`.
+#[derive(Debug, Serialize)]
+pub struct SensorInfo {
+    /// Sensor name (e.g. `imu_upper.gyro`, `marker.<name>`, `zero_torque.<joint>`, `encoder.<joint>`).
+    pub name: String,
+    /// `gyroscope`, `accelerometer`, `marker`, `zero-torque`, `encoder` or `torque-sensor`.
+    pub kind: &'static str,
+    /// Rows per reading (3 or 1).
+    pub dim: usize,
+    /// Unit of the reading and of its innovation: `rad/s`, `m/s^2`, `m`, `N m`, `N`, `rad`.
+    pub unit: &'static str,
 }
 
 /// An augmented state block at the end of a run.
@@ -101,6 +138,42 @@ pub struct FlagCounts {
     pub dropped_non_finite: usize,
     /// Steps whose update was skipped (innovation covariance not positive definite).
     pub update_skipped: usize,
+}
+
+/// The joints of a setup with their kinds.
+#[must_use]
+pub fn joint_infos(built: &kinefuse_config::Built) -> Vec<JointInfo> {
+    let model = &built.setup.model;
+    let prismatic = |j: usize| matches!(model.joints.get(j + 1), Some(kinefuse_model::JointModel::Prismatic { .. }));
+    built
+        .joint_names
+        .iter()
+        .enumerate()
+        .map(|(j, name)| JointInfo { name: name.clone(), kind: if prismatic(j) { "prismatic" } else { "revolute" } })
+        .collect()
+}
+
+/// The sensors of a setup with their kinds and units.
+#[must_use]
+pub fn sensor_infos(setup: &kinefuse_estimator::FilterSetup) -> Vec<SensorInfo> {
+    use kinefuse_estimator::SensorKind;
+    let prismatic =
+        |j: usize| matches!(setup.model.joints.get(j + 1), Some(kinefuse_model::JointModel::Prismatic { .. }));
+    setup
+        .sensors
+        .iter()
+        .map(|s| {
+            let (kind, unit) = match s.kind {
+                SensorKind::Gyroscope { .. } => ("gyroscope", "rad/s"),
+                SensorKind::Accelerometer { .. } => ("accelerometer", "m/s^2"),
+                SensorKind::Marker { .. } => ("marker", "m"),
+                SensorKind::ZeroTorque { joint, .. } => ("zero-torque", if prismatic(joint) { "N" } else { "N m" }),
+                SensorKind::Encoder { joint } => ("encoder", if prismatic(joint) { "m" } else { "rad" }),
+                SensorKind::TorqueSensor { joint, .. } => ("torque-sensor", if prismatic(joint) { "N" } else { "N m" }),
+            };
+            SensorInfo { name: s.name.clone(), kind, dim: s.kind.dim(), unit }
+        })
+        .collect()
 }
 
 fn out_err(path: &Path, e: impl std::fmt::Display) -> BatchError {
@@ -179,6 +252,17 @@ pub fn summary(o: &Outcome) -> Summary {
         filter_rmsd: o.filter_rmsd.as_ref().map(table),
         augmented,
         torque_noise_scale: r.torque_noise_scale.clone(),
+        kinefuse_version: env!("CARGO_PKG_VERSION"),
+        truth: o
+            .inputs
+            .truth
+            .iter()
+            .map(|f| {
+                std::path::absolute(&f.table.source).unwrap_or_else(|_| f.table.source.clone()).display().to_string()
+            })
+            .collect(),
+        joints: joint_infos(&o.built),
+        sensors: sensor_infos(&o.built.setup),
     }
 }
 
@@ -264,7 +348,43 @@ pub fn states_table(o: &Outcome, path: &Path) -> Table {
     states_table_from_rows(&o.built.joint_names, &rows, path)
 }
 
-/// Writes `states.csv`, `states.mot`, `tau.sto` and `summary.json` into `dir` (created if needed).
+/// The `innovations.csv` table (see the module docs), `None` unless the run recorded innovations.
+#[must_use]
+pub fn innovations_table(o: &Outcome, path: &Path) -> Option<Table> {
+    let steps = o.result.innovations.as_ref()?;
+    let sensors = &o.built.setup.sensors;
+    let mut names = vec!["time_s".to_string()];
+    let mut columns = vec![o.result.t_s.clone()];
+    // Column index of each sensor's first column.
+    let mut first = Vec::with_capacity(sensors.len());
+    for s in sensors {
+        first.push(names.len());
+        let d = s.kind.dim().min(3);
+        let axes: &[&str] = if d == 1 { &[""] } else { &["_x", "_y", "_z"][..d] };
+        for prefix in ["nu", "sd_nu"] {
+            names.extend(axes.iter().map(|a| format!("{prefix}_{}{a}", s.name)));
+        }
+        names.push(format!("nis_{}", s.name));
+        names.push(format!("gated_{}", s.name));
+    }
+    columns.resize(names.len(), vec![f64::NAN; steps.len()]);
+    for (k, blocks) in steps.iter().enumerate() {
+        for b in blocks {
+            let (Some(&c), Some(s)) = (first.get(b.sensor), sensors.get(b.sensor)) else { continue };
+            let d = s.kind.dim().min(3).min(b.dim);
+            for i in 0..d {
+                columns[c + i][k] = b.nu[i];
+                columns[c + d + i][k] = b.sd[i];
+            }
+            columns[c + 2 * d][k] = b.nis;
+            columns[c + 2 * d + 1][k] = f64::from(u8::from(b.gated));
+        }
+    }
+    Some(Table { names, columns, source: path.to_path_buf() })
+}
+
+/// Writes `states.csv`, `states.mot`, `tau.sto` and `summary.json` into `dir` (created if needed), and
+/// `innovations.csv` when the run recorded innovations.
 pub fn write(dir: &Path, o: &Outcome) -> Result<Summary, BatchError> {
     std::fs::create_dir_all(dir).map_err(|e| out_err(dir, e))?;
     let states = dir.join("states.csv");
@@ -301,6 +421,10 @@ pub fn write(dir: &Path, o: &Outcome) -> Result<Summary, BatchError> {
         &Table { names: cols, columns: data, source: sto.clone() },
         false,
     )?;
+    let innovations = dir.join("innovations.csv");
+    if let Some(t) = innovations_table(o, &innovations) {
+        kinefuse_io::write_csv_table(&innovations, &t)?;
+    }
     let s = summary(o);
     let json = dir.join("summary.json");
     let text = serde_json::to_string_pretty(&s).map_err(|e| out_err(&json, e))?;

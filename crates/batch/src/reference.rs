@@ -185,3 +185,19 @@ pub fn rmsd(reference: &Reference, t_s: &[f64], x: &[Vec<f64>]) -> Rmsd {
     }
     out
 }
+
+/// The reference of a run from its config's `[truth]` rules (columns, sign, clock) and `files` (the
+/// config's `[data] truth` when empty), without reading the run's other inputs: what `kinefuse report`
+/// draws for a run folder. Returns the reference and the joint names in state order.
+pub fn reference_from_files(
+    config_path: &std::path::Path,
+    files: &[std::path::PathBuf],
+) -> Result<(Reference, Vec<String>), BatchError> {
+    let cfg = kinefuse_config::load(config_path)?;
+    let built = kinefuse_config::build(&cfg, None)?;
+    let paths: Vec<std::path::PathBuf> =
+        if files.is_empty() { cfg.data.truth.iter().map(|p| cfg.resolve(p)).collect() } else { files.to_vec() };
+    let truth = paths.iter().map(|p| crate::inputs::read_truth(p)).collect::<Result<Vec<_>, _>>()?;
+    let reference = build(&cfg, &built, &truth)?;
+    Ok((reference, built.joint_names))
+}

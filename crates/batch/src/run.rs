@@ -4,7 +4,7 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
-use kinefuse_estimator::{FilterSetup, Iekf, StepReport};
+use kinefuse_estimator::{BlockInnovation, FilterSetup, Iekf, StepReport};
 use nalgebra::{DMatrix, DVector};
 
 use crate::BatchError;
@@ -29,6 +29,18 @@ pub struct RunResult {
     pub filtered: Option<Filtered>,
     /// Final adaptive factors on the τ random-walk variance per joint (`[adaptive-noise] torque`).
     pub torque_noise_scale: Option<Vec<f64>>,
+    /// Per step, the measurement blocks' prior innovations and NIS (filter pass; with
+    /// [`RunOptions::innovations`]).
+    pub innovations: Option<Vec<Vec<BlockInnovation>>>,
+}
+
+/// What a run keeps beside the estimates.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RunOptions {
+    /// Smooth the estimates (RTS pass after the filter).
+    pub smooth: bool,
+    /// Record every step's per-block prior innovations ([`RunResult::innovations`]).
+    pub innovations: bool,
 }
 
 /// The filter's estimates kept beside smoothed ones.
@@ -63,11 +75,28 @@ pub fn run_smoothed(
     smooth: bool,
     progress: &mut dyn FnMut(usize, usize),
 ) -> Result<RunResult, BatchError> {
+    run_with(setup, x0, p0, t0_s, epochs, RunOptions { smooth, innovations: false }, progress)
+}
+
+/// [`run_smoothed`] with the innovations recorded on request ([`RunOptions`]).
+pub fn run_with(
+    setup: Arc<FilterSetup>,
+    x0: &DVector<f64>,
+    p0: &DMatrix<f64>,
+    t0_s: f64,
+    epochs: &[Epoch],
+    options: RunOptions,
+    progress: &mut dyn FnMut(usize, usize),
+) -> Result<RunResult, BatchError> {
     let mut f = Iekf::new(Arc::clone(&setup), x0.as_slice(), p0, t0_s)?;
-    if smooth {
+    if options.smooth {
         f.record_history();
     }
+    if options.innovations {
+        f.record_innovations();
+    }
     let mut out = RunResult::default();
+    let mut innovations = options.innovations.then(|| Vec::with_capacity(epochs.len()));
     let start = Instant::now();
     let total = epochs.len();
     for (i, e) in epochs.iter().enumerate() {
@@ -76,10 +105,14 @@ pub fn run_smoothed(
         out.x.push(f.state().as_slice().to_vec());
         out.sd.push(f.covariance().diagonal().iter().map(|v| v.max(0.0).sqrt()).collect());
         out.reports.push(r);
+        if let (Some(all), Some(step)) = (&mut innovations, f.innovations()) {
+            all.push(step.to_vec());
+        }
         if i % 64 == 0 || i + 1 == total {
             progress(i + 1, total);
         }
     }
+    out.innovations = innovations;
     if setup.options.adaptive_noise.as_ref().is_some_and(|a| a.torque) {
         out.torque_noise_scale = Some(f.torque_noise_scale());
     }
@@ -110,6 +143,8 @@ pub struct EstimateOptions {
     pub window: Window,
     /// Smooth the estimates (RTS pass after the filter).
     pub smooth: bool,
+    /// Record the per-block prior innovations (written as `innovations.csv`).
+    pub innovations: bool,
 }
 
 impl EstimateOptions {
@@ -239,7 +274,8 @@ pub fn estimate_config(
         static_init = Some(report);
     }
     let setup = Arc::new(built.setup.clone());
-    let result = run_smoothed(setup, &x0, &p0, t0, &epochs, opts.smooth, progress)?;
+    let run_options = RunOptions { smooth: opts.smooth, innovations: opts.innovations };
+    let result = run_with(setup, &x0, &p0, t0, &epochs, run_options, progress)?;
     let rmsd = (!reference.is_empty()).then(|| crate::reference::rmsd(&reference, &result.t_s, &result.x));
     let filter_rmsd = match &result.filtered {
         Some(f) if !reference.is_empty() => Some(crate::reference::rmsd(&reference, &result.t_s, &f.x)),
