@@ -7,6 +7,7 @@ use std::process::ExitCode;
 mod convert;
 mod decode;
 mod launcher;
+mod report;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -44,8 +45,10 @@ enum Command {
     Echo(EchoArgs),
     /// List the live iceoryx2 services of a pipeline (or of every pipeline with --all).
     Topics(TopicsArgs),
-    /// Tabulate the RMSDs of several runs (their summary.json files) as a Markdown table.
-    Report(ReportArgs),
+    /// Write the HTML report of a run folder (plots of q, q̇, τ with ±2σ and the reference, innovations,
+    /// NIS, status flags, RMSD); or tabulate the RMSDs of several runs (their summary.json files) as a
+    /// Markdown table.
+    Report(report::ReportArgs),
     /// Decode a raw sensor capture (Xbus, VectorNav, text lines, candump log) to CSV on stdout.
     Decode(decode::DecodeArgs),
     /// Convert a recording: C3D → TRC, TRC → TRC (`--units`), TRC → C3D, Xsens MT Manager .txt or OpenSense
@@ -143,13 +146,6 @@ struct TopicsArgs {
 }
 
 #[derive(Args)]
-struct ReportArgs {
-    /// summary.json files written by `kinefuse estimate`.
-    #[arg(required = true)]
-    summaries: Vec<PathBuf>,
-}
-
-#[derive(Args)]
 struct EstimateArgs {
     /// Estimator config (TOML); data paths inside it resolve relative to it.
     #[arg(long)]
@@ -190,6 +186,12 @@ struct EstimateArgs {
     /// Output folder (created).
     #[arg(long)]
     out: PathBuf,
+    /// Also write innovations.csv: per step and sensor the prior innovation, its σ and the block NIS.
+    #[arg(long)]
+    innovations: bool,
+    /// Also write report.html beside states.csv (implies --innovations; see `kinefuse report`).
+    #[arg(long)]
+    report: bool,
     /// No progress bar or table.
     #[arg(long, short)]
     quiet: bool,
@@ -232,6 +234,7 @@ fn estimate(a: &EstimateArgs) -> Result<()> {
         zero_torque_from_s: a.zero_torque_from,
         window: Window { start_s: a.start, end_s: a.end },
         smooth: a.smooth,
+        innovations: a.innovations || a.report,
     };
     let show = !a.quiet && std::io::stderr().is_terminal();
     let bar = indicatif::ProgressBar::hidden();
@@ -264,6 +267,11 @@ fn estimate(a: &EstimateArgs) -> Result<()> {
         .with_context(|| format!("estimate with {}", a.config.display()))?;
     bar.finish_and_clear();
     let s = kinefuse_batch::output::write(&a.out, &outcome).with_context(|| format!("writing {}", a.out.display()))?;
+    let page = if a.report {
+        Some(report::write_beside(&a.out, &outcome.reference, &outcome.built.joint_names)?)
+    } else {
+        None
+    };
     if !a.quiet {
         println!(
             "{} steps over {:.2} s in {:.2} s wall ({:.1}x real time, {:.0} µs/step) -> {}",
@@ -286,6 +294,9 @@ fn estimate(a: &EstimateArgs) -> Result<()> {
         }
         for w in &s.warnings {
             eprintln!("warning: {w}");
+        }
+        if let Some(p) = page {
+            println!("report: {}", p.display());
         }
     }
     Ok(())
@@ -313,35 +324,6 @@ fn model(a: &ModelArgs) -> Result<()> {
     println!("dynamics check at q = {q:?} rad, qd = {qd:?} rad/s, tau = g(q):");
     println!("  qdd = aba(q, qd, g(q)) = {:?} rad/s^2", qdd.as_slice());
     println!("  |rnea(q, qd, qdd) - tau| = {:.2e} N m", (back - tau).amax());
-    Ok(())
-}
-
-fn report(a: &ReportArgs) -> Result<()> {
-    let mut rows = Vec::new();
-    for p in &a.summaries {
-        let text = std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-        let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
-        let run = p.parent().map_or_else(|| p.display().to_string(), |d| d.display().to_string());
-        let rmsd = v["rmsd"].as_array().cloned().unwrap_or_default();
-        let joints: Vec<String> = rmsd.iter().map(|j| j["joint"].as_str().unwrap_or("?").to_string()).collect();
-        let fmt = |x: &serde_json::Value| x.as_f64().map_or("-".to_string(), |v| format!("{v:.2}"));
-        let q: Vec<String> = rmsd.iter().map(|j| fmt(&j["q_deg"])).collect();
-        let t: Vec<String> = rmsd.iter().map(|j| fmt(&j["tau_nm"])).collect();
-        let us = v["mean_step_us"].as_f64().unwrap_or(f64::NAN);
-        rows.push((run, joints, q, t, us));
-    }
-    let mut last_joints: Option<Vec<String>> = None;
-    for (run, joints, q, t, us) in rows {
-        if last_joints.as_ref() != Some(&joints) {
-            println!();
-            let head: Vec<String> = joints.iter().map(|j| format!("{j} q° / τ N m")).collect();
-            println!("| run | {} | µs/step |", head.join(" | "));
-            println!("|---|{}---|", "---|".repeat(joints.len()));
-            last_joints = Some(joints.clone());
-        }
-        let cells: Vec<String> = q.iter().zip(&t).map(|(a, b)| format!("{a} / {b}")).collect();
-        println!("| {run} | {} | {us:.0} |", cells.join(" | "));
-    }
     Ok(())
 }
 
@@ -509,7 +491,7 @@ fn main() -> ExitCode {
         Command::Estimate(a) => estimate(a),
         Command::Calibrate(a) => calibrate(a),
         Command::Model(a) => model(a),
-        Command::Report(a) => report(a),
+        Command::Report(a) => report::run(a),
         Command::Convert(a) => convert::run(a).map(|summary| println!("{summary}")),
         Command::Run(a) => run_pipeline(a),
         Command::Service(a) => service(a),
