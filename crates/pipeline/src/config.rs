@@ -57,8 +57,11 @@ pub enum SourceSection {
     Vectornav(VectornavSource),
     /// Text-line IMU output on serial ports (e.g. Arduino MPU6050 sketches), `[imu]` only.
     Text(TextSource),
-    /// Replay of a candump log (`candump -l`) of Xsens MTi CAN output, `[imu]` only.
+    /// A candump log (`candump -l`) of Xsens MTi CAN output, replayed, or a live `candump -L` stream (stdin or
+    /// a FIFO), `[imu]` only.
     Candump(CandumpSource),
+    /// Live Xsens MTi CAN output on a SocketCAN interface (Linux), `[imu]` only.
+    Socketcan(SocketcanSource),
 }
 
 /// `[imu] source = "vectornav"`: VectorNav devices on serial ports, one IMU per port, already streaming
@@ -118,12 +121,18 @@ fn default_serial_baud() -> u32 {
     115_200
 }
 
-/// `[imu] source = "candump"`: a candump log of Xsens MTi CAN output replayed like a recording.
+/// `[imu] source = "candump"`: a candump log of Xsens MTi CAN output, replayed like a recording, or a live
+/// `candump -L` stream read from stdin (`file = "-"`) or a FIFO.
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case")]
 pub struct CandumpSource {
-    /// The log (`candump -l` format), relative to this config.
+    /// The log (`candump -l` / `candump -L` format), relative to this config; `-` is standard input.
     pub file: PathBuf,
+    /// Read the file as a live stream (no pacing: samples are published as they are read, stamped on
+    /// arrival, until the writer closes it) rather than replay it. Default: live for standard input and
+    /// FIFOs, replay for regular files.
+    #[serde(default)]
+    pub live: Option<bool>,
     /// The DBC (default: the shipped `config/can/xsens-mti.dbc`).
     #[serde(default)]
     pub dbc: Option<PathBuf>,
@@ -135,15 +144,46 @@ pub struct CandumpSource {
     /// id-base = 0x100 }]`. A frame belongs to the node with the largest `id-base` not above its id (and,
     /// when given, the same `interface`); its id minus that base is looked up in the DBC.
     pub nodes: Vec<CanNode>,
-    /// Pacing (on the log's receive times).
+    /// Pacing of a replay (on the log's receive times); not allowed for a live stream, which its writer paces.
     #[serde(default)]
-    pub timing: Timing,
+    pub timing: Option<Timing>,
+    /// Clock of `time_s` of a live stream: `device` (default) or `host`; a replay always uses the device clock.
+    #[serde(default)]
+    pub time_base: Option<TimeBase>,
     /// Start publishing only once this many subscribers are connected.
     #[serde(default)]
     pub wait_for_subscribers: usize,
 }
 
-/// One device of a [`CandumpSource`].
+/// `[imu] source = "socketcan"`: Xsens MTi CAN output read live from a SocketCAN interface (Linux).
+///
+/// The bitrate is not ours to set: it belongs to the interface (`ip link set can0 type can bitrate 1000000
+/// restart-ms 100 && ip link set can0 up`); a `bitrate` key is an error that says so.
+#[derive(Clone, Debug, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct SocketcanSource {
+    /// The interface, e.g. `can0` (`vcan0` for tests).
+    pub interface: String,
+    /// Not a setting: present only to give a clear error (the bitrate is set with `ip link`).
+    #[serde(default)]
+    pub bitrate: Option<toml::Value>,
+    /// The DBC (default: the shipped `config/can/xsens-mti.dbc`).
+    #[serde(default)]
+    pub dbc: Option<PathBuf>,
+    /// Which DBC signals are which (as for `candump`); default: the Xsens names.
+    #[serde(default)]
+    pub signals: Option<kinefuse_protocols::can::xsens::CanImuMapping>,
+    /// The devices on the bus, as for `candump` (a node's `interface`, if given, must be this interface).
+    pub nodes: Vec<CanNode>,
+    /// Clock of `time_s`: `device` (default) or `host` (several devices on one time base).
+    #[serde(default)]
+    pub time_base: TimeBase,
+    /// Start publishing only once this many subscribers are connected.
+    #[serde(default)]
+    pub wait_for_subscribers: usize,
+}
+
+/// One device of a [`CandumpSource`] or [`SocketcanSource`].
 #[derive(Clone, Debug, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, rename_all = "kebab-case")]
 pub struct CanNode {
@@ -157,7 +197,7 @@ pub struct CanNode {
     pub interface: Option<String>,
 }
 
-/// Which clock a live serial source stamps `time_s` with.
+/// Which clock a live source (serial ports, CAN) stamps `time_s` with.
 #[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
 pub enum TimeBase {

@@ -1,192 +1,232 @@
-//! [`CandumpSource`]: a candump log (`candump -l`) of Xsens MTi CAN output replayed as a [`Source`].
+//! [`CandumpSource`]: Xsens MTi CAN output in the candump log format, either a log file replayed like a
+//! recording or a live `candump -L` stream (standard input or a FIFO), decoded by [`CanDecoding`].
 //!
-//! Each configured node (one MTi, one IMU name) has its own [`XsensCanAssembler`]: a frame goes to the
-//! node with the largest `id-base` not above its id (and the node's `interface`, when one is given), and
-//! its id minus that base is decoded with the DBC (default: the shipped `config/can/xsens-mti.dbc`).
-//! Frames of no node, ids not in the DBC and log lines that do not parse are counted, never fatal.
+//! **Replay** (a regular file, or `live = false`): every assembled sample becomes one [`Epoch`]:
+//! `time_s` and `device_time_ns` are the device's SampleTimeFine (10 kHz ticks, unwrapped), `index` the
+//! unwrapped GroupCounter (gaps are counted per node), and the pacing follows the log's receive times
+//! ([`Epoch::replay_time_s`]), so `timing = "realtime"` replays the bus as it was recorded, several nodes
+//! together.
 //!
-//! Every assembled sample becomes one [`Epoch`] with one [`Reading`]: `time_s` and `device_time_ns`
-//! are the device's SampleTimeFine (10 kHz ticks, unwrapped), `index` the unwrapped GroupCounter (gaps
-//! are counted per node), and the pacing follows the log's receive times ([`Epoch::replay_time_s`]), so
-//! `timing = "realtime"` replays the bus as it was recorded, several nodes together.
+//! **Live** (`file = "-"`, a FIFO, or `live = true`): a reader thread reads the stream line by line and
+//! stamps each frame with the host monotonic clock when its line has arrived (the stream's own timestamps
+//! are not used); samples are published as they are assembled, with no pacing: the writer paces the
+//! stream. `time_s` is the device clock (`time-base = "device"`) or host time through the node's clock
+//! fit (`"host"`), as for the serial sources. When the writer closes the stream (end of file), the last
+//! samples are published and the stream ends. Opening a FIFO waits for its writer (in the reader
+//! thread: the service stays responsive meanwhile).
 
-use std::collections::VecDeque;
-use std::io::BufReader;
+use std::io::BufRead;
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{self, Sender};
 
-use kinefuse_msgs::Name;
+use kinefuse_msgs::monotonic_ns;
+use kinefuse_pipeline::config::TimeBase;
 use kinefuse_protocols::DecodeStats;
-use kinefuse_protocols::can::CanRecord;
-use kinefuse_protocols::can::dbc::DbcDecoder;
 use kinefuse_protocols::can::source::{CanSource, CanSourceError, CandumpReplay};
-use kinefuse_protocols::can::xsens::{CanImuMapping, CanSample, XSENS_MTI_DBC, XsensCanAssembler};
-use kinefuse_protocols::clock::{DeviceClock, Unwrapper};
+use kinefuse_protocols::can::xsens::CanImuMapping;
 
 use crate::Error;
-use crate::source::{Epoch, Next, Reading, Source};
+use crate::can::{CanDecoding, CanNodeSpec, LiveEvent, LiveInput};
+use crate::source::{Epoch, Next, Source};
 
-/// One device of a [`CandumpSource`].
+/// Where the log comes from.
 #[derive(Clone, Debug, PartialEq, Eq)]
-pub struct CanNodeSpec {
-    /// The IMU name of its samples.
-    pub imu: String,
-    /// Offset of its CAN ids from the DBC's.
-    pub id_base: u32,
-    /// Only frames of this interface (`None`: any).
-    pub interface: Option<String>,
+pub enum CandumpInput {
+    /// A file (or FIFO) path.
+    Path(PathBuf),
+    /// Standard input (`file = "-"`).
+    Stdin,
 }
 
-#[derive(Debug)]
-struct NodeState {
-    imu: Name,
-    id_base: u32,
-    interface: Option<String>,
-    asm: XsensCanAssembler,
-    clock: DeviceClock,
-    counter: Unwrapper,
-    samples: u64,
+impl CandumpInput {
+    /// `-` is standard input, anything else a path.
+    #[must_use]
+    pub fn from_path(p: &Path) -> Self {
+        if p == Path::new("-") { Self::Stdin } else { Self::Path(p.to_path_buf()) }
+    }
+
+    /// Read live by default: standard input, a FIFO or a character device (a regular file is replayed).
+    ///
+    /// # Errors
+    /// The path cannot be inspected (it does not exist).
+    pub fn is_stream(&self) -> std::io::Result<bool> {
+        match self {
+            Self::Stdin => Ok(true),
+            Self::Path(p) => {
+                let t = std::fs::metadata(p)?.file_type();
+                #[cfg(unix)]
+                {
+                    use std::os::unix::fs::FileTypeExt as _;
+                    Ok(t.is_fifo() || t.is_char_device())
+                }
+                #[cfg(not(unix))]
+                Ok(!t.is_file())
+            }
+        }
+    }
+
+    fn display(&self) -> String {
+        match self {
+            Self::Path(p) => p.display().to_string(),
+            Self::Stdin => "standard input".into(),
+        }
+    }
+
+    fn path(&self) -> PathBuf {
+        match self {
+            Self::Path(p) => p.clone(),
+            Self::Stdin => PathBuf::from("-"),
+        }
+    }
+
+    fn open(&self) -> std::io::Result<Box<dyn BufRead + Send>> {
+        Ok(match self {
+            Self::Path(p) => Box::new(std::io::BufReader::new(std::fs::File::open(p)?)),
+            Self::Stdin => Box::new(std::io::BufReader::new(std::io::stdin())),
+        })
+    }
 }
 
-/// A candump log replayed through the Xsens CAN assembler; see the module documentation.
-#[derive(Debug)]
+enum Input {
+    Replay { log: CandumpReplay<Box<dyn BufRead + Send>>, bad_lines: u64, last_bad_line: Option<String>, done: bool },
+    Live(LiveInput),
+}
+
+/// A candump log or stream decoded by [`CanDecoding`]; see the module documentation.
 pub struct CandumpSource {
-    path: PathBuf,
-    replay: CandumpReplay<BufReader<std::fs::File>>,
-    nodes: Vec<NodeState>,
-    queue: VecDeque<(usize, CanSample)>,
-    done: bool,
-    bad_lines: u64,
-    last_bad_line: Option<String>,
-    unrouted: u64,
+    input_name: CandumpInput,
+    dec: CanDecoding,
+    input: Input,
+}
+
+impl std::fmt::Debug for CandumpSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CandumpSource").field("input", &self.input_name).finish_non_exhaustive()
+    }
 }
 
 impl CandumpSource {
-    /// Opens the log at `path`; `dbc` is the DBC text (`None`: the shipped Xsens DBC), `mapping` the
-    /// signal names (`None`: the Xsens names).
+    /// Opens the log at `path` for replay; `dbc` is the DBC text (`None`: the shipped Xsens DBC), `mapping`
+    /// the signal names (`None`: the Xsens names).
     ///
     /// # Errors
-    /// [`Error::Recording`] when the log cannot be opened, the DBC does not parse, a node's IMU name is
-    /// invalid or no node is given.
+    /// [`Error::Recording`] when the log cannot be opened, the DBC does not parse or does not fit the
+    /// mapping, a node's IMU name is invalid or no node is given.
     pub fn open(
         path: &Path,
         dbc: Option<&str>,
         mapping: Option<CanImuMapping>,
         nodes: &[CanNodeSpec],
     ) -> Result<Self, Error> {
-        let err = |message: String| Error::Recording { path: path.to_path_buf(), message };
-        if nodes.is_empty() {
-            return Err(err("no CAN node configured (nodes = [{ imu = \"…\", id-base = 0 }])".into()));
-        }
-        let dbc = DbcDecoder::parse(dbc.unwrap_or(XSENS_MTI_DBC)).map_err(|e| err(format!("DBC: {e}")))?;
-        let mapping = mapping.unwrap_or_default();
-        let mut states = Vec::with_capacity(nodes.len());
-        for (i, n) in nodes.iter().enumerate() {
-            let imu = Name::new(&n.imu)
-                .filter(|x| *x != Name::EMPTY)
-                .ok_or_else(|| err(format!("IMU name `{}` is empty or too long", n.imu)))?;
-            let m = CanImuMapping { sensor: i as u32, ..mapping.clone() };
-            states.push(NodeState {
-                imu,
-                id_base: n.id_base,
-                interface: n.interface.clone(),
-                asm: XsensCanAssembler::new(dbc.clone(), m),
-                clock: DeviceClock::new(),
-                counter: Unwrapper::u16(),
-                samples: 0,
-            });
-        }
-        let file = std::fs::File::open(path).map_err(|e| err(format!("cannot open: {e}")))?;
-        Ok(Self {
-            path: path.to_path_buf(),
-            replay: CandumpReplay::new(BufReader::new(file)),
-            nodes: states,
-            queue: VecDeque::new(),
-            done: false,
-            bad_lines: 0,
-            last_bad_line: None,
-            unrouted: 0,
-        })
+        Self::open_input(&CandumpInput::Path(path.to_path_buf()), false, TimeBase::Device, dbc, mapping, nodes)
+    }
+
+    /// Opens `input` for replay (`live = false`) or as a live stream read by a thread (`live = true`, `time_s`
+    /// on `time_base`).
+    ///
+    /// # Errors
+    /// As [`CandumpSource::open`]; a live input's read errors come later from `next_epoch`.
+    pub fn open_input(
+        input: &CandumpInput,
+        live: bool,
+        time_base: TimeBase,
+        dbc: Option<&str>,
+        mapping: Option<CanImuMapping>,
+        nodes: &[CanNodeSpec],
+    ) -> Result<Self, Error> {
+        let dec = CanDecoding::new(&input.display(), dbc, mapping, nodes, live, time_base)
+            .map_err(|message| Error::Recording { path: input.path(), message })?;
+        Self::with_decoding(input, dec)
+    }
+
+    /// `input` decoded by `dec`: replayed, or read live by a thread when `dec` is live.
+    ///
+    /// # Errors
+    /// [`Error::Recording`] when the input cannot be opened (a live input's read errors come later from
+    /// `next_epoch`).
+    pub fn with_decoding(input: &CandumpInput, dec: CanDecoding) -> Result<Self, Error> {
+        let err = |message: String| Error::Recording { path: input.path(), message };
+        let input_state = if dec.is_live() {
+            if let CandumpInput::Path(p) = input {
+                std::fs::metadata(p).map_err(|e| err(format!("cannot open: {e}")))?;
+            }
+            let (tx, rx) = mpsc::channel();
+            let reader = input.clone();
+            std::thread::Builder::new()
+                .name("candump-stream".into())
+                .spawn(move || read_stream(&reader, &tx))
+                .map_err(|e| err(format!("cannot start the reader thread: {e}")))?;
+            Input::Live(LiveInput::new(&input.display(), rx))
+        } else {
+            let reader = input.open().map_err(|e| err(format!("cannot open: {e}")))?;
+            Input::Replay { log: CandumpReplay::new(reader), bad_lines: 0, last_bad_line: None, done: false }
+        };
+        Ok(Self { input_name: input.clone(), dec, input: input_state })
     }
 
     /// The assembler statistics of each node (IMU name, counts; `counter_gaps` = missing GroupCounters).
     #[must_use]
     pub fn stats(&self) -> Vec<(String, DecodeStats)> {
-        self.nodes.iter().map(|n| (n.imu.as_str().to_string(), n.asm.stats())).collect()
+        self.dec.stats()
     }
 
-    /// Log lines that did not parse.
+    /// Log lines that did not parse (replays).
     #[must_use]
     pub fn bad_lines(&self) -> u64 {
-        self.bad_lines
+        match &self.input {
+            Input::Replay { bad_lines, .. } => *bad_lines,
+            Input::Live(_) => 0,
+        }
     }
 
     /// Frames that belong to no configured node.
     #[must_use]
     pub fn unrouted(&self) -> u64 {
-        self.unrouted
+        self.dec.unrouted()
     }
+}
 
-    /// The node of a record: the largest `id_base` ≤ id among the nodes of its interface.
-    fn route(&self, rec: &CanRecord) -> Option<usize> {
-        self.nodes
-            .iter()
-            .enumerate()
-            .filter(|(_, n)| n.id_base <= rec.frame.id && n.interface.as_ref().is_none_or(|i| *i == rec.interface))
-            .max_by_key(|(_, n)| n.id_base)
-            .map(|(i, _)| i)
-    }
-
-    fn on_record(&mut self, mut rec: CanRecord) {
-        let Some(i) = self.route(&rec) else {
-            self.unrouted += 1;
+/// The live reader thread: one record per line, stamped when the line has arrived; ends at the end of the
+/// stream or on a read error. A reader blocked on a silent stream is left to the end of the process.
+fn read_stream(input: &CandumpInput, tx: &Sender<LiveEvent>) {
+    let reader = match input.open() {
+        Ok(r) => r,
+        Err(e) => {
+            let _ = tx.send(LiveEvent::Failed(format!("cannot open: {e}")));
             return;
-        };
-        rec.frame.id -= self.nodes[i].id_base;
-        if let Some(s) = self.nodes[i].asm.push(&rec) {
-            self.queue.push_back((i, s));
         }
-    }
-
-    fn finish(&mut self) {
-        let mut last: Vec<(usize, CanSample)> =
-            self.nodes.iter_mut().enumerate().filter_map(|(i, n)| n.asm.finish().map(|s| (i, s))).collect();
-        last.sort_by_key(|(_, s)| s.host_time_us);
-        self.queue.extend(last);
-        self.done = true;
-    }
-
-    fn fill(&mut self, node: usize, s: CanSample, epoch: &mut Epoch) {
-        let n = &mut self.nodes[node];
-        let device_ns = match s.frame.device_time {
-            Some(t) => n.clock.device_ns(t),
-            None => s.host_time_us.saturating_mul(1_000),
+    };
+    let mut log = CandumpReplay::new(reader);
+    loop {
+        let ev = match log.next_record() {
+            None => {
+                let _ = tx.send(LiveEvent::Closed("end of stream (the writer closed it)".into()));
+                return;
+            }
+            Some(Ok(mut rec)) => {
+                rec.time_us = u64::try_from(monotonic_ns()).unwrap_or(0) / 1_000;
+                LiveEvent::Record(rec)
+            }
+            Some(Err(CanSourceError::Parse(e))) => LiveEvent::BadLine(e.to_string()),
+            Some(Err(e)) => {
+                let _ = tx.send(LiveEvent::Failed(e.to_string()));
+                return;
+            }
         };
-        epoch.index = match s.frame.counter {
-            Some(c) => n.counter.unwrap(c),
-            None => n.samples,
-        };
-        n.samples += 1;
-        epoch.time_s = device_ns as f64 * 1e-9;
-        epoch.device_time_ns = i64::try_from(device_ns).unwrap_or(i64::MAX);
-        epoch.host_receive_ns = None;
-        epoch.replay_time_s = Some(s.host_time_us as f64 * 1e-6);
-        epoch.readings.clear();
-        epoch.readings.push(Reading::new(
-            n.imu,
-            s.frame.gyro_radps.unwrap_or([f64::NAN; 3]),
-            s.frame.specific_force_mps2.unwrap_or([f64::NAN; 3]),
-        ));
+        if tx.send(ev).is_err() {
+            return;
+        }
     }
 }
 
 impl Source for CandumpSource {
     fn describe(&self) -> String {
-        let nodes: Vec<String> = self.nodes.iter().map(|n| format!("{} @ {:#x}", n.imu.as_str(), n.id_base)).collect();
-        format!("candump {} ({})", self.path.display(), nodes.join(", "))
+        let kind = if matches!(self.input, Input::Live(_)) { "candump stream" } else { "candump" };
+        format!("{kind} {} ({})", self.input_name.display(), self.dec.describe_nodes())
     }
 
     fn is_replay(&self) -> bool {
-        true
+        matches!(self.input, Input::Replay { .. })
     }
 
     fn sensor_count(&self) -> Option<usize> {
@@ -194,43 +234,45 @@ impl Source for CandumpSource {
     }
 
     fn next_epoch(&mut self, epoch: &mut Epoch) -> Result<Next, Error> {
+        let (log, bad_lines, last_bad_line, done) = match &mut self.input {
+            Input::Live(live) => return live.next_epoch(&mut self.dec, epoch),
+            Input::Replay { log, bad_lines, last_bad_line, done } => (log, bad_lines, last_bad_line, done),
+        };
         loop {
-            if let Some((node, s)) = self.queue.pop_front() {
-                self.fill(node, s, epoch);
+            if self.dec.pop_into(epoch) {
                 return Ok(Next::Epoch);
             }
-            if self.done {
+            if *done {
                 return Ok(Next::End);
             }
-            match self.replay.next_record() {
-                None => self.finish(),
-                Some(Ok(rec)) => self.on_record(rec),
+            match log.next_record() {
+                None => {
+                    self.dec.finish();
+                    *done = true;
+                }
+                Some(Ok(rec)) => self.dec.push(rec),
                 Some(Err(CanSourceError::Parse(e))) => {
-                    self.bad_lines += 1;
-                    self.last_bad_line = Some(e.to_string());
+                    *bad_lines += 1;
+                    *last_bad_line = Some(e.to_string());
                 }
-                Some(Err(e)) => {
-                    return Err(Error::Recording { path: self.path.clone(), message: e.to_string() });
-                }
+                Some(Err(e)) => return Err(Error::Recording { path: self.input_name.path(), message: e.to_string() }),
             }
         }
     }
 
     fn summary(&self) -> Option<String> {
-        let mut parts: Vec<String> = self
-            .nodes
-            .iter()
-            .map(|n| {
-                let mut s = format!("{} @ {:#x}: {} samples; {}", n.imu.as_str(), n.id_base, n.samples, n.asm.stats());
-                if let Some(e) = n.asm.last_error() {
-                    s.push_str(&format!("; last error: {e}"));
+        let mut parts = self.dec.summary_parts();
+        match &self.input {
+            Input::Replay { bad_lines, last_bad_line, .. } => {
+                parts.push(format!("{} frames of no node, {bad_lines} bad log lines", self.dec.unrouted()));
+                if let Some(e) = last_bad_line {
+                    parts.push(format!("last bad line: {e}"));
                 }
-                s
-            })
-            .collect();
-        parts.push(format!("{} frames of no node, {} bad log lines", self.unrouted, self.bad_lines));
-        if let Some(e) = &self.last_bad_line {
-            parts.push(format!("last bad line: {e}"));
+            }
+            Input::Live(live) => {
+                parts.push(format!("{} frames of no node", self.dec.unrouted()));
+                parts.extend(live.summary_parts());
+            }
         }
         Some(parts.join("; "))
     }

@@ -4,8 +4,10 @@
 //! and epoch) and signals `<prefix>/notify` after each epoch. Readings come from a [`Source`]: today
 //! the replay of a recorded file ([`ReplaySource`]: wide `.csv` or OpenSense `*gyro*.sto` +
 //! `*accel*.sto`), IMUs on serial ports ([`SerialSource`]: Xsens MTi `source = "xbus"`, VectorNav
-//! `source = "vectornav"`, text lines `source = "text"`), or the replay of a candump log of Xsens MTi
-//! CAN output ([`CandumpSource`], `source = "candump"`).
+//! `source = "vectornav"`, text lines `source = "text"`), Xsens MTi CAN output in the candump format
+//! ([`CandumpSource`], `source = "candump"`: a log replayed, or a live `candump -L` stream on stdin or a
+//! FIFO) or on a SocketCAN interface ([`SocketCanSource`], `source = "socketcan"`, Linux). Every CAN source
+//! decodes through one [`can::CanDecoding`].
 //!
 //! A run ([`run`], [`run_with`], [`run_source`]):
 //! 1. reads the recording (errors name the file and line) and opens the bus;
@@ -26,9 +28,12 @@
 //! Consumers should open their `<prefix>/events` subscriber no later than their `<prefix>/imu`
 //! subscriber: only the latter is waited for.
 
+pub mod can;
 mod candump;
 mod replay;
 pub mod serial;
+#[cfg(target_os = "linux")]
+pub mod socketcan;
 mod source;
 
 use std::path::PathBuf;
@@ -42,9 +47,12 @@ use kinefuse_pipeline::PipelineError;
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::{PipelineConfig, SourceSection, Timing};
 
-pub use candump::{CanNodeSpec, CandumpSource};
+pub use can::{CanNodeSpec, LiveEvent};
+pub use candump::{CandumpInput, CandumpSource};
 pub use replay::{JointReplay, ReplaySource, accel_sibling, read_recording};
 pub use serial::{PortSpec, SerialProtocol, SerialSource, TimeBase, XbusSerialSource};
+#[cfg(target_os = "linux")]
+pub use socketcan::SocketCanSource;
 pub use source::{Epoch, Next, Reading, Source, seconds_to_ns};
 
 use kinefuse_pipeline::driver::{Control, DriverError, Pace, check_timing};
@@ -268,26 +276,111 @@ pub fn open_source(cfg: &PipelineConfig) -> Result<(Box<dyn Source>, Plan), Erro
                     .with_time_base(t.time_base);
             Ok((Box::new(source), live_plan(t.wait_for_subscribers)))
         }
-        SourceSection::Candump(c) => {
-            check_timing(c.timing, &cfg.source, "imu")?;
-            let dbc = match &c.dbc {
-                Some(p) => {
-                    let p = cfg.resolve(p);
-                    Some(std::fs::read_to_string(&p).map_err(|e| Error::Config {
-                        path: cfg.source.clone(),
-                        message: format!("[imu] dbc {}: cannot read: {e}", p.display()),
-                    })?)
-                }
-                None => None,
-            };
-            let nodes: Vec<CanNodeSpec> = c
-                .nodes
-                .iter()
-                .map(|n| CanNodeSpec { imu: n.imu.clone(), id_base: n.id_base, interface: n.interface.clone() })
-                .collect();
-            let source = CandumpSource::open(&cfg.resolve(&c.file), dbc.as_deref(), c.signals.clone(), &nodes)?;
-            Ok((Box::new(source), Plan { timing: c.timing, wait_for_subscribers: c.wait_for_subscribers }))
+        SourceSection::Candump(c) => open_candump(cfg, c),
+        SourceSection::Socketcan(c) => open_socketcan(cfg, c),
+    }
+}
+
+/// The decoding a CAN section describes (its DBC, signal names and nodes), and its nodes; errors name the
+/// config file and the DBC.
+fn can_setup(
+    cfg: &PipelineConfig,
+    label: &str,
+    dbc: Option<&std::path::Path>,
+    signals: Option<&kinefuse_protocols::can::xsens::CanImuMapping>,
+    nodes: &[kinefuse_pipeline::config::CanNode],
+    live: bool,
+    time_base: TimeBase,
+) -> Result<(can::CanDecoding, Vec<CanNodeSpec>), Error> {
+    let err = |message: String| Error::Config { path: cfg.source.clone(), message };
+    let (text, dbc_name) = match dbc {
+        Some(p) => {
+            let p = cfg.resolve(p);
+            let text =
+                std::fs::read_to_string(&p).map_err(|e| err(format!("[imu] dbc {}: cannot read: {e}", p.display())))?;
+            (Some(text), p.display().to_string())
         }
+        None => (None, "the shipped config/can/xsens-mti.dbc".to_string()),
+    };
+    let nodes: Vec<CanNodeSpec> = nodes
+        .iter()
+        .map(|n| CanNodeSpec { imu: n.imu.clone(), id_base: n.id_base, interface: n.interface.clone() })
+        .collect();
+    let dec =
+        can::CanDecoding::new(label, text.as_deref(), signals.cloned(), &nodes, live, time_base).map_err(|m| {
+            if m.contains("DBC") { err(format!("[imu] {m} (DBC: {dbc_name})")) } else { err(format!("[imu] {m}")) }
+        })?;
+    Ok((dec, nodes))
+}
+
+/// `source = "candump"`: a replayed log, or a live stream (stdin, a FIFO, or `live = true`).
+fn open_candump(
+    cfg: &PipelineConfig,
+    c: &kinefuse_pipeline::config::CandumpSource,
+) -> Result<(Box<dyn Source>, Plan), Error> {
+    let err = |message: String| Error::Config { path: cfg.source.clone(), message };
+    let input = match CandumpInput::from_path(&c.file) {
+        CandumpInput::Path(p) => CandumpInput::Path(cfg.resolve(&p)),
+        stdin => stdin,
+    };
+    let live = match c.live {
+        Some(l) => l,
+        None => input
+            .is_stream()
+            .map_err(|e| Error::Recording { path: cfg.resolve(&c.file), message: format!("cannot open: {e}") })?,
+    };
+    if live && c.timing.is_some() {
+        return Err(err("[imu] timing: a live candump stream is paced by its writer; remove `timing` (or set \
+                        `live = false` to replay the input as a recording)"
+            .into()));
+    }
+    if !live && c.time_base == Some(TimeBase::Host) {
+        return Err(err("[imu] time-base = \"host\" needs a live stream (a FIFO, `file = \"-\"` or `live = true`); \
+                        a replay uses the device clock"
+            .into()));
+    }
+    let timing = c.timing.unwrap_or_default();
+    check_timing(timing, &cfg.source, "imu")?;
+    let time_base = c.time_base.unwrap_or_default();
+    let label = match &input {
+        CandumpInput::Path(p) => p.display().to_string(),
+        CandumpInput::Stdin => "standard input".to_string(),
+    };
+    let (dec, _) = can_setup(cfg, &label, c.dbc.as_deref(), c.signals.as_ref(), &c.nodes, live, time_base)?;
+    let source = CandumpSource::with_decoding(&input, dec)?;
+    let plan = if live {
+        live_plan(c.wait_for_subscribers)
+    } else {
+        Plan { timing, wait_for_subscribers: c.wait_for_subscribers }
+    };
+    Ok((Box::new(source), plan))
+}
+
+/// `source = "socketcan"` (Linux).
+fn open_socketcan(
+    cfg: &PipelineConfig,
+    c: &kinefuse_pipeline::config::SocketcanSource,
+) -> Result<(Box<dyn Source>, Plan), Error> {
+    if c.bitrate.is_some() {
+        return Err(Error::Config {
+            path: cfg.source.clone(),
+            message: format!(
+                "[imu] bitrate: kinefuse does not set the CAN bitrate, the interface has it: `ip link set {i} type can \
+                 bitrate 1000000 restart-ms 100 && ip link set {i} up` (remove `bitrate`)",
+                i = c.interface
+            ),
+        });
+    }
+    let (dec, nodes) = can_setup(cfg, &c.interface, c.dbc.as_deref(), c.signals.as_ref(), &c.nodes, true, c.time_base)?;
+    #[cfg(target_os = "linux")]
+    {
+        let source = SocketCanSource::with_decoding(&c.interface, dec, &nodes)?;
+        Ok((Box::new(source), live_plan(c.wait_for_subscribers)))
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = (dec, nodes);
+        Err(Error::Config { path: cfg.source.clone(), message: "[imu] source = \"socketcan\" needs Linux".into() })
     }
 }
 

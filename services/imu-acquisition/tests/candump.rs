@@ -7,7 +7,7 @@
 
 mod common;
 
-use common::device::stf;
+use common::device::{hex, i16s, stf};
 
 use std::collections::HashMap;
 use std::fmt::Write as _;
@@ -19,14 +19,6 @@ use kinefuse_pipeline::config::PipelineConfig;
 
 /// The sample group left out of the log: node 1 (`imu_middle`), row 300.
 const DROPPED: (usize, usize) = (1, 300);
-
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02X}")).collect()
-}
-
-fn i16s(v: [f64; 3], lsb: f64) -> Vec<u8> {
-    v.iter().flat_map(|x| ((x / lsb).round().clamp(-32768.0, 32767.0) as i16).to_be_bytes()).collect()
-}
 
 /// The log: one group per node and row, nodes interleaved, a garbage line and an unknown id.
 fn candump_log(rec: &kinefuse_io::ImuRecording) -> String {

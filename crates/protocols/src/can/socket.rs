@@ -80,14 +80,12 @@ pub enum SocketRead {
 pub enum SocketCanError {
     /// No network interface of this name.
     #[error(
-        "CAN interface `{interface}` does not exist ({source}); list the CAN interfaces with `ip -details link show \
-         type can` (a virtual one for tests: `ip link add dev vcan0 type vcan`)"
+        "CAN interface `{interface}` does not exist; list the CAN interfaces with `ip -details link show type can` \
+         (a virtual one for tests: `ip link add dev vcan0 type vcan && ip link set vcan0 up`)"
     )]
     NoInterface {
         /// The interface name.
         interface: String,
-        /// The lookup error.
-        source: std::io::Error,
     },
     /// The interface exists but is no CAN interface.
     #[error("`{interface}` is not a CAN interface (link type {link_type}, CAN is {ARPHRD_CAN})")]
@@ -137,22 +135,27 @@ pub enum SocketCanError {
 /// Checks that `interface` exists, is a CAN interface and is up (from `/sys/class/net`).
 ///
 /// # Errors
-/// [`SocketCanError::NoInterface`], [`SocketCanError::NotCan`] or [`SocketCanError::Down`].
+/// [`SocketCanError::NoInterface`], [`SocketCanError::NotCan`] or [`SocketCanError::Down`]
+/// ([`SocketCanError::Io`] if `/sys/class/net` cannot be read).
 pub fn check_interface(interface: &str) -> Result<(), SocketCanError> {
-    let no_interface = |source| SocketCanError::NoInterface { interface: interface.to_string(), source };
+    let no_interface = || SocketCanError::NoInterface { interface: interface.to_string() };
     if interface.is_empty() || interface.contains('/') || interface.len() > 15 {
-        let why = std::io::Error::new(std::io::ErrorKind::InvalidInput, "not an interface name");
-        return Err(no_interface(why));
+        return Err(no_interface());
     }
     let dir = std::path::Path::new("/sys/class/net").join(interface);
-    let read = |name: &str| std::fs::read_to_string(dir.join(name));
-    let link_type = read("type").map_err(no_interface)?;
+    let read = |name: &str| {
+        std::fs::read_to_string(dir.join(name)).map_err(|source| match source.kind() {
+            std::io::ErrorKind::NotFound => no_interface(),
+            _ => SocketCanError::Io { interface: interface.to_string(), what: "reading /sys/class/net", source },
+        })
+    };
+    let link_type = read("type")?;
     let link_type = link_type.trim().parse::<u32>().unwrap_or(0);
     if link_type != ARPHRD_CAN {
         return Err(SocketCanError::NotCan { interface: interface.to_string(), link_type });
     }
     // IFF_UP is bit 0 of the flags (hexadecimal, `0x1003`).
-    let flags = read("flags").map_err(no_interface)?;
+    let flags = read("flags")?;
     let flags = u32::from_str_radix(flags.trim().trim_start_matches("0x"), 16).unwrap_or(0);
     if flags & 1 == 0 {
         return Err(SocketCanError::Down { interface: interface.to_string() });

@@ -76,7 +76,7 @@ pub struct DbcMismatch(pub String);
 
 impl CanImuMapping {
     /// Checks the mapping against a DBC: the DBC must have the sample-start message (`sample-start-id`), the
-    /// sample-time signal, and the three gyro or the three accelerometer signals. The counter, status and
+    /// sample-time signal and the three gyro and three accelerometer signals. The counter, status and
     /// quaternion signals are optional.
     ///
     /// # Errors
@@ -89,19 +89,10 @@ impl CanImuMapping {
         if !dbc.has_signal(&self.sample_time) {
             problems.push(format!("no signal `{}` (sample-time)", self.sample_time));
         }
-        let missing = |names: &[String]| names.iter().filter(|n| !dbc.has_signal(n)).cloned().collect::<Vec<_>>();
-        let (gyro, accel) = (missing(&self.gyro), missing(&self.accel));
-        if gyro.len() == 3 && accel.len() == 3 {
-            problems.push(format!(
-                "no gyro signal ({}) and no accelerometer signal ({})",
-                gyro.join(", "),
-                accel.join(", ")
-            ));
-        } else {
-            for (what, m) in [("gyro", gyro), ("accel", accel)] {
-                if !m.is_empty() && m.len() < 3 {
-                    problems.push(format!("{what} signals {} missing", m.join(", ")));
-                }
+        for (what, names) in [("gyro", &self.gyro), ("accel", &self.accel)] {
+            let missing: Vec<&str> = names.iter().filter(|n| !dbc.has_signal(n)).map(String::as_str).collect();
+            if !missing.is_empty() {
+                problems.push(format!("{what} signals {} missing", missing.join(", ")));
             }
         }
         if problems.is_empty() { Ok(()) } else { Err(DbcMismatch(problems.join("; "))) }
@@ -328,7 +319,10 @@ mod tests {
             ..CanImuMapping::default()
         };
         let e = none.check_dbc(&dbc).expect_err("mismatch").to_string();
-        assert!(e.contains("no signal `t`") && e.contains("no gyro signal (a, b, c) and no accelerometer"), "{e}");
+        assert!(
+            e.contains("no signal `t`") && e.contains("gyro signals a, b, c missing; accel signals d, e, f"),
+            "{e}"
+        );
     }
 
     #[test]

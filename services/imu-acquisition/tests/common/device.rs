@@ -121,3 +121,52 @@ pub fn run_over_pty(
     drop(slave);
     (r, stats, path)
 }
+
+/// Upper-case hex digits of bytes (candump data).
+pub fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02X}")).collect()
+}
+
+/// Three values as big-endian i16 of `lsb` each (Xsens CAN RateOfTurn / Acceleration), rounded and clamped.
+pub fn i16s(v: [f64; 3], lsb: f64) -> Vec<u8> {
+    v.iter().flat_map(|x| ((x / lsb).round().clamp(-32768.0, 32767.0) as i16).to_be_bytes()).collect()
+}
+
+/// The shipped capture: `data/can/pendulum_T1_xsens_can.log`.
+pub fn shipped_capture() -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/can/pendulum_T1_xsens_can.log")
+}
+
+/// The IMUs of the shipped capture with their CAN id bases, in node order.
+pub const CAPTURE_NODES: [(&str, u32); 4] =
+    [("imu_upper", 0x000), ("imu_middle", 0x100), ("imu_lower", 0x200), ("imu_static", 0x300)];
+
+/// The bundled recording as four Xsens MTi CAN nodes in `candump -L` format (how the shipped capture is
+/// made): per row and node (id bases of [`CAPTURE_NODES`]) SampleTime 0x005 (SampleTimeFine of the row's
+/// time), GroupCounter 0x006 (the row index), StatusWord 0x011, RateOfTurn 0x032 (2⁻⁹ rad/s) and
+/// Acceleration 0x034 (2⁻⁸ m/s²); the nodes follow each other by 0.6 ms, the frames of a group by 0.13 ms
+/// (1 Mbit/s), on receive times from 1 700 000 000 s.
+pub fn xsens_can_capture(rec: &kinefuse_io::ImuRecording) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::from(
+        "# kinefuse test capture: data/tcma/trials/pendulum_T1/imu.csv as four Xsens MTi CAN nodes (id bases \
+         0x000 imu_upper, 0x100 imu_middle, 0x200 imu_lower, 0x300 imu_static), candump -L format\n",
+    );
+    for (i, &t) in rec.time_s.iter().enumerate() {
+        for (k, (name, base)) in CAPTURE_NODES.iter().enumerate() {
+            let imu = rec.imus.iter().find(|m| m.name == *name).unwrap();
+            let frames: [(u32, Vec<u8>); 5] = [
+                (0x005, stf(t).to_be_bytes().to_vec()),
+                (0x006, (i as u16).to_be_bytes().to_vec()),
+                (0x011, 3u32.to_be_bytes().to_vec()),
+                (0x032, i16s(imu.gyro_radps[i], 2f64.powi(-9))),
+                (0x034, i16s(imu.accel_mps2[i], 2f64.powi(-8))),
+            ];
+            for (m, (id, data)) in frames.iter().enumerate() {
+                let us = 1_700_000_000_000_000 + (t * 1e6).round() as u64 + 600 * k as u64 + 130 * m as u64;
+                writeln!(s, "({}.{:06}) can0 {:03X}#{}", us / 1_000_000, us % 1_000_000, base + id, hex(data)).unwrap();
+            }
+        }
+    }
+    s
+}
