@@ -4,6 +4,7 @@ use std::io::IsTerminal;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+mod check;
 mod convert;
 mod decode;
 mod launcher;
@@ -33,6 +34,10 @@ enum Command {
     /// Estimate each IMU's rotation relative to its segment from the recorded motion (no reference data)
     /// and write a registration file that estimator configs load with `[registration] file`.
     Calibrate(CalibrateArgs),
+    /// Check a config (estimator or pipeline) against its model and data before a session: names, sample
+    /// rates, units and sign conventions; prints each problem with its symptom in the estimates and exits
+    /// non-zero when there are errors.
+    Check(check::CheckArgs),
     /// Print a model summary (URDF or .osim) and a short dynamics check (forward then inverse dynamics).
     Model(ModelArgs),
     /// Run a pipeline: start its services (acquisition, mocap ingestion, estimator, recorder) as processes.
@@ -490,6 +495,7 @@ fn main() -> ExitCode {
     let r = match &cli.command {
         Command::Estimate(a) => estimate(a),
         Command::Calibrate(a) => calibrate(a),
+        Command::Check(a) => check::run(a),
         Command::Model(a) => model(a),
         Command::Report(a) => report::run(a),
         Command::Convert(a) => convert::run(a).map(|summary| println!("{summary}")),
