@@ -8,7 +8,8 @@
 //! * **Restarts.** `[services.<name>] restart = "on-failure"`: a child that exits non-zero or dies by a
 //!   signal is restarted after `backoff-s · 2^(n−1)` (at most `backoff-max-s`), at most `max-restarts`
 //!   times. Before a restart the stale iceoryx2 resources of dead nodes are removed. A restarted child gets
-//!   `KINEFUSE_RESTART_COUNT` = n, and paced replays resume their clock from `KINEFUSE_RESUME_FILE`
+//!   `KINEFUSE_RESTART_COUNT` = n, the estimator resumes its filter from `KINEFUSE_CHECKPOINT_FILE` (in the
+//!   run folder), and paced replays resume their clock from `KINEFUSE_RESUME_FILE`
 //!   instead of starting over. Every exit and restart is reported on stderr.
 //! * **Failures.** A failure that is not restarted (policy `never`, or restarts exhausted) stops the other
 //!   services cleanly (as for a signal) and `kinefuse run` exits non-zero naming the service.
@@ -79,6 +80,9 @@ impl Launcher {
         cmd.args(&s.args).env("KINEFUSE_RESTART_COUNT", s.restarts.to_string());
         if matches!(s.kind, ServiceKind::ImuAcquisition | ServiceKind::MocapIngest) {
             cmd.env(kinefuse_pipeline::driver::RESUME_FILE_ENV, self.run_dir.join(format!("{}.origin", s.kind.key())));
+        }
+        if matches!(s.kind, ServiceKind::Estimator) {
+            cmd.env(kinefuse_pipeline::config::CHECKPOINT_FILE_ENV, self.run_dir.join("estimator.checkpoint"));
         }
         let child = cmd.spawn().with_context(|| format!("starting {name}"))?;
         if s.restarts == 0 {

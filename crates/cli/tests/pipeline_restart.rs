@@ -299,3 +299,116 @@ fn sigterm_to_the_launcher_stops_every_service() {
     let ended = summary["ended_by"].as_str();
     assert!(matches!(ended, Some("signal" | "end-of-stream")), "{summary}");
 }
+
+/// The newest estimate time in a streamed `states.csv` (0 before the first flushed row).
+fn last_time_s(states: &Path) -> f64 {
+    let text = std::fs::read_to_string(states).unwrap_or_default();
+    let whole = text.rfind('\n').map_or("", |e| &text[..e]);
+    whole.lines().last().and_then(|l| l.split(',').next()).and_then(|t| t.parse().ok()).unwrap_or(0.0)
+}
+
+/// Issue #16's measure: kill −9 of the estimator during a real-time live replay of the bundled KUKA trial,
+/// IMU only (`config/tcma/kuka-imu.toml`). The restarted estimator resumes from its checkpoint: at most
+/// 0.5 s of estimates are missing, and over the 2 s after the restart every joint angle is within 0.5° RMS
+/// and every torque within 1 N m RMS of an uninterrupted offline run of the same config.
+#[test]
+fn killed_estimator_resumes_from_its_checkpoint_on_the_kuka() {
+    let r = repo();
+    let dir = temp_dir("kuka-resume");
+    let trial = r.join("data/tcma/trials/kuka_T2");
+    let pipeline = dir.join("pipeline.toml");
+    let text = format!(
+        r#"prefix = "kinefuse/test-kuka-resume-{pid}"
+mode = "live"
+[imu]
+source = "replay"
+file = "{imu}"
+timing = {{ speed = 1.0 }}
+wait-for-subscribers = 2
+[estimator]
+config = "{est}"
+truth = ["{enc}"]
+[recorder]
+out = "{out}"
+flush-interval-s = 0.05
+[services.estimator]
+restart = "on-failure"
+max-restarts = 1
+backoff-s = 0.05
+"#,
+        pid = std::process::id(),
+        imu = trial.join("imu.csv").display(),
+        enc = trial.join("encoders.csv").display(),
+        est = r.join("config/tcma/kuka-imu.toml").display(),
+        out = dir.join("rec").display(),
+    );
+    std::fs::write(&pipeline, text).unwrap();
+    let run = Run::start(&dir, &pipeline);
+    let states = dir.join("rec/states.csv");
+    let end = Instant::now() + Duration::from_secs(60);
+    while last_time_s(&states) < 6.0 {
+        assert!(Instant::now() < end, "no estimates past 6 s; log:\n{}", run.text());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let victim = *run.pids()["kinefuse-estimator"].last().unwrap();
+    assert!(signal(victim, "KILL"));
+    // 2.5 s of the restarted estimator's estimates are enough: stop the run there (SIGTERM, a clean stop).
+    while last_time_s(&states) < 9.0 {
+        assert!(Instant::now() < end, "no estimates past 9 s; log:\n{}", run.text());
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(signal(run.child.id(), "TERM"));
+    let (_, log) = run.wait(Duration::from_secs(30));
+    assert!(log.contains("kinefuse-estimator exited (signal: 9"), "{log}");
+    assert!(log.contains("resumed from the checkpoint"), "{log}");
+
+    let offline = dir.join("offline");
+    let out = common::kinefuse(&dir)
+        .args(["estimate", "--config"])
+        .arg(r.join("config/tcma/kuka-imu.toml"))
+        .arg("--out")
+        .arg(&offline)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let live = kinefuse_io::read_csv_table(&states).unwrap();
+    let base = kinefuse_io::read_csv_table(&offline.join("states.csv")).unwrap();
+    let (t_live, t_base) = (&live.columns[0], &base.columns[0]);
+    // The first estimate of the restarted estimator (flagged RESTARTED), the hole before it, the 2 s after it.
+    let status = &live.columns[live.names.iter().position(|c| c == "status").unwrap()];
+    let restarted = u64::from(kinefuse_msgs::estimate_status::RESTARTED);
+    let k = status.iter().position(|s| (*s as u64) & restarted != 0).expect("no estimate flagged RESTARTED");
+    let restart_s = t_live[k];
+    let hole_s = t_live[k] - t_live[k - 1] - 0.01;
+    // The checkpoint follows every estimate: a kill between publishing and writing it repeats one estimate.
+    let repeated = t_live.windows(2).filter(|w| w[1] <= w[0]).count();
+    assert!(repeated <= 1, "{repeated} estimates not newer than the one before");
+    let identical = t_live.iter().zip(&live.columns[1]).all(|(t, q)| {
+        let b = t_base.iter().position(|tb| (tb - t).abs() < 1e-9);
+        b.is_some_and(|b| base.columns[1][b].to_bits() == q.to_bits())
+    });
+    println!(
+        "restarted at t = {restart_s:.2} s; estimates missing over {hole_s:.3} s; every q_1 bit for bit the \
+         offline run's: {identical}"
+    );
+    assert!(hole_s <= 0.5, "{hole_s} s of estimates missing\n{log}");
+    let joints: Vec<String> = live.names.iter().filter_map(|c| c.strip_prefix("q_")).map(str::to_string).collect();
+    assert!(joints.len() == 6, "{:?}", live.names);
+    let mut worst = (0.0f64, 0.0f64);
+    for j in &joints {
+        let (q, tau) = (format!("q_{j}"), format!("tau_{j}"));
+        let col = |t: &kinefuse_io::Table, name: &str| t.names.iter().position(|c| c == name).unwrap();
+        let (qa, qb, ta, tb) = (col(&live, &q), col(&base, &q), col(&live, &tau), col(&base, &tau));
+        let (mut sq, mut st2, mut m) = (0.0, 0.0, 0usize);
+        for (i, t) in t_live.iter().enumerate().filter(|(_, t)| **t >= restart_s && **t < restart_s + 2.0) {
+            let b = t_base.iter().position(|tb| (tb - t).abs() < 1e-9).unwrap();
+            sq += (live.columns[qa][i] - base.columns[qb][b]).powi(2);
+            st2 += (live.columns[ta][i] - base.columns[tb][b]).powi(2);
+            m += 1;
+        }
+        let (rq, rt) = ((sq / m as f64).sqrt().to_degrees(), (st2 / m as f64).sqrt());
+        println!("{j}: q {rq:.3}° RMS, τ {rt:.3} N m RMS over the 2 s after the restart");
+        worst = (worst.0.max(rq), worst.1.max(rt));
+    }
+    assert!(worst.0 <= 0.5 && worst.1 <= 1.0, "worst {worst:?} after the restart\n{log}");
+}

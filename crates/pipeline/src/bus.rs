@@ -7,6 +7,8 @@
 //! * [`Mode::Lossless`]: no safe overflow, publishers block (`RetryUntilDelivered`) while a subscriber's
 //!   buffer is full — nothing is lost, slow consumers slow the producer;
 //! * [`Mode::Live`]: safe overflow — a full buffer drops its oldest sample; gaps show in sequence numbers.
+//!
+//! History: the input topics keep a buffer of samples for late subscribers ([`history_size`]).
 
 use std::fmt::Debug;
 use std::time::Duration;
@@ -80,12 +82,26 @@ macro_rules! open_pubsub {
             ($builder)(&name)
                 .enable_safe_overflow($bus.mode == Mode::Live)
                 .subscriber_max_buffer_size($bus.buffer)
-                .history_size(0)
+                .history_size(history_size($topic, $bus.buffer))
                 .max_subscribers(16)
                 .max_publishers(8)
                 .open_or_create()
         })?
     }};
+}
+
+/// The samples a publisher keeps for subscribers that attach later: the input topics (IMU, mocap, joints)
+/// keep a subscriber buffer's worth, so that a restarted estimator receives what its predecessor did not
+/// consume while it was down (it skips what its checkpoint already covers, see kinefuse-estimator's
+/// restart notes); a restarted recorder receives them too (its new log part then begins with samples the
+/// old part may already hold). Estimates and events keep none: a consumer attaching late starts at the
+/// present.
+#[must_use]
+pub fn history_size(topic_name: &str, buffer: usize) -> usize {
+    match topic_name {
+        topic::IMU | topic::MOCAP | topic::JOINTS => buffer,
+        _ => 0,
+    }
 }
 
 fn service_name(s: &str) -> Result<ServiceName, PipelineError> {

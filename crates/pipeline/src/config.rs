@@ -359,10 +359,27 @@ pub struct EstimatorSection {
     /// Reference files for q0 (`q-from-truth`) as in `kinefuse estimate --truth`.
     #[serde(default)]
     pub truth: Vec<PathBuf>,
+    /// Where the estimator keeps its filter checkpoint, which a restarted estimator resumes from
+    /// (`kinefuse run` sets [`CHECKPOINT_FILE_ENV`] to a file in its run folder, which takes precedence).
+    /// Relative to the pipeline config; none: no checkpoint unless the launcher gives one.
+    #[serde(default)]
+    pub checkpoint_file: Option<PathBuf>,
+    /// Stream time between two checkpoint writes, s (0, the default: after every estimate, so a restarted
+    /// estimator re-publishes nothing its predecessor published, up to the one estimate of a kill between
+    /// publishing and writing).
+    #[serde(default = "default_checkpoint_interval")]
+    pub checkpoint_interval_s: f64,
 }
+
+/// Environment variable naming the estimator's checkpoint file (set by `kinefuse run`).
+pub const CHECKPOINT_FILE_ENV: &str = "KINEFUSE_CHECKPOINT_FILE";
 
 fn default_max_wait() -> f64 {
     0.05
+}
+
+fn default_checkpoint_interval() -> f64 {
+    0.0
 }
 
 /// `[recorder]`.

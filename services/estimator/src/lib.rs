@@ -1,6 +1,6 @@
 //! The live estimator process: subscribes to `<prefix>/imu`, `<prefix>/mocap` and `<prefix>/events`,
 //! assembles epochs exactly as the offline run does ([`kinefuse_batch::assembler`]), steps the same
-//! [`kinefuse_estimator::Iekf`] and publishes a [`StateEstimate`] per epoch on `<prefix>/estimate`.
+//! [`kinefuse_estimator::Iekf`] and publishes a [`kinefuse_msgs::StateEstimate`] per epoch on `<prefix>/estimate`.
 //! It wakes on the pipeline's notify event and never busy-spins. When every producer has sent
 //! END_OF_STREAM and everything is processed, it sends its own END_OF_STREAM and returns.
 //!
@@ -13,8 +13,16 @@
 //! estimate carries [`estimate_status::INPUT_FAULT`]; a time gap longer than [`BRIDGE_AFTER_STEPS`] filter periods
 //! (a dropout, a restarted producer, a clock jump) is bridged by prediction-only steps at the filter
 //! period and flagged [`estimate_status::BRIDGED`]; a filter step that fails (non-finite prediction) is counted and
-//! skipped, the filter staying where it was. A restarted estimator (`kinefuse run` restart) starts from
-//! the configured initial state and flags its first estimate [`estimate_status::RESTARTED`].
+//! skipped, the filter staying where it was.
+//!
+//! Restarts: the estimator writes its filter's whole state ([`checkpoint`]) to the file `kinefuse run`
+//! names in [`CHECKPOINT_FILE_ENV`] (or `[estimator] checkpoint-file`) every `checkpoint-interval-s` of
+//! stream time. A restarted estimator (`KINEFUSE_RESTART_COUNT` > 0) with the same config resumes from it:
+//! epochs not newer than the checkpoint are skipped, the gap to the first newer one is bridged by
+//! prediction (the covariance grows by the process noise of the missed steps), the estimate sequence
+//! numbers continue, and the first estimate is flagged [`estimate_status::RESTARTED`] and
+//! [`estimate_status::BRIDGED`]. Without a checkpoint, with another config's (hash mismatch, a warning)
+//! or one more than [`MAX_RESUME_GAP_S`] old, it starts from the configured initial state.
 //!
 //! `[initial.static]` (without q-from-truth): q0 comes from the first static window of the IMU stream, as
 //! offline. The service buffers the IMU rows inside the filter window ([`StaticBuffer`]) and the epochs the
@@ -25,25 +33,25 @@
 //! same samples: the same bits), starts the filter at the first epoch − `dt-s` as offline and runs through
 //! the buffered epochs before going on live. No window starting before `latest-start-s`, or more than
 //! [`MAX_STATIC_BUFFER_S`] of data without a decision, is an error (the service exits with it). A restarted
-//! service does not look for a window (it joined mid-run) and starts from `[initial] q-rad`.
+//! service without a checkpoint does not look for a window (it joined mid-run) and starts from
+//! `[initial] q-rad`.
 
-use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
 use kinefuse_batch::assembler::Assembler;
-use kinefuse_batch::epochs::Epoch;
 use kinefuse_batch::epochs::Window;
-use kinefuse_batch::init::{StaticWindowState, apply_static_init_recording, static_window_state};
-use kinefuse_estimator::Iekf;
-use kinefuse_io::{ImuChannels, ImuRecording};
-use kinefuse_msgs::JointSample;
-use kinefuse_msgs::{
-    ImuSample, MAX_JOINTS, Marker, MarkerFrameHeader, Name, SCHEMA_VERSION, StateEstimate, StreamEvent,
-    estimate_status, monotonic_ns, stream_event, topic,
-};
+use kinefuse_msgs::{MAX_JOINTS, estimate_status, topic};
 use kinefuse_pipeline::bus::Bus;
-use kinefuse_pipeline::config::{Mode, PipelineConfig};
+use kinefuse_pipeline::config::{CHECKPOINT_FILE_ENV, EstimatorSection, PipelineConfig};
+
+pub mod checkpoint;
+mod node;
+mod static_buffer;
+
+use node::{Node, Ports, Settings, Start};
+pub use static_buffer::StaticBuffer;
 
 /// The pipeline status bits this service sets, now defined in kinefuse-msgs ([`estimate_status`]); kept as
 /// an alias for existing users.
@@ -52,13 +60,9 @@ pub use kinefuse_msgs::estimate_status as status;
 /// Environment variable `kinefuse run` sets to the restart count of the service (absent or 0: first run).
 pub const RESTART_COUNT_ENV: &str = "KINEFUSE_RESTART_COUNT";
 
-/// A stream whose END_OF_STREAM was seen (applied after the data drain of the same pass).
-#[derive(Clone, Copy, Debug)]
-enum EndOf {
-    Imu,
-    Mocap,
-    Joints,
-}
+/// A checkpoint older than this (stream time before the first epoch a restarted estimator sees) is not
+/// resumed: predicting that far is worse than starting over.
+pub const MAX_RESUME_GAP_S: f64 = 5.0;
 
 /// Gaps longer than this many filter periods are bridged by prediction steps at the filter period.
 pub const BRIDGE_AFTER_STEPS: f64 = 2.5;
@@ -69,132 +73,6 @@ pub const MAX_BRIDGE_STEPS: usize = 100_000;
 /// of `[initial.static]`; with `latest-start-s` the wait ends (with an error) at `latest-start-s +
 /// min-duration-s` already.
 pub const MAX_STATIC_BUFFER_S: f64 = 120.0;
-
-/// A row being received: (row id, time, per configured IMU: (gyro, accel) once it arrived).
-type PendingRow = (u64, f64, Vec<Option<([f64; 3], [f64; 3])>>);
-
-/// The IMU rows the live estimator buffers until the static window of `[initial.static]` is decided: an
-/// [`ImuRecording`] with the configured IMUs (in config order) and the rows inside the filter window.
-/// Rows are grouped by their row id like [`Assembler::push_imu`] does (a missing reading is NaN); samples
-/// with a non-finite time, of an older row or not later than the last row are ignored.
-#[derive(Debug)]
-pub struct StaticBuffer {
-    rec: ImuRecording,
-    window: Window,
-    current: Option<PendingRow>,
-    last_row: Option<(u64, f64)>,
-    /// A row after the filter window's end arrived: no later sample can matter.
-    past_end: bool,
-    gyro_threshold_radps: f64,
-    /// Rows at the last decision check.
-    checked_rows: usize,
-    /// The newest row broke the gyro threshold (a likely end of the window: check now).
-    moving: bool,
-}
-
-impl StaticBuffer {
-    /// A buffer for `built`'s IMUs, or `None` when `built` has no `[initial.static]` (or takes q0 from the
-    /// truth).
-    #[must_use]
-    pub fn new(built: &kinefuse_config::Built, window: Window) -> Option<Self> {
-        let (rule, _) = built.initial.static_window.as_ref()?;
-        if built.initial.q_from_truth {
-            return None;
-        }
-        let imus =
-            built.imus.iter().map(|(n, _, _)| ImuChannels { name: n.clone(), ..ImuChannels::default() }).collect();
-        Some(Self {
-            rec: ImuRecording { time_s: Vec::new(), imus },
-            window,
-            current: None,
-            last_row: None,
-            past_end: false,
-            gyro_threshold_radps: rule.gyro_threshold_radps,
-            checked_rows: 0,
-            moving: false,
-        })
-    }
-
-    /// One IMU reading (as given to [`Assembler::push_imu`]).
-    pub fn push(&mut self, row: u64, t_s: f64, sensor: &str, gyro: [f64; 3], accel: [f64; 3]) {
-        let Some(i) = self.rec.imus.iter().position(|c| c.name == sensor) else { return };
-        if !t_s.is_finite() || self.last_row.is_some_and(|(r, _)| row <= r) {
-            return;
-        }
-        if !matches!(self.current, Some((r, _, _)) if r == row) {
-            if self.current.as_ref().is_some_and(|(_, t, _)| t_s <= *t) {
-                return;
-            }
-            self.close_row();
-        }
-        let n = self.rec.imus.len();
-        let cur = self.current.get_or_insert_with(|| (row, t_s, vec![None; n]));
-        cur.2[i] = Some((gyro, accel));
-        if cur.2.iter().all(Option::is_some) {
-            self.close_row();
-        }
-    }
-
-    /// The IMU stream ended (closes the row being received).
-    pub fn end(&mut self) {
-        self.close_row();
-    }
-
-    fn close_row(&mut self) {
-        let Some((row, t, vals)) = self.current.take() else { return };
-        if self.last_row.is_some_and(|(_, l)| t <= l) {
-            return;
-        }
-        self.last_row = Some((row, t));
-        if self.window.end_s.is_some_and(|e| t > e) {
-            self.past_end = true;
-        }
-        if !self.window.contains(t) {
-            return;
-        }
-        self.rec.time_s.push(t);
-        let mut moving = false;
-        for (c, v) in self.rec.imus.iter_mut().zip(vals) {
-            let (g, a) = v.unwrap_or(([f64::NAN; 3], [f64::NAN; 3]));
-            let w = (g[0] * g[0] + g[1] * g[1] + g[2] * g[2]).sqrt();
-            moving |= !(w < self.gyro_threshold_radps);
-            c.gyro_radps.push(g);
-            c.accel_mps2.push(a);
-        }
-        self.moving = moving;
-    }
-
-    /// The rows buffered (inside the filter window).
-    #[must_use]
-    pub fn recording(&self) -> &ImuRecording {
-        &self.rec
-    }
-
-    /// Whether no later sample can matter any more (the stream passed the filter window's end).
-    #[must_use]
-    pub fn past_end(&self) -> bool {
-        self.past_end
-    }
-
-    /// Whether a decision check is due: the newest row broke the gyro threshold, or the buffer grew by a
-    /// sixteenth since the last check (the detector re-scans the buffer, so this keeps the total cost linear).
-    fn check_due(&mut self) -> bool {
-        let rows = self.rec.time_s.len();
-        let due = rows > self.checked_rows && (self.moving || rows - self.checked_rows >= (rows / 16).max(1));
-        if due {
-            self.checked_rows = rows;
-        }
-        due
-    }
-
-    /// Time span buffered, s.
-    fn span_s(&self) -> f64 {
-        match (self.rec.time_s.first(), self.rec.time_s.last()) {
-            (Some(a), Some(b)) => b - a,
-            _ => 0.0,
-        }
-    }
-}
 
 /// What a run did.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -225,16 +103,22 @@ pub struct EstimatorStats {
     pub static_window_s: Option<[f64; 2]>,
     /// `[initial.static]`: epochs held back until the window was decided (then run through).
     pub static_held_epochs: u64,
+    /// Resumed from a checkpoint taken at this stream time, s.
+    pub resumed_from_s: Option<f64>,
+    /// Epochs skipped because they were not newer than the filter (a resumed filter, a replay started over).
+    pub stale_epochs: u64,
+    /// Checkpoint files written.
+    pub checkpoints_written: u64,
 }
 
 #[derive(Default)]
-struct SeqCheck {
+pub(crate) struct SeqCheck {
     next: Option<u64>,
-    gaps: u64,
+    pub(crate) gaps: u64,
 }
 
 impl SeqCheck {
-    fn see(&mut self, s: u64) -> bool {
+    pub(crate) fn see(&mut self, s: u64) -> bool {
         let gap = self.next.is_some_and(|n| s != n);
         if gap {
             self.gaps += 1;
@@ -249,28 +133,7 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
     let section = pcfg.estimator.as_ref().context("the pipeline config has no [estimator] section")?;
     let cfg_path = pcfg.resolve(&section.config);
     let cfg = kinefuse_config::load(&cfg_path)?;
-    if cfg.markers.as_ref().is_some_and(|m| m.names.is_none()) && pcfg.mocap.is_some() {
-        bail!(
-            "{}: [markers] names must list the markers for a live run (the file's marker list is not known in advance)",
-            cfg_path.display()
-        );
-    }
-    let mut built = kinefuse_config::build(&cfg, None)?;
-    if built.release_s.is_none() && built.release_detect.is_some() {
-        eprintln!(
-            "kinefuse-estimator: warning: release detection needs the whole recording and is not available live; \
-             set [zero-torque.tighten] from-s to tighten the zero-torque prior"
-        );
-    }
-    if !built.zero_torque.is_empty()
-        && let Some(t) = built.release_s
-    {
-        built.set_release_time(t);
-    }
-    let n = built.setup.nv();
-    if n > MAX_JOINTS {
-        bail!("{}: {n} joints, the estimate message holds {MAX_JOINTS}", cfg_path.display());
-    }
+    let built = build_live(pcfg, &cfg, &cfg_path)?;
     let truth_files: Vec<_> = section.truth.iter().map(|p| pcfg.resolve(p)).collect();
     let truth = truth_files.iter().map(|p| kinefuse_batch::inputs::read_truth(p)).collect::<Result<Vec<_>, _>>()?;
     let reference = kinefuse_batch::reference::build(&cfg, &built, &truth)?;
@@ -290,286 +153,148 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
             cfg_path.display()
         );
     }
-    let dt = cfg.filter.dt_s;
-    let mut asm = Assembler::new(&built, window, assoc, pcfg.mocap.is_some(), use_joints)
-        .with_clock_jump_s(kinefuse_batch::assembler::DEFAULT_CLOCK_JUMP_S.max(BRIDGE_AFTER_STEPS * dt));
+    let dt_s = cfg.filter.dt_s;
+    let asm = Assembler::new(&built, window, assoc, pcfg.mocap.is_some(), use_joints)
+        .with_clock_jump_s(kinefuse_batch::assembler::DEFAULT_CLOCK_JUMP_S.max(BRIDGE_AFTER_STEPS * dt_s));
     let restarted = std::env::var(RESTART_COUNT_ENV).ok().and_then(|v| v.parse::<u32>().ok()).unwrap_or(0) > 0;
-    let setup = Arc::new(built.setup.clone());
-
+    let hash = checkpoint::config_hash(
+        &std::fs::read(&cfg_path).with_context(|| format!("reading {}", cfg_path.display()))?,
+        built.setup.state_dim(),
+        built.setup.sensors.len(),
+    );
+    let ckpt_path = checkpoint_path(pcfg, section);
+    let resumed = match (&ckpt_path, restarted) {
+        (Some(path), true) => resume_from(path, hash)?,
+        _ => None,
+    };
+    let checkpoint = match &ckpt_path {
+        Some(path) => Some(checkpoint::Writer::new(path, hash, section.checkpoint_interval_s)?),
+        None => None,
+    };
+    let (static_buf, start) = start_of(&built, window, restarted, resumed);
     let bus = Bus::open("kinefuse-estimator", &pcfg.prefix, pcfg.mode, pcfg.buffer)?;
-    let imu_sub = bus.subscriber::<ImuSample>(topic::IMU)?;
-    let mocap_sub = bus.slice_subscriber::<Marker, MarkerFrameHeader>(topic::MOCAP)?;
-    let joints_sub = if use_joints { Some(bus.subscriber::<JointSample>(topic::JOINTS)?) } else { None };
-    let events_sub = bus.subscriber::<StreamEvent>(topic::EVENTS)?;
-    let est_pub = bus.publisher::<StateEstimate>(topic::ESTIMATE)?;
-    let events_pub = bus.publisher::<StreamEvent>(topic::EVENTS)?;
+    let ports = Ports::open(bus, use_joints)?;
+    let settings = Settings {
+        reference,
+        window,
+        dt_s,
+        mode: pcfg.mode,
+        max_wait: Duration::from_secs_f64(section.max_wait_s.max(0.0)),
+        static_source: format!("the live IMU stream {}/{}", pcfg.prefix, topic::IMU),
+        built,
+    };
+    let ended = [false, pcfg.mocap.is_none(), !use_joints];
+    let flags = if restarted { estimate_status::RESTARTED } else { 0 };
+    let mut node = Node::new(settings, asm, static_buf, start, checkpoint, ended, flags);
+    loop {
+        if !ports.bus.wait(Duration::from_millis(100))? || stop() {
+            break;
+        }
+        // A killed process leaves its ports behind; cleaning them lets publishers stop waiting for them.
+        node.stats.dead_nodes_cleaned += ports.bus.cleanup_dead_nodes_every(Duration::from_secs(1));
+        node.drain(&ports)?;
+        node.apply_ends();
+        for epoch in node.release()? {
+            node.step_and_publish(&epoch, &ports)?;
+        }
+        if node.finished() {
+            break;
+        }
+    }
+    node.finish(&ports)
+}
 
-    // [initial.static]: IMU rows and epochs held back until the static window is decided, then (x0, P0).
-    // A restarted service joins the stream mid-run, where no static window may ever come: it starts from the
-    // configured initial state, as without [initial.static].
-    let mut static_buf = StaticBuffer::new(&built, window).filter(|_| !restarted);
+/// The filter setup of a live run: markers must be named in advance, release detection is not available.
+fn build_live(pcfg: &PipelineConfig, cfg: &kinefuse_config::Config, cfg_path: &Path) -> Result<kinefuse_config::Built> {
+    if cfg.markers.as_ref().is_some_and(|m| m.names.is_none()) && pcfg.mocap.is_some() {
+        bail!(
+            "{}: [markers] names must list the markers for a live run (the file's marker list is not known in advance)",
+            cfg_path.display()
+        );
+    }
+    let mut built = kinefuse_config::build(cfg, None)?;
+    if built.release_s.is_none() && built.release_detect.is_some() {
+        eprintln!(
+            "kinefuse-estimator: warning: release detection needs the whole recording and is not available live; \
+             set [zero-torque.tighten] from-s to tighten the zero-torque prior"
+        );
+    }
+    if !built.zero_torque.is_empty()
+        && let Some(t) = built.release_s
+    {
+        built.set_release_time(t);
+    }
+    let n = built.setup.nv();
+    if n > MAX_JOINTS {
+        bail!("{}: {n} joints, the estimate message holds {MAX_JOINTS}", cfg_path.display());
+    }
+    Ok(built)
+}
+
+/// The checkpoint file: the launcher's ([`CHECKPOINT_FILE_ENV`]) or the pipeline's `checkpoint-file`.
+fn checkpoint_path(pcfg: &PipelineConfig, section: &EstimatorSection) -> Option<PathBuf> {
+    std::env::var_os(CHECKPOINT_FILE_ENV)
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
+        .or_else(|| section.checkpoint_file.as_ref().map(|p| pcfg.resolve(p)))
+}
+
+/// The checkpoint a restarted estimator resumes from: none when there is no file, or (with a warning) when
+/// it belongs to another config or cannot be read.
+fn resume_from(path: &Path, hash: u64) -> Result<Option<checkpoint::Saved>> {
+    match checkpoint::read(path) {
+        Ok(Some(saved)) if saved.config_hash == hash => Ok(Some(saved)),
+        Ok(Some(_)) => {
+            eprintln!(
+                "kinefuse-estimator: warning: restarted: the checkpoint {} was written with another config; \
+                 starting fresh",
+                path.display()
+            );
+            Ok(None)
+        }
+        Ok(None) => {
+            eprintln!(
+                "kinefuse-estimator: warning: restarted: no checkpoint at {} yet; starting fresh",
+                path.display()
+            );
+            Ok(None)
+        }
+        Err(e) => {
+            eprintln!("kinefuse-estimator: warning: restarted: {e:#}; starting fresh");
+            Ok(None)
+        }
+    }
+}
+
+/// How the filter starts: resumed from a checkpoint, after the static window of `[initial.static]`, or from
+/// the configured initial state (a restarted service without a checkpoint joined the stream mid-run, where
+/// no static window may ever come).
+fn start_of(
+    built: &kinefuse_config::Built,
+    window: Window,
+    restarted: bool,
+    resumed: Option<checkpoint::Saved>,
+) -> (Option<StaticBuffer>, Option<Start>) {
+    if let Some(saved) = resumed {
+        return (None, Some(Start::Resume(Box::new(saved))));
+    }
+    let static_buf = StaticBuffer::new(built, window).filter(|_| !restarted);
     if restarted && built.initial.static_window.is_some() && static_buf.is_none() {
         eprintln!(
             "kinefuse-estimator: warning: restarted: [initial.static] is not applied (the static window is \
              in the past); starting from [initial] q-rad"
         );
     }
-    let static_source = format!("the live IMU stream {}/{}", pcfg.prefix, topic::IMU);
-    let mut held: Vec<Epoch> = Vec::new();
-    let mut init: Option<(nalgebra::DVector<f64>, nalgebra::DMatrix<f64>)> =
-        static_buf.is_none().then(|| (built.initial.x0.clone(), built.initial.p0.clone()));
-    let mut filter: Option<Iekf> = None;
-    let mut stats = EstimatorStats::default();
-    let (mut imu_seq, mut mocap_seq) = (SeqCheck::default(), SeqCheck::default());
-    let mut imu_ended = false;
-    let mut mocap_ended = pcfg.mocap.is_none();
-    let mut joints_ended = !use_joints;
-    let mut ends_seen: Vec<EndOf> = Vec::with_capacity(3);
-    let mut joints_seq = SeqCheck::default();
-    let mut joint_names: Vec<String> = Vec::new();
-    let mut faults_seen = 0u64;
-    let mut pending_flags = if restarted { estimate_status::RESTARTED } else { 0 };
-    let mut newest_rx = 0i64;
-    let mut gap_flag = 0u32;
-    let mut compute = Duration::ZERO;
-    let mut late_since: Option<Instant> = None;
-    let max_wait = Duration::from_secs_f64(section.max_wait_s.max(0.0));
-    let mut names: Vec<(usize, String)> = Vec::new();
-    loop {
-        if !bus.wait(Duration::from_millis(100))? || stop() {
-            break;
-        }
-        // A killed process leaves its ports behind; cleaning them lets publishers stop waiting for them.
-        stats.dead_nodes_cleaned += bus.cleanup_dead_nodes_every(Duration::from_secs(1));
-        while let Some(e) = events_sub.receive().context("receive events")? {
-            if e.kind == stream_event::END_OF_STREAM {
-                match e.stream.as_str() {
-                    topic::IMU => ends_seen.push(EndOf::Imu),
-                    topic::MOCAP => ends_seen.push(EndOf::Mocap),
-                    topic::JOINTS => ends_seen.push(EndOf::Joints),
-                    _ => {}
-                }
-            }
-        }
-        while let Some(s) = imu_sub.receive().context("receive imu")? {
-            let s = *s;
-            stats.imu_samples += 1;
-            if imu_seq.see(s.sequence) {
-                gap_flag |= estimate_status::INPUT_GAP;
-            }
-            newest_rx = newest_rx.max(s.host_receive_ns);
-            asm.push_imu(s.epoch, s.time_s, s.sensor.as_str(), s.gyro_radps, s.specific_force_mps2);
-            if let Some(b) = &mut static_buf {
-                b.push(s.epoch, s.time_s, s.sensor.as_str(), s.gyro_radps, s.specific_force_mps2);
-            }
-        }
-        while let Some(f) = mocap_sub.receive().context("receive mocap")? {
-            let h = *f.user_header();
-            stats.marker_frames += 1;
-            if mocap_seq.see(h.sequence) {
-                gap_flag |= estimate_status::INPUT_GAP;
-            }
-            newest_rx = newest_rx.max(h.host_receive_ns);
-            names.clear();
-            names.extend(f.payload().iter().enumerate().map(|(i, m)| (i, m.name.as_str().to_string())));
-            let payload = f.payload();
-            asm.push_markers(h.time_s, names.iter().map(|(i, nm)| (nm.as_str(), payload[*i].position_m)));
-        }
-        if let Some(js) = &joints_sub {
-            while let Some(j) = js.receive().context("receive joints")? {
-                let j = *j;
-                stats.joint_rows += 1;
-                if joints_seq.see(j.sequence) {
-                    gap_flag |= estimate_status::INPUT_GAP;
-                }
-                newest_rx = newest_rx.max(j.host_receive_ns);
-                let k = (j.n as usize).min(MAX_JOINTS);
-                joint_names.clear();
-                joint_names.extend(j.names[..k].iter().map(|n| n.as_str().to_string()));
-                asm.push_joints(j.time_s, joint_names.iter().map(String::as_str).zip(j.values[..k].iter().copied()));
-            }
-        }
-        // Apply the ends seen before the drain above: a producer publishes its END_OF_STREAM after its last
-        // sample, so once the end is visible every sample it announced is already in the queues drained above
-        // (draining the data first and the events after would let an end overtake samples that arrived in
-        // between, and release epochs without them).
-        for stream in ends_seen.drain(..) {
-            match stream {
-                EndOf::Imu => {
-                    imu_ended = true;
-                    asm.end_imu();
-                    if let Some(b) = &mut static_buf {
-                        b.end();
-                    }
-                }
-                EndOf::Mocap => {
-                    mocap_ended = true;
-                    asm.end_markers();
-                }
-                EndOf::Joints => {
-                    joints_ended = true;
-                    asm.end_joints();
-                }
-            }
-        }
-        let mut ready = asm.pop_ready();
-        // Live mode: a stream that holds the epochs back longer than the wait bound is given up on.
-        if ready.is_empty() && pcfg.mode == Mode::Live && !(mocap_ended && joints_ended) && asm.blocked_by_secondary() {
-            let since = *late_since.get_or_insert_with(Instant::now);
-            if since.elapsed() > max_wait {
-                if !mocap_ended {
-                    asm.give_up_on(true);
-                    mocap_ended = true;
-                }
-                if !joints_ended {
-                    asm.give_up_on(false);
-                    joints_ended = true;
-                }
-                gap_flag |= estimate_status::LATE_STREAM;
-                ready = asm.pop_ready();
-            }
-        } else {
-            late_since = None;
-        }
-        let faults = asm.faults().total();
-        if faults > faults_seen {
-            faults_seen = faults;
-            pending_flags |= estimate_status::INPUT_FAULT;
-        }
-        // [initial.static]: hold the epochs back until the static window is decided, then solve (x0, P0)
-        // on the buffered rows exactly as offline and run through the held epochs.
-        if let Some(b) = &mut static_buf {
-            let ended = imu_ended || b.past_end();
-            if ended || b.check_due() {
-                if static_window_state(&built, b.recording(), &static_source, window, ended)?
-                    == StaticWindowState::Decided
-                {
-                    let (mut x0, mut p0) = (built.initial.x0.clone(), built.initial.p0.clone());
-                    if let Some((report, warnings)) =
-                        apply_static_init_recording(&built, b.recording(), &static_source, window, &mut x0, &mut p0)?
-                    {
-                        for w in &warnings {
-                            eprintln!("kinefuse-estimator: warning: {w}");
-                        }
-                        stats.static_window_s = Some(report.window_s);
-                    }
-                    init = Some((x0, p0));
-                    static_buf = None;
-                    stats.static_held_epochs = held.len() as u64;
-                    held.append(&mut ready);
-                    ready = std::mem::take(&mut held);
-                } else if b.span_s() > MAX_STATIC_BUFFER_S {
-                    bail!(
-                        "[initial.static] on {static_source}: no static window decided after {:.1} s of IMU data \
-                         (the live estimator buffers at most {MAX_STATIC_BUFFER_S} s; set latest-start-s)",
-                        b.span_s()
-                    );
-                }
-            }
-            if static_buf.is_some() {
-                held.append(&mut ready);
-            }
-        }
-        for epoch in ready {
-            let f = match &mut filter {
-                Some(f) => f,
-                None => {
-                    let t0 = epoch.t_s - cfg.filter.dt_s;
-                    let Some((mut x0, p0)) = init.take() else {
-                        bail!("internal: the filter starts before its initial state is known")
-                    };
-                    if built.initial.q_from_truth {
-                        for (j, s) in reference.q.iter().enumerate() {
-                            if let Some(s) = s {
-                                x0[j] = s.at_clamped(t0);
-                            }
-                        }
-                    }
-                    filter.insert(Iekf::new(Arc::clone(&setup), x0.as_slice(), &p0, t0)?)
-                }
-            };
-            // Bridge a gap (dropout, restarted producer, clock jump) by prediction at the filter period.
-            let gap = epoch.t_s - f.time_s();
-            if gap > BRIDGE_AFTER_STEPS * dt && dt > 0.0 {
-                let steps = ((gap / dt).floor() as usize).saturating_sub(1).min(MAX_BRIDGE_STEPS);
-                let t_start = f.time_s();
-                for k in 1..=steps {
-                    let t = t_start + k as f64 * dt;
-                    if t >= epoch.t_s {
-                        break;
-                    }
-                    if f.step(t, &[]).is_err() {
-                        stats.failed_steps += 1;
-                        pending_flags |= estimate_status::STEP_FAILED;
-                        break;
-                    }
-                    stats.bridge_steps += 1;
-                }
-                stats.bridged_gaps += 1;
-                pending_flags |= estimate_status::BRIDGED;
-            }
-            let start = Instant::now();
-            let report = match f.step(epoch.t_s, &epoch.obs) {
-                Ok(r) => r,
-                Err(e) => {
-                    stats.failed_steps += 1;
-                    pending_flags |= estimate_status::STEP_FAILED;
-                    if stats.failed_steps <= 3 {
-                        eprintln!("kinefuse-estimator: warning: step at t = {} s skipped: {e}", epoch.t_s);
-                    }
-                    continue;
-                }
-            };
-            let dt_step = start.elapsed();
-            compute += dt_step;
-            let x = f.state();
-            let p = f.covariance();
-            let mut m = StateEstimate::empty(n);
-            m.status = report.status.0 | gap_flag | pending_flags;
-            gap_flag = 0;
-            pending_flags = 0;
-            m.sequence = stats.estimates;
-            m.time_s = epoch.t_s;
-            m.input_host_receive_ns = newest_rx;
-            m.compute_ns = dt_step.as_nanos() as i64;
-            m.rows = report.rows as u32;
-            m.nis = report.nis;
-            for j in 0..n {
-                m.q_rad[j] = x[j];
-                m.qd_radps[j] = x[n + j];
-                m.tau_nm[j] = x[2 * n + j];
-                m.sd_q_rad[j] = p[(j, j)].max(0.0).sqrt();
-                m.sd_qd_radps[j] = p[(n + j, n + j)].max(0.0).sqrt();
-                m.sd_tau_nm[j] = p[(2 * n + j, 2 * n + j)].max(0.0).sqrt();
-            }
-            m.host_publish_ns = monotonic_ns();
-            est_pub.send_copy(m).context("publish estimate")?;
-            bus.notify();
-            stats.estimates += 1;
-        }
-        if imu_ended && mocap_ended && joints_ended && asm.is_drained() && static_buf.is_none() {
-            break;
-        }
-    }
-    stats.input_gaps = imu_seq.gaps + mocap_seq.gaps + joints_seq.gaps;
-    stats.faults = *asm.faults();
-    stats.mean_step_us = if stats.estimates > 0 { compute.as_secs_f64() * 1e6 / stats.estimates as f64 } else { 0.0 };
-    let ev = StreamEvent {
-        schema_version: SCHEMA_VERSION,
-        kind: stream_event::END_OF_STREAM,
-        stream: Name::new(topic::ESTIMATE).unwrap_or(Name::EMPTY),
-        last_sequence: stats.estimates.saturating_sub(1),
-        count: stats.estimates,
-    };
-    events_pub.send_copy(ev).context("publish end of stream")?;
-    bus.notify();
-    Ok(stats)
+    let start = static_buf.is_none().then(|| Start::Initial(built.initial.x0.clone(), built.initial.p0.clone()));
+    (static_buf, start)
 }
 
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+    use kinefuse_batch::init::{StaticWindowState, apply_static_init_recording, static_window_state};
+    use kinefuse_io::ImuRecording;
     use std::path::PathBuf;
 
     type Init = Result<(Vec<u64>, Vec<u64>, [f64; 2]), String>;

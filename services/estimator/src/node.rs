@@ -1,0 +1,452 @@
+//! The estimator node: its ports on the bus and one pass of its loop as named steps —
+//! [`Node::drain`] the input topics, [`Node::apply_ends`] of streams, [`Node::release`] the epochs that
+//! are complete, [`Node::step_and_publish`] each of them — plus the start of the filter (configured,
+//! static, from the truth, or resumed from a checkpoint) and the end of the run.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use kinefuse_batch::assembler::Assembler;
+use kinefuse_batch::epochs::{Epoch, Window};
+use kinefuse_batch::init::{StaticWindowState, apply_static_init_recording, static_window_state};
+use kinefuse_batch::reference::Reference;
+use kinefuse_estimator::{FilterSetup, Iekf};
+use kinefuse_msgs::{
+    ImuSample, JointSample, MAX_JOINTS, Marker, MarkerFrameHeader, Name, SCHEMA_VERSION, StateEstimate, StreamEvent,
+    estimate_status, monotonic_ns, stream_event, topic,
+};
+use kinefuse_pipeline::bus::{Bus, Ipc};
+use kinefuse_pipeline::config::Mode;
+use nalgebra::{DMatrix, DVector};
+
+use crate::checkpoint::{Saved, Writer};
+use crate::static_buffer::StaticBuffer;
+use crate::{BRIDGE_AFTER_STEPS, EstimatorStats, MAX_BRIDGE_STEPS, MAX_RESUME_GAP_S, MAX_STATIC_BUFFER_S, SeqCheck};
+
+/// The estimator's subscriptions and publications.
+pub(crate) struct Ports {
+    pub bus: Bus,
+    imu: Subscriber<Ipc, ImuSample, ()>,
+    mocap: Subscriber<Ipc, [Marker], MarkerFrameHeader>,
+    joints: Option<Subscriber<Ipc, JointSample, ()>>,
+    events: Subscriber<Ipc, StreamEvent, ()>,
+    estimate: Publisher<Ipc, StateEstimate, ()>,
+    events_out: Publisher<Ipc, StreamEvent, ()>,
+}
+
+impl Ports {
+    pub fn open(bus: Bus, use_joints: bool) -> Result<Self> {
+        Ok(Self {
+            imu: bus.subscriber::<ImuSample>(topic::IMU)?,
+            mocap: bus.slice_subscriber::<Marker, MarkerFrameHeader>(topic::MOCAP)?,
+            joints: if use_joints { Some(bus.subscriber::<JointSample>(topic::JOINTS)?) } else { None },
+            events: bus.subscriber::<StreamEvent>(topic::EVENTS)?,
+            estimate: bus.publisher::<StateEstimate>(topic::ESTIMATE)?,
+            events_out: bus.publisher::<StreamEvent>(topic::EVENTS)?,
+            bus,
+        })
+    }
+}
+
+/// A stream whose END_OF_STREAM was seen (applied after the data drain of the same pass).
+#[derive(Clone, Copy, Debug)]
+enum EndOf {
+    Imu,
+    Mocap,
+    Joints,
+}
+
+/// How the filter starts at the first epoch.
+pub(crate) enum Start {
+    /// From (x₀, P₀) at the first epoch − dt (q₀ from the truth when the config says so).
+    Initial(DVector<f64>, DMatrix<f64>),
+    /// From the checkpoint of the estimator this one replaces.
+    Resume(Box<Saved>),
+}
+
+/// What the node is configured with.
+pub(crate) struct Settings {
+    pub built: kinefuse_config::Built,
+    pub reference: Reference,
+    pub window: Window,
+    pub dt_s: f64,
+    pub mode: Mode,
+    pub max_wait: Duration,
+    pub static_source: String,
+}
+
+/// The running estimator between two passes of its loop.
+pub(crate) struct Node {
+    set: Settings,
+    setup: Arc<FilterSetup>,
+    asm: Assembler,
+    static_buf: Option<StaticBuffer>,
+    /// Epochs held back until the static window is decided.
+    held: Vec<Epoch>,
+    start: Option<Start>,
+    filter: Option<Iekf>,
+    checkpoint: Option<Writer>,
+    pub stats: EstimatorStats,
+    seq: [SeqCheck; 3],
+    ended: [bool; 3],
+    ends_seen: Vec<EndOf>,
+    marker_names: Vec<(usize, String)>,
+    joint_names: Vec<String>,
+    faults_seen: u64,
+    pending_flags: u32,
+    gap_flag: u32,
+    newest_rx: i64,
+    compute: Duration,
+    /// Estimates computed by this process (after a resume, fewer than `stats.estimates`).
+    steps_here: u64,
+    late_since: Option<Instant>,
+}
+
+const IMU: usize = 0;
+const MOCAP: usize = 1;
+const JOINTS: usize = 2;
+
+impl Node {
+    pub fn new(
+        set: Settings,
+        asm: Assembler,
+        static_buf: Option<StaticBuffer>,
+        start: Option<Start>,
+        checkpoint: Option<Writer>,
+        ended: [bool; 3],
+        pending_flags: u32,
+    ) -> Self {
+        Self {
+            setup: Arc::new(set.built.setup.clone()),
+            set,
+            asm,
+            static_buf,
+            held: Vec::new(),
+            start,
+            filter: None,
+            checkpoint,
+            stats: EstimatorStats::default(),
+            seq: Default::default(),
+            ended,
+            ends_seen: Vec::with_capacity(3),
+            marker_names: Vec::new(),
+            joint_names: Vec::new(),
+            faults_seen: 0,
+            pending_flags,
+            gap_flag: 0,
+            newest_rx: 0,
+            compute: Duration::ZERO,
+            steps_here: 0,
+            late_since: None,
+        }
+    }
+
+    /// Takes every sample and event waiting on the input topics.
+    pub fn drain(&mut self, p: &Ports) -> Result<()> {
+        while let Some(e) = p.events.receive().context("receive events")? {
+            if e.kind == stream_event::END_OF_STREAM {
+                match e.stream.as_str() {
+                    topic::IMU => self.ends_seen.push(EndOf::Imu),
+                    topic::MOCAP => self.ends_seen.push(EndOf::Mocap),
+                    topic::JOINTS => self.ends_seen.push(EndOf::Joints),
+                    _ => {}
+                }
+            }
+        }
+        while let Some(s) = p.imu.receive().context("receive imu")? {
+            let s = *s;
+            self.stats.imu_samples += 1;
+            self.see(IMU, s.sequence, s.host_receive_ns);
+            self.asm.push_imu(s.epoch, s.time_s, s.sensor.as_str(), s.gyro_radps, s.specific_force_mps2);
+            if let Some(b) = &mut self.static_buf {
+                b.push(s.epoch, s.time_s, s.sensor.as_str(), s.gyro_radps, s.specific_force_mps2);
+            }
+        }
+        while let Some(f) = p.mocap.receive().context("receive mocap")? {
+            let h = *f.user_header();
+            self.stats.marker_frames += 1;
+            self.see(MOCAP, h.sequence, h.host_receive_ns);
+            self.marker_names.clear();
+            self.marker_names.extend(f.payload().iter().enumerate().map(|(i, m)| (i, m.name.as_str().to_string())));
+            let payload = f.payload();
+            let markers = self.marker_names.iter().map(|(i, nm)| (nm.as_str(), payload[*i].position_m));
+            self.asm.push_markers(h.time_s, markers);
+        }
+        if let Some(js) = &p.joints {
+            while let Some(j) = js.receive().context("receive joints")? {
+                let j = *j;
+                self.stats.joint_rows += 1;
+                self.see(JOINTS, j.sequence, j.host_receive_ns);
+                let k = (j.n as usize).min(MAX_JOINTS);
+                self.joint_names.clear();
+                self.joint_names.extend(j.names[..k].iter().map(|n| n.as_str().to_string()));
+                let values = j.values[..k].iter().copied();
+                self.asm.push_joints(j.time_s, self.joint_names.iter().map(String::as_str).zip(values));
+            }
+        }
+        Ok(())
+    }
+
+    fn see(&mut self, stream: usize, sequence: u64, host_receive_ns: i64) {
+        if self.seq[stream].see(sequence) {
+            self.gap_flag |= estimate_status::INPUT_GAP;
+        }
+        self.newest_rx = self.newest_rx.max(host_receive_ns);
+    }
+
+    /// Applies the ends seen before the drain: a producer publishes its END_OF_STREAM after its last sample,
+    /// so once the end is visible every sample it announced is already in the queues drained (draining the
+    /// data first and the events after would let an end overtake samples that arrived in between, and
+    /// release epochs without them).
+    pub fn apply_ends(&mut self) {
+        for stream in std::mem::take(&mut self.ends_seen) {
+            match stream {
+                EndOf::Imu => {
+                    self.ended[IMU] = true;
+                    self.asm.end_imu();
+                    if let Some(b) = &mut self.static_buf {
+                        b.end();
+                    }
+                }
+                EndOf::Mocap => {
+                    self.ended[MOCAP] = true;
+                    self.asm.end_markers();
+                }
+                EndOf::Joints => {
+                    self.ended[JOINTS] = true;
+                    self.asm.end_joints();
+                }
+            }
+        }
+    }
+
+    /// The epochs ready to be processed: complete ones, those a late stream held back past the wait bound
+    /// (live mode), and, once the static window is decided, the ones held back for it.
+    pub fn release(&mut self) -> Result<Vec<Epoch>> {
+        let mut ready = self.asm.pop_ready();
+        let secondary_open = !(self.ended[MOCAP] && self.ended[JOINTS]);
+        if ready.is_empty() && self.set.mode == Mode::Live && secondary_open && self.asm.blocked_by_secondary() {
+            let since = *self.late_since.get_or_insert_with(Instant::now);
+            if since.elapsed() > self.set.max_wait {
+                if !self.ended[MOCAP] {
+                    self.asm.give_up_on(true);
+                    self.ended[MOCAP] = true;
+                }
+                if !self.ended[JOINTS] {
+                    self.asm.give_up_on(false);
+                    self.ended[JOINTS] = true;
+                }
+                self.gap_flag |= estimate_status::LATE_STREAM;
+                ready = self.asm.pop_ready();
+            }
+        } else {
+            self.late_since = None;
+        }
+        let faults = self.asm.faults().total();
+        if faults > self.faults_seen {
+            self.faults_seen = faults;
+            self.pending_flags |= estimate_status::INPUT_FAULT;
+        }
+        if self.static_buf.is_some() {
+            self.hold_for_static_window(&mut ready)?;
+        }
+        Ok(ready)
+    }
+
+    /// `[initial.static]`: holds the epochs back until the static window is decided, then solves (x₀, P₀)
+    /// on the buffered rows exactly as offline and releases the held epochs.
+    fn hold_for_static_window(&mut self, ready: &mut Vec<Epoch>) -> Result<()> {
+        let Some(b) = &mut self.static_buf else { return Ok(()) };
+        let built = &self.set.built;
+        let (window, source) = (self.set.window, &self.set.static_source);
+        let ended = self.ended[IMU] || b.past_end();
+        if ended || b.check_due() {
+            if static_window_state(built, b.recording(), source, window, ended)? == StaticWindowState::Decided {
+                let (mut x0, mut p0) = (built.initial.x0.clone(), built.initial.p0.clone());
+                if let Some((report, warnings)) =
+                    apply_static_init_recording(built, b.recording(), source, window, &mut x0, &mut p0)?
+                {
+                    for w in &warnings {
+                        eprintln!("kinefuse-estimator: warning: {w}");
+                    }
+                    self.stats.static_window_s = Some(report.window_s);
+                }
+                self.start = Some(Start::Initial(x0, p0));
+                self.static_buf = None;
+                self.stats.static_held_epochs = self.held.len() as u64;
+                self.held.append(ready);
+                *ready = std::mem::take(&mut self.held);
+                return Ok(());
+            }
+            if b.span_s() > MAX_STATIC_BUFFER_S {
+                bail!(
+                    "[initial.static] on {source}: no static window decided after {:.1} s of IMU data \
+                     (the live estimator buffers at most {MAX_STATIC_BUFFER_S} s; set latest-start-s)",
+                    b.span_s()
+                );
+            }
+        }
+        self.held.append(ready);
+        Ok(())
+    }
+
+    /// Starts the filter at `epoch` when it is the first (or resumes it from the checkpoint); `false` when
+    /// the epoch is not newer than the checkpoint (a replay that started over).
+    fn ensure_filter(&mut self, epoch: &Epoch) -> Result<bool> {
+        if self.filter.is_none() {
+            let Some(start) = self.start.take() else {
+                bail!("internal: the filter starts before its initial state is known")
+            };
+            let f = match start {
+                Start::Resume(saved) if epoch.t_s <= saved.filter.t_s => {
+                    self.stats.stale_epochs += 1;
+                    self.start = Some(Start::Resume(saved));
+                    return Ok(false);
+                }
+                Start::Resume(saved) if epoch.t_s - saved.filter.t_s <= MAX_RESUME_GAP_S => {
+                    let f = Iekf::resume(Arc::clone(&self.setup), &saved.filter)?;
+                    self.stats.estimates = saved.estimates;
+                    self.stats.resumed_from_s = Some(saved.filter.t_s);
+                    eprintln!(
+                        "kinefuse-estimator: resumed from the checkpoint at t = {:.3} s (step {}); the next epoch is \
+                         at {:.3} s",
+                        saved.filter.t_s, saved.filter.steps, epoch.t_s
+                    );
+                    f
+                }
+                Start::Resume(saved) => {
+                    eprintln!(
+                        "kinefuse-estimator: warning: the checkpoint at t = {:.3} s is more than {MAX_RESUME_GAP_S} s \
+                         before the stream (t = {:.3} s): starting from the configured initial state",
+                        saved.filter.t_s, epoch.t_s
+                    );
+                    self.initial_filter(epoch, self.set.built.initial.x0.clone(), self.set.built.initial.p0.clone())?
+                }
+                Start::Initial(x0, p0) => self.initial_filter(epoch, x0, p0)?,
+            };
+            self.filter = Some(f);
+        }
+        Ok(true)
+    }
+
+    fn initial_filter(&self, epoch: &Epoch, mut x0: DVector<f64>, p0: DMatrix<f64>) -> Result<Iekf> {
+        let t0 = epoch.t_s - self.set.dt_s;
+        if self.set.built.initial.q_from_truth {
+            for (j, s) in self.set.reference.q.iter().enumerate() {
+                if let Some(s) = s {
+                    x0[j] = s.at_clamped(t0);
+                }
+            }
+        }
+        Ok(Iekf::new(Arc::clone(&self.setup), x0.as_slice(), &p0, t0)?)
+    }
+
+    /// Bridges a gap before `epoch` (dropout, restarted producer or estimator, clock jump) by prediction at
+    /// the filter period, steps the filter on it and publishes the estimate (then the checkpoint).
+    pub fn step_and_publish(&mut self, epoch: &Epoch, p: &Ports) -> Result<()> {
+        let dt = self.set.dt_s;
+        if !self.ensure_filter(epoch)? {
+            return Ok(());
+        }
+        let Some(f) = self.filter.as_mut() else { return Ok(()) };
+        if epoch.t_s <= f.time_s() {
+            self.stats.stale_epochs += 1;
+            return Ok(());
+        }
+        let gap = epoch.t_s - f.time_s();
+        if gap > BRIDGE_AFTER_STEPS * dt && dt > 0.0 {
+            let steps = ((gap / dt).floor() as usize).saturating_sub(1).min(MAX_BRIDGE_STEPS);
+            let t_start = f.time_s();
+            for k in 1..=steps {
+                let t = t_start + k as f64 * dt;
+                if t >= epoch.t_s {
+                    break;
+                }
+                if f.step(t, &[]).is_err() {
+                    self.stats.failed_steps += 1;
+                    self.pending_flags |= estimate_status::STEP_FAILED;
+                    break;
+                }
+                self.stats.bridge_steps += 1;
+            }
+            self.stats.bridged_gaps += 1;
+            self.pending_flags |= estimate_status::BRIDGED;
+        }
+        let start = Instant::now();
+        let report = match f.step(epoch.t_s, &epoch.obs) {
+            Ok(r) => r,
+            Err(e) => {
+                self.stats.failed_steps += 1;
+                self.pending_flags |= estimate_status::STEP_FAILED;
+                if self.stats.failed_steps <= 3 {
+                    eprintln!("kinefuse-estimator: warning: step at t = {} s skipped: {e}", epoch.t_s);
+                }
+                return Ok(());
+            }
+        };
+        let dt_step = start.elapsed();
+        self.compute += dt_step;
+        let mut m = estimate_message(f, self.set.built.setup.nv());
+        m.status = report.status.0 | self.gap_flag | self.pending_flags;
+        self.gap_flag = 0;
+        self.pending_flags = 0;
+        m.sequence = self.stats.estimates;
+        m.time_s = epoch.t_s;
+        m.input_host_receive_ns = self.newest_rx;
+        m.compute_ns = dt_step.as_nanos() as i64;
+        m.rows = report.rows as u32;
+        m.nis = report.nis;
+        m.host_publish_ns = monotonic_ns();
+        p.estimate.send_copy(m).context("publish estimate")?;
+        p.bus.notify();
+        self.stats.estimates += 1;
+        self.steps_here += 1;
+        if let Some(w) = &mut self.checkpoint {
+            w.maybe_write(f, self.stats.estimates)?;
+        }
+        Ok(())
+    }
+
+    /// Every input ended and everything was processed.
+    pub fn finished(&self) -> bool {
+        self.ended.iter().all(|e| *e) && self.asm.is_drained() && self.static_buf.is_none()
+    }
+
+    /// Publishes the estimator's END_OF_STREAM and returns what the run did.
+    pub fn finish(mut self, p: &Ports) -> Result<EstimatorStats> {
+        let stats = &mut self.stats;
+        stats.input_gaps = self.seq.iter().map(|s| s.gaps).sum();
+        stats.faults = *self.asm.faults();
+        stats.checkpoints_written = self.checkpoint.as_ref().map_or(0, |w| w.written);
+        let us = self.compute.as_secs_f64() * 1e6;
+        stats.mean_step_us = if self.steps_here > 0 { us / self.steps_here as f64 } else { 0.0 };
+        let ev = StreamEvent {
+            schema_version: SCHEMA_VERSION,
+            kind: stream_event::END_OF_STREAM,
+            stream: Name::new(topic::ESTIMATE).unwrap_or(Name::EMPTY),
+            last_sequence: stats.estimates.saturating_sub(1),
+            count: stats.estimates,
+        };
+        p.events_out.send_copy(ev).context("publish end of stream")?;
+        p.bus.notify();
+        Ok(self.stats)
+    }
+}
+
+/// The estimate message of the filter's current state (status, times and counts left to the caller).
+fn estimate_message(f: &Iekf, n: usize) -> StateEstimate {
+    let (x, p) = (f.state(), f.covariance());
+    let mut m = StateEstimate::empty(n);
+    for j in 0..n {
+        m.q_rad[j] = x[j];
+        m.qd_radps[j] = x[n + j];
+        m.tau_nm[j] = x[2 * n + j];
+        m.sd_q_rad[j] = p[(j, j)].max(0.0).sqrt();
+        m.sd_qd_radps[j] = p[(n + j, n + j)].max(0.0).sqrt();
+        m.sd_tau_nm[j] = p[(2 * n + j, 2 * n + j)].max(0.0).sqrt();
+    }
+    m
+}
