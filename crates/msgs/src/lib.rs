@@ -11,10 +11,10 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
-/// Version of every payload layout in this crate.
-pub const SCHEMA_VERSION: u32 = 1;
+/// Version of every payload layout in this crate (2: joint arrays of 64, for a 38-DoF human).
+pub const SCHEMA_VERSION: u32 = 2;
 /// Capacity of the joint arrays of [`JointSample`] and [`StateEstimate`].
-pub const MAX_JOINTS: usize = 32;
+pub const MAX_JOINTS: usize = 64;
 /// Capacity of a [`Name`] in bytes (UTF-8, NUL padded).
 pub const NAME_LEN: usize = 32;
 
@@ -138,7 +138,7 @@ pub struct Marker {
 /// Joint sensors at one instant (encoders and/or torque sensors), values in the source's column order.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("kinefuse::JointSample/1")]
+#[type_name("kinefuse::JointSample/2")]
 pub struct JointSample {
     /// [`SCHEMA_VERSION`].
     pub schema_version: u32,
@@ -212,7 +212,7 @@ pub mod estimate_status {
 /// The estimate after one filter step.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, PartialEq, ZeroCopySend)]
-#[type_name("kinefuse::StateEstimate/1")]
+#[type_name("kinefuse::StateEstimate/2")]
 pub struct StateEstimate {
     /// [`SCHEMA_VERSION`].
     pub schema_version: u32,
@@ -353,7 +353,10 @@ mod tests {
         assert_eq!(std::mem::size_of::<ImuSample>(), 4 + 4 + 8 + 8 + 8 + 8 + 8 + 32 + 24 + 24);
         assert_eq!(std::mem::size_of::<Marker>(), 32 + 24 + 8);
         assert_eq!(std::mem::align_of::<StateEstimate>(), 8);
-        let e = StateEstimate::empty(40);
+        assert_eq!(std::mem::size_of::<StateEstimate>(), 4 + 4 + 8 + 8 + 8 + 8 + 8 + 4 + 4 + 8 + 6 * 8 * MAX_JOINTS);
+        // The 38 coordinates of an OpenSim full-body model fit; more are clamped.
+        assert_eq!(StateEstimate::empty(38).n_joints, 38);
+        let e = StateEstimate::empty(MAX_JOINTS + 6);
         assert_eq!(e.n_joints as usize, MAX_JOINTS);
     }
 

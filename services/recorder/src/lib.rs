@@ -21,7 +21,8 @@
 //!   flushed with the MCAP log: readable up to the last flush, constant memory); `states.mot` is written
 //!   from it at the end (its header holds `nRows`), see [`states`];
 //! * `recorder.json` — [`RecorderStats`]: per-topic counts, first/last time, sequence gaps, end-of-stream
-//!   bookkeeping.
+//!   bookkeeping, and the estimates' compute time, latency (p50/p99/p99.9/max) and status-flag counts
+//!   ([`timing`]).
 //!
 //! The recorder ends when every producer it records has sent END_OF_STREAM on `events` (producers: `imu`
 //! if `[imu]`, `mocap` if `[mocap]`, `estimate` if `[estimator]`), when `stop()` returns true, or on
@@ -33,6 +34,7 @@ mod echo;
 pub mod json;
 pub mod states;
 pub mod stats;
+pub mod timing;
 
 pub use echo::{DEFAULT_BUFFER, EchoEnd, EchoStats, echo, echo_with_buffer};
 
@@ -130,6 +132,8 @@ pub struct RecorderStats {
     pub topics: TopicMap,
     /// The estimates table, if written.
     pub states: Option<StatesStats>,
+    /// The estimates' compute time, latency and status flags ([`timing`]), if any arrived.
+    pub estimates: Option<timing::EstimateSummary>,
     /// Files written.
     pub files: Files,
     /// Anomalies (malformed frames, unexpected events, …).
@@ -147,8 +151,8 @@ fn type_name(t: &str) -> &'static str {
     match t {
         topic::IMU => "kinefuse::ImuSample/1",
         topic::MOCAP => "kinefuse::MarkerFrameHeader/1 + [kinefuse::Marker/1]",
-        topic::JOINTS => "kinefuse::JointSample/1",
-        topic::ESTIMATE => "kinefuse::StateEstimate/1",
+        topic::JOINTS => "kinefuse::JointSample/2",
+        topic::ESTIMATE => "kinefuse::StateEstimate/2",
         _ => "kinefuse::StreamEvent/1",
     }
 }
@@ -256,6 +260,7 @@ struct Sink {
     log: Log,
     stats: TopicMap,
     states: Option<StatesWriter>,
+    timing: timing::EstimateTiming,
     eos: BTreeMap<String, StreamEvent>,
     event_counter: u32,
     warnings: Vec<String>,
@@ -330,6 +335,7 @@ impl Sink {
                 let m = *sample.payload();
                 let pid = sample.header().publisher_id().value();
                 drop(sample);
+                self.timing.add(&m, now);
                 if let Some(st) = &mut self.states
                     && !st.push(&m).context(STATES_CSV)?
                     && st.skipped() == 1
@@ -528,7 +534,15 @@ pub fn run(cfg: &PipelineConfig, out_dir: &Path, stop: &dyn Fn() -> bool) -> any
     }
     // states.csv is streamed: its header (joints from the estimator config) now, a row per estimate.
     let states = joints.map(|(names, revolute)| StatesWriter::create(out_dir, names, revolute)).transpose()?;
-    let mut sink = Sink { log, stats, states, eos: BTreeMap::new(), event_counter: 0, warnings: Vec::new() };
+    let mut sink = Sink {
+        log,
+        stats,
+        states,
+        timing: timing::EstimateTiming::default(),
+        eos: BTreeMap::new(),
+        event_counter: 0,
+        warnings: Vec::new(),
+    };
     // The header, schemas and channels (and the states.csv header) reach the disk before the first message.
     sink.flush()?;
     let cap = cfg.buffer.max(1);
@@ -641,6 +655,7 @@ fn finish(
         received_end_of_stream: sink.eos.keys().cloned().collect(),
         topics: sink.stats,
         states,
+        estimates: sink.timing.summary(),
         files,
         warnings: sink.warnings,
     };
