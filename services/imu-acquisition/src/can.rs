@@ -337,7 +337,7 @@ impl LiveInput {
         }
     }
 
-    /// The next epoch of `dec`, waiting at most [`PENDING_AFTER`] for events.
+    /// The next epoch of `dec`, waiting at most 100 ms for events (then [`Next::Pending`]).
     ///
     /// # Errors
     /// [`Error::Device`] naming the input when the reader failed.

@@ -1,4 +1,4 @@
-//! The [`Source`] trait: where IMU readings come from (a recording, serial devices, a CAN log).
+//! The [`Source`] trait: where IMU readings come from (a recording, serial devices, a CAN log or bus).
 
 use kinefuse_msgs::{Name, imu_status};
 
@@ -67,8 +67,8 @@ pub enum Next {
 /// A producer of timestamped IMU readings, one [`Epoch`] at a time.
 ///
 /// Implemented by [`crate::ReplaySource`] (recorded files), [`crate::SerialSource`] (Xbus, VectorNav and
-/// text devices on serial ports) and [`crate::CandumpSource`] (candump logs); [`crate::run_source`]
-/// publishes any of them.
+/// text devices on serial ports), [`crate::CandumpSource`] (candump logs and live `candump -L` streams) and
+/// `SocketCanSource` (a SocketCAN interface, Linux); [`crate::run_source`] publishes any of them.
 pub trait Source {
     /// What this source reads, for logs and stats (e.g. the file path or the device).
     fn describe(&self) -> String;
