@@ -59,6 +59,7 @@ footer { margin-top: 2rem; font-size: 0.8rem; color: #666; }
   nav { display: none; }
   h2 { break-after: avoid; page-break-after: avoid; }
   h3 { break-after: avoid; page-break-after: avoid; }
+  table { break-inside: avoid; page-break-inside: avoid; }
   .grid3 { grid-template-columns: repeat(3, minmax(0, 1fr)); }
   .grid2 { grid-template-columns: repeat(2, minmax(0, 1fr)); }
   a { color: inherit; text-decoration: none; }
