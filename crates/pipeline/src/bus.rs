@@ -104,6 +104,25 @@ pub fn history_size(topic_name: &str, buffer: usize) -> usize {
     }
 }
 
+/// Why a node or listing may have failed when the iceoryx2 folder belongs to another user (iceoryx2 reports
+/// only `InternalError` / `InsufficientPermissions`); empty otherwise.
+fn access_hint(cfg: &iceoryx2::config::Config) -> String {
+    use std::os::unix::fs::MetadataExt as _;
+    let root = std::path::PathBuf::from(cfg.global.root_path().to_string());
+    let (Ok(dir), Ok(me)) = (std::fs::metadata(&root), std::fs::metadata("/proc/self")) else { return String::new() };
+    if dir.uid() == me.uid() || me.uid() == 0 {
+        return String::new();
+    }
+    format!(
+        " (the iceoryx2 folder {} belongs to uid {}, this process runs as uid {}: only the user who started a \
+         pipeline can open its services; run every kinefuse process of a pipeline as that user, see \
+         docs/reliability.md, Access permissions)",
+        root.display(),
+        dir.uid(),
+        me.uid()
+    )
+}
+
 fn service_name(s: &str) -> Result<ServiceName, PipelineError> {
     ServiceName::new(s).map_err(|e| PipelineError::ipc(&format!("service name '{s}'"), e))
 }
@@ -118,7 +137,7 @@ impl Bus {
             .name(&name)
             .config(&cfg)
             .create::<Ipc>()
-            .map_err(|e| PipelineError::ipc("create node", e))?;
+            .map_err(|e| PipelineError::ipc(&format!("create node{}", access_hint(&cfg)), e))?;
         // Install iceoryx2's SIGINT/SIGTERM handling now: a stop request before the first wait is then
         // reported through `node.wait` instead of killing the process with its node left behind.
         let _ = node.wait(Duration::ZERO);
@@ -342,7 +361,7 @@ pub fn list_services(prefix: &str) -> Result<Vec<ServiceInfo>, PipelineError> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| PipelineError::ipc("list services", e))?;
+    .map_err(|e| PipelineError::ipc(&format!("list services{}", access_hint(&cfg)), e))?;
     out.sort_by(|a, b| a.name.cmp(&b.name));
     Ok(out)
 }
