@@ -9,7 +9,8 @@ use crate::report::{Finding, Report, Severity, display_path};
 /// Symptom of a sensor frame the model does not have.
 const FRAME_SYMPTOM: &str = "no estimates: the config cannot be built (`kinefuse estimate` stops at the first \
     such name). Pointing it at another, existing frame instead is worse: the filter then predicts that \
-    sensor's readings at the wrong place and biases the angles of its segment, the torques absorbing the rest";
+    sensor's readings at the wrong place and biases the angles of its segment, the torques absorbing the rest \
+    (with a reference, `gyro-frame` warns of that)";
 
 /// Checks the names of `[[imu]]` frames, marker frames and sensor joints against `model`; returns the number
 /// of errors found.

@@ -13,9 +13,10 @@
 //!   motion: robots, people); fast swinging alone leaves it undecided and the range rule decides. The
 //!   relation does not change when the accelerometer's sign is flipped.
 //! * **Accelerometer magnitude.** In the quietest 0.25 s (smallest mean |ω|, if it is at rest: |ω| < 0.1
-//!   rad/s and |f| steady to 5 %) the magnitude must be |g| ± 10 % (without a rest window: the median over
-//!   the recording, ± 20 %). About 1 is g, about 1000 is mg, below 0.3 |g| is free acceleration (gravity
-//!   removed).
+//!   rad/s and |f| steady to 5 %) the magnitude must be within a factor 1.15 of |g|. Without a rest window
+//!   the median over the recording is used, within a factor 1.6, and only the unit mistakes are decided (a
+//!   moving segment's median exceeds |g|). About 1 is g, about 1000 is mg, below 0.3 |g| is free
+//!   acceleration (gravity removed); another value at rest is a scale error.
 
 use crate::inputs::ImuData;
 use crate::report::{Finding, Report, Severity, display_path};
@@ -35,6 +36,8 @@ pub(crate) struct ImuFacts {
     pub gyro_in_degps: bool,
     /// The gravity-tracking fit confirmed rad/s.
     pub gyro_radps_confirmed: bool,
+    /// The gyroscopes' sign is flipped against the accelerometers'.
+    pub gyro_flipped: bool,
     /// IMUs whose accelerometer magnitude is wrong (g, mg, free acceleration, other scale).
     pub accel_scale_wrong: Vec<String>,
 }
@@ -201,6 +204,31 @@ pub(crate) fn check(report: &mut Report, imu: &ImuData, period_s: f64, g_mps2: f
         );
     }
     facts.gyro_radps_confirmed = verdict == Scale::RadPerS && fast.is_empty();
+    gyro_verdict(report, &mut facts, &file, &fast, verdict, fit);
+    let unit = if facts.gyro_in_degps { DEG } else { 1.0 };
+    let len = ((REST_S / period_s).round() as usize).max(10);
+    let g = if g_mps2 > 0.0 { g_mps2 } else { 9.81 };
+    let wrong: Vec<WrongScale> = rec.imus.iter().filter_map(|ch| accel_scale(ch, &rec.time_s, len, unit, g)).collect();
+    facts.accel_scale_wrong = wrong.iter().map(|w| w.imu.clone()).collect();
+    for kind in [AccelScale::G, AccelScale::MilliG, AccelScale::Free, AccelScale::Other] {
+        let these: Vec<&WrongScale> = wrong.iter().filter(|w| w.kind == kind).collect();
+        if !these.is_empty() {
+            report.push(accel_finding(&file, kind, &these, g));
+        }
+    }
+    facts
+}
+
+/// The gyroscope unit / sign finding, from the range rule (`fast`: IMUs, % of samples, max) and the fit.
+fn gyro_verdict(
+    report: &mut Report,
+    facts: &mut ImuFacts,
+    file: &str,
+    fast: &[(String, f64, f64)],
+    verdict: Scale,
+    fit: Option<(f64, f64)>,
+) {
+    let place = format!("{file}, columns <imu>_gx, _gy, _gz");
     if !fast.is_empty() || verdict == Scale::DegPerS {
         facts.gyro_in_degps = true;
         let mut evidence = Vec::new();
@@ -219,83 +247,108 @@ pub(crate) fn check(report: &mut Report, imu: &ImuData, period_s: f64, g_mps2: f
                 1.0 / s
             ));
         }
-        let evidence = evidence.join("; and ");
         report.push(
-            Finding::new(Severity::Error, "gyro-units", format!("{file}, columns <imu>_gx, _gy, _gz"), format!("gyroscope readings look like °/s, not rad/s: {evidence}"))
+            Finding::new(Severity::Error, "gyro-units", place, format!("gyroscope readings look like °/s, not rad/s: {}", evidence.join("; and ")))
                 .symptom("the filter sees every rotation 57.3× too fast: the angles spin off (RMSDs of hundreds of degrees), the torques chase the implied accelerations, and at a fast motion the prediction becomes non-finite, which stops `kinefuse estimate`")
                 .fix("convert the gyroscope columns to rad/s (× π/180 = 0.0174533)"),
         );
     } else if verdict == Scale::Flipped {
+        facts.gyro_flipped = true;
         let (s, se) = fit.unwrap_or_default();
         report.push(
-            Finding::new(Severity::Error, "gyro-sign", format!("{file}, columns <imu>_gx, _gy, _gz"),
+            Finding::new(Severity::Error, "gyro-sign", place,
                 format!("the gyroscopes turn the opposite way to the gravity direction the accelerometers measure (fitted scale {s:.2} ± {se:.2}, +1 expected): the gyroscope axes are negated relative to the accelerometer's"))
-                .symptom("gyroscope and accelerometer rows pull the joint speeds in opposite directions: speeds of the wrong sign, biased angles and torques, a large NIS")
+                .symptom("gyroscope and accelerometer rows pull the joint speeds in opposite directions: the angles drift off (KUKA trial 2: RMSDs 21–107° instead of 2–16°), the torques with them, a large NIS")
                 .fix("negate the gyroscope columns (or fix the axis conversion that negated them)"),
         );
     }
-    let unit = if facts.gyro_in_degps { DEG } else { 1.0 };
-    let len = ((REST_S / period_s).round() as usize).max(10);
-    for ch in &rec.imus {
-        if let Some(f) = accel_scale(ch, &rec.time_s, len, unit, g_mps2, &file) {
-            facts.accel_scale_wrong.push(ch.name.clone());
-            report.push(f);
-        }
-    }
-    facts
 }
 
-/// A finding when the accelerometer magnitude of `ch` is not |g| (`unit`: rad/s per gyro reading unit).
-fn accel_scale(ch: &kinefuse_io::ImuChannels, t: &[f64], len: usize, unit: f64, g: f64, file: &str) -> Option<Finding> {
-    let g = if g > 0.0 { g } else { 9.81 };
+/// What an accelerometer magnitude away from |g| means.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum AccelScale {
+    G,
+    MilliG,
+    Free,
+    Other,
+}
+
+/// One IMU whose accelerometer magnitude is not |g|.
+#[derive(Debug)]
+struct WrongScale {
+    imu: String,
+    kind: AccelScale,
+    /// The magnitude, in the file's unit.
+    magnitude: f64,
+    /// Where it was measured.
+    when: String,
+}
+
+/// The accelerometer magnitude of `ch` when it is not |g| (`unit`: rad/s per gyro reading unit).
+fn accel_scale(ch: &kinefuse_io::ImuChannels, t: &[f64], len: usize, unit: f64, g: f64) -> Option<WrongScale> {
     let rest = quietest(&ch.gyro_radps, &ch.accel_mps2, len)
         .filter(|&(_, _, mw, mf, sf)| mw * unit < 0.1 && sf < 0.05 * mf.abs().max(1e-9));
+    // A moving segment's median |f| exceeds |g| (centripetal, impacts): without a rest window only the unit
+    // mistakes are decided, with a wider band.
     let (m, tol, when) = match rest {
         Some((a, b, mw, mf, _)) => {
-            (mf, 1.15, format!("at rest (t = {:.2}–{:.2} s, mean |ω| {:.3} rad/s)", t[a], t[b], mw * unit))
+            (mf, 1.15, format!("at rest, t = {:.2}–{:.2} s, |ω| {:.3} rad/s", t[a], t[b], mw * unit))
         }
-        None => (
-            median(ch.accel_mps2.iter().map(norm).collect())?,
-            1.6,
-            "over the recording (median; no rest window found)".to_string(),
-        ),
+        None => (median(ch.accel_mps2.iter().map(norm).collect())?, 1.6, "median; no rest window".to_string()),
     };
-    // A moving segment's median |f| exceeds |g| (centripetal, impacts): only the unit mistakes are decided
-    // without a rest window, with a wider band.
     let near = |h: f64| m / h > 1.0 / tol && m / h < tol;
-    if near(g) {
+    let kind = if near(g) {
         return None;
-    }
-    let place = format!("{file}, columns {0}_ax, {0}_ay, {0}_az", ch.name);
-    let found = format!("{when} the accelerometer magnitude of IMU '{}' is {m:.3}, not {g:.2} m/s²", ch.name);
-    let (what, symptom, fix) = if near(1.0) {
-        (
-            "the readings are in g",
-            "the filter sees a gravity of 1 m/s² instead of 9.81: to explain it the segments turn away from their true tilt (angle RMSDs of hundreds of degrees), the torques lose the gravity load and the NIS per row is about 100× its usual value",
-            "multiply the accelerometer columns by 9.80665 (standard gravity)",
-        )
+    } else if near(1.0) {
+        AccelScale::G
     } else if near(1000.0) {
-        (
-            "the readings are in mg",
-            "the filter sees a gravity 100× too large: angles and torques are nonsense and the filter diverges",
-            "multiply the accelerometer columns by 0.00980665",
-        )
+        AccelScale::MilliG
     } else if m < 0.3 * g {
-        (
-            "this looks like free acceleration (gravity removed, e.g. Xsens FreeAcceleration), not specific force",
-            "the filter sees no gravity: the segment tilt is unobservable and the torques miss the whole gravity load",
-            "record the accelerometer's specific force (Xsens: Acceleration 0x4020, never FreeAcceleration 0x4030)",
-        )
+        AccelScale::Free
     } else if rest.is_some() {
-        (
-            "a scale error or uncalibrated sensor?",
-            "the gravity the filter explains is off by the same factor: tilted segments, biased torques",
-            "calibrate the accelerometer or fix its scale to m/s²",
-        )
+        AccelScale::Other
     } else {
         return None;
     };
-    Some(Finding::new(Severity::Error, "accel-units", place, format!("{found}: {what}")).symptom(symptom).fix(fix))
+    Some(WrongScale { imu: ch.name.clone(), kind, magnitude: m, when })
+}
+
+fn accel_finding(file: &str, kind: AccelScale, imus: &[&WrongScale], g: f64) -> Finding {
+    let (what, symptom, fix) = match kind {
+        AccelScale::G => (
+            "the readings are in g",
+            "the filter sees a gravity of 1 m/s² instead of 9.81: to explain it the segments turn away from their true tilt (angle RMSDs of hundreds of degrees), the torques lose the gravity load and the NIS per row is about 100× its usual value",
+            "multiply the accelerometer columns by 9.80665 (standard gravity)",
+        ),
+        AccelScale::MilliG => (
+            "the readings are in mg",
+            "the filter sees a gravity 100× too large: angles and torques are nonsense and the filter diverges",
+            "multiply the accelerometer columns by 0.00980665",
+        ),
+        AccelScale::Free => (
+            "this looks like free acceleration (gravity removed, e.g. Xsens FreeAcceleration), not specific force",
+            "the filter sees no gravity: it loses the segments' tilt (angle RMSDs of hundreds of degrees) and the torques miss the gravity load",
+            "record the accelerometer's specific force (Xsens: Acceleration 0x4020, never FreeAcceleration 0x4030)",
+        ),
+        AccelScale::Other => (
+            "a scale error or an uncalibrated sensor?",
+            "the gravity the filter explains is off by the same factor: tilted segments, biased torques",
+            "calibrate the accelerometer or fix its scale to m/s²",
+        ),
+    };
+    let place = match imus {
+        [one] => format!("{file}, columns {0}_ax, {0}_ay, {0}_az", one.imu),
+        _ => format!("{file}, columns <imu>_ax, _ay, _az"),
+    };
+    let list: Vec<String> = imus.iter().map(|w| format!("{} {:.3} ({})", w.imu, w.magnitude, w.when)).collect();
+    Finding::new(
+        Severity::Error,
+        "accel-units",
+        place,
+        format!("the accelerometer magnitude is not {g:.2} m/s² but {}: {what}", list.join(", ")),
+    )
+    .symptom(symptom)
+    .fix(fix)
 }
 
 #[cfg(test)]

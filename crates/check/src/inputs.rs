@@ -50,6 +50,17 @@ pub(crate) struct Loaded {
 }
 
 fn read_failed(report: &mut Report, what: &str, path: &Path, e: impl std::fmt::Display) {
+    // The loaders' messages start with the path, which is the finding's place already.
+    let full = e.to_string();
+    let e = match full.strip_prefix(&path.display().to_string()).and_then(|r| r.strip_prefix(':')) {
+        Some(r) => match r.split_once(':') {
+            Some((line, rest)) if !line.is_empty() && line.bytes().all(|b| b.is_ascii_digit()) => {
+                format!("line {line}:{rest}")
+            }
+            _ => r.trim_start().to_string(),
+        },
+        None => full.clone(),
+    };
     report.push(
         Finding::new(Severity::Error, "read", display_path(path), format!("cannot read the {what}: {e}"))
             .symptom("no estimates: `kinefuse estimate` (and the live replay) stop with this error")

@@ -115,9 +115,20 @@ pub fn classify(report: &mut Report, cfg: &Config, files: &[PathBuf]) -> Overrid
 }
 
 /// A CSV is IMU data when it has `<imu>_gx` columns, encoders when it has the config's encoder columns
-/// (and also a reference when it has reference columns), else a reference.
+/// (and also a reference when it has reference columns), else a reference. An unreadable CSV is taken by
+/// its name (`*imu*`, `*encoder*`, else a reference).
 fn csv_kind(cfg: &Config, f: &Path) -> &'static str {
-    let Ok(t) = kinefuse_io::read_csv_table(f) else { return "truth" };
+    let Ok(t) = kinefuse_io::read_csv_table(f) else {
+        // Unreadable: the name decides, so that the read error is reported for the right kind of file.
+        let name = f.file_name().and_then(|n| n.to_str()).unwrap_or("").to_ascii_lowercase();
+        return if name.contains("imu") {
+            "imu"
+        } else if name.contains("encoder") {
+            "encoders"
+        } else {
+            "truth"
+        };
+    };
     if t.names.iter().any(|n| n.ends_with("_gx")) {
         return "imu";
     }
@@ -371,7 +382,7 @@ fn check_rate(report: &mut Report, cfg: &Config, place: &str, base: &TimeBase) {
     report.push(
         Finding::new(Severity::Warning, "rate-mismatch", format!("{place}, time column"), format!(
             "the IMU samples every {:.4} ms ({:.2} Hz), but [filter] dt-s = {dt} s ({:.2} Hz)", base.period_s * 1e3, base.rate_hz(), 1.0 / dt))
-            .symptom(format!("the filter steps at the IMU samples, but dt-s scales the process noise per step (Q·Δt/dt-s: the torque random walk is {ratio:.2}× the configured one, so torques come out {} than tuned) and sets the marker/encoder association window (dt-s/2) and the initial time", if ratio > 1.0 { "noisier" } else { "stiffer, lagging" }))
+            .symptom(format!("the filter steps at the IMU samples, but dt-s scales the process noise of each step (Q·Δt/dt-s: the torque random walk per step is {ratio:.2}× the tuned one, so the torques respond {} than tuned); it also sets the marker/encoder association window (dt-s/2) and the initial time", if ratio > 1.0 { "faster and noisier" } else { "more slowly" }))
             .fix(format!("set [filter] dt-s = {} (the IMU period)", base.period_s)),
     );
 }

@@ -120,6 +120,10 @@ fn units(report: &mut Report, file: &str, trial: &MarkerTrial, model: &Model, ma
     }
     ratios.sort_by(f64::total_cmp);
     let r = ratios[ratios.len() / 2];
+    report.input(
+        "",
+        format!("marker distances on rigid bodies: measured / model {r:.3} (median of {} pairs)", ratios.len()),
+    );
     if r > 0.7 && r < 1.4 {
         return;
     }

@@ -205,7 +205,7 @@ pub(crate) fn describe(report: &mut Report, poses: &Poses, fits: &Fits) {
     }
 }
 
-/// The accelerometer (sign, axes, frame) and marker verdicts.
+/// The accelerometer (sign, axes, frame), gyroscope frame and marker verdicts.
 pub(crate) fn verdicts(
     report: &mut Report,
     cfg: &Config,
@@ -215,26 +215,75 @@ pub(crate) fn verdicts(
     fits: &Fits,
     markers: Option<&MarkerTrial>,
 ) {
+    let file = display_path(&imu.path);
+    let (mut flipped, mut unrelated) = (Vec::new(), Vec::new());
     for (k, imu_cfg) in cfg.imus.iter().enumerate() {
-        if !facts.accel_scale_wrong.contains(&imu_cfg.name) {
-            accel_verdict(report, imu, &imu_cfg.name, &fits.accel[k], &poses.source);
+        if facts.accel_scale_wrong.contains(&imu_cfg.name) {
+            continue;
         }
-        let frame = imu_cfg.frame.as_deref().unwrap_or(&imu_cfg.name);
-        if let Some(m) = fits.gyro_each[k].misfit().filter(|&m| m > MAX_GYRO_MISFIT && !facts.gyro_in_degps) {
-            report.push(
-                Finding::new(Severity::Warning, "gyro-frame", format!("{}, columns {1}_gx, {1}_gy, {1}_gz", display_path(&imu.path), imu_cfg.name), format!(
-                    "the gyroscope of IMU '{}' does not follow the angular velocity of its model frame '{frame}' along {} (relative misfit Σ|ω − ω_model|²/Σ|ω_model|² = {m:.2}; the shipped data stay below 0.1)", imu_cfg.name, poses.source))
-                    .symptom("the filter explains that IMU's readings with the wrong segment or orientation: the angles of the joints between them are biased, by tens of degrees when an IMU is mapped to its neighbour's frame")
-                    .fix("check the [[imu]] name/frame pairing (IMUs swapped?) and the frame's orientation; if the reference is another trial or on another clock, fix that instead ([truth] clock, time-offset-s)"),
-            );
+        match accel_axes(report, &file, &imu_cfg.name, &fits.accel[k], &poses.source) {
+            Some(b) if b < -0.5 => flipped.push(format!("{} ({b:.2})", imu_cfg.name)),
+            Some(b) if b < 0.5 => unrelated.push(format!("{} ({b:.2})", imu_cfg.name)),
+            _ => {}
         }
     }
+    let place = |names: &[String]| match names {
+        [one] => format!("{file}, columns {0}_ax, {0}_ay, {0}_az", one.split(' ').next().unwrap_or("")),
+        _ => format!("{file}, columns <imu>_ax, _ay, _az"),
+    };
+    if !flipped.is_empty() {
+        report.push(
+            Finding::new(Severity::Error, "accel-sign", place(&flipped), format!(
+                "the accelerometers read gravity pointing down: regressed on the model's gravity reading −R_world_imuᵀ g at {}, their coefficients are {} (+1 for specific force, −1 for the opposite sign)", poses.source, flipped.join(", ")))
+                .symptom("the filter explains a gravity pointing up: it turns the segments over (angle RMSDs of hundreds of degrees) or, held by other sensors, fights them; the torques change sign and the NIS per row is about 50× its usual value")
+                .fix("negate the accelerometer columns: kinefuse expects specific force, +9.81 m/s² along the axis pointing up at rest (many drivers report acceleration = −specific force, or z down)"),
+        );
+    }
+    if !unrelated.is_empty() {
+        report.push(
+            Finding::new(Severity::Warning, "accel-frame", place(&unrelated), format!(
+                "the accelerometers do not follow the model's gravity direction in their frames at {} (regression coefficients {}, ≈ 1 expected)", poses.source, unrelated.join(", ")))
+                .symptom("the IMU frame or name does not match the sensor (IMUs swapped, frame rotated, wrong registration): the filter tilts that segment to explain the readings, biasing its angles and torques")
+                .fix("check the [[imu]] name/frame pairing and the IMU frame's orientation in the model (or estimate it: [registration] estimate = true)"),
+        );
+    }
+    gyro_frames(report, cfg, &file, facts, poses, fits);
     marker_verdict(report, cfg, markers, &fits.marker_err, &poses.source);
 }
 
-fn accel_verdict(report: &mut Report, imu: &ImuData, name: &str, fit: &Fit, source: &str) {
-    let Some(b) = fit.b() else { return };
-    let place = format!("{}, columns {name}_ax, {name}_ay, {name}_az", display_path(&imu.path));
+/// Gyroscopes that do not follow their model frame's angular velocity.
+fn gyro_frames(report: &mut Report, cfg: &Config, file: &str, facts: &ImuFacts, poses: &Poses, fits: &Fits) {
+    if facts.gyro_in_degps || facts.gyro_flipped {
+        return;
+    }
+    let bad: Vec<String> = cfg
+        .imus
+        .iter()
+        .zip(&fits.gyro_each)
+        .filter_map(|(i, f)| {
+            let m = f.misfit().filter(|&m| m > MAX_GYRO_MISFIT)?;
+            Some(format!("{} → frame '{}' ({m:.2})", i.name, i.frame.as_deref().unwrap_or(&i.name)))
+        })
+        .collect();
+    if bad.is_empty() {
+        return;
+    }
+    let place = match bad.as_slice() {
+        [one] => format!("{file}, columns {0}_gx, {0}_gy, {0}_gz", one.split(' ').next().unwrap_or("")),
+        _ => format!("{file}, columns <imu>_gx, _gy, _gz"),
+    };
+    report.push(
+        Finding::new(Severity::Warning, "gyro-frame", place, format!(
+            "gyroscopes that do not follow the angular velocity of their model frame along {}: {} (relative misfit Σ|ω − ω_model|²/Σ|ω_model|²; the shipped data stay below 0.1)", poses.source, bad.join(", ")))
+            .symptom("the filter explains that IMU's readings with the wrong segment or orientation: the angles of the joints between them are biased, by over 100° when a pendulum IMU is mapped to its neighbour's frame")
+            .fix("check the [[imu]] name/frame pairing (IMUs swapped?) and the frame's orientation; if the reference is another trial or on another clock, fix that instead ([truth] clock, time-offset-s)"),
+    );
+}
+
+/// The single-axis check of one accelerometer (reported here); returns its whole-vector coefficient for the
+/// sign and frame verdicts (`None` without data, or when an axis finding was made).
+fn accel_axes(report: &mut Report, file: &str, name: &str, fit: &Fit, source: &str) -> Option<f64> {
+    let b = fit.b()?;
     let axes = ["x", "y", "z"];
     // Axes that see enough of gravity along the motion to be judged on their own.
     let judged: Vec<(usize, f64)> =
@@ -243,28 +292,16 @@ fn accel_verdict(report: &mut Report, imu: &ImuData, name: &str, fit: &Fit, sour
         judged.iter().filter(|a| a.1 < -0.3).map(|&(k, c)| format!("{} ({c:.2})", axes[k])).collect();
     let with: Vec<String> =
         judged.iter().filter(|a| a.1 > 0.3).map(|&(k, c)| format!("{} ({c:.2})", axes[k])).collect();
-    if !against.is_empty() && !with.is_empty() {
-        report.push(
-            Finding::new(Severity::Error, "accel-axis", place, format!(
-                "axis {} of IMU '{name}' runs against the model's gravity reading at {source} while axis {} agrees: an axis negated (a left-handed frame: one or three axes), or the IMU frame turned by 180° (two axes)", against.join(", "), with.join(", ")))
-                .symptom("the filter cannot rotate the segment to explain a mirrored axis: that segment's angles and torques are biased, its accelerometer innovations stay large, and the error leaks into the neighbouring joints")
-                .fix("negate that axis in the conversion (and the same gyroscope axis), or fix the IMU frame's orientation in the model"),
-        );
-    } else if b < -0.5 {
-        report.push(
-            Finding::new(Severity::Error, "accel-sign", place, format!(
-                "the accelerometer of IMU '{name}' reads gravity pointing down: regressed on the model's gravity reading −R_world_imuᵀ g at {source}, its coefficient is {b:.2} (+1 for specific force, −1 for the opposite sign)"))
-                .symptom("the filter explains a gravity pointing up: it turns the segments over (angle RMSDs of hundreds of degrees) or, held by other sensors, fights them; the torques change sign and the NIS per row is about 50× its usual value")
-                .fix("negate the accelerometer columns: kinefuse expects specific force, +9.81 m/s² along the axis pointing up at rest (many drivers report acceleration = −specific force, or z down)"),
-        );
-    } else if b < 0.5 {
-        report.push(
-            Finding::new(Severity::Warning, "accel-frame", place, format!(
-                "the accelerometer of IMU '{name}' does not follow the model's gravity direction in its frame at {source} (regression coefficient {b:.2}, ≈ 1 expected)"))
-                .symptom("the IMU frame or name does not match the sensor (IMUs swapped, frame rotated, wrong registration): the filter tilts that segment to explain the readings, biasing its angles and torques")
-                .fix("check the [[imu]] name/frame pairing and the IMU frame's orientation in the model (or estimate it: [registration] estimate = true)"),
-        );
+    if against.is_empty() || with.is_empty() {
+        return Some(b);
     }
+    report.push(
+        Finding::new(Severity::Error, "accel-axis", format!("{file}, columns {name}_ax, {name}_ay, {name}_az"), format!(
+            "axis {} of IMU '{name}' runs against the model's gravity reading at {source} while axis {} agrees: an axis negated (a left-handed frame: one or three axes), or the IMU frame turned by 180° (two axes)", against.join(", "), with.join(", ")))
+            .symptom("the filter cannot rotate the segment to explain a mirrored axis: that segment's angles are biased and the error spreads to the other joints (KUKA trial 2, one axis of one IMU negated: RMSDs 59–177° instead of 2–16°)")
+            .fix("negate that axis in the conversion (and the same gyroscope axis), or fix the IMU frame's orientation in the model"),
+    );
+    None
 }
 
 /// Distances between measured markers (in the world frame) and the model's marker frames at one pose.

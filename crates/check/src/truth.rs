@@ -100,18 +100,23 @@ fn is_storage(t: &Table) -> bool {
 
 /// Encoder columns of revolute joints must be radians.
 pub(crate) fn check_encoders(report: &mut Report, cfg: &Config, built: &Built, table: &Table) {
+    let mut big = Vec::new();
     for e in &cfg.encoders {
         let Some(k) = built.joint_names.iter().position(|j| *j == e.joint) else { continue };
         let Some(v) = table.column(&e.column) else { continue };
         let m = max_abs(v);
         if revolute(built, k) && m > MAX_RAD {
-            report.push(
-                Finding::new(Severity::Error, "encoder-units", format!("{}, column {}", display_path(&table.source), e.column), format!("encoder of revolute joint '{}' reads up to {m:.1}: degrees, not radians", e.joint))
-                    .symptom("each encoder row pulls the joint towards 57.3× its angle against the IMUs: wrong angles and torques, a huge NIS")
-                    .fix("convert the encoder column to radians (× π/180)"),
-            );
+            big.push(format!("{} ({}) up to {m:.1}", e.column, e.joint));
         }
     }
+    if big.is_empty() {
+        return;
+    }
+    report.push(
+        Finding::new(Severity::Error, "encoder-units", display_path(&table.source), format!("encoders of revolute joints beyond ±2π rad: {}: degrees, not radians", big.join(", ")))
+            .symptom("each encoder row pulls its joint towards 57.3× its angle against the IMUs: the angles and torques go wild and the prediction can become non-finite, which stops `kinefuse estimate`")
+            .fix("convert the encoder columns to radians (× π/180)"),
+    );
 }
 
 /// `q-from-truth` needs a reference angle for every joint, covering the first epoch.

@@ -44,8 +44,8 @@ fn imu_mapped_to_the_neighbouring_frame() {
     let cfg = copy_config(&dir, PENDULUM, &[("name = \"imu_upper\"", "name = \"imu_upper\"\nframe = \"imu_middle\"")]);
     let r = check(&cfg, &[]);
     let f = r.with_code("gyro-frame").next().unwrap_or_else(|| panic!("{r}"));
-    assert!(f.place.contains("imu_upper_gx") && f.message.contains("'imu_middle'"), "{f}");
-    assert_eq!(r.with_code("gyro-frame").count(), 1, "only that IMU:\n{r}");
+    assert!(f.place.contains("imu_upper_gx") && f.message.contains("imu_upper → frame 'imu_middle'"), "{f}");
+    assert!(!f.message.contains("imu_lower"), "only that IMU: {f}");
 }
 
 #[test]
@@ -90,9 +90,12 @@ fn accelerometer_in_g() {
     let imu =
         doctor_csv(&dir, &data(PENDULUM_IMU), "imu.csv", |t| map_columns(t, &["_ax", "_ay", "_az"], |v| v / 9.80665));
     let r = pendulum_with_imu(&imu);
-    assert_eq!(r.with_code("accel-units").count(), 3, "one per IMU:\n{r}");
     let f = error(&r, "accel-units");
-    assert!(f.message.contains("at rest") && f.message.contains("in g"), "{f}");
+    assert_eq!(r.with_code("accel-units").count(), 1, "one finding for the three IMUs:\n{r}");
+    for imu in ["imu_upper 0.99", "imu_middle 1.00", "imu_lower 0.99"] {
+        assert!(f.message.contains(imu), "{imu}: {f}");
+    }
+    assert!(f.message.contains("at rest") && f.message.ends_with("the readings are in g"), "{f}");
     assert!(!r.has("accel-sign"), "the sign is not judged on a wrong scale:\n{r}");
 }
 
@@ -101,7 +104,8 @@ fn accelerometer_sign_flipped() {
     let dir = TempDir::new("accel-sign");
     let imu = doctor_csv(&dir, &data(PENDULUM_IMU), "imu.csv", |t| map_columns(t, &["_ax", "_ay", "_az"], |v| -v));
     let r = pendulum_with_imu(&imu);
-    assert_eq!(r.with_code("accel-sign").filter(|f| f.severity == Severity::Error).count(), 3, "{r}");
+    let f = error(&r, "accel-sign");
+    assert!(["imu_upper (-1.0", "imu_middle (-1.0", "imu_lower (-1.0"].iter().all(|i| f.message.contains(i)), "{f}");
     assert!(
         !r.has("accel-units") && !r.has("gyro-units") && !r.has("gyro-sign"),
         "magnitude and gyroscope are fine:\n{r}"
@@ -128,6 +132,7 @@ fn gyroscope_sign_flipped() {
     });
     let r = check(&repo("config/tcma/kuka-imu.toml"), &[imu]);
     error(&r, "gyro-sign");
+    assert!(!r.has("gyro-frame"), "the consequence is not reported again:\n{r}");
 }
 
 /// The pendulum's ik.mot rewritten by `f` (text) into `dir`.

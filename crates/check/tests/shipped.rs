@@ -1,9 +1,11 @@
-//! Every shipped config passes `kinefuse check` without errors.
+//! Every shipped config passes `kinefuse check` without errors (and without warnings: the checks raise no
+//! false alarm on the bundled data).
 #![allow(clippy::unwrap_used)]
 
 mod common;
 
 use common::{check, repo};
+use kinefuse_check::Severity;
 
 fn configs(folder: &str) -> Vec<std::path::PathBuf> {
     let mut v: Vec<_> = std::fs::read_dir(repo(folder))
@@ -20,11 +22,11 @@ fn assert_clean(paths: &[std::path::PathBuf]) {
     for p in paths {
         let r = check(p, &[]);
         println!("{r}\n");
-        if r.errors() > 0 {
+        if r.errors() > 0 || r.count(Severity::Warning) > 0 {
             bad.push(p.display().to_string());
         }
     }
-    assert!(bad.is_empty(), "errors in {bad:?} (the reports are above)");
+    assert!(bad.is_empty(), "errors or warnings in {bad:?} (the reports are above)");
 }
 
 #[test]

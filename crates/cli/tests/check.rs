@@ -50,6 +50,6 @@ fn an_accelerometer_in_g_fails_with_the_finding() {
     assert_eq!(out.status.code(), Some(1), "{stdout}\n{stderr}");
     assert!(stdout.contains("error[accel-units]") && stdout.contains("the readings are in g"), "{stdout}");
     assert!(stdout.contains("    in the estimates: ") && stdout.contains("    fix: "), "{stdout}");
-    assert!(stdout.lines().last().unwrap().starts_with("summary: config/tcma/pendulum-imu.toml: 3 errors"), "{stdout}");
-    assert!(stderr.contains("kinefuse check: 3 errors") && !stderr.contains("panicked"), "{stderr}");
+    assert!(stdout.lines().last().unwrap().starts_with("summary: config/tcma/pendulum-imu.toml: 1 error,"), "{stdout}");
+    assert!(stderr.contains("kinefuse check: 1 error in") && !stderr.contains("panicked"), "{stderr}");
 }
