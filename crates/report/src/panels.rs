@@ -312,6 +312,11 @@ pub fn group_nis(sensors: &[&SensorInnovations], steps: usize) -> (Vec<f64>, Vec
     (nis, dof, gated)
 }
 
+/// `INPUT_GAP` → `input gap`.
+fn flag_label(name: &str) -> String {
+    name.to_ascii_lowercase().replace('_', " ")
+}
+
 /// Status lanes: one per flag set at least once, in the flag table's order, with the intervals merged
 /// where they are closer than a pixel column.
 pub fn status_lanes(run: &Run) -> Vec<Lane> {
@@ -345,17 +350,17 @@ pub fn status_lanes(run: &Run) -> Vec<Lane> {
         }
         if !spans.is_empty() {
             let color = LANES[lanes.len() % LANES.len()];
-            lanes.push(Lane { name: name.to_ascii_lowercase().replace('_', " "), color, spans });
+            lanes.push(Lane { name: flag_label(name), color, spans });
         }
     }
     lanes
 }
 
 /// Steps with each flag set (for the table beside the lanes).
-pub fn status_counts(run: &Run) -> Vec<(&'static str, usize)> {
+pub fn status_counts(run: &Run) -> Vec<(String, usize)> {
     kinefuse_msgs::estimate_status::ALL
         .iter()
-        .map(|(bit, name)| (*name, run.states.status.iter().filter(|s| *s & bit != 0).count()))
+        .map(|(bit, name)| (flag_label(name), run.states.status.iter().filter(|s| *s & bit != 0).count()))
         .filter(|(_, c)| *c > 0)
         .collect()
 }

@@ -97,15 +97,15 @@ fn x_range(p: &Panel) -> (f64, f64) {
     if a.is_finite() && b.is_finite() && b > a { (a, b) } else { (0.0, 1.0) }
 }
 
-/// Tick label of a linear axis spanning `span`: as many decimals as the span needs, no `-0`.
+/// Tick label of a linear axis spanning `span`: rounded to a thousandth of the span, without trailing
+/// zeros or `-0`.
 fn lin_tick(y: f64, span: f64) -> String {
-    let decimals = (2.0 - span.abs().max(1e-300).log10().floor()).clamp(0.0, 12.0) as usize;
-    let s = format!("{y:.decimals$}");
-    if s.trim_start_matches('-').chars().all(|c| c == '0' || c == '.') {
-        s.trim_start_matches('-').to_string()
-    } else {
-        s
+    let decimals = (3.0 - span.abs().max(1e-300).log10().floor()).clamp(0.0, 12.0) as usize;
+    let mut s = format!("{y:.decimals$}");
+    if s.contains('.') {
+        s = s.trim_end_matches('0').trim_end_matches('.').to_string();
     }
+    if s == "-0" { "0".to_string() } else { s }
 }
 
 /// Tick label of a log₁₀ value: the quantity with two significant digits.
@@ -134,6 +134,7 @@ pub fn render(p: &Panel) -> Result<String, ReportError> {
         let clamp = |q: &(f64, f64)| (q.0, q.1.clamp(y0, y1));
         let mut chart = ChartBuilder::on(&root)
             .margin(8)
+            .margin_right(18)
             .x_label_area_size(40)
             .y_label_area_size(68)
             .build_cartesian_2d(x0..x1, y0..y1)
@@ -328,9 +329,11 @@ mod tests {
 
     #[test]
     fn linear_ticks_have_the_decimals_the_span_needs() {
-        assert_eq!(lin_tick(-5.551e-17, 1.2), "0.00");
+        assert_eq!(lin_tick(-5.551e-17, 1.2), "0");
         assert_eq!(lin_tick(0.25, 1.2), "0.25");
         assert_eq!(lin_tick(150.0, 400.0), "150");
-        assert_eq!(lin_tick(0.0012, 0.004), "0.00120");
+        assert_eq!(lin_tick(-0.11, 0.08), "-0.11");
+        assert_eq!(lin_tick(0.5, 0.5), "0.5");
+        assert_eq!(lin_tick(0.0012, 0.004), "0.0012");
     }
 }
