@@ -271,3 +271,69 @@ fn data_arguments_are_sorted_by_kind() {
     );
     assert_eq!(r.errors(), 0, "{r}");
 }
+
+#[test]
+fn imu_name_not_in_the_file() {
+    let dir = TempDir::new("imu-name");
+    let imu = doctor_csv(&dir, &data(PENDULUM_IMU), "imu.csv", |t| {
+        for n in &mut t.names {
+            if let Some(rest) = n.strip_prefix("imu_upper_") {
+                *n = format!("imu_top_{rest}");
+            }
+        }
+    });
+    let r = pendulum_with_imu(&imu);
+    let f = error(&r, "imu-missing");
+    assert!(f.place.ends_with("[[imu]] 'imu_upper'") && f.message.contains("imu_top"), "{f}");
+}
+
+#[test]
+fn free_acceleration_instead_of_specific_force() {
+    let dir = TempDir::new("free-acc");
+    let imu = doctor_csv(&dir, &data(PENDULUM_IMU), "imu.csv", |t| {
+        // Gravity removed: each accelerometer column minus its mean over the static first 0.3 s.
+        let n0 = t.columns[0].iter().take_while(|&&x| x < 0.3).count();
+        for (name, col) in t.names.iter().zip(t.columns.iter_mut()) {
+            if name.ends_with("_ax") || name.ends_with("_ay") || name.ends_with("_az") {
+                let m = col[..n0].iter().sum::<f64>() / n0 as f64;
+                col.iter_mut().for_each(|v| *v -= m);
+            }
+        }
+    });
+    let r = pendulum_with_imu(&imu);
+    assert!(error(&r, "accel-units").message.contains("free acceleration"), "{r}");
+}
+
+#[test]
+fn encoders_in_degrees() {
+    let dir = TempDir::new("encoders-deg");
+    let enc = doctor_csv(&dir, &data("tcma/trials/kuka_T1/encoders.csv"), "encoders.csv", |t| {
+        map_columns(t, &["q1", "q2", "q3", "q4", "q5", "q6"], f64::to_degrees)
+    });
+    let r = kinefuse_check::check(
+        &repo("config/pipeline/kuka-encoders-estimator.toml"),
+        &kinefuse_check::DataArgs {
+            overrides: kinefuse_check::Overrides { encoders: Some(enc), ..Default::default() },
+            ..Default::default()
+        },
+    );
+    let f = error(&r, "encoder-units");
+    assert!(f.message.contains("q1 (Rotation0_1) up to") && f.message.contains("q6 (Rotation5_6)"), "{f}");
+}
+
+#[test]
+fn markers_in_another_world_frame() {
+    let dir = TempDir::new("camera");
+    let cfg = copy_config(
+        &dir,
+        "config/tcma/pendulum-imu-markers.toml",
+        &[(
+            "covariance = 4.0e-5\n",
+            "covariance = 4.0e-5\ncamera-in-world = { xyz = [0.0, 0.0, 0.0], rpy = [1.5707963, 0.0, 0.0] }\n",
+        )],
+    );
+    let r = check(&cfg, &[]);
+    let f = r.with_code("marker-offset").next().unwrap_or_else(|| panic!("{r}"));
+    assert_eq!(f.severity, Severity::Warning);
+    assert!(f.message.contains("camera-in-world"), "{f}");
+}
