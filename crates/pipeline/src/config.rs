@@ -395,6 +395,11 @@ pub struct RecorderSection {
     /// Longest time between flushes, s.
     #[serde(default = "default_flush")]
     pub flush_interval_s: f64,
+    /// Also write the model's link poses (`foxglove.FrameTransforms` on `/tf`) and the joint values
+    /// (`foxglove.JointStates` on `/joint_states`) per estimate (default on; needs `[estimator]` and the
+    /// `estimate` topic).
+    #[serde(default = "default_foxglove")]
+    pub foxglove: bool,
 }
 
 fn all_topics() -> Vec<String> {
@@ -406,6 +411,9 @@ fn default_out() -> PathBuf {
 }
 fn default_flush() -> f64 {
     0.1
+}
+fn default_foxglove() -> bool {
+    true
 }
 
 /// A whole pipeline.

@@ -20,6 +20,12 @@
 //!   the `estimate` topic is recorded. `states.csv` is streamed (header at the start, a row per estimate,
 //!   flushed with the MCAP log: readable up to the last flush, constant memory); `states.mot` is written
 //!   from it at the end (its header holds `nRows`), see [`states`];
+//! * in `pipeline.mcap` as well, with the estimates, in Foxglove's published schemas (see [`foxglove`]):
+//!   the model's link poses per estimate (`foxglove.FrameTransforms` on `/tf`: forward kinematics of the
+//!   estimate's q, one transform per link, the root link in the fixed frame `world`) and its joint values
+//!   (`foxglove.JointStates` on `/joint_states`), so the recording opens in Foxglove's 3-D and plot panels;
+//!   on when the pipeline has an `[estimator]` and `estimate` is recorded, off with `[recorder] foxglove =
+//!   false`;
 //! * `recorder.json` — [`RecorderStats`]: per-topic counts, first/last time, sequence gaps, end-of-stream
 //!   bookkeeping, and the estimates' compute time, latency (p50/p99/p99.9/max) and status-flag counts
 //!   ([`timing`]).
@@ -31,6 +37,7 @@
 //! [`echo()`] is the `kinefuse echo <topic>` consumer: one text line per sample.
 
 mod echo;
+pub mod foxglove;
 pub mod json;
 pub mod states;
 pub mod stats;
@@ -107,6 +114,26 @@ pub struct StatesStats {
     pub skipped: u64,
 }
 
+/// The Foxglove topics ([`foxglove`]).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct FoxgloveStats {
+    /// Topic of the link poses (`foxglove.FrameTransforms`).
+    pub tf_topic: String,
+    /// Topic of the joint values (`foxglove.JointStates`).
+    pub joint_states_topic: String,
+    /// The fixed frame the model's root link is placed in.
+    pub world_frame: String,
+    /// Transforms per `foxglove.FrameTransforms` message (the model's links).
+    pub links: usize,
+    /// `foxglove.FrameTransforms` messages written.
+    pub frame_transforms: u64,
+    /// `foxglove.JointStates` messages written.
+    pub joint_states: u64,
+    /// Estimates without link poses (a q that is not finite, or `n_joints` not the model's joint count;
+    /// the latter have no joint values either).
+    pub skipped: u64,
+}
+
 /// What a recording did (also written as `recorder.json`).
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RecorderStats {
@@ -134,6 +161,8 @@ pub struct RecorderStats {
     pub states: Option<StatesStats>,
     /// The estimates' compute time, latency and status flags ([`timing`]), if any arrived.
     pub estimates: Option<timing::EstimateSummary>,
+    /// The Foxglove topics, if written.
+    pub foxglove: Option<FoxgloveStats>,
     /// Files written.
     pub files: Files,
     /// Anomalies (malformed frames, unexpected events, …).
@@ -168,7 +197,7 @@ fn schema_of(t: &str) -> serde_json::Value {
 }
 
 /// `time_s` as MCAP nanoseconds (0 when negative or not finite).
-fn time_ns(t_s: f64) -> u64 {
+pub(crate) fn time_ns(t_s: f64) -> u64 {
     let ns = (t_s * 1e9).round();
     if ns.is_finite() && ns >= 0.0 { ns as u64 } else { 0 }
 }
@@ -255,11 +284,20 @@ struct Topic {
     tracker: SequenceTracker,
 }
 
+/// The Foxglove channels of the log and the link poses they carry.
+struct FoxgloveOut {
+    poses: foxglove::LinkPoses,
+    tf: u16,
+    joint_states: u16,
+    stats: FoxgloveStats,
+}
+
 /// Everything a received message updates.
 struct Sink {
     log: Log,
     stats: TopicMap,
     states: Option<StatesWriter>,
+    foxglove: Option<FoxgloveOut>,
     timing: timing::EstimateTiming,
     eos: BTreeMap<String, StreamEvent>,
     event_counter: u32,
@@ -347,6 +385,7 @@ impl Sink {
                     ));
                 }
                 self.sequenced(t, pid, m.sequence, m.time_s, now, &json::StateEstimateJson::from(&m))?;
+                self.foxglove(&m, now)?;
             }
             Port::Events(s) => {
                 let Some(sample) = s.receive().map_err(|e| recv_err(name, e))? else { return Ok(false) };
@@ -390,6 +429,39 @@ impl Sink {
         Ok(())
     }
 
+    /// The estimate's joint values and link poses on the Foxglove channels, when they are written.
+    fn foxglove(&mut self, m: &StateEstimate, now: i64) -> anyhow::Result<()> {
+        let Some(fx) = &mut self.foxglove else { return Ok(()) };
+        let (seq, log_ns, pub_ns) = (m.sequence as u32, now.max(0) as u64, time_ns(m.time_s));
+        let n = fx.poses.joint_names().len();
+        let problem = match m.q_rad.get(..n) {
+            Some(q) if m.n_joints as usize == n => {
+                self.log.write(fx.joint_states, seq, log_ns, pub_ns, &fx.poses.joint_states(m))?;
+                fx.stats.joint_states += 1;
+                match fx.poses.update(q) {
+                    Ok(()) => {
+                        self.log.write(fx.tf, seq, log_ns, pub_ns, &fx.poses.transforms(m.time_s))?;
+                        fx.stats.frame_transforms += 1;
+                        None
+                    }
+                    Err(e) => Some(e.to_string()),
+                }
+            }
+            _ => Some(format!("n_joints = {}, the model has {n} joints (no joint values either)", m.n_joints)),
+        };
+        if let Some(p) = problem {
+            fx.stats.skipped += 1;
+            if fx.stats.skipped == 1 {
+                self.warn(format!(
+                    "estimate sequence {}: {p}: no link poses on {} (later ones: foxglove.skipped)",
+                    m.sequence,
+                    foxglove::TF_TOPIC
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// Flushes the MCAP log and the estimates export together.
     fn flush(&mut self) -> anyhow::Result<()> {
         self.log.flush()?;
@@ -415,18 +487,70 @@ impl Sink {
     }
 }
 
-/// Joint names and revolute flags of the estimator config.
-fn joints_of(cfg: &PipelineConfig) -> anyhow::Result<Option<(Vec<String>, Vec<bool>)>> {
+/// What the recorder takes from the estimator config.
+struct EstimatorModel {
+    /// Joint names (state order).
+    names: Vec<String>,
+    /// Revolute flag per joint (`states.mot` in degrees).
+    revolute: Vec<bool>,
+    /// The model exactly as the estimator builds it (registration file applied).
+    model: kinefuse_model::Model,
+}
+
+/// Joint names, revolute flags and model of the estimator config.
+fn estimator_model(cfg: &PipelineConfig) -> anyhow::Result<Option<EstimatorModel>> {
     let Some(est) = &cfg.estimator else { return Ok(None) };
     let path = cfg.resolve(&est.config);
     let ecfg =
         kinefuse_config::load(&path).with_context(|| format!("[estimator] config = {}", est.config.display()))?;
     let built = kinefuse_config::build(&ecfg, None)?;
-    let model = &built.setup.model;
+    let model = built.setup.model;
     let revolute = (0..built.joint_names.len())
         .map(|j| matches!(model.joints.get(j + 1), Some(kinefuse_model::JointModel::Revolute { .. })))
         .collect();
-    Ok(Some((built.joint_names, revolute)))
+    Ok(Some(EstimatorModel { names: built.joint_names, revolute, model }))
+}
+
+/// Whether the Foxglove topics are wanted (`[recorder] foxglove`, default on).
+fn foxglove_wanted(cfg: &PipelineConfig) -> bool {
+    cfg.recorder.as_ref().is_none_or(|r| r.foxglove)
+}
+
+/// The link poses of the estimator's model.
+fn link_poses(cfg: &PipelineConfig, model: kinefuse_model::Model) -> anyhow::Result<foxglove::LinkPoses> {
+    let config = cfg.estimator.as_ref().map_or_else(String::new, |e| e.config.display().to_string());
+    foxglove::LinkPoses::new(model)
+        .map_err(|e| anyhow::anyhow!("{}: [estimator] config = {config}: Foxglove frames: {e}", cfg.source.display()))
+}
+
+/// Adds the Foxglove schemas and channels to the log (metadata: the estimate service they come from).
+fn foxglove_channels(log: &mut Log, cfg: &PipelineConfig, poses: foxglove::LinkPoses) -> anyhow::Result<FoxgloveOut> {
+    let meta: BTreeMap<String, String> = [
+        ("source", topic::service_name(&cfg.prefix, topic::ESTIMATE)),
+        ("model", poses.model().name.clone()),
+        ("world_frame", foxglove::WORLD_FRAME.to_string()),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v))
+    .collect();
+    let mut channel = |schema_name: &str, schema: serde_json::Value, t: &str| -> anyhow::Result<u16> {
+        let text = serde_json::to_vec_pretty(&schema)?;
+        let sid = log.w.add_schema(schema_name, "jsonschema", &text).context("MCAP schema")?;
+        log.w.add_channel(sid, t, "json", &meta).context("MCAP channel")
+    };
+    let tf = channel(foxglove::FRAME_TRANSFORMS_SCHEMA, foxglove::schema::frame_transforms(), foxglove::TF_TOPIC)?;
+    let joint_states =
+        channel(foxglove::JOINT_STATES_SCHEMA, foxglove::schema::joint_states(), foxglove::JOINT_STATES_TOPIC)?;
+    let stats = FoxgloveStats {
+        tf_topic: foxglove::TF_TOPIC.into(),
+        joint_states_topic: foxglove::JOINT_STATES_TOPIC.into(),
+        world_frame: foxglove::WORLD_FRAME.into(),
+        links: poses.links().len(),
+        frame_transforms: 0,
+        joint_states: 0,
+        skipped: 0,
+    };
+    Ok(FoxgloveOut { poses, tf, joint_states, stats })
 }
 
 /// The topics to record and their flush interval, checked.
@@ -467,19 +591,9 @@ pub fn expected_producers(cfg: &PipelineConfig, recorded: &[&str]) -> Vec<String
     p
 }
 
-/// Records the pipeline `cfg` into `out_dir` (created if needed) until every producer has ended, `stop()`
-/// returns true, or the process is asked to terminate. The iceoryx2 ports are created in, and stay on,
-/// the calling thread.
-pub fn run(cfg: &PipelineConfig, out_dir: &Path, stop: &dyn Fn() -> bool) -> anyhow::Result<RecorderStats> {
-    let (recorded, interval) = recorder_settings(cfg)?;
-    let expected = expected_producers(cfg, &recorded);
-    let joints = if recorded.contains(&topic::ESTIMATE) { joints_of(cfg)? } else { None };
-    std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
-
-    let bus = Bus::open("kinefuse-recorder", &cfg.prefix, cfg.mode, cfg.buffer)?;
-    let mcap_path = out_dir.join(MCAP_FILE);
-    keep_earlier_recording(out_dir);
-    let mut log = Log::create(&mcap_path, interval)?;
+/// Creates the MCAP log with its `kinefuse.pipeline` metadata record.
+fn start_log(cfg: &PipelineConfig, path: &Path, interval: Duration, recorded: &[&str]) -> anyhow::Result<Log> {
+    let mut log = Log::create(path, interval)?;
     let meta: BTreeMap<String, String> = [
         ("prefix", cfg.prefix.clone()),
         ("mode", mode_name(cfg.mode).to_string()),
@@ -494,15 +608,22 @@ pub fn run(cfg: &PipelineConfig, out_dir: &Path, stop: &dyn Fn() -> bool) -> any
     log.w
         .write_metadata(&mcap::records::Metadata { name: "kinefuse.pipeline".into(), metadata: meta })
         .context("writing the MCAP metadata")?;
+    Ok(log)
+}
 
+/// Subscribes to the recorded topics (and to `events` whenever a producer's end is awaited) and adds a
+/// schema and channel per recorded topic to the log.
+fn open_topics(
+    bus: &Bus,
+    log: &mut Log,
+    cfg: &PipelineConfig,
+    recorded: &[&str],
+    expected: &[String],
+) -> anyhow::Result<(Vec<Topic>, TopicMap)> {
     let mut stats = TopicMap::new();
     let mut topics = Vec::new();
-    // Events are subscribed to whenever a producer's end is awaited, recorded or not.
-    let subscribed: Vec<&'static str> = TOPICS
-        .iter()
-        .copied()
-        .filter(|t| recorded.contains(t) || (*t == topic::EVENTS && !expected.is_empty()))
-        .collect();
+    let subscribed =
+        TOPICS.iter().copied().filter(|t| recorded.contains(t) || (*t == topic::EVENTS && !expected.is_empty()));
     for name in subscribed {
         let port = match name {
             topic::IMU => Port::Imu(bus.subscriber(name)?),
@@ -532,16 +653,41 @@ pub fn run(cfg: &PipelineConfig, out_dir: &Path, stop: &dyn Fn() -> bool) -> any
         );
         topics.push(Topic { name, port, channel, tracker: SequenceTracker::default() });
     }
+    Ok((topics, stats))
+}
+
+/// Records the pipeline `cfg` into `out_dir` (created if needed) until every producer has ended, `stop()`
+/// returns true, or the process is asked to terminate. The iceoryx2 ports are created in, and stay on,
+/// the calling thread.
+pub fn run(cfg: &PipelineConfig, out_dir: &Path, stop: &dyn Fn() -> bool) -> anyhow::Result<RecorderStats> {
+    let (recorded, interval) = recorder_settings(cfg)?;
+    let expected = expected_producers(cfg, &recorded);
+    let est = if recorded.contains(&topic::ESTIMATE) { estimator_model(cfg)? } else { None };
+    let (joints, poses) = match est {
+        Some(e) if foxglove_wanted(cfg) => (Some((e.names, e.revolute)), Some(link_poses(cfg, e.model)?)),
+        Some(e) => (Some((e.names, e.revolute)), None),
+        None => (None, None),
+    };
+    std::fs::create_dir_all(out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
+
+    let bus = Bus::open("kinefuse-recorder", &cfg.prefix, cfg.mode, cfg.buffer)?;
+    let mcap_path = out_dir.join(MCAP_FILE);
+    keep_earlier_recording(out_dir);
+    let mut log = start_log(cfg, &mcap_path, interval, &recorded)?;
+    let (mut topics, stats) = open_topics(&bus, &mut log, cfg, &recorded, &expected)?;
+    let warnings = poses.as_ref().map_or_else(Vec::new, |p| p.warnings().to_vec());
+    let foxglove = poses.map(|p| foxglove_channels(&mut log, cfg, p)).transpose()?;
     // states.csv is streamed: its header (joints from the estimator config) now, a row per estimate.
     let states = joints.map(|(names, revolute)| StatesWriter::create(out_dir, names, revolute)).transpose()?;
     let mut sink = Sink {
         log,
         stats,
         states,
+        foxglove,
         timing: timing::EstimateTiming::default(),
         eos: BTreeMap::new(),
         event_counter: 0,
-        warnings: Vec::new(),
+        warnings,
     };
     // The header, schemas and channels (and the states.csv header) reach the disk before the first message.
     sink.flush()?;
@@ -656,6 +802,7 @@ fn finish(
         topics: sink.stats,
         states,
         estimates: sink.timing.summary(),
+        foxglove: sink.foxglove.map(|f| f.stats),
         files,
         warnings: sink.warnings,
     };
@@ -677,11 +824,14 @@ pub fn out_dir(cfg: &PipelineConfig, out: Option<&Path>) -> PathBuf {
 }
 
 /// Checks the recorder settings of `cfg` without subscribing (unknown topics, flush interval, the
-/// estimator config when `estimate` is recorded).
+/// estimator config and the model's Foxglove frames when `estimate` is recorded).
 pub fn check(cfg: &PipelineConfig) -> anyhow::Result<()> {
     let (recorded, _) = recorder_settings(cfg)?;
-    if recorded.contains(&topic::ESTIMATE) {
-        joints_of(cfg)?;
+    if recorded.contains(&topic::ESTIMATE)
+        && let Some(e) = estimator_model(cfg)?
+        && foxglove_wanted(cfg)
+    {
+        link_poses(cfg, e.model)?;
     }
     Ok(())
 }

@@ -318,12 +318,18 @@ fn records_topics_gaps_states_and_survives_a_cut() {
     let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
     let topics: BTreeMap<&str, &str> =
         summary.channels.values().map(|c| (c.topic.as_str(), c.schema.as_ref().unwrap().name.as_str())).collect();
-    assert_eq!(topics.len(), 5, "{topics:?}");
+    // The five pipeline topics, and (on by default with an estimator) the two Foxglove ones.
+    assert_eq!(topics.len(), 7, "{topics:?}");
     assert_eq!(topics["imu"], "kinefuse::ImuSample/1");
+    assert_eq!((topics["/tf"], topics["/joint_states"]), ("foxglove.FrameTransforms", "foxglove.JointStates"));
     for c in summary.channels.values() {
         assert_eq!(c.message_encoding, "json");
         let s = c.schema.as_ref().unwrap();
         assert_eq!(s.encoding, "jsonschema");
+        if c.topic.starts_with('/') {
+            assert_eq!(c.metadata["source"], format!("{prefix}/estimate"), "{}", c.topic);
+            continue; // Foxglove's schemas (tests/foxglove.rs)
+        }
         let schema: serde_json::Value = serde_json::from_slice(&s.data).unwrap();
         assert!(schema["properties"]["schema_version"].is_object(), "{}", c.topic);
         assert_eq!(c.metadata["service"], format!("{prefix}/{}", c.topic));
@@ -331,7 +337,8 @@ fn records_topics_gaps_states_and_survives_a_cut() {
     let grouped = by_topic(&all);
     let count = |t: &str| grouped.get(t).map_or(0, Vec::len);
     assert_eq!((count("imu"), count("mocap"), count("estimate"), count("events"), count("joints")), (18, 4, 5, 3, 0));
-    assert_eq!(summary.stats.as_ref().unwrap().message_count, 30);
+    assert_eq!((count("/tf"), count("/joint_states")), (5, 5));
+    assert_eq!(summary.stats.as_ref().unwrap().message_count, 40);
     for (m, s) in grouped["imu"].iter().zip(&sent_imu) {
         let j: ImuSampleJson = serde_json::from_slice(&m.data).unwrap();
         assert_eq!(j.to_msg().unwrap(), *s);
