@@ -50,6 +50,10 @@ enum Command {
     Echo(EchoArgs),
     /// List the live iceoryx2 services of a pipeline (or of every pipeline with --all).
     Topics(TopicsArgs),
+    /// Serve a live page of a running (live-mode) pipeline on 127.0.0.1: rolling joint-angle and torque
+    /// plots, a 3-D stick figure of the estimated pose, status flags, rate and latency (loopback only, no
+    /// authentication).
+    View(kinefuse_viewer::ViewArgs),
     /// Write the HTML report of a run folder (plots of q, q̇, τ with ±2σ and the reference, innovations,
     /// NIS, status flags, RMSD); or tabulate the RMSDs of several runs (their summary.json files) as a
     /// Markdown table.
@@ -503,6 +507,7 @@ fn main() -> ExitCode {
         Command::Service(a) => service(a),
         Command::Echo(a) => echo(a),
         Command::Topics(a) => topics(a),
+        Command::View(a) => kinefuse_viewer::main_with(a),
         Command::Decode(a) => decode::run(a),
     };
     match r {

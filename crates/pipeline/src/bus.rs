@@ -222,6 +222,24 @@ impl Bus {
             .map_err(|e| PipelineError::ipc(&format!("subscriber on {topic_name}"), e))
     }
 
+    /// A subscriber of `T` on `<prefix>/<topic>` for an observer that keeps only the latest samples (a live
+    /// viewer): its own buffer of `buffer` samples (at most the pipeline's) and no history. The service is
+    /// opened with the pipeline's QoS as by [`Bus::subscriber`]. In [`Mode::Live`] a full buffer loses its
+    /// oldest sample, so the observer never holds back the publisher; in [`Mode::Lossless`] it would, as
+    /// every subscriber does.
+    pub fn observer_subscriber<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        topic_name: &str,
+        buffer: usize,
+    ) -> Result<Subscriber<Ipc, T, ()>, PipelineError> {
+        let svc = open_pubsub!(self, topic_name, |n| self.node.service_builder(n).publish_subscribe::<T>());
+        svc.subscriber_builder()
+            .buffer_size(buffer.clamp(1, self.buffer.max(1)))
+            .history_request(0)
+            .create()
+            .map_err(|e| PipelineError::ipc(&format!("subscriber on {topic_name}"), e))
+    }
+
     /// A subscriber of `[T]` with header `H` on `<prefix>/<topic>`.
     pub fn slice_subscriber<T: Debug + ZeroCopySend + Copy + 'static, H: Debug + ZeroCopySend + Copy + 'static>(
         &self,
