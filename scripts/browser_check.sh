@@ -165,12 +165,174 @@ check_report_pendulum() {
     check_report pendulum config/tcma/pendulum-imu.toml
 }
 
+# png_region_diff A B X Y W H SCALE: prints how many pixels differ between two 8-bit RGB(A) PNGs inside the
+# rectangle X Y W H (CSS px; SCALE device px per CSS px), and how many were compared (Python standard
+# library only; rows below the rectangle are not decoded).
+png_region_diff() {
+    python3 - "$@" << 'EOF'
+import struct, sys, zlib
+def rows(path, upto):
+    data = open(path, "rb").read()
+    pos, idat, head = 8, b"", None
+    while pos < len(data):
+        (length,) = struct.unpack(">I", data[pos:pos + 4])
+        kind, body = data[pos + 4:pos + 8], data[pos + 8:pos + 8 + length]
+        head = struct.unpack(">IIBBBBB", body) if kind == b"IHDR" else head
+        idat += body if kind == b"IDAT" else b""
+        pos += 12 + length
+    w, h, depth, ctype, _, _, interlace = head
+    if data[:8] != b"\x89PNG\r\n\x1a\n" or depth != 8 or ctype not in (2, 6) or interlace:
+        sys.exit(f"unsupported PNG {path}")
+    bpp = 3 if ctype == 2 else 4
+    raw, stride, prev, out = zlib.decompress(idat), w * bpp, bytearray(w * bpp), []
+    for y in range(min(h, upto)):
+        f, line = raw[y * (stride + 1)], bytearray(raw[y * (stride + 1) + 1:(y + 1) * (stride + 1)])
+        for i in range(stride):
+            a, b = line[i - bpp] if i >= bpp else 0, prev[i]
+            c = prev[i - bpp] if i >= bpp else 0
+            p = a + b - c
+            pred = (0, a, b, (a + b) // 2, a if abs(p - a) <= abs(p - b) and abs(p - a) <= abs(p - c) else b if abs(p - b) <= abs(p - c) else c)[f]
+            line[i] = (line[i] + pred) & 255
+        out.append([bytes(line[x:x + 3]) for x in range(0, stride, bpp)])
+        prev = line
+    return out
+scale = float(sys.argv[7])
+x0, y0, w, h = (round(int(v) * scale) for v in sys.argv[3:7])
+a, b = rows(sys.argv[1], y0 + h), rows(sys.argv[2], y0 + h)
+ys = range(max(y0, 0), min(y0 + h, len(a), len(b)))
+xs = range(max(x0, 0), min(x0 + w, len(a[0]), len(b[0])))
+print(sum(a[y][x] != b[y][x] for y in ys for x in xs), len(ys) * len(xs))
+EOF
+}
+
+# dom_attr FILE ID ATTR: the attribute ATTR of the element with id ID in a --dump-dom file ("" if none).
+dom_attr() {
+    python3 - "$@" << 'EOF'
+import html.parser, sys
+class P(html.parser.HTMLParser):
+    found = ""
+    def handle_starttag(self, tag, attrs):
+        d = dict(attrs)
+        if d.get("id") == sys.argv[2] or (sys.argv[2] == "body" and tag == "body"):
+            P.found = d.get(sys.argv[3]) or ""
+P().feed(open(sys.argv[1], encoding="utf-8").read())
+print(P.found)
+EOF
+}
+
+# check_live_view: `kinefuse view` beside a paced live replay of the pendulum trial (pendulum-replay.toml in
+# live mode at real time, the debug binary). Two headless Chromium captures (screenshot and DOM) started 1 s
+# apart while it runs: each page is not blank and shows estimates, and the stick figure moved between them —
+# its projected points (the page writes them into the canvas's data-figure attribute) differ, and so do the
+# canvas's pixels. Screenshots at half the device pixels of a 1280 × 720 window (the PNG tests run in pure
+# Python). The replay and the viewer are stopped afterwards (SIGTERM).
+check_live_view() {
+    local name=live-view dir="$OUT/live-view" t0=$SECONDS repo
+    repo=$(pwd)
+    mkdir -p "$dir/no-service-binaries"
+    cat > "$dir/pipeline.toml" << EOF
+prefix = "kinefuse/browser-check-$$"
+mode = "live"
+[imu]
+source = "replay"
+file = "$repo/data/tcma/trials/pendulum_T1/imu.csv"
+timing = { speed = 1.0 }
+wait-for-subscribers = 2
+[mocap]
+source = "replay"
+file = "$repo/data/tcma/trials/pendulum_T1/markers.trc"
+timing = { speed = 1.0 }
+wait-for-subscribers = 2
+[estimator]
+config = "$repo/config/pipeline/pendulum-estimator.toml"
+[recorder]
+out = "$dir/rec"
+EOF
+    "$BIN" view --pipeline "$dir/pipeline.toml" --port 0 > "$dir/view.log" 2>&1 &
+    local view_pid=$! url="" k
+    for k in $(seq 100); do
+        url=$(grep -o 'http://127\.0\.0\.1:[0-9]*/' "$dir/view.log" || true)
+        [[ -n $url ]] && break
+        sleep 0.1
+    done
+    KINEFUSE_BIN_DIR="$dir/no-service-binaries" "$BIN" run -q "$dir/pipeline.toml" > "$dir/run.log" 2>&1 &
+    local run_pid=$!
+    # Until the viewer has an estimate (at most 30 s).
+    [[ -n $url ]] && python3 - "${url}state" << 'EOF' || true
+import json, sys, time, urllib.request
+end = time.time() + 30
+while time.time() < end:
+    try:
+        if json.load(urllib.request.urlopen(sys.argv[1], timeout=2)).get("estimate"):
+            break
+    except OSError:
+        pass
+    time.sleep(0.1)
+EOF
+    if [[ -n $url ]]; then
+        local captures=()
+        for k in 1 2; do
+            chromium_headless --window-size=1280,720 --force-device-scale-factor=0.5 --virtual-time-budget=1500 \
+                --screenshot="$dir/view-$k.png" --dump-dom "$url" > "$dir/dom-$k.html" &
+            captures+=($!)
+            ((k == 2)) || sleep 1
+        done
+        wait "${captures[@]}" || true
+    fi
+    # SIGTERM (the launcher stops its services cleanly), SIGKILL after 15 s.
+    kill -TERM "$run_pid" "$view_pid" 2> /dev/null || true
+    for k in $(seq 150); do
+        kill -0 "$run_pid" 2> /dev/null || kill -0 "$view_pid" 2> /dev/null || break
+        sleep 0.1
+    done
+    kill -KILL "$run_pid" "$view_pid" 2> /dev/null || true
+    wait "$run_pid" "$view_pid" 2> /dev/null || true
+    [[ -n $url ]] || { fail "$name: kinefuse view printed no URL: $(head -c 400 "$dir/view.log")"; return; }
+    pass "$name: kinefuse view served $url"
+    live_view_verdict "$dir"
+    echo "     $name: $((SECONDS - t0)) s"
+}
+
+# live_view_verdict DIR: the checks on the two captures of check_live_view.
+live_view_verdict() {
+    local dir=$1 name=live-view k w h colours ink
+    for k in 1 2; do
+        w=0 h=0 colours=0 ink=0
+        read -r w h colours ink < <(png_stats "$dir/view-$k.png" 2> /dev/null) || true
+        if ((colours >= 50)) && python3 -c "import sys; sys.exit(not $ink >= 0.02)"; then
+            pass "$name: screenshot $k ${w}x${h}, $colours colours, ${ink} of the pixels not white"
+        else
+            fail "$name: screenshot $k looks blank or is missing ($colours colours, ${ink} not white)"
+        fi
+    done
+    local seq1 seq2 fig1 fig2 rect
+    seq1=$(dom_attr "$dir/dom-1.html" figure data-seq 2> /dev/null || true)
+    seq2=$(dom_attr "$dir/dom-2.html" figure data-seq 2> /dev/null || true)
+    fig1=$(dom_attr "$dir/dom-1.html" figure data-figure 2> /dev/null || true)
+    fig2=$(dom_attr "$dir/dom-2.html" figure data-figure 2> /dev/null || true)
+    rect=$(dom_attr "$dir/dom-2.html" figure data-rect 2> /dev/null || true)
+    if [[ -n $seq1 && -n $seq2 && -n $fig1 && $seq2 -gt $seq1 && $fig1 != "$fig2" ]]; then
+        pass "$name: the stick figure moved between estimates $seq1 and $seq2 ($fig1 → $fig2)"
+    else
+        fail "$name: the stick figure did not move (estimates '$seq1' → '$seq2', points '$fig1' → '$fig2')"
+    fi
+    local changed=0 total=0
+    [[ $rect =~ ^[0-9]+,[0-9]+,[0-9]+,[0-9]+$ ]] &&
+        read -r changed total < <(png_region_diff "$dir/view-1.png" "$dir/view-2.png" ${rect//,/ } 0.5 2> /dev/null)
+    if ((changed > 0)); then
+        pass "$name: $changed of $total canvas pixels changed between the screenshots"
+    else
+        fail "$name: the canvas pixels did not change between the screenshots (canvas '$rect')"
+    fi
+}
+
 main() {
     local t0=$SECONDS
     ensure_tools
     build_kinefuse
     check_report_kuka
     check_report_pendulum
+    check_live_view
     [[ ${BROWSER_CHECK_KEEP:-0} == 1 ]] && echo "pages and screenshots in $OUT" || rm -rf "$OUT"
     echo "browser checks took $((SECONDS - t0)) s"
     echo "browser-check: $PASSED passed, $FAILED failed"
