@@ -252,6 +252,12 @@ pub struct StateEstimate {
 pub mod stream_event {
     /// The publisher has sent its last sample (a replay reached the end of its file).
     pub const END_OF_STREAM: u32 = 1;
+    /// A consumer is attached to `stream`: it drained its subscriber of that topic in a pass that began
+    /// at `count` (CLOCK_MONOTONIC ns), so every publisher that existed then delivers to it. `last_sequence`
+    /// carries the consumer's process id. Consumers repeat it until the first sample of the stream arrives;
+    /// producers start publishing once every expected consumer announced itself after the producer's
+    /// publisher was created (the start-up handshake, kinefuse-pipeline `ready`).
+    pub const READY: u32 = 2;
 }
 
 /// A control message on the pipeline's event topic.
@@ -265,9 +271,9 @@ pub struct StreamEvent {
     pub kind: u32,
     /// Which stream (its topic suffix: `imu`, `mocap`, `joints`, `estimate`).
     pub stream: Name,
-    /// Sequence number of the last sample sent.
+    /// Sequence number of the last sample sent ([`stream_event::READY`]: the consumer's process id).
     pub last_sequence: u64,
-    /// Samples sent in all.
+    /// Samples sent in all ([`stream_event::READY`]: when the consumer's receive pass began, monotonic ns).
     pub count: u64,
 }
 

@@ -24,6 +24,10 @@ pub struct Options {
     /// samples that find its buffer full. The service notifies `<prefix>/notify` first, so consumers
     /// that wait on it connect at once.
     pub connect_grace: Duration,
+    /// Lossless start-up: how long to wait, once the subscribers are there, for each of them to announce
+    /// itself ([`crate::ready`], the READY handshake) before falling back to [`Options::connect_grace`] with
+    /// a warning (a consumer that does not announce, e.g. a foreign one; default 2 s).
+    pub ready_timeout: Duration,
     /// Progress messages on stderr (waiting for subscribers, start of publication, delivery warnings).
     pub verbose: bool,
 }
@@ -34,6 +38,7 @@ impl Default for Options {
             subscriber_timeout: Duration::from_secs(30),
             linger: Duration::from_secs(2),
             connect_grace: Duration::from_millis(200),
+            ready_timeout: Duration::from_secs(2),
             verbose: false,
         }
     }
@@ -75,6 +80,9 @@ pub enum DriverError {
         /// How long it waited.
         waited: Duration,
     },
+    /// An iceoryx2 call failed.
+    #[error(transparent)]
+    Pipeline(#[from] crate::PipelineError),
 }
 
 type Error = DriverError;
@@ -170,6 +178,53 @@ impl<'a> Control<'a> {
                 return Ok(false);
             }
         }
+    }
+
+    /// Lossless start-up once the subscribers are there: the READY handshake ([`crate::ready`]) for each
+    /// `(stream, consumers)`, counting announcements made after `publisher_created_ns`. A stream whose
+    /// consumers do not all announce within [`Options::ready_timeout`] starts after
+    /// [`Options::connect_grace`] instead, with a warning from `who`. `Ok(false)` on a stop request.
+    pub fn handshake(
+        &mut self,
+        streams: &[(&str, usize)],
+        publisher_created_ns: i64,
+        opts: &Options,
+        who: &str,
+    ) -> Result<bool, Error> {
+        if streams.iter().all(|(_, n)| *n == 0) {
+            return Ok(true);
+        }
+        let bus = self.bus;
+        let events = bus.subscriber::<kinefuse_msgs::StreamEvent>(kinefuse_msgs::topic::EVENTS)?;
+        for &(stream, wanted) in streams.iter().filter(|(_, n)| *n > 0) {
+            let mut stop = || self.stop_requested();
+            match crate::ready::wait_ready(
+                bus,
+                &events,
+                stream,
+                wanted,
+                publisher_created_ns,
+                opts.ready_timeout,
+                &mut stop,
+            ) {
+                crate::ready::Ready::All => {}
+                crate::ready::Ready::Stopped => return Ok(false),
+                crate::ready::Ready::Partial(seen) => {
+                    eprintln!(
+                        "{who}: warning: {} of {wanted} consumer(s) of `{stream}` announced READY within {:.1} s (a \
+                         consumer that does not announce itself, such as `kinefuse echo`?); starting after the {:.0} ms \
+                         grace period",
+                        seen.len(),
+                        opts.ready_timeout.as_secs_f64(),
+                        opts.connect_grace.as_secs_f64() * 1e3
+                    );
+                    if !self.sleep(opts.connect_grace) {
+                        return Ok(false);
+                    }
+                }
+            }
+        }
+        Ok(true)
     }
 
     /// After the end of stream: keeps the publishers (and so the samples not yet taken by a subscriber

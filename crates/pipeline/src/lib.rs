@@ -8,6 +8,7 @@ pub mod bus;
 pub mod config;
 pub mod driver;
 pub mod pace;
+pub mod ready;
 
 /// Errors of the shared plumbing.
 #[derive(Debug, thiserror::Error)]

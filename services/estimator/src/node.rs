@@ -20,6 +20,7 @@ use kinefuse_msgs::{
 };
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::Mode;
+use kinefuse_pipeline::ready::{Announcer, now_ns};
 use nalgebra::{DMatrix, DVector};
 
 use crate::checkpoint::{Saved, Writer};
@@ -103,6 +104,8 @@ pub(crate) struct Node {
     /// Estimates computed by this process (after a resume, fewer than `stats.estimates`).
     steps_here: u64,
     late_since: Option<Instant>,
+    /// READY announcements of the streams not started yet (the producers' start-up handshake).
+    announcer: Announcer,
 }
 
 const IMU: usize = 0;
@@ -141,13 +144,26 @@ impl Node {
             compute: Duration::ZERO,
             steps_here: 0,
             late_since: None,
+            announcer: Announcer::new(&announced(ended)),
         }
     }
 
-    /// Takes every sample and event waiting on the input topics.
+    /// Takes every sample and event waiting on the input topics, then announces the streams that have not
+    /// started yet (READY: this pass connected the subscribers to every publisher that existed when it
+    /// began).
     pub fn drain(&mut self, p: &Ports) -> Result<()> {
+        let pass_ns = now_ns();
+        self.drain_inputs(p)?;
+        if !self.announcer.done() {
+            self.announcer.announce(&p.bus, &p.events_out, pass_ns);
+        }
+        Ok(())
+    }
+
+    fn drain_inputs(&mut self, p: &Ports) -> Result<()> {
         while let Some(e) = p.events.receive().context("receive events")? {
             if e.kind == stream_event::END_OF_STREAM {
+                self.announcer.started(e.stream.as_str());
                 match e.stream.as_str() {
                     topic::IMU => self.ends_seen.push(EndOf::Imu),
                     topic::MOCAP => self.ends_seen.push(EndOf::Mocap),
@@ -159,6 +175,7 @@ impl Node {
         while let Some(s) = p.imu.receive().context("receive imu")? {
             let s = *s;
             self.stats.imu_samples += 1;
+            self.announcer.started(topic::IMU);
             self.see(IMU, s.sequence, s.host_receive_ns);
             self.asm.push_imu(s.epoch, s.time_s, s.sensor.as_str(), s.gyro_radps, s.specific_force_mps2);
             if let Some(b) = &mut self.static_buf {
@@ -168,6 +185,7 @@ impl Node {
         while let Some(f) = p.mocap.receive().context("receive mocap")? {
             let h = *f.user_header();
             self.stats.marker_frames += 1;
+            self.announcer.started(topic::MOCAP);
             self.see(MOCAP, h.sequence, h.host_receive_ns);
             self.marker_names.clear();
             self.marker_names.extend(f.payload().iter().enumerate().map(|(i, m)| (i, m.name.as_str().to_string())));
@@ -179,6 +197,7 @@ impl Node {
             while let Some(j) = js.receive().context("receive joints")? {
                 let j = *j;
                 self.stats.joint_rows += 1;
+                self.announcer.started(topic::JOINTS);
                 self.see(JOINTS, j.sequence, j.host_receive_ns);
                 let k = (j.n as usize).min(MAX_JOINTS);
                 self.joint_names.clear();
@@ -434,6 +453,11 @@ impl Node {
         p.bus.notify();
         Ok(self.stats)
     }
+}
+
+/// The input streams the estimator takes (those not ended from the start).
+fn announced(ended: [bool; 3]) -> Vec<&'static str> {
+    [topic::IMU, topic::MOCAP, topic::JOINTS].into_iter().zip(ended).filter(|(_, e)| !e).map(|(t, _)| t).collect()
 }
 
 /// The estimate message of the filter's current state (status, times and counts left to the caller).

@@ -443,6 +443,7 @@ pub fn run_sources(
         }
         None => (None, 0),
     };
+    let publishers_created_ns = kinefuse_pipeline::ready::now_ns();
     let service = topic::service_name(&cfg.prefix, topic::IMU);
     let joint_service = topic::service_name(&cfg.prefix, topic::JOINTS);
     let imu_count = || bus.subscriber_count::<ImuSample>(topic::IMU);
@@ -463,9 +464,10 @@ pub fn run_sources(
     if ready && joints.is_some() {
         ready = ctl.wait_for_subscribers(&joint_service, joint_wait, opts.subscriber_timeout, &joint_count)?;
     }
-    if ready && (plan.wait_for_subscribers > 0 || joint_wait > 0) {
-        bus.notify();
-        ready = ctl.sleep(opts.connect_grace);
+    if ready {
+        let streams =
+            [(topic::IMU, plan.wait_for_subscribers), (topic::JOINTS, if has_joints { joint_wait } else { 0 })];
+        ready = ctl.handshake(&streams, publishers_created_ns, opts, "imu-acquisition")?;
     }
     stats.waited = wait_start.elapsed();
     stats.subscribers = imu_count();
@@ -645,6 +647,7 @@ impl From<DriverError> for Error {
             DriverError::NoSubscribers { service, wanted, connected, waited } => {
                 Error::NoSubscribers { service, wanted, connected, waited }
             }
+            DriverError::Pipeline(e) => Error::Pipeline(e),
         }
     }
 }

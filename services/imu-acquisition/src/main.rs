@@ -22,7 +22,11 @@ struct Args {
     /// Longest time to keep the ports open after END_OF_STREAM while subscribers remain, s.
     #[arg(long, value_name = "S", default_value_t = 2.0)]
     linger_s: f64,
-    /// Lossless start-up: time left to the subscribers to connect before the first sample, s.
+    /// Lossless start-up: longest wait for every subscriber to announce itself (READY) before the first
+    /// sample, s.
+    #[arg(long, value_name = "S", default_value_t = 2.0)]
+    ready_timeout_s: f64,
+    /// Lossless start-up: time left to subscribers that did not announce themselves to connect, s.
     #[arg(long, value_name = "S", default_value_t = 0.2)]
     connect_grace_s: f64,
     /// No progress messages (the final stats are still printed).
@@ -39,6 +43,7 @@ fn main_inner(args: &Args) -> anyhow::Result<()> {
         subscriber_timeout: seconds("wait-timeout-s", args.wait_timeout_s)?,
         linger: seconds("linger-s", args.linger_s)?,
         connect_grace: seconds("connect-grace-s", args.connect_grace_s)?,
+        ready_timeout: seconds("ready-timeout-s", args.ready_timeout_s)?,
         verbose: !args.quiet,
     };
     let cfg = PipelineConfig::load(&args.pipeline)?;

@@ -73,6 +73,7 @@ fn candump_log_of_the_bundled_trial_is_published_within_can_quantisation() {
         subscriber_timeout: Duration::from_secs(10),
         linger: Duration::from_secs(2),
         connect_grace: Duration::from_millis(100),
+        ready_timeout: Duration::from_millis(500),
         verbose: false,
     };
     let runner = std::thread::spawn(move || run_with(&run_cfg, &opts, &|| false));

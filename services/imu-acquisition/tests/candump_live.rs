@@ -30,6 +30,7 @@ fn opts() -> Options {
         subscriber_timeout: Duration::from_secs(20),
         linger: Duration::from_secs(2),
         connect_grace: Duration::from_millis(100),
+        ready_timeout: Duration::from_millis(500),
         verbose: false,
     }
 }

@@ -10,7 +10,8 @@
 //! A run ([`run`], [`run_with`], [`run_source`]) works like imu-acquisition's:
 //! 1. reads the TRC (errors name the file and line), opens the bus and the publishers, notifies;
 //! 2. waits until `wait-for-subscribers` subscribers are connected to `<prefix>/mocap` (bounded by
-//!    [`Options::subscriber_timeout`]), then leaves them [`Options::connect_grace`] to connect;
+//!    [`Options::subscriber_timeout`]), then waits for each to announce itself (the READY handshake,
+//!    [`kinefuse_pipeline::ready`]; [`Options::connect_grace`] when one does not);
 //! 3. publishes frame after frame paced by `timing` (sleeping, never spinning); `sequence` consecutive
 //!    from 0, `frame_number` = the TRC `Frame#`, `time_s` = the TRC `Time` bit for bit, positions in m,
 //!    NaN with `valid = 0` for occluded markers;
@@ -263,6 +264,7 @@ pub fn run_source(
     let mut ctl = Control::new(&bus, stop);
     let publisher = bus.slice_publisher::<Marker, MarkerFrameHeader>(topic::MOCAP, source.max_markers())?;
     let events = bus.publisher::<StreamEvent>(topic::EVENTS)?;
+    let publishers_created_ns = kinefuse_pipeline::ready::now_ns();
     let service = topic::service_name(&cfg.prefix, topic::MOCAP);
     let count = || bus.slice_subscriber_count::<Marker, MarkerFrameHeader>(topic::MOCAP);
     // Consumers waiting on `<prefix>/notify` wake up and, draining their subscribers, connect.
@@ -274,9 +276,9 @@ pub fn run_source(
     }
     let wait_start = Instant::now();
     let mut ready = ctl.wait_for_subscribers(&service, plan.wait_for_subscribers, opts.subscriber_timeout, &count)?;
-    if ready && plan.wait_for_subscribers > 0 {
-        bus.notify();
-        ready = ctl.sleep(opts.connect_grace);
+    if ready {
+        ready =
+            ctl.handshake(&[(topic::MOCAP, plan.wait_for_subscribers)], publishers_created_ns, opts, "mocap-ingest")?;
     }
     stats.waited = wait_start.elapsed();
     stats.subscribers = count();
@@ -383,6 +385,7 @@ impl From<DriverError> for Error {
             DriverError::NoSubscribers { service, wanted, connected, waited } => {
                 Error::NoSubscribers { service, wanted, connected, waited }
             }
+            DriverError::Pipeline(e) => Error::Pipeline(e),
         }
     }
 }

@@ -59,6 +59,7 @@ use kinefuse_msgs::{
 };
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::{Mode, PipelineConfig};
+use kinefuse_pipeline::ready::{Announcer, now_ns};
 use serde::Serialize;
 
 use crate::states::StatesWriter;
@@ -392,6 +393,10 @@ impl Sink {
                 let now = monotonic_ns();
                 let ev = *sample.payload();
                 drop(sample);
+                // The start-up handshake's chatter is neither logged nor counted (`kinefuse_pipeline::ready`).
+                if ev.kind == stream_event::READY {
+                    return Ok(true);
+                }
                 self.stats(name).message(None, now);
                 if ev.kind == stream_event::END_OF_STREAM {
                     if self.eos.insert(ev.stream.as_str().to_string(), ev).is_some() {
@@ -574,6 +579,13 @@ fn recorder_settings(cfg: &PipelineConfig) -> anyhow::Result<(Vec<&'static str>,
     Ok((out, Duration::from_secs_f64(flush)))
 }
 
+/// The input streams of the pipeline that the recorder records (it announces READY for them).
+fn announced_streams(cfg: &PipelineConfig, recorded: &[&str]) -> Vec<&'static str> {
+    let present =
+        [(topic::IMU, cfg.imu.is_some()), (topic::MOCAP, cfg.mocap.is_some()), (topic::JOINTS, cfg.joints.is_some())];
+    present.into_iter().filter(|(t, p)| *p && recorded.contains(t)).map(|(t, _)| t).collect()
+}
+
 /// The streams whose END_OF_STREAM ends the recording: the configured producers among the recorded topics.
 #[must_use]
 pub fn expected_producers(cfg: &PipelineConfig, recorded: &[&str]) -> Vec<String> {
@@ -695,8 +707,20 @@ pub fn run(cfg: &PipelineConfig, out_dir: &Path, stop: &dyn Fn() -> bool) -> any
     let started = Instant::now();
     let all_ended = |sink: &Sink| !expected.is_empty() && expected.iter().all(|s| sink.eos.contains_key(s));
 
+    // The producers' start-up handshake: READY for each recorded input stream until it starts.
+    let events_out = bus.publisher::<StreamEvent>(topic::EVENTS)?;
+    let mut announcer = Announcer::new(&announced_streams(cfg, &recorded));
     let ended_by = loop {
+        let pass_ns = now_ns();
         let more = sink.drain(&mut topics, cap)?;
+        if !announcer.done() {
+            for t in [topic::IMU, topic::MOCAP, topic::JOINTS] {
+                if sink.stats.get(t).is_some_and(|s| s.count > 0) || sink.eos.contains_key(t) {
+                    announcer.started(t);
+                }
+            }
+            announcer.announce(&bus, &events_out, pass_ns);
+        }
         sink.flush_if_due()?;
         if all_ended(&sink) {
             break EndReason::EndOfStream;

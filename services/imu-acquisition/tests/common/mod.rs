@@ -7,11 +7,13 @@ pub mod device;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use kinefuse_io::ImuRecording;
 use kinefuse_msgs::{ImuSample, SCHEMA_VERSION, StreamEvent, imu_status, stream_event, topic};
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::PipelineConfig;
+use kinefuse_pipeline::ready::{Announcer, now_ns};
 
 /// Longest a test waits for END_OF_STREAM.
 pub const DEADLINE: Duration = Duration::from_secs(10);
@@ -113,6 +115,8 @@ pub struct Probe {
     bus: Bus,
     samples: Subscriber<Ipc, ImuSample, ()>,
     events: Subscriber<Ipc, StreamEvent, ()>,
+    /// READY for the start-up handshake, as the pipeline's consumers send it.
+    events_out: Publisher<Ipc, StreamEvent, ()>,
 }
 
 impl Probe {
@@ -120,7 +124,8 @@ impl Probe {
         let bus = Bus::open("kinefuse-test-probe", &cfg.prefix, cfg.mode, cfg.buffer).unwrap();
         let events = bus.subscriber::<StreamEvent>(topic::EVENTS).unwrap();
         let samples = bus.subscriber::<ImuSample>(topic::IMU).unwrap();
-        Self { bus, samples, events }
+        let events_out = bus.publisher::<StreamEvent>(topic::EVENTS).unwrap();
+        Self { bus, samples, events, events_out }
     }
 
     fn drain(&self, r: &mut Received) {
@@ -135,8 +140,13 @@ impl Probe {
     pub fn receive(self, mut progress: impl FnMut(usize), mut finished: impl FnMut() -> bool) -> Received {
         let mut r = Received::default();
         let start = Instant::now();
+        let mut announcer = Announcer::new(&[topic::IMU]);
         loop {
+            let pass_ns = now_ns();
             self.drain(&mut r);
+            if r.samples.is_empty() {
+                announcer.announce(&self.bus, &self.events_out, pass_ns);
+            }
             progress(r.samples.len());
             while let Some(e) = self.events.receive().unwrap() {
                 r.events.push(*e.payload());

@@ -5,11 +5,13 @@
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
+use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use kinefuse_io::MarkerTrial;
 use kinefuse_msgs::{Marker, MarkerFrameHeader, SCHEMA_VERSION, StreamEvent, stream_event, topic};
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::PipelineConfig;
+use kinefuse_pipeline::ready::{Announcer, now_ns};
 
 /// Longest a test waits for END_OF_STREAM.
 pub const DEADLINE: Duration = Duration::from_secs(10);
@@ -109,6 +111,8 @@ pub struct Probe {
     bus: Bus,
     frames: Subscriber<Ipc, [Marker], MarkerFrameHeader>,
     events: Subscriber<Ipc, StreamEvent, ()>,
+    /// READY for the start-up handshake, as the pipeline's consumers send it.
+    events_out: Publisher<Ipc, StreamEvent, ()>,
 }
 
 impl Probe {
@@ -116,7 +120,8 @@ impl Probe {
         let bus = Bus::open("kinefuse-test-probe", &cfg.prefix, cfg.mode, cfg.buffer).unwrap();
         let events = bus.subscriber::<StreamEvent>(topic::EVENTS).unwrap();
         let frames = bus.slice_subscriber::<Marker, MarkerFrameHeader>(topic::MOCAP).unwrap();
-        Self { bus, frames, events }
+        let events_out = bus.publisher::<StreamEvent>(topic::EVENTS).unwrap();
+        Self { bus, frames, events, events_out }
     }
 
     fn drain(&self, r: &mut Received) {
@@ -136,8 +141,13 @@ impl Probe {
     pub fn receive(self, mut progress: impl FnMut(usize), mut finished: impl FnMut() -> bool) -> Received {
         let mut r = Received::default();
         let start = Instant::now();
+        let mut announcer = Announcer::new(&[topic::MOCAP]);
         loop {
+            let pass_ns = now_ns();
             self.drain(&mut r);
+            if r.frames.is_empty() {
+                announcer.announce(&self.bus, &self.events_out, pass_ns);
+            }
             progress(r.frames.len());
             self.drain_events(&mut r);
             if !r.ends().is_empty() {
