@@ -4,8 +4,12 @@
 
 use std::path::PathBuf;
 
+fn configs_dir(dir: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(dir)
+}
+
 fn configs(dir: &str) -> Vec<PathBuf> {
-    let d = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(dir);
+    let d = configs_dir(dir);
     let mut v: Vec<PathBuf> = std::fs::read_dir(&d)
         .unwrap()
         .map(|e| e.unwrap().path())
@@ -19,6 +23,9 @@ fn configs(dir: &str) -> Vec<PathBuf> {
 fn estimator_configs_build() {
     let mut files = configs("config");
     files.extend(configs("config/tcma"));
+    files.extend(configs("config/human"));
+    // docs/tutorial.md's estimator configs (its pipeline configs are checked below).
+    files.extend(configs("config/tutorial").into_iter().filter(|p| !is_pipeline(p)));
     files.retain(|p| !p.ends_with("iceoryx2.toml"));
     files.push(PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../config/pipeline/pendulum-estimator.toml"));
     assert!(files.len() >= 7, "{files:?}");
@@ -30,10 +37,20 @@ fn estimator_configs_build() {
     }
 }
 
+/// A pipeline config (a `prefix` and a `mode`) rather than an estimator config.
+fn is_pipeline(p: &std::path::Path) -> bool {
+    let text = std::fs::read_to_string(p).unwrap_or_default();
+    text.lines().any(|l| l.starts_with("prefix ") || l.starts_with("prefix=")) && text.contains("\nmode")
+}
+
 #[test]
 fn pipeline_configs_parse_and_point_at_existing_files() {
-    let files = configs("config/pipeline");
-    let pipelines: Vec<_> = files.iter().filter(|p| p.to_string_lossy().ends_with("-replay.toml")).collect();
+    let mut files = configs("config/pipeline");
+    files.extend(configs("config/tutorial").into_iter().filter(|p| is_pipeline(p)));
+    let pipelines: Vec<_> = files
+        .iter()
+        .filter(|p| p.to_string_lossy().ends_with("-replay.toml") || p.starts_with(configs_dir("config/tutorial")))
+        .collect();
     assert!(!pipelines.is_empty());
     for f in pipelines {
         let p = kinefuse_pipeline::config::PipelineConfig::load(f).unwrap_or_else(|e| panic!("{e}"));

@@ -48,3 +48,9 @@ fn opensim_pendulum_config_passes() {
 fn pipeline_configs_pass() {
     assert_clean(&configs("config/pipeline"));
 }
+
+#[test]
+fn tutorial_configs_pass() {
+    // The configs docs/tutorial.md asks the reader to run (estimator and pipeline ones).
+    assert_clean(&configs("config/tutorial"));
+}

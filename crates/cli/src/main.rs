@@ -494,7 +494,23 @@ fn calibrate(a: &CalibrateArgs) -> Result<()> {
     Ok(())
 }
 
+/// Output piped into a reader that stops early (`kinefuse model … | head`): `println!` panics on the closed
+/// pipe; end quietly instead, as Unix tools do.
+fn quiet_on_broken_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info.payload();
+        let msg =
+            payload.downcast_ref::<String>().map(String::as_str).or_else(|| payload.downcast_ref::<&str>().copied());
+        if msg.is_some_and(|m| m.contains("failed printing to stdout") && m.contains("Broken pipe")) {
+            std::process::exit(0);
+        }
+        default(info);
+    }));
+}
+
 fn main() -> ExitCode {
+    quiet_on_broken_pipe();
     let cli = Cli::parse();
     let r = match &cli.command {
         Command::Estimate(a) => estimate(a),

@@ -30,6 +30,7 @@ use crate::setup::{AdaptiveNoise, FilterSetup, MeasurementJacobian, ProcessJacob
 
 mod algebra;
 mod checkpoint;
+mod coast;
 mod innovations;
 mod monitor;
 mod noise;

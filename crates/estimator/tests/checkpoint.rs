@@ -142,3 +142,40 @@ fn bad_checkpoints_are_errors() {
     c.p[0] = f64::NAN;
     assert!(Iekf::resume(Arc::clone(f.setup()), &c).is_err());
 }
+
+#[test]
+fn coasting_extrapolates_at_constant_speed_and_propagates_the_covariance() {
+    let model = pendulum();
+    let s = sensors(&model);
+    let obs = readings(&model, &s, 30, 0.01);
+    let mut f = filter(model, s, 0.01);
+    for (k, o) in obs.iter().enumerate() {
+        f.step((k + 1) as f64 * 0.01, o).unwrap();
+    }
+    let (x, p, t) = (f.state().clone(), f.covariance().clone(), f.time_s());
+    let gap = 0.25;
+    f.coast(t + gap).unwrap();
+    let mut fm = DMatrix::<f64>::identity(9, 9);
+    for j in 0..3 {
+        fm[(j, 3 + j)] = gap;
+    }
+    let mut want = &fm * &p * fm.transpose();
+    let q = [0.0, 0.0, 0.0, 1e-6, 1e-6, 1e-6, 0.05, 0.05, 0.05];
+    let tau_scale = f.torque_noise_scale();
+    for i in 0..9 {
+        let adapt = if i >= 6 { tau_scale[i - 6] } else { 1.0 };
+        want[(i, i)] += q[i] * gap / 0.01 * adapt;
+    }
+    for j in 0..3 {
+        assert!((f.state()[j] - (x[j] + gap * x[3 + j])).abs() < 1e-15);
+        assert_eq!(f.state()[3 + j], x[3 + j]);
+        assert_eq!(f.state()[6 + j], x[6 + j]);
+    }
+    assert!((f.covariance() - &want).amax() < 1e-9 * want.amax(), "{}", (f.covariance() - &want).amax());
+    assert!((f.time_s() - (t + gap)).abs() < 1e-15);
+    // Not later: nothing happens; a NaN time is an error.
+    let before = f.state().clone();
+    f.coast(t).unwrap();
+    assert_eq!(f.state(), &before);
+    assert!(f.coast(f64::NAN).is_err());
+}

@@ -183,7 +183,9 @@ impl<'a> Control<'a> {
     /// Lossless start-up once the subscribers are there: the READY handshake ([`crate::ready`]) for each
     /// `(stream, consumers)`, counting announcements made after `publisher_created_ns`. A stream whose
     /// consumers do not all announce within [`Options::ready_timeout`] starts after
-    /// [`Options::connect_grace`] instead, with a warning from `who`. `Ok(false)` on a stop request.
+    /// [`Options::connect_grace`] instead, with a warning from `who`. A restarted producer
+    /// (`KINEFUSE_RESTART_COUNT` > 0: its consumers run and drain already, and announced only at their start)
+    /// waits the grace period. `Ok(false)` on a stop request.
     pub fn handshake(
         &mut self,
         streams: &[(&str, usize)],
@@ -193,6 +195,14 @@ impl<'a> Control<'a> {
     ) -> Result<bool, Error> {
         if streams.iter().all(|(_, n)| *n == 0) {
             return Ok(true);
+        }
+        // A restarted producer joins consumers that are already running: they announced their streams once,
+        // at the start, and drain continuously now, so the notification below connects them at once.
+        let restarted =
+            std::env::var("KINEFUSE_RESTART_COUNT").ok().and_then(|v| v.parse::<u32>().ok()).unwrap_or(0) > 0;
+        if restarted {
+            self.bus.notify();
+            return Ok(self.sleep(opts.connect_grace));
         }
         let bus = self.bus;
         let events = bus.subscriber::<kinefuse_msgs::StreamEvent>(kinefuse_msgs::topic::EVENTS)?;

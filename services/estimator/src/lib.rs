@@ -13,7 +13,8 @@
 //! estimate carries [`estimate_status::INPUT_FAULT`]; a time gap longer than [`BRIDGE_AFTER_STEPS`] filter periods
 //! (a dropout, a restarted producer, a clock jump) is bridged by prediction-only steps at the filter
 //! period and flagged [`estimate_status::BRIDGED`]; a filter step that fails (non-finite prediction) is counted and
-//! skipped, the filter staying where it was.
+//! skipped and the filter coasts over it at constant joint speeds (`Iekf::coast`), and a gap whose
+//! prediction fails is coasted over from where the filter was.
 //!
 //! Restarts: the estimator writes its filter's whole state ([`checkpoint`]) to the file `kinefuse run`
 //! names in [`CHECKPOINT_FILE_ENV`] (or `[estimator] checkpoint-file`) every `checkpoint-interval-s` of
@@ -93,8 +94,10 @@ pub struct EstimatorStats {
     pub bridged_gaps: u64,
     /// Prediction-only steps inserted to bridge gaps (not published).
     pub bridge_steps: u64,
-    /// Filter steps that failed (epoch skipped).
+    /// Filter steps that failed (epoch skipped, the filter coasted over it).
     pub failed_steps: u64,
+    /// Gaps whose prediction failed and that were coasted over at constant speed instead.
+    pub coasted_gaps: u64,
     /// Dead iceoryx2 nodes cleaned up (killed processes).
     pub dead_nodes_cleaned: u64,
     /// Mean compute time per step, µs.

@@ -377,22 +377,7 @@ impl Node {
         }
         let gap = epoch.t_s - f.time_s();
         if gap > BRIDGE_AFTER_STEPS * dt && dt > 0.0 {
-            let steps = ((gap / dt).floor() as usize).saturating_sub(1).min(MAX_BRIDGE_STEPS);
-            let t_start = f.time_s();
-            for k in 1..=steps {
-                let t = t_start + k as f64 * dt;
-                if t >= epoch.t_s {
-                    break;
-                }
-                if f.step(t, &[]).is_err() {
-                    self.stats.failed_steps += 1;
-                    self.pending_flags |= estimate_status::STEP_FAILED;
-                    break;
-                }
-                self.stats.bridge_steps += 1;
-            }
-            self.stats.bridged_gaps += 1;
-            self.pending_flags |= estimate_status::BRIDGED;
+            self.pending_flags |= bridge(f, &self.setup, epoch.t_s, dt, &mut self.stats)?;
         }
         let start = Instant::now();
         let report = match f.step(epoch.t_s, &epoch.obs) {
@@ -401,8 +386,11 @@ impl Node {
                 self.stats.failed_steps += 1;
                 self.pending_flags |= estimate_status::STEP_FAILED;
                 if self.stats.failed_steps <= 3 {
-                    eprintln!("kinefuse-estimator: warning: step at t = {} s skipped: {e}", epoch.t_s);
+                    eprintln!("kinefuse-estimator: warning: step at t = {} s skipped (coasted over): {e}", epoch.t_s);
                 }
+                // Move on in time, so the next epoch predicts one period and not the whole span since the
+                // last good step (which would fail again and again).
+                f.coast(epoch.t_s)?;
                 return Ok(());
             }
         };
@@ -453,6 +441,32 @@ impl Node {
         p.bus.notify();
         Ok(self.stats)
     }
+}
+
+/// Bridges the gap up to the epoch at `t_epoch_s` by prediction steps at the filter period; when one fails
+/// (the dynamics diverge: a floating body without contacts falls within a fraction of a second), the
+/// filter goes back to where it was and coasts at constant speed to one period before the epoch instead.
+/// Returns the status flags to set.
+fn bridge(f: &mut Iekf, setup: &Arc<FilterSetup>, t_epoch_s: f64, dt: f64, stats: &mut EstimatorStats) -> Result<u32> {
+    let gap = t_epoch_s - f.time_s();
+    let steps = ((gap / dt).floor() as usize).saturating_sub(1).min(MAX_BRIDGE_STEPS);
+    let t_start = f.time_s();
+    let before = f.checkpoint();
+    stats.bridged_gaps += 1;
+    for k in 1..=steps {
+        let t = t_start + k as f64 * dt;
+        if t >= t_epoch_s {
+            break;
+        }
+        if f.step(t, &[]).is_err() {
+            *f = Iekf::resume(Arc::clone(setup), &before)?;
+            f.coast(t_epoch_s - dt)?;
+            stats.coasted_gaps += 1;
+            return Ok(estimate_status::BRIDGED | estimate_status::STEP_FAILED);
+        }
+        stats.bridge_steps += 1;
+    }
+    Ok(estimate_status::BRIDGED)
 }
 
 /// The input streams the estimator takes (those not ended from the start).
