@@ -106,6 +106,10 @@ pub(crate) struct Node {
     late_since: Option<Instant>,
     /// READY announcements of the streams not started yet (the producers' start-up handshake).
     announcer: Announcer,
+    /// IMU names: the config's (and whether each was heard from), and those heard that it does not have.
+    imu_names: Vec<(String, bool)>,
+    unknown_imus: Vec<String>,
+    imus_checked: bool,
 }
 
 const IMU: usize = 0;
@@ -122,6 +126,7 @@ impl Node {
         ended: [bool; 3],
         pending_flags: u32,
     ) -> Self {
+        let imu_names = set.built.imus.iter().map(|(n, _, _)| (n.clone(), false)).collect();
         Self {
             setup: Arc::new(set.built.setup.clone()),
             set,
@@ -145,6 +150,9 @@ impl Node {
             steps_here: 0,
             late_since: None,
             announcer: Announcer::new(&announced(ended)),
+            imu_names,
+            unknown_imus: Vec::new(),
+            imus_checked: false,
         }
     }
 
@@ -176,6 +184,7 @@ impl Node {
             let s = *s;
             self.stats.imu_samples += 1;
             self.announcer.started(topic::IMU);
+            self.see_imu(s.sensor.as_str());
             self.see(IMU, s.sequence, s.host_receive_ns);
             self.asm.push_imu(s.epoch, s.time_s, s.sensor.as_str(), s.gyro_radps, s.specific_force_mps2);
             if let Some(b) = &mut self.static_buf {
@@ -207,6 +216,37 @@ impl Node {
             }
         }
         Ok(())
+    }
+
+    /// Warns once per IMU name the config does not have (its samples are ignored), and once, after the first
+    /// 200 samples, about configured IMUs that sent nothing: a misspelt name in either place silently
+    /// leaves the filter with fewer sensors.
+    fn see_imu(&mut self, name: &str) {
+        match self.imu_names.iter_mut().find(|(n, _)| n == name) {
+            Some(e) => e.1 = true,
+            None if !self.unknown_imus.iter().any(|u| u == name) && self.unknown_imus.len() < 32 => {
+                let known: Vec<&str> = self.imu_names.iter().map(|(n, _)| n.as_str()).collect();
+                eprintln!(
+                    "kinefuse-estimator: warning: samples of IMU '{name}' are ignored: the estimator config has no \
+                     [[imu]] of that name (it has {}); check the names in the pipeline's [imu] source",
+                    known.join(", ")
+                );
+                self.unknown_imus.push(name.to_string());
+            }
+            None => {}
+        }
+        if !self.imus_checked && self.stats.imu_samples >= 200 {
+            self.imus_checked = true;
+            let silent: Vec<&str> = self.imu_names.iter().filter(|(_, h)| !h).map(|(n, _)| n.as_str()).collect();
+            if !silent.is_empty() {
+                eprintln!(
+                    "kinefuse-estimator: warning: no samples from the configured IMU(s) {} in the first {} IMU \
+                     samples: the filter runs without them",
+                    silent.join(", "),
+                    self.stats.imu_samples
+                );
+            }
+        }
     }
 
     fn see(&mut self, stream: usize, sequence: u64, host_receive_ns: i64) {
