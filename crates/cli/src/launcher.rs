@@ -77,7 +77,7 @@ impl Launcher {
             c.args(["service", s.kind.key()]);
             c
         };
-        cmd.args(&s.args).env("KINEFUSE_RESTART_COUNT", s.restarts.to_string());
+        cmd.args(&s.args).env(kinefuse_pipeline::driver::RESTART_COUNT_ENV, s.restarts.to_string());
         if matches!(s.kind, ServiceKind::ImuAcquisition | ServiceKind::MocapIngest) {
             cmd.env(kinefuse_pipeline::driver::RESUME_FILE_ENV, self.run_dir.join(format!("{}.origin", s.kind.key())));
         }

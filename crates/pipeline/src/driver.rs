@@ -198,9 +198,7 @@ impl<'a> Control<'a> {
         }
         // A restarted producer joins consumers that are already running: they announced their streams once,
         // at the start, and drain continuously now, so the notification below connects them at once.
-        let restarted =
-            std::env::var("KINEFUSE_RESTART_COUNT").ok().and_then(|v| v.parse::<u32>().ok()).unwrap_or(0) > 0;
-        if restarted {
+        if restart_count() > 0 {
             self.bus.notify();
             return Ok(self.sleep(opts.connect_grace));
         }
@@ -255,6 +253,15 @@ impl<'a> Control<'a> {
 /// paced sample; a restarted run reads it and resumes the recording where the wall clock says it should
 /// be instead of starting over ([`Pace::overdue`] tells which samples to skip).
 pub const RESUME_FILE_ENV: &str = "KINEFUSE_RESUME_FILE";
+
+/// Environment variable `kinefuse run` sets to a service's restart count (absent or 0: the first run).
+pub const RESTART_COUNT_ENV: &str = "KINEFUSE_RESTART_COUNT";
+
+/// This process's restart count ([`RESTART_COUNT_ENV`]; 0 when absent or unreadable).
+#[must_use]
+pub fn restart_count() -> u32 {
+    std::env::var(RESTART_COUNT_ENV).ok().and_then(|v| v.parse().ok()).unwrap_or(0)
+}
 
 /// The pacing of a replay: [`Pacer`] plus guards for times it cannot represent, and resumption after a
 /// restart (see [`RESUME_FILE_ENV`]).

@@ -59,7 +59,7 @@ pub use static_buffer::StaticBuffer;
 pub use kinefuse_msgs::estimate_status as status;
 
 /// Environment variable `kinefuse run` sets to the restart count of the service (absent or 0: first run).
-pub const RESTART_COUNT_ENV: &str = "KINEFUSE_RESTART_COUNT";
+pub use kinefuse_pipeline::driver::RESTART_COUNT_ENV;
 
 /// A checkpoint older than this (stream time before the first epoch a restarted estimator sees) is not
 /// resumed: predicting that far is worse than starting over.
@@ -159,7 +159,7 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
     let dt_s = cfg.filter.dt_s;
     let asm = Assembler::new(&built, window, assoc, pcfg.mocap.is_some(), use_joints)
         .with_clock_jump_s(kinefuse_batch::assembler::DEFAULT_CLOCK_JUMP_S.max(BRIDGE_AFTER_STEPS * dt_s));
-    let restarted = std::env::var(RESTART_COUNT_ENV).ok().and_then(|v| v.parse::<u32>().ok()).unwrap_or(0) > 0;
+    let restarted = kinefuse_pipeline::driver::restart_count() > 0;
     let hash = checkpoint::config_hash(
         &std::fs::read(&cfg_path).with_context(|| format!("reading {}", cfg_path.display()))?,
         built.setup.state_dim(),

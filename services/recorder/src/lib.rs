@@ -751,7 +751,7 @@ pub fn run(cfg: &PipelineConfig, out_dir: &Path, stop: &dyn Fn() -> bool) -> any
 /// `states.csv` (streamed, likewise) `states.part<n>.csv` before the new files are created. A first run
 /// overwrites, as before.
 fn keep_earlier_recording(out_dir: &Path) {
-    let n = std::env::var("KINEFUSE_RESTART_COUNT").ok().and_then(|v| v.parse::<u32>().ok()).unwrap_or(0);
+    let n = kinefuse_pipeline::driver::restart_count();
     if n == 0 {
         return;
     }
