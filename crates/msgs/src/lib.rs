@@ -277,6 +277,20 @@ pub struct StreamEvent {
     pub count: u64,
 }
 
+impl StreamEvent {
+    /// [`stream_event::END_OF_STREAM`] of `stream` after `count` samples (sequence numbers 0..count).
+    #[must_use]
+    pub fn end_of_stream(stream: &str, count: u64) -> Self {
+        Self {
+            schema_version: SCHEMA_VERSION,
+            kind: stream_event::END_OF_STREAM,
+            stream: Name::new(stream).unwrap_or(Name::EMPTY),
+            last_sequence: count.saturating_sub(1),
+            count,
+        }
+    }
+}
+
 /// Topic (service) names under a pipeline prefix.
 pub mod topic {
     /// IMU samples.

@@ -15,8 +15,8 @@ use kinefuse_batch::init::{StaticWindowState, apply_static_init_recording, stati
 use kinefuse_batch::reference::Reference;
 use kinefuse_estimator::{FilterSetup, Iekf};
 use kinefuse_msgs::{
-    ImuSample, JointSample, MAX_JOINTS, Marker, MarkerFrameHeader, Name, SCHEMA_VERSION, StateEstimate, StreamEvent,
-    estimate_status, monotonic_ns, stream_event, topic,
+    ImuSample, JointSample, MAX_JOINTS, Marker, MarkerFrameHeader, StateEstimate, StreamEvent, estimate_status,
+    monotonic_ns, stream_event, topic,
 };
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::Mode;
@@ -470,13 +470,7 @@ impl Node {
         stats.checkpoints_written = self.checkpoint.as_ref().map_or(0, |w| w.written);
         let us = self.compute.as_secs_f64() * 1e6;
         stats.mean_step_us = if self.steps_here > 0 { us / self.steps_here as f64 } else { 0.0 };
-        let ev = StreamEvent {
-            schema_version: SCHEMA_VERSION,
-            kind: stream_event::END_OF_STREAM,
-            stream: Name::new(topic::ESTIMATE).unwrap_or(Name::EMPTY),
-            last_sequence: stats.estimates.saturating_sub(1),
-            count: stats.estimates,
-        };
+        let ev = StreamEvent::end_of_stream(topic::ESTIMATE, stats.estimates);
         p.events_out.send_copy(ev).context("publish end of stream")?;
         p.bus.notify();
         Ok(self.stats)

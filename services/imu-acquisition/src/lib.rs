@@ -40,9 +40,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::publisher::Publisher;
-use kinefuse_msgs::{
-    ImuSample, JointSample, MAX_JOINTS, Name, SCHEMA_VERSION, StreamEvent, monotonic_ns, stream_event, topic,
-};
+use kinefuse_msgs::{ImuSample, JointSample, MAX_JOINTS, Name, SCHEMA_VERSION, StreamEvent, monotonic_ns, topic};
 use kinefuse_pipeline::PipelineError;
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::{PipelineConfig, SourceSection, Timing};
@@ -488,24 +486,12 @@ pub fn run_sources(
     stats.samples = sequence;
     stats.source_report = source.summary();
     if let Some(j) = &joints {
-        let end = StreamEvent {
-            schema_version: SCHEMA_VERSION,
-            kind: stream_event::END_OF_STREAM,
-            stream: Name::new(topic::JOINTS).unwrap_or(Name::EMPTY),
-            last_sequence: j.sequence.saturating_sub(1),
-            count: j.sequence,
-        };
+        let end = StreamEvent::end_of_stream(topic::JOINTS, j.sequence);
         events.send_copy(end).map_err(|e| Error::Ipc(format!("send END_OF_STREAM (joints): {e:?}")))?;
     }
 
     // END_OF_STREAM also after a stop request or a failing source, so consumers do not wait forever.
-    let end = StreamEvent {
-        schema_version: SCHEMA_VERSION,
-        kind: stream_event::END_OF_STREAM,
-        stream: Name::new(topic::IMU).unwrap_or(Name::EMPTY),
-        last_sequence: sequence.saturating_sub(1),
-        count: sequence,
-    };
+    let end = StreamEvent::end_of_stream(topic::IMU, sequence);
     let sent = events.send_copy(end);
     bus.notify();
     stats.duration = start.elapsed();

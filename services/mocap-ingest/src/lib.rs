@@ -29,7 +29,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::publisher::Publisher;
-use kinefuse_msgs::{Marker, MarkerFrameHeader, Name, SCHEMA_VERSION, StreamEvent, monotonic_ns, stream_event, topic};
+use kinefuse_msgs::{Marker, MarkerFrameHeader, SCHEMA_VERSION, StreamEvent, monotonic_ns, topic};
 use kinefuse_pipeline::PipelineError;
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::{MocapSection, PipelineConfig, Timing};
@@ -296,13 +296,7 @@ pub fn run_source(
     };
 
     // END_OF_STREAM also after a stop request or a failing source, so consumers do not wait forever.
-    let end = StreamEvent {
-        schema_version: SCHEMA_VERSION,
-        kind: stream_event::END_OF_STREAM,
-        stream: Name::new(topic::MOCAP).unwrap_or(Name::EMPTY),
-        last_sequence: stats.frames.saturating_sub(1),
-        count: stats.frames,
-    };
+    let end = StreamEvent::end_of_stream(topic::MOCAP, stats.frames);
     let sent = events.send_copy(end);
     bus.notify();
     stats.duration = start.elapsed();

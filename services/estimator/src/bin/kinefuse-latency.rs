@@ -156,13 +156,7 @@ fn kinefuse(prefix: &str, rate: f64, n: usize, tcma: &std::path::Path) -> (Vec<f
         }
         bus.notify();
     }
-    let e = StreamEvent {
-        schema_version: SCHEMA_VERSION,
-        kind: stream_event::END_OF_STREAM,
-        stream: Name::new(topic::IMU).unwrap(),
-        last_sequence: seq.saturating_sub(1),
-        count: seq,
-    };
+    let e = StreamEvent::end_of_stream(topic::IMU, seq);
     evp.send_copy(e).unwrap();
     bus.notify();
     est.join().unwrap();
