@@ -80,18 +80,9 @@ for name, t in rec.get("topics", {}).items():
     gaps = t.get("gaps", {})
     print(f"| {name} | {eos if eos is not None else '–'} | {t.get('count')} | {gaps.get('jumps', 0)} ({gaps.get('missing', 0)}) |")
 print(f"\nended_by = {rec.get('ended_by')}, warnings = {rec.get('warnings', [])[:3]}")
-rows = collections.defaultdict(list)
-for r in csv.DictReader(open(f"{out}/rss.csv")):
-    rows[r["process"]].append((float(r["elapsed_s"]), float(r["vmrss_kib"]) / 1024))
-print(f"\n## RSS (MiB), sampled every 10 s; slope = least squares over t >= {warmup:.0f} s")
-print("| process | samples | at warm-up end | max | last | slope MiB/min |")
-print("|---|---|---|---|---|---|")
-for p, v in rows.items():
-    w = [x for x in v if x[0] >= warmup] or v
-    n = len(w); mt = sum(t for t, _ in w) / n; mr = sum(r for _, r in w) / n
-    den = sum((t - mt) ** 2 for t, _ in w)
-    slope = 60 * sum((t - mt) * (r - mr) for t, r in w) / den if den > 0 else float("nan")
-    print(f"| {p} | {len(v)} | {w[0][1]:.1f} | {max(r for _, r in v):.1f} | {v[-1][1]:.1f} | {slope:+.3f} |")
+sys.path.insert(0, "scripts")
+import rss_table
+rss_table.main(f"{out}/rss.csv", warmup, "process", ", sampled every 10 s")
 print("\n## latency per minute (µs): total = estimate received by the probe − newest input published")
 lat = list(csv.DictReader(open(f"{out}/latency.csv")))
 print("| minute | estimates | total p50 | p99 | p99.9 | max | estimator p50 | p99 | compute p50 | p99 | gaps | fault status |")

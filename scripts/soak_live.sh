@@ -131,16 +131,8 @@ holes = [(a, b - a) for a, b in zip(times, times[1:]) if b - a > 0.015]
 dup = sum(1 for a, b in zip(times, times[1:]) if b <= a)
 print(f"\n## estimates over all states*.csv parts: {len(times)} of {rows} epochs; repeated {dup}; holes > 15 ms: "
       + ", ".join(f"{d:.2f} s at t = {t:.1f} s" for t, d in holes[:10]))
-rss = collections.defaultdict(list)
-for r in csv.DictReader(open(f"{out}/rss.csv")):
-    rss[r["process"]].append((float(r["elapsed_s"]), float(r["vmrss_kib"]) / 1024))
-print(f"\n## RSS (MiB) by service, every 5 s; slope = least squares over t >= {warmup:.0f} s")
-print("| service | samples | at warm-up end | max | last | slope MiB/min |\n|---|---|---|---|---|---|")
-for p, v in rss.items():
-    w = [x for x in v if x[0] >= warmup] or v
-    n = len(w); mt = sum(t for t, _ in w) / n; mr = sum(r for _, r in w) / n
-    den = sum((t - mt) ** 2 for t, _ in w)
-    slope = 60 * sum((t - mt) * (r - mr) for t, r in w) / den if den > 0 else float("nan")
-    print(f"| {p} | {len(v)} | {w[0][1]:.1f} | {max(r for _, r in v):.1f} | {v[-1][1]:.1f} | {slope:+.3f} |")
+sys.path.insert(0, "scripts")
+import rss_table
+rss_table.main(f"{out}/rss.csv", warmup, "service", " by service, every 5 s")
 PY
 exit "$RC"
