@@ -19,12 +19,40 @@ pub fn kinefuse(dir: &Path) -> Command {
     c
 }
 
+/// A temporary folder that removes itself when the test passes and stays (its path printed) when the
+/// test panics, so a failure can be looked at and a green run leaves nothing behind in `/tmp`.
+#[derive(Debug)]
+pub struct TempDir(PathBuf);
+
+impl std::ops::Deref for TempDir {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for TempDir {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        if std::thread::panicking() || std::env::var_os("KINEFUSE_KEEP_TEST_DIRS").is_some() {
+            eprintln!("test folder kept: {}", self.0.display());
+        } else {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
 /// A fresh temporary folder unique to this process and `tag`.
-pub fn temp_dir(tag: &str) -> PathBuf {
+pub fn temp_dir(tag: &str) -> TempDir {
     let d = std::env::temp_dir().join(format!("kinefuse-e2e-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    TempDir(d)
 }
 
 /// Two states tables (live recorder vs offline `kinefuse estimate`) equal bit for bit (NaN = NaN).
