@@ -243,14 +243,17 @@ pub fn apply_static_init_recording(
         rule.min_duration_s,
         rule.accel_band_mps2,
     )
-    .map_err(|e| err(e.to_string()))?;
+    .map_err(|e| match e {
+        StaticInitError::NoStaticWindow { .. } => BatchError::NotAtRest(format!("[initial.static] on {source}: {e}")),
+        _ => err(e.to_string()),
+    })?;
     if let Some(latest) = rule.latest_start_s
         && times[range.start] > latest
     {
-        return Err(err(format!(
+        return Err(BatchError::NotAtRest(format!("[initial.static] on {source}: {}", format_args!(
             "the first static window starts at {} s, after latest-start-s = {latest} s",
             times[range.start]
-        )));
+        ))));
     }
     let mut late = Vec::new();
     if times[range.start] > times[0] + 1.0 {

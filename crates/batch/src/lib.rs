@@ -11,6 +11,7 @@ pub mod calibrate;
 pub mod epochs;
 pub mod init;
 pub mod inputs;
+pub mod motion_init;
 pub mod output;
 pub mod reference;
 pub mod run;
@@ -34,6 +35,10 @@ pub enum BatchError {
     /// Input data missing or inconsistent.
     #[error("{0}")]
     Data(String),
+    /// `[initial.static]` found no static window (in time): the trial does not start at rest. With
+    /// `[initial.motion]` configured the run falls back to it.
+    #[error("{0}")]
+    NotAtRest(String),
     /// Writing an output failed.
     #[error("{path}: {message}")]
     Output {

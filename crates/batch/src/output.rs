@@ -69,6 +69,9 @@ pub struct Summary {
     pub x0: Vec<f64>,
     /// q0 from a static window (`[initial.static]`), when used.
     pub static_init: Option<crate::init::StaticInitReport>,
+    /// The moving-start initialisation (`[initial.motion]`), when q0 came from it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub motion_init: Option<crate::motion_init::MotionInitReport>,
     /// Whether the estimates are smoothed (`--smooth`).
     pub smoothed: bool,
     /// RMSD against the reference.
@@ -245,6 +248,7 @@ pub fn summary(o: &Outcome) -> Summary {
         zero_torque_tightened_from_s: o.release_s,
         x0: o.x0.clone(),
         static_init: o.static_init.clone(),
+        motion_init: o.motion_init.clone(),
         max_q_rmsd_deg: max(&|j| j.q_deg),
         max_tau_rmsd_nm: max(&|j| j.tau_nm),
         smoothed: r.filtered.is_some(),

@@ -181,6 +181,8 @@ pub struct Outcome {
     pub x0: Vec<f64>,
     /// The static initialisation, when q0 came from it.
     pub static_init: Option<crate::init::StaticInitReport>,
+    /// The moving-start initialisation, when q0 came from it.
+    pub motion_init: Option<crate::motion_init::MotionInitReport>,
     /// Zero-torque tightening time used, if any.
     pub release_s: Option<f64>,
     /// Things the user should know (also in `summary.json`).
@@ -253,26 +255,9 @@ pub fn estimate_config(
     };
     let t0 = first.t_s - config.filter.dt_s;
     let reference = crate::reference::build(&config, &built, &inputs.truth)?;
-    let mut x0 = built.initial.x0.clone();
-    if opts.init_from_truth || built.initial.q_from_truth {
-        for (j, s) in reference.q.iter().enumerate() {
-            let Some(s) = s else {
-                return Err(BatchError::Data(format!(
-                    "--init-from-truth: no reference angle for joint '{}' (give --truth with that column)",
-                    built.joint_names[j]
-                )));
-            };
-            x0[j] = s.at_clamped(t0);
-        }
-    }
-    let mut p0 = built.initial.p0.clone();
-    let mut static_init = None;
-    if !(opts.init_from_truth || built.initial.q_from_truth)
-        && let Some((report, w)) = crate::init::apply_static_init(&built, &inputs, window, &mut x0, &mut p0)?
-    {
-        warnings.extend(w);
-        static_init = Some(report);
-    }
+    let start = initial_state(&built, &inputs, &reference, window, &epochs, t0, opts.init_from_truth)?;
+    warnings.extend(start.warnings);
+    let (x0, p0) = (start.x0, start.p0);
     let setup = Arc::new(built.setup.clone());
     let run_options = RunOptions { smooth: opts.smooth, innovations: opts.innovations };
     let result = run_with(setup, &x0, &p0, t0, &epochs, run_options, progress)?;
@@ -292,8 +277,67 @@ pub fn estimate_config(
         rmsd,
         filter_rmsd,
         x0: x0.as_slice().to_vec(),
-        static_init,
+        static_init: start.static_init,
+        motion_init: start.motion_init,
         release_s,
         warnings,
     })
+}
+
+/// Where the run starts: x0, P0 and how they were found.
+struct Start {
+    x0: DVector<f64>,
+    p0: DMatrix<f64>,
+    static_init: Option<crate::init::StaticInitReport>,
+    motion_init: Option<crate::motion_init::MotionInitReport>,
+    warnings: Vec<String>,
+}
+
+/// x0 and P0 of the run: the config's, with q0 from the reference (`--init-from-truth`, `q-from-truth`),
+/// else from the static start (`[initial.static]`), else, or when the trial does not start at rest, from
+/// the first seconds of motion (`[initial.motion]`).
+fn initial_state(
+    built: &kinefuse_config::Built,
+    inputs: &Inputs,
+    reference: &Reference,
+    window: Window,
+    epochs: &[Epoch],
+    t0: f64,
+    init_from_truth: bool,
+) -> Result<Start, BatchError> {
+    let mut x0 = built.initial.x0.clone();
+    let mut p0 = built.initial.p0.clone();
+    let mut start = Start { x0: x0.clone(), p0: p0.clone(), static_init: None, motion_init: None, warnings: Vec::new() };
+    if init_from_truth || built.initial.q_from_truth {
+        for (j, s) in reference.q.iter().enumerate() {
+            let Some(s) = s else {
+                return Err(BatchError::Data(format!(
+                    "--init-from-truth: no reference angle for joint '{}' (give --truth with that column)",
+                    built.joint_names[j]
+                )));
+            };
+            start.x0[j] = s.at_clamped(t0);
+        }
+        return Ok(start);
+    }
+    match crate::init::apply_static_init(built, inputs, window, &mut x0, &mut p0) {
+        Ok(Some((report, w))) => {
+            start.warnings.extend(w);
+            start.static_init = Some(report);
+            (start.x0, start.p0) = (x0, p0);
+            return Ok(start);
+        }
+        Ok(None) => {}
+        Err(BatchError::NotAtRest(why)) if built.initial.motion.is_some() => {
+            start.warnings.push(format!("{why}: q0 from the first seconds of motion ([initial.motion]) instead"));
+        }
+        Err(e) => return Err(e),
+    }
+    let (mut x0, mut p0) = (start.x0.clone(), start.p0.clone());
+    if let Some((report, w)) = crate::motion_init::apply_motion_init(built, epochs, t0, &mut x0, &mut p0)? {
+        start.warnings.extend(w);
+        start.motion_init = Some(report);
+        (start.x0, start.p0) = (x0, p0);
+    }
+    Ok(start)
 }

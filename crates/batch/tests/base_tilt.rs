@@ -9,119 +9,22 @@
 
 mod common;
 
-use common::{TempDir, data, q_rmsd_after, same_bits, toml_path};
+use common::kuka::{G_LEVEL, Q0, config, trial};
+use common::{TempDir, q_rmsd_after, same_bits, toml_path};
 use kinefuse_batch::calibrate::{CalibrateOptions, calibrate};
 use kinefuse_batch::run::{EstimateOptions, Outcome, estimate};
 use kinefuse_config::AugmentKind;
 use kinefuse_estimator::BaseTilt;
 use kinefuse_estimator::so3::exp_so3;
-use kinefuse_model::{Vec3, load_urdf};
-use kinefuse_sim::{ImuSpec, SimConfig, TorqueProfile, simulate};
+use kinefuse_model::Vec3;
 
-const RATE: f64 = 100.0;
-const DURATION: f64 = 8.0;
-const GYRO_SD: f64 = 0.002;
-const ACCEL_SD: f64 = 0.015;
-/// Level model gravity: the robot hangs from the ceiling, world Y up.
-const G_LEVEL: [f64; 3] = [0.0, 9.81, 0.0];
 /// The true tilt about world X and Z, degrees.
 const TILT_DEG: [f64; 2] = [1.0, -0.6];
-/// A stable hanging pose (∂g/∂q positive definite): the sines swing about it instead of toppling.
-const Q0: [f64; 6] = [0.0, 0.5, 0.0, 0.6, 0.0, 0.5];
 
 fn tilted_gravity() -> Vec3 {
     let g0 = Vec3::from(G_LEVEL);
     let [ea, eb] = BaseTilt::axes_for(&g0).unwrap();
     exp_so3(&(ea * TILT_DEG[0].to_radians() + eb * TILT_DEG[1].to_radians())) * g0
-}
-
-/// Simulates the tilted robot (optionally at rest for the first `rest_s`) and writes the trial.
-fn trial(dir: &TempDir, rest_s: f64) -> kinefuse_sim::Trial {
-    let mut model = load_urdf(data("tcma/models/iiwa7.urdf")).unwrap().with_gravity(tilted_gravity());
-    // Light viscous friction keeps the undamped arm from pumping energy into the light wrist joints
-    // (which otherwise spin up within seconds); the estimator does not model it, its τ states absorb it.
-    model.damping = vec![0.5, 0.5, 0.2, 0.2, 0.05, 0.05];
-    let imus = (1..=6)
-        .map(|k| {
-            let name = format!("imu_link_{k}");
-            ImuSpec {
-                gyro_noise_sd_radps: GYRO_SD,
-                accel_noise_sd_mps2: ACCEL_SD,
-                ..ImuSpec::ideal(&name, &name, RATE)
-            }
-        })
-        .collect();
-    // Static holding torque g(q0) plus sines switched on after `rest_s` (a zero-order hold at the IMU rate,
-    // the filter's own process model).
-    let mut d = kinefuse_model::Data::new(&model);
-    let hold = kinefuse_model::generalized_gravity(&model, &mut d, &Q0).unwrap().clone();
-    // Amplitudes M_jj(q0) · 0.1 rad · ω_j², cosines (zero mean velocity): each joint swings ≈ 0.1 rad.
-    let m = kinefuse_model::crba(&model, &mut d, &Q0).unwrap().clone();
-    let w = [1.3, 1.9, 2.7, 2.2, 3.4, 4.1];
-    let amp: Vec<f64> = (0..6).map(|j| m[(j, j)] * 0.1 * w[j] * w[j]).collect();
-    let n = (DURATION * RATE).round() as usize;
-    let (mut time_s, mut tau) = (Vec::new(), Vec::new());
-    for k in 0..=n {
-        let t = k as f64 / RATE;
-        let on = if t < rest_s { 0.0 } else { 1.0 };
-        let v: Vec<f64> = (0..6).map(|j| hold[j] + on * amp[j] * (w[j] * (t - rest_s)).cos()).collect();
-        time_s.extend([t, t + 1.0 / RATE - 1e-9]);
-        tau.extend([v.clone(), v]);
-    }
-    let cfg = SimConfig {
-        integration_dt_s: 2.5e-4,
-        torque: TorqueProfile::Samples { time_s, tau },
-        imus,
-        seed: 11_000_011,
-        joint_damping: true,
-        ..SimConfig::new(DURATION, Q0.to_vec(), vec![0.0; 6])
-    };
-    let t = simulate(&model, &cfg).unwrap();
-    t.write_dir(&**dir).unwrap();
-    t
-}
-
-/// The estimator config for the trial in `dir`: gravity `g`, q0 = `q0` (or the static start), `extra`.
-fn config(dir: &TempDir, name: &str, g: Vec3, initial: &str, extra: &str) -> std::path::PathBuf {
-    let imus: String = (1..=6)
-        .map(|k| {
-            format!(
-                "[[imu]]\nname = \"imu_link_{k}\"\ngyro-covariance = {}\naccel-covariance = {}\n\n",
-                GYRO_SD.powi(2),
-                ACCEL_SD.powi(2)
-            )
-        })
-        .collect();
-    let q: Vec<String> = (1..=6).map(|j| format!("Rotation{}_{j} = \"q_Rotation{}_{j}\"", j - 1, j - 1)).collect();
-    let tau: Vec<String> = (1..=6).map(|j| format!("Rotation{}_{j} = \"tau_Rotation{}_{j}\"", j - 1, j - 1)).collect();
-    let text = format!(
-        r#"[model]
-urdf = {urdf}
-gravity-mps2 = [{gx:?}, {gy:?}, {gz:?}]
-[data]
-imu = "imu.csv"
-truth = ["truth.csv"]
-[filter]
-dt-s = 0.01
-start-s = 0.01
-[initial]
-{initial}
-[process-noise]
-tau = 1e-2
-{imus}
-[truth]
-q-columns = {{ {q} }}
-tau-columns = {{ {tau} }}
-{extra}
-"#,
-        urdf = toml_path(&data("tcma/models/iiwa7.urdf")),
-        gx = g.x,
-        gy = g.y,
-        gz = g.z,
-        q = q.join(", "),
-        tau = tau.join(", "),
-    );
-    dir.write(name, &text)
 }
 
 fn known_q0() -> String {
@@ -142,7 +45,7 @@ fn tilt_of(o: &Outcome) -> ([f64; 2], [f64; 2]) {
 #[test]
 fn base_tilt_is_recovered_and_tracking_returns_to_the_true_gravity_filter() {
     let dir = TempDir::new("base_tilt");
-    let truth = trial(&dir, 0.0);
+    let truth = trial(&dir, tilted_gravity(), 0.0);
     let level = Vec3::from(G_LEVEL);
     let ideal = run(&config(&dir, "ideal.toml", tilted_gravity(), &known_q0(), ""));
     let plain = run(&config(&dir, "plain.toml", level, &known_q0(), ""));
@@ -166,7 +69,7 @@ fn base_tilt_is_recovered_and_tracking_returns_to_the_true_gravity_filter() {
 #[test]
 fn base_tilt_switched_off_reproduces_the_plain_filter_bit_for_bit() {
     let dir = TempDir::new("base_tilt_off");
-    trial(&dir, 0.0);
+    trial(&dir, tilted_gravity(), 0.0);
     let level = Vec3::from(G_LEVEL);
     let plain = run(&config(&dir, "plain.toml", level, &known_q0(), ""));
     let off = run(&config(&dir, "off.toml", level, &known_q0(), "[base-tilt]\nestimate = false\nsigma0-deg = 3"));
@@ -182,7 +85,7 @@ fn base_tilt_switched_off_reproduces_the_plain_filter_bit_for_bit() {
 #[test]
 fn static_start_holds_the_vertical_joint_as_the_yaw_gauge() {
     let dir = TempDir::new("base_tilt_static");
-    let truth = trial(&dir, 1.0);
+    let truth = trial(&dir, tilted_gravity(), 1.0);
     let level = Vec3::from(G_LEVEL);
     // The static prior: q1 = 0 is the truth (the yaw reference), the others from gravity.
     let init = "q-rad = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]\np0 = { q = 1e-4, qd = 1e-4, tau = 100.0 }\n\
@@ -203,7 +106,7 @@ fn static_start_holds_the_vertical_joint_as_the_yaw_gauge() {
 #[test]
 fn calibrate_writes_the_base_tilt_and_the_estimator_applies_it() {
     let dir = TempDir::new("base_tilt_calibrate");
-    let truth = trial(&dir, 0.0);
+    let truth = trial(&dir, tilted_gravity(), 0.0);
     let level = Vec3::from(G_LEVEL);
     // Only the tilt: `[registration] imus = []` keeps calibrate from estimating the (exact) IMU mountings.
     let cfg_path =

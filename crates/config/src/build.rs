@@ -24,6 +24,8 @@ pub struct InitialState {
     pub q_from_truth: bool,
     /// q0 from a static window of the IMU data (`[initial.static]`), with the prior standard deviations.
     pub static_window: Option<(crate::schema::StaticWindowSection, Vec<f64>)>,
+    /// q0 from the first seconds of motion (`[initial.motion]`), with the prior standard deviations.
+    pub motion: Option<(crate::schema::MotionInitSection, Vec<f64>)>,
 }
 
 /// Release detection rule (see `[zero-torque.tighten.detect]`).
@@ -525,16 +527,19 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
 
     // Initial state.
     let init = &cfg.initial;
-    if init.q_from_truth && init.static_window.is_some() {
-        return Err(ConfigError::new(src, "[initial]: q-from-truth and [initial.static] exclude each other"));
+    if init.q_from_truth && (init.static_window.is_some() || init.motion.is_some()) {
+        return Err(ConfigError::new(
+            src,
+            "[initial]: q-from-truth excludes [initial.static] and [initial.motion] (q0 comes from one place)",
+        ));
     }
-    let q0 = match (&init.q_rad, init.q_from_truth || init.static_window.is_some()) {
+    let q0 = match (&init.q_rad, init.q_from_truth || init.static_window.is_some() || init.motion.is_some()) {
         (Some(q), _) => vec_len(cfg, "[initial] q-rad", q, n)?,
         (None, true) => vec![0.0; n],
         (None, false) => {
             return Err(ConfigError::new(
                 src,
-                "[initial]: give q-rad, set q-from-truth = true, or add an [initial.static] section",
+                "[initial]: give q-rad, set q-from-truth = true, or add an [initial.static] or [initial.motion] section",
             ));
         }
     };
@@ -555,6 +560,7 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         }
         None => None,
     };
+    let motion = init.motion.as_ref().map(|m| motion_init(cfg, m, n)).transpose()?;
     let qd0 = match &init.qd_radps {
         Some(v) => vec_len(cfg, "[initial] qd-radps", v, n)?,
         None => vec![0.0; n],
@@ -608,7 +614,7 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     let setup = FilterSetup::new(model, sensors, opts).map_err(|e| ConfigError::new(src, e.to_string()))?;
     let mut built = Built {
         setup,
-        initial: InitialState { x0: DVector::from_vec(x0), p0, q_from_truth: init.q_from_truth, static_window },
+        initial: InitialState { x0: DVector::from_vec(x0), p0, q_from_truth: init.q_from_truth, static_window, motion },
         imus,
         markers,
         joint_sensors,
@@ -920,4 +926,28 @@ fn lock_unobservable_axes(model: &Model, sensors: &[SensorSpec], augmented: &mut
             a.locked_axis = Some([axis_imu.x, axis_imu.y, axis_imu.z]);
         }
     }
+}
+
+/// `[initial.motion]` checked, with its per-joint prior standard deviations.
+fn motion_init(
+    cfg: &Config,
+    m: &crate::schema::MotionInitSection,
+    n: usize,
+) -> Result<(crate::schema::MotionInitSection, Vec<f64>), ConfigError> {
+    let sd = per_joint(cfg, "[initial.motion] prior-sd-rad", &m.prior_sd_rad, n)?;
+    let ok = sd.iter().all(|v| *v > 0.0 && v.is_finite())
+        && m.window_s > 0.0
+        && m.window_s.is_finite()
+        && m.passes >= 1
+        && m.iterations.is_none_or(|i| i >= 1)
+        && m.covariance_inflation >= 1.0
+        && m.covariance_inflation.is_finite();
+    if !ok {
+        return Err(ConfigError::new(
+            &cfg.source,
+            "[initial.motion]: prior-sd-rad and window-s must be > 0, passes and iterations >= 1, \
+             covariance-inflation >= 1",
+        ));
+    }
+    Ok((m.clone(), sd))
 }

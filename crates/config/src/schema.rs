@@ -315,6 +315,11 @@ pub struct InitialSection {
     /// gravity cannot observe keep it.
     #[serde(default, rename = "static")]
     pub static_window: Option<StaticWindowSection>,
+    /// Take q0 from the first seconds of motion (no reference, no rest needed): the filter from a wide prior
+    /// around `q-rad`, smoothed back to the start. With `[initial.static]` too, the static window is tried
+    /// first and this is the fallback when the trial does not start at rest.
+    #[serde(default)]
+    pub motion: Option<MotionInitSection>,
     /// Diagonal of P0 per block.
     pub p0: BlockScalars,
 }
@@ -776,6 +781,42 @@ pub struct StaticWindowSection {
     /// Also start the gyroscope biases (when estimated) at the mean gyro reading of the window.
     #[serde(default = "yes")]
     pub gyro_bias: bool,
+}
+
+/// `[initial.motion]`: q0 (and the prior means of the augmented states) from the first seconds of motion.
+#[derive(Clone, Debug, Deserialize)]
+#[serde(deny_unknown_fields, rename_all = "kebab-case")]
+pub struct MotionInitSection {
+    /// Length of the window filtered and smoothed, s (default 2).
+    #[serde(default = "motion_window")]
+    pub window_s: f64,
+    /// Prior standard deviation of each joint angle around `q-rad`, rad (default 0.5, about 29°).
+    #[serde(default = "motion_prior_sd")]
+    pub prior_sd_rad: PerJoint,
+    /// Forward–backward passes over the window, each starting from the previous one's smoothed state
+    /// (default 3).
+    #[serde(default = "motion_passes")]
+    pub passes: usize,
+    /// Gauss–Newton iterations per step during the passes (default: the larger of 5 and `[filter]
+    /// iterations`): far from the solution the first steps need more than the tracking filter.
+    pub iterations: Option<usize>,
+    /// The run's P0 of (q, q̇, τ) is the smoothed covariance times this (default 4, i.e. σ × 2), so that the
+    /// window's samples, used twice, do not count twice at full weight.
+    #[serde(default = "motion_inflation")]
+    pub covariance_inflation: f64,
+}
+
+fn motion_window() -> f64 {
+    2.0
+}
+fn motion_prior_sd() -> PerJoint {
+    PerJoint::All(0.5)
+}
+fn motion_passes() -> usize {
+    3
+}
+fn motion_inflation() -> f64 {
+    4.0
 }
 
 fn static_gyro() -> f64 {

@@ -14,7 +14,7 @@
 use nalgebra::{DMatrix, DVector};
 
 use crate::error::EstimatorError;
-use crate::iekf::History;
+use crate::iekf::{History, HistoryStep};
 use crate::setup::FilterSetup;
 
 /// One smoothed estimate.
@@ -30,58 +30,115 @@ pub struct SmoothedStep {
 
 /// Smooths a recorded [`History`]; returns one estimate per filter step, in order.
 pub fn rts_smooth(setup: &FilterSetup, history: &History) -> Result<Vec<SmoothedStep>, EstimatorError> {
-    let k_max = history.steps.len();
-    let mut out: Vec<SmoothedStep> = Vec::with_capacity(k_max);
-    let Some(last) = history.steps.last() else { return Ok(out) };
-    let n = last.x_post.len();
-    let mut xs = last.x_post.clone();
-    let mut ps = last.p_post.clone();
-    out.push(SmoothedStep { t_s: last.t_s, x: xs.clone(), variance: ps.diagonal() });
-    let mut p_pred = DMatrix::zeros(n, n);
-    let mut tmp = DMatrix::zeros(n, n);
-    for k in (0..k_max - 1).rev() {
-        let cur = &history.steps[k];
-        let next = &history.steps[k + 1];
-        if let Some((g, scale)) = &next.transition {
-            // P̌ = G P̂ Gᵀ + Q, formed exactly as the filter did.
-            tmp.gemm(1.0, g, &cur.p_post, 0.0);
-            p_pred.gemm(1.0, &tmp, &g.transpose(), 0.0);
-            match &next.process_noise_scale {
-                Some(f) => {
-                    for i in 0..n {
-                        p_pred[(i, i)] += setup.options.process_noise[i] * scale * f[i];
-                    }
-                }
-                None => {
-                    for i in 0..n {
-                        p_pred[(i, i)] += setup.options.process_noise[i] * scale;
-                    }
-                }
-            }
-            // Cᵀ = P̌⁻¹ G P̂ (P̌ and P̂ symmetric); tmp holds G P̂.
-            let chol = crate::linalg::Cholesky::of(&p_pred).ok_or_else(|| {
-                EstimatorError::Smoother(format!(
-                    "step {} (t = {} s): predicted covariance not positive definite",
-                    k + 1,
-                    next.t_s
-                ))
-            })?;
-            let ct = chol.solve(&tmp);
-            let c = ct.transpose();
-            let dx = &xs - &next.x_prior;
-            let dp = &ps - &p_pred;
-            xs = &cur.x_post + &c * dx;
-            ps = &cur.p_post + &c * dp * &ct;
-            ps = (&ps + ps.transpose()) * 0.5;
-        } else {
-            // No prediction between the two steps: the same instant, so the later (smoothed) estimate
-            // already carries all the information.
-        }
-        if xs.iter().any(|v| !v.is_finite()) {
-            return Err(EstimatorError::Smoother(format!("step {k} (t = {} s): non-finite smoothed state", cur.t_s)));
-        }
-        out.push(SmoothedStep { t_s: cur.t_s, x: xs.clone(), variance: ps.diagonal() });
-    }
+    let mut out: Vec<SmoothedStep> = Vec::with_capacity(history.steps.len());
+    backward(setup, history, &mut |t_s, x, p| out.push(SmoothedStep { t_s, x: x.clone(), variance: p.diagonal() }))?;
     out.reverse();
     Ok(out)
+}
+
+/// The smoothed initial state `(x̃₀, P̃₀)` at [`History::t0_s`]: [`rts_smooth`]'s recursion carried one step
+/// further, back through the first prediction from `(x₀, P₀)`, with the full covariance. With no steps, the
+/// initial state itself. This is what a moving-start initialisation carries into its next pass.
+pub fn smooth_to_start(
+    setup: &FilterSetup,
+    history: &History,
+) -> Result<(DVector<f64>, DMatrix<f64>), EstimatorError> {
+    let Some(first) = history.steps.first() else { return Ok((history.x0.clone(), history.p0.clone())) };
+    let mut at_first: Option<(DVector<f64>, DMatrix<f64>)> = None;
+    backward(setup, history, &mut |_, x, p| at_first = Some((x.clone(), p.clone())))?;
+    let (xs, ps) = at_first.unwrap_or_else(|| (first.x_post.clone(), first.p_post.clone()));
+    let start = Linearisation { t_s: history.t0_s, x_post: &history.x0, p_post: &history.p0 };
+    let mut work = Work::new(xs.len());
+    match rts_step(setup, &start, first, &xs, &ps, &mut work, 0)? {
+        Some(r) => Ok(r),
+        None => Ok((xs, ps)),
+    }
+}
+
+/// A filter estimate the backward pass steps to.
+struct Linearisation<'a> {
+    t_s: f64,
+    x_post: &'a DVector<f64>,
+    p_post: &'a DMatrix<f64>,
+}
+
+/// Scratch of one backward step.
+struct Work {
+    p_pred: DMatrix<f64>,
+    tmp: DMatrix<f64>,
+}
+
+impl Work {
+    fn new(n: usize) -> Self {
+        Self { p_pred: DMatrix::zeros(n, n), tmp: DMatrix::zeros(n, n) }
+    }
+}
+
+/// The backward recursion from the last step to the first; `visit(t_s, x̃, P̃)` sees every smoothed
+/// estimate, last first.
+fn backward(
+    setup: &FilterSetup,
+    history: &History,
+    visit: &mut dyn FnMut(f64, &DVector<f64>, &DMatrix<f64>),
+) -> Result<(), EstimatorError> {
+    let Some(last) = history.steps.last() else { return Ok(()) };
+    let mut xs = last.x_post.clone();
+    let mut ps = last.p_post.clone();
+    visit(last.t_s, &xs, &ps);
+    let mut work = Work::new(xs.len());
+    for k in (0..history.steps.len() - 1).rev() {
+        let cur = &history.steps[k];
+        let at = Linearisation { t_s: cur.t_s, x_post: &cur.x_post, p_post: &cur.p_post };
+        if let Some((x, p)) = rts_step(setup, &at, &history.steps[k + 1], &xs, &ps, &mut work, k + 1)? {
+            xs = x;
+            ps = p;
+        }
+        // Without a prediction between the two steps (the same instant) the later smoothed estimate
+        // already carries all the information: it passes through.
+        visit(cur.t_s, &xs, &ps);
+    }
+    Ok(())
+}
+
+/// One RTS step from the smoothed `(xs, ps)` of step `next` (index `k_next`) back to the filter estimate
+/// `cur`; `None` when `next` predicted nothing.
+fn rts_step(
+    setup: &FilterSetup,
+    cur: &Linearisation<'_>,
+    next: &HistoryStep,
+    xs: &DVector<f64>,
+    ps: &DMatrix<f64>,
+    work: &mut Work,
+    k_next: usize,
+) -> Result<Option<(DVector<f64>, DMatrix<f64>)>, EstimatorError> {
+    let Some((g, scale)) = &next.transition else { return Ok(None) };
+    let n = xs.len();
+    let Work { p_pred, tmp } = work;
+    // P̌ = G P̂ Gᵀ + Q, formed exactly as the filter did.
+    tmp.gemm(1.0, g, cur.p_post, 0.0);
+    p_pred.gemm(1.0, tmp, &g.transpose(), 0.0);
+    for i in 0..n {
+        let f = next.process_noise_scale.as_ref().map_or(1.0, |f| f[i]);
+        p_pred[(i, i)] += setup.options.process_noise[i] * scale * f;
+    }
+    // Cᵀ = P̌⁻¹ G P̂ (P̌ and P̂ symmetric); tmp holds G P̂.
+    let chol = crate::linalg::Cholesky::of(p_pred).ok_or_else(|| {
+        EstimatorError::Smoother(format!(
+            "step {k_next} (t = {} s): predicted covariance not positive definite",
+            next.t_s
+        ))
+    })?;
+    let ct = chol.solve(tmp);
+    let c = ct.transpose();
+    let x = cur.x_post + &c * (xs - &next.x_prior);
+    let p = cur.p_post + &c * (ps - &*p_pred) * &ct;
+    let p = (&p + p.transpose()) * 0.5;
+    if x.iter().any(|v| !v.is_finite()) {
+        return Err(EstimatorError::Smoother(format!(
+            "step {} (t = {} s): non-finite smoothed state",
+            k_next.saturating_sub(1),
+            cur.t_s
+        )));
+    }
+    Ok(Some((x, p)))
 }

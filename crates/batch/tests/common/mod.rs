@@ -3,6 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
+pub mod kuka;
+
 /// The repository root (`config/`, `data/`).
 pub fn repo(rel: &str) -> PathBuf {
     let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../..")).join(rel);

@@ -1,0 +1,188 @@
+//! q0 from the first seconds of motion (`[initial.motion]`): for trials that do not start at rest.
+//!
+//! The filter runs over the first `window-s` from a wide prior around `[initial] q-rad` (the augmented
+//! states keep their configured priors), and the Rauch–Tung–Striebel smoother carries what it learnt back
+//! to the start ([`kinefuse_estimator::smoother::smooth_to_start`]). Each further pass starts from the
+//! previous pass's smoothed state with the same wide prior, so the linearisation moves to the solution
+//! while the prior stays uninformative. The run then starts from the last smoothed state:
+//! * (q, q̇, τ): the smoothed mean, with the smoothed covariance times `covariance-inflation` (the window's
+//!   samples are used twice, by the initialisation and by the run);
+//! * augmented states (registration, biases, tilt, lever arms): the smoothed mean as prior mean, with the
+//!   configured prior covariance, for the same reason;
+//! * a vertical first joint (the yaw gauge: a turn of the whole model about gravity changes no IMU
+//!   reading) keeps its `[initial]` angle and `[initial.p0]` variance, unless an encoder or markers observe
+//!   it. Its smoothed value would be linearisation noise, not information.
+
+use std::sync::Arc;
+
+use kinefuse_config::Built;
+use kinefuse_config::MotionInitSection;
+use kinefuse_estimator::{BaseTilt, Iekf};
+use nalgebra::{DMatrix, DVector};
+use serde::Serialize;
+
+use crate::BatchError;
+use crate::epochs::Epoch;
+
+/// A first joint within this angle of vertical is a yaw gauge (as for the static start).
+const YAW_GAUGE_MAX_ANGLE_RAD: f64 = 0.087; // 5°
+
+/// Fewest filter steps a window must hold.
+const MIN_STEPS: usize = 10;
+
+/// What the moving-start initialisation found (in `summary.json`).
+#[derive(Clone, Debug, Serialize)]
+pub struct MotionInitReport {
+    /// Window filtered and smoothed, s (first and last epoch).
+    pub window_s: [f64; 2],
+    /// Filter steps in the window.
+    pub steps: usize,
+    /// Passes run.
+    pub passes: usize,
+    /// q0 per joint, rad.
+    pub q0_rad: Vec<f64>,
+    /// Its smoothed standard deviation per joint (before the inflation), rad.
+    pub sd_rad: Vec<f64>,
+    /// Largest change of any joint's q0 in each pass, rad: the last should be small.
+    pub max_change_rad: Vec<f64>,
+    /// Joints held as the yaw gauge.
+    pub gauge_joints: Vec<String>,
+}
+
+/// Replaces `x0` (all of it) and the (q, q̇, τ) block of `p0` by the smoothed start of the first
+/// `window-s` of `epochs` (filter from `t0_s`). Returns the report and warnings for the user.
+pub fn apply_motion_init(
+    built: &Built,
+    epochs: &[Epoch],
+    t0_s: f64,
+    x0: &mut DVector<f64>,
+    p0: &mut DMatrix<f64>,
+) -> Result<Option<(MotionInitReport, Vec<String>)>, BatchError> {
+    let Some((rule, prior_sd)) = &built.initial.motion else { return Ok(None) };
+    let err = |m: String| BatchError::Data(format!("[initial.motion]: {m}"));
+    let steps = epochs.iter().take_while(|e| e.t_s <= t0_s + rule.window_s).count();
+    if steps < MIN_STEPS {
+        return Err(err(format!(
+            "the first window-s = {} s holds {steps} filter steps; at least {MIN_STEPS} are needed",
+            rule.window_s
+        )));
+    }
+    let window = &epochs[..steps];
+    let setup = Arc::new(init_setup(built, rule));
+    let nv = built.setup.model.nv;
+    let gauge = gauge_joints(built);
+    let wide = wide_prior(p0, prior_sd, &gauge);
+    let mut x = x0.clone();
+    let mut changes = Vec::with_capacity(rule.passes);
+    let mut p_smoothed = wide.clone();
+    for pass in 0..rule.passes {
+        let (xs, ps) = forward_backward(&setup, &x, &wide, t0_s, window)
+            .map_err(|e| err(format!("pass {}: {e}", pass + 1)))?;
+        changes.push((0..nv).map(|j| (xs[j] - x[j]).abs()).fold(0.0, f64::max));
+        x = xs;
+        p_smoothed = ps;
+    }
+    for &j in &gauge {
+        x[j] = x0[j];
+    }
+    let sd_rad: Vec<f64> = (0..nv).map(|j| p_smoothed[(j, j)].max(0.0).sqrt()).collect();
+    start_covariance(p0, &p_smoothed, 3 * nv, rule.covariance_inflation, &gauge);
+    x0.copy_from(&x);
+    let report = MotionInitReport {
+        window_s: [window[0].t_s, window[steps - 1].t_s],
+        steps,
+        passes: rule.passes,
+        q0_rad: x.as_slice()[..nv].to_vec(),
+        sd_rad,
+        max_change_rad: changes,
+        gauge_joints: gauge.iter().map(|&j| built.joint_names[j].clone()).collect(),
+    };
+    let w = warnings(built, rule, &report);
+    Ok(Some((report, w)))
+}
+
+/// The filter setup of the passes: the run's, with at least `iterations` Gauss–Newton iterations.
+fn init_setup(built: &Built, rule: &MotionInitSection) -> kinefuse_estimator::FilterSetup {
+    let mut setup = built.setup.clone();
+    setup.options.max_iterations = rule.iterations.unwrap_or(setup.options.max_iterations.max(5));
+    setup
+}
+
+/// Vertical first joints no sensor observes directly: the yaw gauge.
+fn gauge_joints(built: &Built) -> Vec<usize> {
+    BaseTilt::yaw_gauge_joints(&built.setup.model, YAW_GAUGE_MAX_ANGLE_RAD)
+        .into_iter()
+        .filter(|&j| !BaseTilt::angle_observed_directly(&built.setup.sensors, j))
+        .collect()
+}
+
+/// `p0` with the joint-angle variances set to `prior_sd²` (gauge joints keep theirs) and no q cross terms.
+fn wide_prior(p0: &DMatrix<f64>, prior_sd: &[f64], gauge: &[usize]) -> DMatrix<f64> {
+    let mut p = p0.clone();
+    for (j, sd) in prior_sd.iter().enumerate().filter(|(j, _)| !gauge.contains(j)) {
+        p.row_mut(j).fill(0.0);
+        p.column_mut(j).fill(0.0);
+        p[(j, j)] = sd * sd;
+    }
+    p
+}
+
+/// One filter pass over `window` from `(x, p)` at `t0_s` with the history kept, smoothed to the start.
+fn forward_backward(
+    setup: &Arc<kinefuse_estimator::FilterSetup>,
+    x: &DVector<f64>,
+    p: &DMatrix<f64>,
+    t0_s: f64,
+    window: &[Epoch],
+) -> Result<(DVector<f64>, DMatrix<f64>), BatchError> {
+    let mut f = Iekf::new(Arc::clone(setup), x.as_slice(), p, t0_s)?;
+    f.record_history();
+    for (i, e) in window.iter().enumerate() {
+        f.step(e.t_s, &e.obs).map_err(|err| BatchError::Data(format!("step {i} (t = {} s): {err}", e.t_s)))?;
+    }
+    let history = f.take_history().ok_or_else(|| BatchError::Data("no history recorded".into()))?;
+    kinefuse_estimator::smoother::smooth_to_start(setup, &history).map_err(|e| BatchError::Data(e.to_string()))
+}
+
+/// The run's P0: the (q, q̇, τ) block (`n_dyn` states) from the smoothed covariance times `inflation`,
+/// the augmented block as configured, no cross terms between the two; gauge joints keep their row.
+fn start_covariance(p0: &mut DMatrix<f64>, smoothed: &DMatrix<f64>, n_dyn: usize, inflation: f64, gauge: &[usize]) {
+    let keep: Vec<f64> = gauge.iter().map(|&j| p0[(j, j)]).collect();
+    for i in 0..n_dyn {
+        for j in 0..p0.ncols() {
+            let v = if j < n_dyn { smoothed[(i, j)] * inflation } else { 0.0 };
+            p0[(i, j)] = v;
+            p0[(j, i)] = v;
+        }
+    }
+    for (&j, v) in gauge.iter().zip(keep) {
+        p0.row_mut(j).fill(0.0);
+        p0.column_mut(j).fill(0.0);
+        p0[(j, j)] = v;
+    }
+}
+
+/// A pass that still moved q0 by more than a degree, and the gauge joints held.
+fn warnings(built: &Built, rule: &MotionInitSection, report: &MotionInitReport) -> Vec<String> {
+    let mut w = Vec::new();
+    if let Some(last) = report.max_change_rad.last()
+        && rule.passes > 1
+        && last.to_degrees() > 1.0
+    {
+        w.push(format!(
+            "[initial.motion]: the last of {} passes still moved q0 by {:.2}° (not converged: more passes, a longer \
+             window-s or a closer q-rad prior)",
+            rule.passes,
+            last.to_degrees()
+        ));
+    }
+    for j in &report.gauge_joints {
+        let k = built.joint_names.iter().position(|n| n == j).unwrap_or(0);
+        w.push(format!(
+            "[initial.motion]: joint '{j}' is vertical, a turn about gravity no IMU sees: held at its [initial] angle \
+             {:.4} rad",
+            report.q0_rad[k]
+        ));
+    }
+    w
+}
