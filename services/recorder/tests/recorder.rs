@@ -494,8 +494,12 @@ fn echo_prints_every_sample_without_disturbing_the_recorder() {
     let two = echo_thread(Some(2));
     wait_for_subscribers(&bus, 3, &[topic::IMU, topic::EVENTS]);
     let sent: Vec<ImuSample> = (0..6).map(imu).collect();
+    // A subscriber counted in the service's dynamic config may be connected to the publisher one send later
+    // (seen on a loaded CI machine: the first sample reached 2 of 3); the topic's history then hands it the
+    // sample on connection. What counts is what each one printed or recorded, checked below.
     for m in &sent {
-        assert_eq!(p.loan_uninit().unwrap().write_payload(*m).send().unwrap(), 3);
+        let reached = p.loan_uninit().unwrap().write_payload(*m).send().unwrap();
+        assert!((1..=3).contains(&reached), "sample {} reached {reached} subscribers", m.sequence);
         bus.notify();
     }
     e.loan_uninit().unwrap().write_payload(eos("imu", 5, 6)).send().unwrap();
