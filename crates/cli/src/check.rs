@@ -26,13 +26,11 @@ pub struct CheckArgs {
     /// Reference file(s) (as `estimate --truth`); repeat for several.
     #[arg(long)]
     pub truth: Vec<PathBuf>,
-    /// Print only the findings and the summary line (not what was read).
-    #[arg(long, short)]
-    pub quiet: bool,
 }
 
-/// Runs the checks, prints the report; an error (non-zero exit) when there are errors.
-pub fn run(a: &CheckArgs) -> Result<()> {
+/// Runs the checks, prints the report (`quiet`, `-q`: only the findings and the summary line, not what was
+/// read); an error (non-zero exit) when there are errors.
+pub fn run(a: &CheckArgs, quiet: bool) -> Result<()> {
     let data = DataArgs {
         files: a.data.clone(),
         overrides: Overrides {
@@ -43,7 +41,7 @@ pub fn run(a: &CheckArgs) -> Result<()> {
         },
     };
     let mut report = kinefuse_check::check(&a.config, &data);
-    if a.quiet {
+    if quiet {
         report.inputs.clear();
     }
     println!("{report}");

@@ -101,9 +101,9 @@ pub fn run(a: &DecodeArgs) -> Result<()> {
         }
     };
     csv.out.flush().context("writing to stdout")?;
-    eprintln!("{stats}");
+    tracing::info!("{stats}");
     if let Some(n) = note {
-        eprintln!("last problem: {n}");
+        tracing::warn!("last problem: {n}");
     }
     Ok(())
 }

@@ -51,21 +51,9 @@ struct Launcher {
     dir: PathBuf,
     me: PathBuf,
     run_dir: PathBuf,
-    quiet: bool,
 }
 
 impl Launcher {
-    fn log(&self, msg: std::fmt::Arguments<'_>) {
-        if !self.quiet {
-            // One write(2) per line: the children share this stderr, and `eprintln!` writes the prefix and
-            // the message separately, so a child's output could land in the middle of the line. A pipe write
-            // of at most PIPE_BUF bytes is atomic.
-            use std::io::Write as _;
-            let line = format!("kinefuse run: {msg}\n");
-            let _ = std::io::stderr().lock().write_all(line.as_bytes());
-        }
-    }
-
     fn spawn(&self, s: &mut Service) -> Result<()> {
         let name = s.kind.binary();
         // The service binary beside `kinefuse` if installed, else `kinefuse service <name>`.
@@ -84,16 +72,18 @@ impl Launcher {
         if matches!(s.kind, ServiceKind::Estimator) {
             cmd.env(kinefuse_pipeline::config::CHECKPOINT_FILE_ENV, self.run_dir.join("estimator.checkpoint"));
         }
+        // The children log as verbosely as `kinefuse run` was asked to (and inherit RUST_LOG).
+        cmd.args(kinefuse_pipeline::log::current().to_args());
         let child = cmd.spawn().with_context(|| format!("starting {name}"))?;
         if s.restarts == 0 {
-            self.log(format_args!("started {name} (pid {})", child.id()));
+            tracing::info!("started {name} (pid {})", child.id());
         } else {
-            self.log(format_args!(
+            tracing::info!(
                 "restarted {name} (pid {}, restart {} of {})",
                 child.id(),
                 s.restarts,
                 s.policy.max_restarts
-            ));
+            );
         }
         s.child = Some(child);
         s.started = Instant::now();
@@ -103,9 +93,9 @@ impl Launcher {
     fn cleanup(&self) {
         match kinefuse_pipeline::bus::cleanup_dead_nodes() {
             Ok((0, 0)) => {}
-            Ok((n, 0)) => self.log(format_args!("removed the stale iceoryx2 resources of {n} dead node(s)")),
-            Ok((n, f)) => self.log(format_args!("cleaned {n} dead iceoryx2 node(s), {f} could not be cleaned")),
-            Err(e) => self.log(format_args!("warning: dead-node cleanup failed: {e}")),
+            Ok((n, 0)) => tracing::info!("removed the stale iceoryx2 resources of {n} dead node(s)"),
+            Ok((n, f)) => tracing::info!("cleaned {n} dead iceoryx2 node(s), {f} could not be cleaned"),
+            Err(e) => tracing::warn!("dead-node cleanup failed: {e}"),
         }
     }
 
@@ -125,7 +115,7 @@ impl Launcher {
                 if let Some(c) = &mut s.child {
                     match c.try_wait() {
                         Ok(Some(st)) => {
-                            self.log(format_args!("{} stopped ({st})", s.kind.binary()));
+                            tracing::info!("{} stopped ({st})", s.kind.binary());
                             s.child = None;
                             s.finished = true;
                         }
@@ -143,7 +133,7 @@ impl Launcher {
             if Instant::now() >= deadline {
                 for s in services.iter_mut() {
                     if let Some(mut c) = s.child.take() {
-                        self.log(format_args!("{} did not stop within {timeout:.1} s: killed", s.kind.binary()));
+                        tracing::warn!("{} did not stop within {timeout:.1} s: killed", s.kind.binary());
                         let _ = c.kill();
                         let _ = c.wait();
                         s.finished = true;
@@ -162,7 +152,7 @@ fn failed(st: &ExitStatus) -> bool {
 }
 
 /// Runs the pipeline; returns the recorder's output folder.
-pub fn run(pipeline: &Path, out: Option<&Path>, quiet: bool) -> Result<Option<PathBuf>> {
+pub fn run(pipeline: &Path, out: Option<&Path>) -> Result<Option<PathBuf>> {
     let cfg = PipelineConfig::load(pipeline)?;
     // Trap SIGINT/SIGTERM from here on (reported by `termination_requested`, polled below).
     let _ = SignalHandler::termination_requested();
@@ -197,7 +187,6 @@ pub fn run(pipeline: &Path, out: Option<&Path>, quiet: bool) -> Result<Option<Pa
         dir: bin_dir()?,
         me: std::env::current_exe().context("locating the kinefuse binary")?,
         run_dir: run_dir.clone(),
-        quiet,
     };
     // Leftovers of an earlier run that was killed would otherwise hold the services' settings.
     l.cleanup();
@@ -225,7 +214,7 @@ pub fn run(pipeline: &Path, out: Option<&Path>, quiet: bool) -> Result<Option<Pa
     while failure.is_none() {
         if SignalHandler::termination_requested() {
             interrupted = true;
-            l.log(format_args!("SIGINT/SIGTERM received: stopping the services"));
+            tracing::info!("SIGINT/SIGTERM received: stopping the services");
             break;
         }
         let now = Instant::now();
@@ -240,11 +229,12 @@ pub fn run(pipeline: &Path, out: Option<&Path>, quiet: bool) -> Result<Option<Pa
                     }
                 };
                 s.child = None;
-                l.log(format_args!(
-                    "{} exited ({st}) after {:.2} s",
-                    s.kind.binary(),
-                    s.started.elapsed().as_secs_f64()
-                ));
+                let (name, secs) = (s.kind.binary(), s.started.elapsed().as_secs_f64());
+                if failed(&st) {
+                    tracing::warn!("{name} exited ({st}) after {secs:.2} s");
+                } else {
+                    tracing::info!("{name} exited ({st}) after {secs:.2} s");
+                }
                 if !failed(&st) {
                     s.finished = true;
                     continue;
@@ -255,13 +245,13 @@ pub fn run(pipeline: &Path, out: Option<&Path>, quiet: bool) -> Result<Option<Pa
                 }
                 if s.policy.restart == Restart::OnFailure && s.restarts < s.policy.max_restarts {
                     let delay = s.policy.backoff(s.restarts + 1);
-                    l.log(format_args!(
+                    tracing::warn!(
                         "{} failed; restart {} of {} in {:.2} s",
                         s.kind.binary(),
                         s.restarts + 1,
                         s.policy.max_restarts,
                         delay.as_secs_f64()
-                    ));
+                    );
                     s.restart_at = Some(now + delay);
                 } else {
                     let why = if s.policy.restart == Restart::OnFailure {

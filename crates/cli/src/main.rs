@@ -15,6 +15,7 @@ use clap::{Args, Parser, Subcommand};
 use kinefuse_batch::epochs::Window;
 use kinefuse_batch::inputs::Overrides;
 use kinefuse_batch::run::EstimateOptions;
+use kinefuse_pipeline::log::LogArgs;
 
 #[derive(Parser)]
 #[command(
@@ -25,6 +26,8 @@ use kinefuse_batch::run::EstimateOptions;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    #[command(flatten)]
+    log: LogArgs,
 }
 
 #[derive(Subcommand)]
@@ -109,9 +112,6 @@ struct RunArgs {
     /// Output folder of the recorder (log and states.csv); overrides [recorder] out.
     #[arg(long)]
     out: Option<PathBuf>,
-    /// Less output.
-    #[arg(long, short)]
-    quiet: bool,
 }
 
 #[derive(Args)]
@@ -201,9 +201,6 @@ struct EstimateArgs {
     /// Also write report.html beside states.csv (implies --innovations; see `kinefuse report`).
     #[arg(long)]
     report: bool,
-    /// No progress bar or table.
-    #[arg(long, short)]
-    quiet: bool,
 }
 
 /// `--jacobian`.
@@ -231,7 +228,8 @@ fn parse_vec3(s: &str) -> std::result::Result<[f64; 3], String> {
     <[f64; 3]>::try_from(v).map_err(|v| format!("expected three comma-separated numbers, got {}", v.len()))
 }
 
-fn estimate(a: &EstimateArgs) -> Result<()> {
+/// `quiet` (`-q`): no progress bar, summary or table.
+fn estimate(a: &EstimateArgs, quiet: bool) -> Result<()> {
     let opts = EstimateOptions {
         overrides: Overrides {
             imu: a.imu.clone(),
@@ -245,7 +243,7 @@ fn estimate(a: &EstimateArgs) -> Result<()> {
         smooth: a.smooth,
         innovations: a.innovations || a.report,
     };
-    let show = !a.quiet && std::io::stderr().is_terminal();
+    let show = !quiet && std::io::stderr().is_terminal();
     let bar = indicatif::ProgressBar::hidden();
     if show {
         bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
@@ -281,7 +279,10 @@ fn estimate(a: &EstimateArgs) -> Result<()> {
     } else {
         None
     };
-    if !a.quiet {
+    for w in &s.warnings {
+        tracing::warn!("{w}");
+    }
+    if !quiet {
         println!(
             "{} steps over {:.2} s in {:.2} s wall ({:.1}x real time, {:.0} µs/step) -> {}",
             s.steps,
@@ -300,9 +301,6 @@ fn estimate(a: &EstimateArgs) -> Result<()> {
         }
         if let Some(t) = s.zero_torque_tightened_from_s {
             println!("zero-torque prior tightened from t = {t:.4} s");
-        }
-        for w in &s.warnings {
-            eprintln!("warning: {w}");
         }
         if let Some(p) = page {
             println!("report: {}", p.display());
@@ -337,7 +335,7 @@ fn model(a: &ModelArgs) -> Result<()> {
 }
 
 fn run_pipeline(a: &RunArgs) -> Result<()> {
-    let out = launcher::run(&a.pipeline, a.out.as_deref(), a.quiet)?;
+    let out = launcher::run(&a.pipeline, a.out.as_deref())?;
     if let Some(dir) = out {
         println!("pipeline finished; recorded estimates in {}", dir.join("states.csv").display());
         let rows = launcher::rmsd_of_recording(&a.pipeline, &dir)?;
@@ -357,17 +355,21 @@ fn service(a: &ServiceArgs) -> Result<()> {
     match a.name {
         ServiceName::ImuAcquisition => {
             let s = kinefuse_imu_acquisition::run(&cfg, &|| false)?;
-            eprintln!("{s}");
+            tracing::info!("{s}");
         }
         ServiceName::MocapIngest => {
             let s = kinefuse_mocap_ingest::run(&cfg, &|| false)?;
-            eprintln!("{s}");
+            tracing::info!("{s}");
         }
         ServiceName::Estimator => {
             let s = kinefuse_estimator_service::run(&cfg, &|| false)?;
-            eprintln!(
-                "kinefuse-estimator: {} estimates from {} IMU samples and {} marker frames, {} input gaps, {:.0} µs/step",
-                s.estimates, s.imu_samples, s.marker_frames, s.input_gaps, s.mean_step_us
+            tracing::info!(
+                "{} estimates from {} IMU samples and {} marker frames, {} input gaps, {:.0} µs/step",
+                s.estimates,
+                s.imu_samples,
+                s.marker_frames,
+                s.input_gaps,
+                s.mean_step_us
             );
         }
         ServiceName::Recorder => {
@@ -426,7 +428,7 @@ fn calibrate(a: &CalibrateArgs) -> Result<()> {
     let _ = std::fs::remove_dir_all(&scratch);
     let cal = cal?;
     for w in &cal.warnings {
-        eprintln!("warning: {w}");
+        tracing::warn!("{w}");
     }
     for s in &cal.time_offsets_from_config {
         println!("time offset of the {s} stream: set in the config, not estimated");
@@ -512,10 +514,14 @@ fn quiet_on_broken_pipe() {
 fn main() -> ExitCode {
     quiet_on_broken_pipe();
     let cli = Cli::parse();
+    match log_name(&cli.command) {
+        (name, true) => kinefuse_pipeline::log::init_service(&name, cli.log),
+        (name, false) => kinefuse_pipeline::log::init(&name, cli.log),
+    }
     let r = match &cli.command {
-        Command::Estimate(a) => estimate(a),
+        Command::Estimate(a) => estimate(a, cli.log.quiet),
         Command::Calibrate(a) => calibrate(a),
-        Command::Check(a) => check::run(a),
+        Command::Check(a) => check::run(a, cli.log.quiet),
         Command::Model(a) => model(a),
         Command::Report(a) => report::run(a),
         Command::Convert(a) => convert::run(a).map(|summary| println!("{summary}")),
@@ -529,8 +535,25 @@ fn main() -> ExitCode {
     match r {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("error: {e:#}");
+            tracing::error!("{e:#}");
             ExitCode::FAILURE
         }
+    }
+}
+
+/// The name on the diagnostic lines, and whether it is a live process whose lines carry its pid (a
+/// service as `kinefuse-<name>` like its own binary, the viewer, echo); the launcher's own lines are
+/// `kinefuse run: …`.
+fn log_name(c: &Command) -> (String, bool) {
+    let service = |s: &ServiceArgs| {
+        let name = clap::ValueEnum::to_possible_value(&s.name).map(|v| v.get_name().to_string());
+        format!("kinefuse-{}", name.unwrap_or_default())
+    };
+    match c {
+        Command::Run(_) => ("kinefuse run".into(), false),
+        Command::Service(s) => (service(s), true),
+        Command::Echo(_) => ("kinefuse echo".into(), true),
+        Command::View(_) => ("kinefuse-viewer".into(), true),
+        _ => ("kinefuse".into(), false),
     }
 }

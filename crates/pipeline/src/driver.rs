@@ -28,8 +28,6 @@ pub struct Options {
     /// itself ([`crate::ready`], the READY handshake) before falling back to [`Options::connect_grace`] with
     /// a warning (a consumer that does not announce, e.g. a foreign one; default 2 s).
     pub ready_timeout: Duration,
-    /// Progress messages on stderr (waiting for subscribers, start of publication, delivery warnings).
-    pub verbose: bool,
 }
 
 impl Default for Options {
@@ -39,7 +37,6 @@ impl Default for Options {
             linger: Duration::from_secs(2),
             connect_grace: Duration::from_millis(200),
             ready_timeout: Duration::from_secs(2),
-            verbose: false,
         }
     }
 }
@@ -183,7 +180,7 @@ impl<'a> Control<'a> {
     /// Lossless start-up once the subscribers are there: the READY handshake ([`crate::ready`]) for each
     /// `(stream, consumers)`, counting announcements made after `publisher_created_ns`. A stream whose
     /// consumers do not all announce within [`Options::ready_timeout`] starts after
-    /// [`Options::connect_grace`] instead, with a warning from `who`. A restarted producer
+    /// [`Options::connect_grace`] instead, with a warning. A restarted producer
     /// (`KINEFUSE_RESTART_COUNT` > 0: its consumers run and drain already, and announced only at their start)
     /// waits the grace period. `Ok(false)` on a stop request.
     pub fn handshake(
@@ -191,7 +188,6 @@ impl<'a> Control<'a> {
         streams: &[(&str, usize)],
         publisher_created_ns: i64,
         opts: &Options,
-        who: &str,
     ) -> Result<bool, Error> {
         if streams.iter().all(|(_, n)| *n == 0) {
             return Ok(true);
@@ -218,8 +214,8 @@ impl<'a> Control<'a> {
                 crate::ready::Ready::All => {}
                 crate::ready::Ready::Stopped => return Ok(false),
                 crate::ready::Ready::Partial(seen) => {
-                    eprintln!(
-                        "{who}: warning: {} of {wanted} consumer(s) of `{stream}` announced READY within {:.1} s (a \
+                    tracing::warn!(
+                        "{} of {wanted} consumer(s) of `{stream}` announced READY within {:.1} s (a \
                          consumer that does not announce itself, such as `kinefuse echo`?); starting after the {:.0} ms \
                          grace period",
                         seen.len(),

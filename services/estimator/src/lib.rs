@@ -177,6 +177,13 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
     let (static_buf, start) = start_of(&built, window, restarted, resumed);
     let bus = Bus::open("kinefuse-estimator", &pcfg.prefix, pcfg.mode, pcfg.buffer)?;
     let ports = Ports::open(bus, use_joints)?;
+    tracing::info!(
+        "estimating {} joint(s) from {} ({} mode{})",
+        built.setup.nv(),
+        topic::service_name(&pcfg.prefix, topic::IMU),
+        format!("{:?}", pcfg.mode).to_lowercase(),
+        if restarted { ", restarted" } else { "" }
+    );
     let settings = Settings {
         reference,
         window,
@@ -217,8 +224,8 @@ fn build_live(pcfg: &PipelineConfig, cfg: &kinefuse_config::Config, cfg_path: &P
     }
     let mut built = kinefuse_config::build(cfg, None)?;
     if built.release_s.is_none() && built.release_detect.is_some() {
-        eprintln!(
-            "kinefuse-estimator: warning: release detection needs the whole recording and is not available live; \
+        tracing::warn!(
+            "release detection needs the whole recording and is not available live; \
              set [zero-torque.tighten] from-s to tighten the zero-torque prior"
         );
     }
@@ -248,22 +255,19 @@ fn resume_from(path: &Path, hash: u64) -> Result<Option<checkpoint::Saved>> {
     match checkpoint::read(path) {
         Ok(Some(saved)) if saved.config_hash == hash => Ok(Some(saved)),
         Ok(Some(_)) => {
-            eprintln!(
-                "kinefuse-estimator: warning: restarted: the checkpoint {} was written with another config; \
+            tracing::warn!(
+                "restarted: the checkpoint {} was written with another config; \
                  starting fresh",
                 path.display()
             );
             Ok(None)
         }
         Ok(None) => {
-            eprintln!(
-                "kinefuse-estimator: warning: restarted: no checkpoint at {} yet; starting fresh",
-                path.display()
-            );
+            tracing::warn!("restarted: no checkpoint at {} yet; starting fresh", path.display());
             Ok(None)
         }
         Err(e) => {
-            eprintln!("kinefuse-estimator: warning: restarted: {e:#}; starting fresh");
+            tracing::warn!("restarted: {e:#}; starting fresh");
             Ok(None)
         }
     }
@@ -283,8 +287,8 @@ fn start_of(
     }
     let static_buf = StaticBuffer::new(built, window).filter(|_| !restarted);
     if restarted && built.initial.static_window.is_some() && static_buf.is_none() {
-        eprintln!(
-            "kinefuse-estimator: warning: restarted: [initial.static] is not applied (the static window is \
+        tracing::warn!(
+            "restarted: [initial.static] is not applied (the static window is \
              in the past); starting from [initial] q-rad"
         );
     }

@@ -11,15 +11,18 @@ struct Args {
     /// Pipeline config (TOML).
     #[arg(long)]
     pipeline: PathBuf,
+    #[command(flatten)]
+    log: kinefuse_pipeline::log::LogArgs,
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
+    kinefuse_pipeline::log::init_service("kinefuse-estimator", args.log);
     let run = || -> anyhow::Result<()> {
         let cfg = kinefuse_pipeline::config::PipelineConfig::load(&args.pipeline)?;
         let s = kinefuse_estimator_service::run(&cfg, &|| false)?;
-        eprintln!(
-            "kinefuse-estimator: {} estimates from {} IMU samples, {} marker frames and {} joint rows, {} input gaps, \
+        tracing::info!(
+            "{} estimates from {} IMU samples, {} marker frames and {} joint rows, {} input gaps, \
              {:.0} µs/step; faults {:?}; {} gaps bridged ({} prediction steps), {} failed steps, {} dead nodes cleaned",
             s.estimates,
             s.imu_samples,
@@ -38,7 +41,7 @@ fn main() -> ExitCode {
     match run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("kinefuse-estimator: error: {e:#}");
+            tracing::error!("{e:#}");
             ExitCode::FAILURE
         }
     }

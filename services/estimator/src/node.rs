@@ -226,8 +226,8 @@ impl Node {
             Some(e) => e.1 = true,
             None if !self.unknown_imus.iter().any(|u| u == name) && self.unknown_imus.len() < 32 => {
                 let known: Vec<&str> = self.imu_names.iter().map(|(n, _)| n.as_str()).collect();
-                eprintln!(
-                    "kinefuse-estimator: warning: samples of IMU '{name}' are ignored: the estimator config has no \
+                tracing::warn!(
+                    "samples of IMU '{name}' are ignored: the estimator config has no \
                      [[imu]] of that name (it has {}); check the names in the pipeline's [imu] source",
                     known.join(", ")
                 );
@@ -239,8 +239,8 @@ impl Node {
             self.imus_checked = true;
             let silent: Vec<&str> = self.imu_names.iter().filter(|(_, h)| !h).map(|(n, _)| n.as_str()).collect();
             if !silent.is_empty() {
-                eprintln!(
-                    "kinefuse-estimator: warning: no samples from the configured IMU(s) {} in the first {} IMU \
+                tracing::warn!(
+                    "no samples from the configured IMU(s) {} in the first {} IMU \
                      samples: the filter runs without them",
                     silent.join(", "),
                     self.stats.imu_samples
@@ -329,7 +329,7 @@ impl Node {
                     apply_static_init_recording(built, b.recording(), source, window, &mut x0, &mut p0)?
                 {
                     for w in &warnings {
-                        eprintln!("kinefuse-estimator: warning: {w}");
+                        tracing::warn!("{w}");
                     }
                     self.stats.static_window_s = Some(report.window_s);
                 }
@@ -369,18 +369,21 @@ impl Node {
                     let f = Iekf::resume(Arc::clone(&self.setup), &saved.filter)?;
                     self.stats.estimates = saved.estimates;
                     self.stats.resumed_from_s = Some(saved.filter.t_s);
-                    eprintln!(
-                        "kinefuse-estimator: resumed from the checkpoint at t = {:.3} s (step {}); the next epoch is \
+                    tracing::info!(
+                        "resumed from the checkpoint at t = {:.3} s (step {}); the next epoch is \
                          at {:.3} s",
-                        saved.filter.t_s, saved.filter.steps, epoch.t_s
+                        saved.filter.t_s,
+                        saved.filter.steps,
+                        epoch.t_s
                     );
                     f
                 }
                 Start::Resume(saved) => {
-                    eprintln!(
-                        "kinefuse-estimator: warning: the checkpoint at t = {:.3} s is more than {MAX_RESUME_GAP_S} s \
+                    tracing::warn!(
+                        "the checkpoint at t = {:.3} s is more than {MAX_RESUME_GAP_S} s \
                          before the stream (t = {:.3} s): starting from the configured initial state",
-                        saved.filter.t_s, epoch.t_s
+                        saved.filter.t_s,
+                        epoch.t_s
                     );
                     self.initial_filter(epoch, self.set.built.initial.x0.clone(), self.set.built.initial.p0.clone())?
                 }
@@ -426,7 +429,7 @@ impl Node {
                 self.stats.failed_steps += 1;
                 self.pending_flags |= estimate_status::STEP_FAILED;
                 if self.stats.failed_steps <= 3 {
-                    eprintln!("kinefuse-estimator: warning: step at t = {} s skipped (coasted over): {e}", epoch.t_s);
+                    tracing::warn!("step at t = {} s skipped (coasted over): {e}", epoch.t_s);
                 }
                 // Move on in time, so the next epoch predicts one period and not the whole span since the
                 // last good step (which would fail again and again).
@@ -447,6 +450,16 @@ impl Node {
         m.rows = report.rows as u32;
         m.nis = report.nis;
         m.host_publish_ns = monotonic_ns();
+        tracing::debug!(
+            seq = m.sequence,
+            t_s = epoch.t_s,
+            rows = report.rows,
+            iterations = report.iterations,
+            nis = report.nis,
+            status = m.status,
+            step_us = m.compute_ns / 1000,
+            "estimate"
+        );
         p.estimate.send_copy(m).context("publish estimate")?;
         p.bus.notify();
         self.stats.estimates += 1;

@@ -190,8 +190,8 @@ impl CanDecoding {
         }
         let ids = self.unknown_ids_text();
         let n = &self.nodes[i];
-        eprintln!(
-            "imu-acquisition: {}: WARNING: node {} @ {:#x}: {} frames and no sample: its frames do not match the \
+        tracing::warn!(
+            "{}: node {} @ {:#x}: {} frames and no sample: its frames do not match the \
              DBC (sample-start-id, signals) or its id-base{}",
             self.label,
             n.imu.as_str(),
@@ -390,20 +390,26 @@ impl LiveInput {
         b.no_ack += u64::from(e.is_no_ack());
         b.last = Some(e.description.clone());
         if e.is_bus_off() {
-            eprintln!(
-                "imu-acquisition: {}: WARNING: bus-off ({}): the controller receives nothing until it restarts \
+            tracing::warn!(
+                "{}: bus-off ({}): the controller receives nothing until it restarts \
                  (`ip link set {} type can restart-ms 100`, or down and up); error frames so far: {}",
-                self.label, e.description, self.label, b.frames
+                self.label,
+                e.description,
+                self.label,
+                b.frames
             );
         } else if e.is_restarted() {
-            eprintln!(
-                "imu-acquisition: {}: the controller restarted ({}): frames flow again; error frames so far: {}",
-                self.label, e.description, b.frames
+            tracing::info!(
+                "{}: the controller restarted ({}): frames flow again; error frames so far: {}",
+                self.label,
+                e.description,
+                b.frames
             );
         } else if b.frames == 1 {
-            eprintln!(
-                "imu-acquisition: {}: WARNING: error frame ({}); further ones are counted in the run summary",
-                self.label, e.description
+            tracing::warn!(
+                "{}: error frame ({}); further ones are counted in the run summary",
+                self.label,
+                e.description
             );
         }
     }

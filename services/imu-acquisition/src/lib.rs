@@ -169,7 +169,7 @@ impl std::fmt::Display for RunStats {
         let per = self.sensors.map(|k| format!(" × {k} IMUs")).unwrap_or_default();
         write!(
             f,
-            "imu-acquisition: {} {} samples ({} rows{per}) from {} in {:.3} s ({:.0} samples/s, {:.1} rows/s); \
+            "{} {} samples ({} rows{per}) from {} in {:.3} s ({:.0} samples/s, {:.1} rows/s); \
              waited {:.3} s for {} subscriber(s); END_OF_STREAM sent",
             if self.stopped { "stopped on request after" } else { "published" },
             self.samples,
@@ -453,8 +453,8 @@ pub fn run_sources(
     bus.notify();
 
     let mut stats = RunStats { source: source.describe(), sensors: source.sensor_count(), ..RunStats::default() };
-    if opts.verbose && plan.wait_for_subscribers > 0 {
-        eprintln!("imu-acquisition: waiting for {} subscriber(s) on {service}", plan.wait_for_subscribers);
+    if plan.wait_for_subscribers > 0 {
+        tracing::info!("waiting for {} subscriber(s) on {service}", plan.wait_for_subscribers);
     }
     let wait_start = Instant::now();
     let mut ready =
@@ -465,12 +465,12 @@ pub fn run_sources(
     if ready {
         let streams =
             [(topic::IMU, plan.wait_for_subscribers), (topic::JOINTS, if has_joints { joint_wait } else { 0 })];
-        ready = ctl.handshake(&streams, publishers_created_ns, opts, "imu-acquisition")?;
+        ready = ctl.handshake(&streams, publishers_created_ns, opts)?;
     }
     stats.waited = wait_start.elapsed();
     stats.subscribers = imu_count();
-    if opts.verbose && ready {
-        eprintln!("imu-acquisition: publishing {} on {service} ({} subscriber(s))", stats.source, stats.subscribers);
+    if ready {
+        tracing::info!("publishing {} on {service} ({} subscriber(s))", stats.source, stats.subscribers);
     }
 
     let start = Instant::now();
@@ -479,7 +479,7 @@ pub fn run_sources(
     let published = if ready {
         let mut pace = Pace::new(if source.is_replay() { plan.timing } else { Timing::AsFastAsPossible });
         let out = Out { publisher: &publisher, bus: &bus, service: &service, joint_service: &joint_service };
-        publish_epochs(source, joints.as_mut(), &out, &mut ctl, &mut pace, opts, &mut sequence, &mut stats)
+        publish_epochs(source, joints.as_mut(), &out, &mut ctl, &mut pace, &mut sequence, &mut stats)
     } else {
         Ok(())
     };
@@ -526,7 +526,6 @@ fn publish_epochs(
     out: &Out<'_>,
     ctl: &mut Control<'_>,
     pace: &mut Pace,
-    opts: &Options,
     sequence: &mut u64,
     stats: &mut RunStats,
 ) -> Result<(), Error> {
@@ -610,11 +609,8 @@ fn publish_epochs(
             let reached =
                 loaned.write_payload(sample).send().map_err(|e| Error::Ipc(format!("send on {service}: {e:?}")))?;
             if reached < stats.subscribers {
-                if stats.short_deliveries == 0 && opts.verbose {
-                    eprintln!(
-                        "imu-acquisition: WARNING: sample {} reached {reached} of {} subscriber(s)",
-                        *sequence, stats.subscribers
-                    );
+                if stats.short_deliveries == 0 {
+                    tracing::warn!("sample {} reached {reached} of {} subscriber(s)", *sequence, stats.subscribers);
                 }
                 stats.short_deliveries += 1;
             }

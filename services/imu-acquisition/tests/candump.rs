@@ -74,7 +74,6 @@ fn candump_log_of_the_bundled_trial_is_published_within_can_quantisation() {
         linger: Duration::from_secs(2),
         connect_grace: Duration::from_millis(100),
         ready_timeout: Duration::from_millis(500),
-        verbose: false,
     };
     let runner = std::thread::spawn(move || run_with(&run_cfg, &opts, &|| false));
     let r = probe.receive(|_| {}, || runner.is_finished());

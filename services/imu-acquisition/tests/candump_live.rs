@@ -31,7 +31,6 @@ fn opts() -> Options {
         linger: Duration::from_secs(2),
         connect_grace: Duration::from_millis(100),
         ready_timeout: Duration::from_millis(500),
-        verbose: false,
     }
 }
 
@@ -171,7 +170,7 @@ fn standard_input_is_read_until_the_writer_closes_it() {
     let mut child = Command::new(env!("CARGO_BIN_EXE_kinefuse-imu-acquisition"))
         .arg("--pipeline")
         .arg(&cfg.source)
-        .args(["--wait-timeout-s", "20", "-q"])
+        .args(["--wait-timeout-s", "20"])
         .stdin(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()

@@ -141,7 +141,6 @@ fn estimates_from_three_xbus_ptys_match_the_file_replay() {
         linger: Duration::from_secs(2),
         connect_grace: Duration::from_millis(100),
         ready_timeout: Duration::from_millis(500),
-        verbose: false,
     };
     let runner = std::thread::spawn(move || run_with(&run_cfg, &opts, &|| false));
     let mut slaves = Vec::new();

@@ -136,7 +136,7 @@ impl std::fmt::Display for RunStats {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "mocap-ingest: {} {} frames ({} markers, {} occluded marker observations) from {} in {:.3} s \
+            "{} {} frames ({} markers, {} occluded marker observations) from {} in {:.3} s \
              ({:.1} frames/s); waited {:.3} s for {} subscriber(s); END_OF_STREAM sent",
             if self.stopped { "stopped on request after" } else { "published" },
             self.frames,
@@ -271,26 +271,25 @@ pub fn run_source(
     bus.notify();
 
     let mut stats = RunStats { source: source.describe(), markers: source.max_markers(), ..RunStats::default() };
-    if opts.verbose && plan.wait_for_subscribers > 0 {
-        eprintln!("mocap-ingest: waiting for {} subscriber(s) on {service}", plan.wait_for_subscribers);
+    if plan.wait_for_subscribers > 0 {
+        tracing::info!("waiting for {} subscriber(s) on {service}", plan.wait_for_subscribers);
     }
     let wait_start = Instant::now();
     let mut ready = ctl.wait_for_subscribers(&service, plan.wait_for_subscribers, opts.subscriber_timeout, &count)?;
     if ready {
-        ready =
-            ctl.handshake(&[(topic::MOCAP, plan.wait_for_subscribers)], publishers_created_ns, opts, "mocap-ingest")?;
+        ready = ctl.handshake(&[(topic::MOCAP, plan.wait_for_subscribers)], publishers_created_ns, opts)?;
     }
     stats.waited = wait_start.elapsed();
     stats.subscribers = count();
-    if opts.verbose && ready {
-        eprintln!("mocap-ingest: publishing {} on {service} ({} subscriber(s))", stats.source, stats.subscribers);
+    if ready {
+        tracing::info!("publishing {} on {service} ({} subscriber(s))", stats.source, stats.subscribers);
     }
 
     let start = Instant::now();
     stats.stopped = !ready;
     let published = if ready {
         let mut pace = Pace::new(if source.is_replay() { plan.timing } else { Timing::AsFastAsPossible });
-        publish_frames(source, &publisher, &bus, &mut ctl, &mut pace, opts, &service, &mut stats)
+        publish_frames(source, &publisher, &bus, &mut ctl, &mut pace, &service, &mut stats)
     } else {
         Ok(())
     };
@@ -315,7 +314,6 @@ fn publish_frames(
     bus: &Bus,
     ctl: &mut Control<'_>,
     pace: &mut Pace,
-    opts: &Options,
     service: &str,
     stats: &mut RunStats,
 ) -> Result<(), Error> {
@@ -357,11 +355,8 @@ fn publish_frames(
             .send()
             .map_err(|e| Error::Ipc(format!("send on {service}: {e:?}")))?;
         if reached < stats.subscribers {
-            if stats.short_deliveries == 0 && opts.verbose {
-                eprintln!(
-                    "mocap-ingest: WARNING: frame {} reached {reached} of {} subscriber(s)",
-                    stats.frames, stats.subscribers
-                );
+            if stats.short_deliveries == 0 {
+                tracing::warn!("frame {} reached {reached} of {} subscriber(s)", stats.frames, stats.subscribers);
             }
             stats.short_deliveries += 1;
         }

@@ -29,9 +29,8 @@ struct Args {
     /// Lossless start-up: time left to subscribers that did not announce themselves to connect, s.
     #[arg(long, value_name = "S", default_value_t = 0.2)]
     connect_grace_s: f64,
-    /// No progress messages (the final stats are still printed).
-    #[arg(long, short)]
-    quiet: bool,
+    #[command(flatten)]
+    log: kinefuse_pipeline::log::LogArgs,
 }
 
 fn seconds(name: &str, s: f64) -> anyhow::Result<Duration> {
@@ -44,21 +43,21 @@ fn main_inner(args: &Args) -> anyhow::Result<()> {
         linger: seconds("linger-s", args.linger_s)?,
         connect_grace: seconds("connect-grace-s", args.connect_grace_s)?,
         ready_timeout: seconds("ready-timeout-s", args.ready_timeout_s)?,
-        verbose: !args.quiet,
     };
     let cfg = PipelineConfig::load(&args.pipeline)?;
     // SIGINT/SIGTERM are handled by iceoryx2 inside the run (reported through `node.wait`).
     let stats = run_with(&cfg, &opts, &|| false)?;
-    eprintln!("{stats}");
+    tracing::info!("{stats}");
     Ok(())
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
+    kinefuse_pipeline::log::init_service("kinefuse-mocap-ingest", args.log);
     match main_inner(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("kinefuse-mocap-ingest: error: {e:#}");
+            tracing::error!("{e:#}");
             ExitCode::FAILURE
         }
     }

@@ -1139,10 +1139,9 @@ impl NatnetClient {
         }
         match self.await_reply(msg::MODEL_DEF, &req)? {
             Some(d) => self.apply_model_defs(&d),
-            None => eprintln!(
-                "mocap-ingest: WARNING: {}: no model definitions; markers are named after their marker sets",
-                self.describe()
-            ),
+            None => {
+                tracing::warn!("{}: no model definitions; markers are named after their marker sets", self.describe())
+            }
         }
         Ok(())
     }
@@ -1157,7 +1156,7 @@ impl NatnetClient {
             }
             Err(e) => {
                 self.malformed += 1;
-                eprintln!("mocap-ingest: WARNING: {}: model definitions do not decode: {e}", self.describe());
+                tracing::warn!("{}: model definitions do not decode: {e}", self.describe());
             }
         }
     }
@@ -1323,7 +1322,7 @@ impl FrameSource for NatnetClient {
 impl NatnetClient {
     fn skip_malformed(&mut self, e: &DecodeError) {
         if self.malformed == 0 {
-            eprintln!("mocap-ingest: WARNING: {}: skipping a malformed datagram: {e}", self.describe());
+            tracing::warn!("{}: skipping a malformed datagram: {e}", self.describe());
         }
         self.malformed += 1;
     }

@@ -433,7 +433,7 @@ impl QtmClient {
         let xml = self.reply(&mut conn, "the XML reply to `GetParameters 3D`")?;
         let labels = parse_3d_labels(&xml);
         if !self.labels.is_empty() && labels != self.labels {
-            eprintln!("mocap-ingest: WARNING: {}: the marker labels changed on reconnection", self.host_port);
+            tracing::warn!("{}: the marker labels changed on reconnection", self.host_port);
         }
         self.labels = labels;
         self.names =
@@ -471,8 +471,8 @@ impl QtmClient {
         let mut delay = self.opts.backoff;
         let mut last = why.clone();
         for attempt in 1..=self.opts.reconnect_attempts {
-            eprintln!(
-                "mocap-ingest: {}: {last}; reconnecting in {:.1} s (attempt {attempt} of {})",
+            tracing::warn!(
+                "{}: {last}; reconnecting in {:.1} s (attempt {attempt} of {})",
                 self.host_port,
                 delay.as_secs_f64(),
                 self.opts.reconnect_attempts
@@ -541,7 +541,7 @@ impl FrameSource for QtmClient {
                 Ok(d) => d,
                 Err(e) => {
                     if self.malformed == 0 {
-                        eprintln!("mocap-ingest: WARNING: {}: skipping a malformed data packet: {e}", self.host_port);
+                        tracing::warn!("{}: skipping a malformed data packet: {e}", self.host_port);
                     }
                     self.malformed += 1;
                     continue;

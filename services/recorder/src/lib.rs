@@ -762,8 +762,8 @@ fn keep_earlier_recording(out_dir: &Path) {
         }
         let kept = out_dir.join(kept);
         match std::fs::rename(&old, &kept) {
-            Ok(()) => eprintln!("kinefuse-recorder: restart {n}: the earlier {file} is kept as {}", kept.display()),
-            Err(e) => eprintln!("kinefuse-recorder: warning: cannot keep {} as {}: {e}", old.display(), kept.display()),
+            Ok(()) => tracing::info!("restart {n}: the earlier {file} is kept as {}", kept.display()),
+            Err(e) => tracing::warn!("cannot keep {} as {}: {e}", old.display(), kept.display()),
         }
     }
 }

@@ -16,14 +16,17 @@ struct Args {
     /// Output folder (overrides `[recorder] out`).
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
+    #[command(flatten)]
+    log: kinefuse_pipeline::log::LogArgs,
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
+    kinefuse_pipeline::log::init_service("kinefuse-recorder", args.log);
     match run(&args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("kinefuse-recorder: error: {e:#}");
+            tracing::error!("{e:#}");
             ExitCode::FAILURE
         }
     }
@@ -48,11 +51,11 @@ fn run(args: &Args) -> anyhow::Result<()> {
         } else {
             String::new()
         };
-        eprintln!("{name}: {} messages{gaps}", t.count);
+        tracing::info!("{name}: {} messages{gaps}", t.count);
     }
     for w in &stats.warnings {
-        eprintln!("warning: {w}");
+        tracing::warn!("{w}");
     }
-    eprintln!("recorded into {} (ended by {:?}, {:.2} s)", out.display(), stats.ended_by, stats.wall_time_s);
+    tracing::info!("recorded into {} (ended by {:?}, {:.2} s)", out.display(), stats.ended_by, stats.wall_time_s);
     Ok(())
 }

@@ -11,14 +11,17 @@ use clap::Parser;
 struct Cli {
     #[command(flatten)]
     args: kinefuse_viewer::ViewArgs,
+    #[command(flatten)]
+    log: kinefuse_pipeline::log::LogArgs,
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    kinefuse_pipeline::log::init_service("kinefuse-viewer", cli.log);
     match kinefuse_viewer::main_with(&cli.args) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("kinefuse-viewer: error: {e:#}");
+            tracing::error!("{e:#}");
             ExitCode::FAILURE
         }
     }

@@ -68,6 +68,7 @@ impl Minute {
 }
 
 fn main() -> anyhow::Result<()> {
+    kinefuse_pipeline::log::init_service("kinefuse-soak-probe", kinefuse_pipeline::log::LogArgs::default());
     let mut pipeline = None;
     let mut out = PathBuf::from("latency.csv");
     let mut args = std::env::args().skip(1);
@@ -124,6 +125,6 @@ fn main() -> anyhow::Result<()> {
     if !minute.total_us.is_empty() {
         minute.flush(index, &mut file)?;
     }
-    eprintln!("kinefuse-soak-probe: {count} estimates, {} minute rows in {}", index + 1, out.display());
+    tracing::info!("{count} estimates, {} minute rows in {}", index + 1, out.display());
     Ok(())
 }

@@ -112,7 +112,6 @@ pub fn run_over_pty(
         linger: Duration::from_secs(2),
         connect_grace: Duration::from_millis(100),
         ready_timeout: Duration::from_millis(500),
-        verbose: false,
     };
     let runner = std::thread::spawn(move || kinefuse_imu_acquisition::run_with(&cfg, &opts, &|| false));
     let writer = play(master, bytes, Duration::from_millis(500), Duration::from_millis(500));
