@@ -208,9 +208,9 @@ pub fn static_window_state(
         Err(StaticInitError::NoStaticWindow { .. }) => {
             let newest = s.times[s.times.len() - 1];
             match rule.latest_start_s {
-                Some(l) if newest - l >= rule.min_duration_s => Err(err(format!(
-                    "no static window (every gyro norm < {} rad/s, accelerometer norms within {} m/s^2, at least \
-                     {} s long) starts before latest-start-s = {l} s (samples up to {newest} s)",
+                Some(l) if newest - l >= rule.min_duration_s => Err(BatchError::NotAtRest(format!(
+                    "[initial.static] on {source}: no static window (every gyro norm < {} rad/s, accelerometer norms \
+                     within {} m/s^2, at least {} s long) starts before latest-start-s = {l} s (samples up to {newest} s)",
                     rule.gyro_threshold_radps, rule.accel_band_mps2, rule.min_duration_s
                 ))),
                 _ => Ok(StaticWindowState::Pending),
@@ -250,10 +250,13 @@ pub fn apply_static_init_recording(
     if let Some(latest) = rule.latest_start_s
         && times[range.start] > latest
     {
-        return Err(BatchError::NotAtRest(format!("[initial.static] on {source}: {}", format_args!(
-            "the first static window starts at {} s, after latest-start-s = {latest} s",
-            times[range.start]
-        ))));
+        return Err(BatchError::NotAtRest(format!(
+            "[initial.static] on {source}: {}",
+            format_args!(
+                "the first static window starts at {} s, after latest-start-s = {latest} s",
+                times[range.start]
+            )
+        )));
     }
     let mut late = Vec::new();
     if times[range.start] > times[0] + 1.0 {

@@ -9,6 +9,7 @@
 pub mod assembler;
 pub mod calibrate;
 pub mod epochs;
+pub mod excitation;
 pub mod init;
 pub mod inputs;
 pub mod motion_init;

@@ -1,6 +1,9 @@
 //! q0 from the first seconds of motion (`[initial.motion]`): for trials that do not start at rest.
 //!
-//! The filter runs over the first `window-s` from a wide prior around `[initial] q-rad` (the augmented
+//! A first guess of the joint angles comes from the mean accelerometer readings of the first
+//! `quasi-static-s` (gravity fitted as if the body were at rest: the static solver and its multi-start
+//! search, good to the size of the accelerations over gravity). The filter then runs over the first
+//! `window-s` from a wide prior around that guess (the augmented
 //! states keep their configured priors), and the Rauch–Tung–Striebel smoother carries what it learnt back
 //! to the start ([`kinefuse_estimator::smoother::smooth_to_start`]). Each further pass starts from the
 //! previous pass's smoothed state with the same wide prior, so the linearisation moves to the solution
@@ -17,7 +20,9 @@ use std::sync::Arc;
 
 use kinefuse_config::Built;
 use kinefuse_config::MotionInitSection;
-use kinefuse_estimator::{BaseTilt, Iekf};
+use kinefuse_estimator::static_init::{JointPrior, StaticImu, StaticInitOptions, solve_static_init};
+use kinefuse_estimator::{BaseTilt, Iekf, SensorKind};
+use kinefuse_model::Vec3;
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
@@ -47,6 +52,8 @@ pub struct MotionInitReport {
     pub max_change_rad: Vec<f64>,
     /// Joints held as the yaw gauge.
     pub gauge_joints: Vec<String>,
+    /// The passes' first q guess (quasi-static fit, or `q-rad`), rad.
+    pub first_guess_rad: Vec<f64>,
 }
 
 /// Replaces `x0` (all of it) and the (q, q̇, τ) block of `p0` by the smoothed start of the first
@@ -73,11 +80,18 @@ pub fn apply_motion_init(
     let gauge = gauge_joints(built);
     let wide = wide_prior(p0, prior_sd, &gauge);
     let mut x = x0.clone();
+    let mut notes = Vec::new();
+    match quasi_static_guess(built, rule, prior_sd, window, x.as_slice()) {
+        Ok(Some(q)) => x.as_mut_slice()[..nv].copy_from_slice(&q),
+        Ok(None) => {}
+        Err(why) => notes.push(format!("[initial.motion]: no quasi-static first guess ({why}); starting from q-rad")),
+    }
+    let first_guess = x.as_slice()[..nv].to_vec();
     let mut changes = Vec::with_capacity(rule.passes);
     let mut p_smoothed = wide.clone();
     for pass in 0..rule.passes {
-        let (xs, ps) = forward_backward(&setup, &x, &wide, t0_s, window)
-            .map_err(|e| err(format!("pass {}: {e}", pass + 1)))?;
+        let (xs, ps) =
+            forward_backward(&setup, &x, &wide, t0_s, window).map_err(|e| err(format!("pass {}: {e}", pass + 1)))?;
         changes.push((0..nv).map(|j| (xs[j] - x[j]).abs()).fold(0.0, f64::max));
         x = xs;
         p_smoothed = ps;
@@ -96,9 +110,56 @@ pub fn apply_motion_init(
         sd_rad,
         max_change_rad: changes,
         gauge_joints: gauge.iter().map(|&j| built.joint_names[j].clone()).collect(),
+        first_guess_rad: first_guess,
     };
-    let w = warnings(built, rule, &report);
+    let mut w = notes;
+    w.extend(warnings(built, rule, &report));
     Ok(Some((report, w)))
+}
+
+/// The joint angles that explain the mean accelerometer readings of the first `quasi-static-s` of `window`
+/// as gravity (the static solver with the `[initial.motion]` prior, the multi-start search included);
+/// `None` when switched off. Joints gravity cannot observe keep `x0`'s angle.
+fn quasi_static_guess(
+    built: &Built,
+    rule: &MotionInitSection,
+    prior_sd: &[f64],
+    window: &[Epoch],
+    x0: &[f64],
+) -> Result<Option<Vec<f64>>, String> {
+    let model = &built.setup.model;
+    if rule.quasi_static_s <= 0.0 {
+        return Ok(None);
+    }
+    if model.nq != model.nv {
+        return Err("the model has a floating or multi-DoF joint".into());
+    }
+    let t_end = window[0].t_s + rule.quasi_static_s.min(rule.window_s);
+    let first: Vec<&Epoch> = window.iter().take_while(|e| e.t_s <= t_end).collect();
+    let mut imus = Vec::new();
+    for (name, gyro, accel) in &built.imus {
+        let Some(ai) = accel else { continue };
+        let SensorKind::Accelerometer { frame } = built.setup.sensors[*ai].kind else { continue };
+        let series = |s: usize| -> Vec<Vec3> {
+            first
+                .iter()
+                .flat_map(|e| e.obs.iter().filter(move |o| o.sensor == s))
+                .map(|o| Vec3::from(o.values))
+                .collect()
+        };
+        let f = series(*ai);
+        let w = gyro.map(series).filter(|w| w.len() == f.len()).unwrap_or_else(|| vec![Vec3::zeros(); f.len()]);
+        if f.is_empty() {
+            continue;
+        }
+        imus.push(StaticImu::from_samples(frame, &w, &f).map_err(|e| format!("IMU '{name}': {e}"))?);
+    }
+    if imus.is_empty() {
+        return Err(format!("no accelerometer sample in the first {} s", rule.quasi_static_s));
+    }
+    let prior = JointPrior { q_rad: x0[..model.nv].to_vec(), std_rad: prior_sd.to_vec() };
+    let sol = solve_static_init(model, &imus, &prior, &StaticInitOptions::default()).map_err(|e| e.to_string())?;
+    Ok(Some(sol.q0_rad))
 }
 
 /// The filter setup of the passes: the run's, with at least `iterations` Gauss–Newton iterations.

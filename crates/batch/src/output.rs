@@ -30,6 +30,10 @@ pub struct JointRmsd {
     pub joint: String,
     /// Angle RMSD, degrees; for a prismatic joint (e.g. an OpenSim pelvis translation) metres (`q_unit`).
     pub q_deg: Option<f64>,
+    /// Angle RMSD after removing the mean error (the error's standard deviation), `q_unit`: the score of a
+    /// joint whose absolute angle no sensor observes (a gauge, e.g. a vertical first joint with IMUs only),
+    /// where only its changes are information.
+    pub q_offset_removed_deg: Option<f64>,
     /// Torque RMSD, N m; for a prismatic joint the force in N (`tau_unit`).
     pub tau_nm: Option<f64>,
     /// Unit of `q_deg`: `"deg"` (revolute) or `"m"` (prismatic).
@@ -72,6 +76,9 @@ pub struct Summary {
     /// The moving-start initialisation (`[initial.motion]`), when q0 came from it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub motion_init: Option<crate::motion_init::MotionInitReport>,
+    /// Gyroscope excitation per estimated IMU rotation, and the directions held (`hold-unexcited-ratio`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub registration_excitation: Vec<crate::excitation::Excitation>,
     /// Whether the estimates are smoothed (`--smooth`).
     pub smoothed: bool,
     /// RMSD against the reference.
@@ -210,6 +217,7 @@ pub fn summary(o: &Outcome) -> Summary {
                 JointRmsd {
                     joint: name.clone(),
                     q_deg: m.q_deg[j],
+                    q_offset_removed_deg: m.q_offset_removed_deg.get(j).copied().flatten(),
                     tau_nm: m.tau_nm[j],
                     q_unit: if prismatic { "m" } else { "deg" },
                     tau_unit: if prismatic { "N" } else { "N m" },
@@ -249,6 +257,7 @@ pub fn summary(o: &Outcome) -> Summary {
         x0: o.x0.clone(),
         static_init: o.static_init.clone(),
         motion_init: o.motion_init.clone(),
+        registration_excitation: o.excitation.clone(),
         max_q_rmsd_deg: max(&|j| j.q_deg),
         max_tau_rmsd_nm: max(&|j| j.tau_nm),
         smoothed: r.filtered.is_some(),

@@ -149,6 +149,8 @@ pub fn build(cfg: &Config, built: &Built, files: &[TruthFile]) -> Result<Referen
 pub struct Rmsd {
     /// Joint angle RMSD, degrees (revolute joints; metres for prismatic) — `None` without a reference.
     pub q_deg: Vec<Option<f64>>,
+    /// Joint angle RMSD after removing the mean error (its standard deviation), as `q_deg`.
+    pub q_offset_removed_deg: Vec<Option<f64>>,
     /// Joint torque RMSD, N m.
     pub tau_nm: Vec<Option<f64>>,
     /// Samples compared per joint (angles).
@@ -161,24 +163,32 @@ pub struct Rmsd {
 #[must_use]
 pub fn rmsd(reference: &Reference, t_s: &[f64], x: &[Vec<f64>]) -> Rmsd {
     let n = reference.q.len();
-    let one = |s: &Option<Series>, idx: usize, scale: f64| -> (Option<f64>, usize) {
-        let Some(s) = s else { return (None, 0) };
-        let (mut sum, mut count) = (0.0, 0usize);
+    // (RMSD, RMSD after removing the mean error, samples).
+    let one = |s: &Option<Series>, idx: usize, scale: f64| -> (Option<f64>, Option<f64>, usize) {
+        let Some(s) = s else { return (None, None, 0) };
+        let (mut sum, mut sum2, mut count) = (0.0, 0.0, 0usize);
         for (t, xk) in t_s.iter().zip(x) {
             let r = s.at(*t);
             if r.is_finite() && xk[idx].is_finite() {
-                sum += ((xk[idx] - r) * scale).powi(2);
+                let e = (xk[idx] - r) * scale;
+                sum += e;
+                sum2 += e.powi(2);
                 count += 1;
             }
         }
-        (if count > 0 { Some((sum / count as f64).sqrt()) } else { None }, count)
+        if count == 0 {
+            return (None, None, 0);
+        }
+        let (mean, mean2) = (sum / count as f64, sum2 / count as f64);
+        (Some(mean2.sqrt()), Some((mean2 - mean * mean).max(0.0).sqrt()), count)
     };
     let mut out = Rmsd::default();
     for j in 0..n {
         let scale = if reference.revolute.get(j).copied().unwrap_or(true) { 180.0 / std::f64::consts::PI } else { 1.0 };
-        let (q, qn) = one(&reference.q[j], j, scale);
-        let (tau, tn) = one(&reference.tau[j], 2 * n + j, 1.0);
+        let (q, q_centred, qn) = one(&reference.q[j], j, scale);
+        let (tau, _, tn) = one(&reference.tau[j], 2 * n + j, 1.0);
         out.q_deg.push(q);
+        out.q_offset_removed_deg.push(q_centred);
         out.q_samples.push(qn);
         out.tau_nm.push(tau);
         out.tau_samples.push(tn);

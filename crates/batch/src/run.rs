@@ -183,6 +183,8 @@ pub struct Outcome {
     pub static_init: Option<crate::init::StaticInitReport>,
     /// The moving-start initialisation, when q0 came from it.
     pub motion_init: Option<crate::motion_init::MotionInitReport>,
+    /// The gyroscope excitation of each estimated IMU rotation (`[registration] hold-unexcited-ratio`).
+    pub excitation: Vec<crate::excitation::Excitation>,
     /// Zero-torque tightening time used, if any.
     pub release_s: Option<f64>,
     /// Things the user should know (also in `summary.json`).
@@ -208,6 +210,7 @@ pub fn estimate_config(
     let names = inputs.markers.as_ref().map(|m| m.marker_names.clone());
     let mut built = kinefuse_config::build(&config, names.as_deref())?;
     let window = opts.window_for(&config);
+    let excitation = crate::excitation::hold_unexcited_axes(&mut built, &inputs, window)?;
     // Release (zero-torque tightening) time: flag > config > detection rule.
     let mut warnings = inputs.warnings.clone();
     if let Some(measured) = &built.time_offset_measured_on {
@@ -279,6 +282,7 @@ pub fn estimate_config(
         x0: x0.as_slice().to_vec(),
         static_init: start.static_init,
         motion_init: start.motion_init,
+        excitation,
         release_s,
         warnings,
     })
@@ -307,7 +311,8 @@ fn initial_state(
 ) -> Result<Start, BatchError> {
     let mut x0 = built.initial.x0.clone();
     let mut p0 = built.initial.p0.clone();
-    let mut start = Start { x0: x0.clone(), p0: p0.clone(), static_init: None, motion_init: None, warnings: Vec::new() };
+    let mut start =
+        Start { x0: x0.clone(), p0: p0.clone(), static_init: None, motion_init: None, warnings: Vec::new() };
     if init_from_truth || built.initial.q_from_truth {
         for (j, s) in reference.q.iter().enumerate() {
             let Some(s) = s else {

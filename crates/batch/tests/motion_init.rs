@@ -20,7 +20,8 @@ fn run(path: &std::path::Path) -> Outcome {
 
 /// `[initial]` with q-rad 20° off the truth on joints 2–6 (joint 1, the yaw reference, exact), τ unknown.
 fn wrong_prior(extra: &str) -> String {
-    let q: Vec<f64> = Q0.iter().enumerate().map(|(j, q)| if j == 0 { *q } else { q + OFFSET_DEG.to_radians() }).collect();
+    let q: Vec<f64> =
+        Q0.iter().enumerate().map(|(j, q)| if j == 0 { *q } else { q + OFFSET_DEG.to_radians() }).collect();
     format!("q-rad = {q:?}\np0 = {{ q = 1e-4, qd = 1.0, tau = 100.0 }}\n{extra}")
 }
 
@@ -46,7 +47,8 @@ fn moving_start_converges_from_a_20_degree_wrong_prior() {
     let worst = |v: &[f64]| v.iter().copied().fold(0.0, f64::max);
     // The confident wrong prior starts far off (and, gravity being strong, is pulled in within a second);
     // the moving start tracks from its first step as the filter that knew q0.
-    let first_err = |o: &Outcome| (0..6).map(|j| (o.result.x[0][j] - truth.truth.q[1][j]).to_degrees().abs()).fold(0.0, f64::max);
+    let first_err =
+        |o: &Outcome| (0..6).map(|j| (o.result.x[0][j] - truth.truth.q[1][j]).to_degrees().abs()).fold(0.0, f64::max);
     assert!(first_err(&wrong) > 5.0, "wrong prior at its first step: {:.2}°", first_err(&wrong));
     assert!(first_err(&moving) < 0.5, "moving start at its first step: {:.2}°", first_err(&moving));
     assert!(worst(&r_wrong) > worst(&r_moving), "wrong prior {r_wrong:?} vs moving start {r_moving:?}");

@@ -3,7 +3,8 @@
 //! estimator config plus `[initial.static]` and `[base-tilt]` (augmented states live). The live estimator
 //! buffers until the static window is decided,
 //! solves q0 from it and runs through the held epochs: the recorded estimates equal `kinefuse estimate` on
-//! the same data bit for bit, and the offline summary reports the static initialisation.
+//! the same data bit for bit, and the offline summary reports the static initialisation. The same holds for
+//! `[initial.motion]` (q0 from the first second of motion, the live estimator holding that second back).
 #![allow(clippy::unwrap_used)]
 
 mod common;
@@ -11,17 +12,16 @@ use common::{assert_tables_bitwise_equal, kinefuse, repo, temp_dir};
 
 use std::path::{Path, PathBuf};
 
-/// config/pipeline/pendulum-estimator.toml with absolute data paths, plus `[initial.static]` and `[base-tilt]`.
-fn write_estimator_config(dir: &Path) -> PathBuf {
+const STATIC_AND_TILT: &str = "[initial.static]\ngyro-threshold-radps = 0.05\nmin-duration-s = 0.5\n\
+                               latest-start-s = 0.5\n[base-tilt]\nsigma0-deg = 2\n";
+
+/// config/pipeline/pendulum-estimator.toml with absolute data paths, plus `extra`.
+fn write_estimator_config(dir: &Path, extra: &str) -> PathBuf {
     let r = repo();
     let base = std::fs::read_to_string(r.join("config/pipeline/pendulum-estimator.toml")).unwrap();
     let data = format!("{}/", r.join("data").display());
     assert!(base.contains("\"../../data/"), "the pipeline config's data paths changed");
-    let text = format!(
-        "{}\n[initial.static]\ngyro-threshold-radps = 0.05\nmin-duration-s = 0.5\nlatest-start-s = 0.5\n\
-         [base-tilt]\nsigma0-deg = 2\n",
-        base.replace("\"../../data/", &format!("\"{data}"))
-    );
+    let text = format!("{}\n{extra}", base.replace("\"../../data/", &format!("\"{data}")));
     let p = dir.join("pendulum-static-estimator.toml");
     std::fs::write(&p, text).unwrap();
     p
@@ -58,7 +58,7 @@ out = "{out}"
 #[test]
 fn lossless_replay_with_static_init_equals_offline_estimate() {
     let dir = temp_dir("static-init");
-    let est = write_estimator_config(&dir);
+    let est = write_estimator_config(&dir, STATIC_AND_TILT);
 
     // Offline: the static window is found and used.
     let opts = kinefuse_batch::run::EstimateOptions::default();
@@ -87,4 +87,22 @@ fn lossless_replay_with_static_init_equals_offline_estimate() {
         serde_json::from_str(&std::fs::read_to_string(out.join("recorder.json")).unwrap()).unwrap();
     assert_eq!(rec["topics"]["estimate"]["count"].as_u64(), Some(live.n_rows() as u64), "{}", rec["topics"]);
     assert_eq!(rec["topics"]["estimate"]["gaps"]["missing"].as_u64(), Some(0), "{}", rec["topics"]);
+}
+
+#[test]
+fn lossless_replay_with_moving_start_equals_offline_estimate() {
+    let dir = temp_dir("motion-init");
+    let est = write_estimator_config(&dir, "[initial.motion]\nwindow-s = 1.0\npasses = 2\n");
+    let o = kinefuse_batch::run::estimate(&est, &Default::default(), &mut |_, _| {}).unwrap();
+    let mi = o.motion_init.as_ref().expect("offline run used no moving start");
+    assert!(mi.steps > 90, "{mi:?}");
+    kinefuse_batch::output::write(&dir.join("offline"), &o).unwrap();
+    let offline = kinefuse_io::read_csv_table(&dir.join("offline/states.csv")).unwrap();
+    let prefix = format!("kinefuse/test-motion-{}", std::process::id());
+    let pipeline = write_pipeline(&dir, &prefix, &est);
+    let out = dir.join("rec");
+    let status = kinefuse(&dir).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&out).status().unwrap();
+    assert!(status.success(), "kinefuse run failed: {status}");
+    let live = kinefuse_io::read_csv_table(&out.join("states.csv")).unwrap();
+    assert_tables_bitwise_equal(&live, &offline);
 }

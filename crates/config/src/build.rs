@@ -62,6 +62,8 @@ pub struct Built {
     pub joint_names: Vec<String>,
     /// Augmented states (registrations, biases) after the 3·nv joint states.
     pub augmented: Vec<AugmentedState>,
+    /// `[registration] hold-unexcited-ratio` (applied offline from the recording, `kinefuse-batch`).
+    pub registration_hold_unexcited_ratio: Option<f64>,
     /// Registration corrections applied to the model's IMU frames (from `[registration] file`).
     pub registration_applied: Vec<(String, [f64; 3])>,
     /// Lever-arm corrections applied from `[registration] file` per IMU, m (URDF IMU frame axes).
@@ -579,6 +581,9 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         return Err(ConfigError::new(src, "[initial.p0]: every variance must be finite and > 0"));
     }
     let mut augmented = augment(cfg, &imus, &mut sensors, &mut opts, &mut x0, &mut p0)?;
+    if cfg.registration.hold_unexcited_ratio.is_some_and(|r| !(r > 0.0 && r < 1.0)) {
+        return Err(ConfigError::new(src, "[registration] hold-unexcited-ratio must be in (0, 1), e.g. 0.1"));
+    }
     if cfg.registration.lock_unobservable_axis.unwrap_or(true) {
         lock_unobservable_axes(&model, &sensors, &mut augmented);
     }
@@ -622,6 +627,7 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         release_s: None,
         release_detect,
         joint_names,
+        registration_hold_unexcited_ratio: cfg.registration.hold_unexcited_ratio,
         augmented,
         registration_applied,
         lever_arm_applied,
@@ -938,6 +944,8 @@ fn motion_init(
     let ok = sd.iter().all(|v| *v > 0.0 && v.is_finite())
         && m.window_s > 0.0
         && m.window_s.is_finite()
+        && m.quasi_static_s >= 0.0
+        && m.quasi_static_s.is_finite()
         && m.passes >= 1
         && m.iterations.is_none_or(|i| i >= 1)
         && m.covariance_inflation >= 1.0
@@ -945,8 +953,8 @@ fn motion_init(
     if !ok {
         return Err(ConfigError::new(
             &cfg.source,
-            "[initial.motion]: prior-sd-rad and window-s must be > 0, passes and iterations >= 1, \
-             covariance-inflation >= 1",
+            "[initial.motion]: prior-sd-rad and window-s must be > 0, quasi-static-s >= 0, passes and \
+             iterations >= 1, covariance-inflation >= 1",
         ));
     }
     Ok((m.clone(), sd))

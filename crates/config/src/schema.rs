@@ -547,6 +547,10 @@ pub struct RegistrationSection {
     /// angle offset of the last joint and a mounting rotation about its axis differ only through the lever
     /// arm). Default true.
     pub lock_unobservable_axis: Option<bool>,
+    /// Hold each IMU's mounting rotation about the direction its gyroscope barely sees turning (the RMS
+    /// angular velocity perpendicular to it below this fraction of the largest, over the whole recording;
+    /// e.g. 0.1). Offline only (`kinefuse estimate`, `calibrate`). Default: off.
+    pub hold_unexcited_ratio: Option<f64>,
 }
 
 /// `[gyro-bias]`: an additive bias per gyroscope, `reading = ω + b`, as a random walk.
@@ -793,6 +797,11 @@ pub struct MotionInitSection {
     /// Prior standard deviation of each joint angle around `q-rad`, rad (default 0.5, about 29°).
     #[serde(default = "motion_prior_sd")]
     pub prior_sd_rad: PerJoint,
+    /// The first guess of q0: joint angles fitted to the mean accelerometer readings of the first
+    /// `quasi-static-s` seconds as if the body were at rest (gravity dominating; a slow start), s (default
+    /// 0.2; 0 = start from `q-rad`). Fixed-base chains of 1-DoF joints only; otherwise `q-rad`.
+    #[serde(default = "motion_quasi_static")]
+    pub quasi_static_s: f64,
     /// Forward–backward passes over the window, each starting from the previous one's smoothed state
     /// (default 3).
     #[serde(default = "motion_passes")]
@@ -811,6 +820,9 @@ fn motion_window() -> f64 {
 }
 fn motion_prior_sd() -> PerJoint {
     PerJoint::All(0.5)
+}
+fn motion_quasi_static() -> f64 {
+    0.2
 }
 fn motion_passes() -> usize {
     3

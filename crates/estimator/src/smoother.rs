@@ -17,6 +17,12 @@ use crate::error::EstimatorError;
 use crate::iekf::{History, HistoryStep};
 use crate::setup::FilterSetup;
 
+/// A Gaussian estimate: mean and full covariance.
+pub type Gaussian = (DVector<f64>, DMatrix<f64>);
+
+/// What the backward pass calls with each smoothed estimate: time, mean, covariance.
+type Visit<'a> = dyn FnMut(f64, &DVector<f64>, &DMatrix<f64>) + 'a;
+
 /// One smoothed estimate.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SmoothedStep {
@@ -39,12 +45,9 @@ pub fn rts_smooth(setup: &FilterSetup, history: &History) -> Result<Vec<Smoothed
 /// The smoothed initial state `(x̃₀, P̃₀)` at [`History::t0_s`]: [`rts_smooth`]'s recursion carried one step
 /// further, back through the first prediction from `(x₀, P₀)`, with the full covariance. With no steps, the
 /// initial state itself. This is what a moving-start initialisation carries into its next pass.
-pub fn smooth_to_start(
-    setup: &FilterSetup,
-    history: &History,
-) -> Result<(DVector<f64>, DMatrix<f64>), EstimatorError> {
+pub fn smooth_to_start(setup: &FilterSetup, history: &History) -> Result<Gaussian, EstimatorError> {
     let Some(first) = history.steps.first() else { return Ok((history.x0.clone(), history.p0.clone())) };
-    let mut at_first: Option<(DVector<f64>, DMatrix<f64>)> = None;
+    let mut at_first: Option<Gaussian> = None;
     backward(setup, history, &mut |_, x, p| at_first = Some((x.clone(), p.clone())))?;
     let (xs, ps) = at_first.unwrap_or_else(|| (first.x_post.clone(), first.p_post.clone()));
     let start = Linearisation { t_s: history.t0_s, x_post: &history.x0, p_post: &history.p0 };
@@ -76,11 +79,7 @@ impl Work {
 
 /// The backward recursion from the last step to the first; `visit(t_s, x̃, P̃)` sees every smoothed
 /// estimate, last first.
-fn backward(
-    setup: &FilterSetup,
-    history: &History,
-    visit: &mut dyn FnMut(f64, &DVector<f64>, &DMatrix<f64>),
-) -> Result<(), EstimatorError> {
+fn backward(setup: &FilterSetup, history: &History, visit: &mut Visit<'_>) -> Result<(), EstimatorError> {
     let Some(last) = history.steps.last() else { return Ok(()) };
     let mut xs = last.x_post.clone();
     let mut ps = last.p_post.clone();
@@ -110,7 +109,7 @@ fn rts_step(
     ps: &DMatrix<f64>,
     work: &mut Work,
     k_next: usize,
-) -> Result<Option<(DVector<f64>, DMatrix<f64>)>, EstimatorError> {
+) -> Result<Option<Gaussian>, EstimatorError> {
     let Some((g, scale)) = &next.transition else { return Ok(None) };
     let n = xs.len();
     let Work { p_pred, tmp } = work;

@@ -103,4 +103,3 @@ tau-columns = {{ {tau} }}
     );
     dir.write(name, &text)
 }
-
