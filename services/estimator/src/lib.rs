@@ -106,6 +106,8 @@ pub struct EstimatorStats {
     pub static_window_s: Option<[f64; 2]>,
     /// `[initial.static]`: epochs held back until the window was decided (then run through).
     pub static_held_epochs: u64,
+    /// Window of the moving-start initialisation (`[initial.motion]`), s, when q0 came from it.
+    pub motion_window_s: Option<[f64; 2]>,
     /// Resumed from a checkpoint taken at this stream time, s.
     pub resumed_from_s: Option<f64>,
     /// Epochs skipped because they were not newer than the filter (a resumed filter, a replay started over).
@@ -223,6 +225,13 @@ fn build_live(pcfg: &PipelineConfig, cfg: &kinefuse_config::Config, cfg_path: &P
         );
     }
     let mut built = kinefuse_config::build(cfg, None)?;
+    if built.registration_hold_unexcited_ratio.is_some() {
+        bail!(
+            "{}: [registration] hold-unexcited-ratio needs the whole recording and is offline only: run kinefuse \
+             calibrate on a recording and load its registration.toml live with [registration] file",
+            cfg_path.display()
+        );
+    }
     if built.release_s.is_none() && built.release_detect.is_some() {
         tracing::warn!(
             "release detection needs the whole recording and is not available live; \
@@ -292,7 +301,16 @@ fn start_of(
              in the past); starting from [initial] q-rad"
         );
     }
-    let start = static_buf.is_none().then(|| Start::Initial(built.initial.x0.clone(), built.initial.p0.clone()));
+    if restarted && built.initial.motion.is_some() {
+        tracing::warn!(
+            "restarted: [initial.motion] is not applied (the start of the motion is in the past); starting from \
+             [initial] q-rad"
+        );
+    }
+    // [initial.motion] without a static rule: the node holds the epochs of its window (Node::new).
+    let motion_pending = built.initial.motion.is_some() && !restarted;
+    let start = (static_buf.is_none() && !motion_pending)
+        .then(|| Start::Initial(built.initial.x0.clone(), built.initial.p0.clone()));
     (static_buf, start)
 }
 

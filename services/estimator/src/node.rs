@@ -9,9 +9,11 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
+use kinefuse_batch::BatchError;
 use kinefuse_batch::assembler::Assembler;
 use kinefuse_batch::epochs::{Epoch, Window};
 use kinefuse_batch::init::{StaticWindowState, apply_static_init_recording, static_window_state};
+use kinefuse_batch::motion_init::apply_motion_init;
 use kinefuse_batch::reference::Reference;
 use kinefuse_estimator::{FilterSetup, Iekf};
 use kinefuse_msgs::{
@@ -85,8 +87,10 @@ pub(crate) struct Node {
     setup: Arc<FilterSetup>,
     asm: Assembler,
     static_buf: Option<StaticBuffer>,
-    /// Epochs held back until the static window is decided.
+    /// Epochs held back until the static window is decided (or the moving start's window is complete).
     held: Vec<Epoch>,
+    /// `[initial.motion]` is still to run on the held epochs.
+    motion_pending: bool,
     start: Option<Start>,
     filter: Option<Iekf>,
     checkpoint: Option<Writer>,
@@ -127,7 +131,9 @@ impl Node {
         pending_flags: u32,
     ) -> Self {
         let imu_names = set.built.imus.iter().map(|(n, _, _)| (n.clone(), false)).collect();
+        let motion_pending = static_buf.is_none() && start.is_none() && set.built.initial.motion.is_some();
         Self {
+            motion_pending,
             setup: Arc::new(set.built.setup.clone()),
             set,
             asm,
@@ -312,6 +318,9 @@ impl Node {
         if self.static_buf.is_some() {
             self.hold_for_static_window(&mut ready)?;
         }
+        if self.motion_pending {
+            self.hold_for_motion_window(&mut ready)?;
+        }
         Ok(ready)
     }
 
@@ -323,11 +332,21 @@ impl Node {
         let (window, source) = (self.set.window, &self.set.static_source);
         let ended = self.ended[IMU] || b.past_end();
         if ended || b.check_due() {
-            if static_window_state(built, b.recording(), source, window, ended)? == StaticWindowState::Decided {
+            let state = static_window_state(built, b.recording(), source, window, ended);
+            if let Err(BatchError::NotAtRest(why)) = &state
+                && built.initial.motion.is_some()
+            {
+                return Ok(self.fall_back_to_motion(why.clone(), ready));
+            }
+            if state? == StaticWindowState::Decided {
                 let (mut x0, mut p0) = (built.initial.x0.clone(), built.initial.p0.clone());
-                if let Some((report, warnings)) =
-                    apply_static_init_recording(built, b.recording(), source, window, &mut x0, &mut p0)?
+                let solved = apply_static_init_recording(built, b.recording(), source, window, &mut x0, &mut p0);
+                if let Err(BatchError::NotAtRest(why)) = &solved
+                    && built.initial.motion.is_some()
                 {
+                    return Ok(self.fall_back_to_motion(why.clone(), ready));
+                }
+                if let Some((report, warnings)) = solved? {
                     for w in &warnings {
                         tracing::warn!("{w}");
                     }
@@ -349,6 +368,41 @@ impl Node {
             }
         }
         self.held.append(ready);
+        Ok(())
+    }
+
+    /// The trial does not start at rest: `[initial.motion]` takes over with the epochs held so far.
+    fn fall_back_to_motion(&mut self, why: String, ready: &mut Vec<Epoch>) {
+        tracing::warn!("{why}: q0 from the first seconds of motion ([initial.motion]) instead");
+        self.static_buf = None;
+        self.motion_pending = true;
+        self.held.append(ready);
+    }
+
+    /// `[initial.motion]`: holds the epochs back until they cover its window (or the IMU stream ended),
+    /// then finds (x₀, P₀) on them exactly as offline and releases them.
+    fn hold_for_motion_window(&mut self, ready: &mut Vec<Epoch>) -> Result<()> {
+        self.held.append(ready);
+        let built = &self.set.built;
+        let (Some((rule, _)), Some(first), Some(last)) = (&built.initial.motion, self.held.first(), self.held.last())
+        else {
+            return Ok(());
+        };
+        let t0 = first.t_s - self.set.dt_s;
+        if !(last.t_s > t0 + rule.window_s || self.ended[IMU]) {
+            return Ok(());
+        }
+        let (mut x0, mut p0) = (built.initial.x0.clone(), built.initial.p0.clone());
+        if let Some((report, warnings)) = apply_motion_init(built, &self.held, t0, &mut x0, &mut p0)? {
+            for w in &warnings {
+                tracing::warn!("{w}");
+            }
+            self.stats.motion_window_s = Some(report.window_s);
+        }
+        self.start = Some(Start::Initial(x0, p0));
+        self.motion_pending = false;
+        self.stats.static_held_epochs = self.held.len() as u64;
+        *ready = std::mem::take(&mut self.held);
         Ok(())
     }
 
@@ -472,7 +526,7 @@ impl Node {
 
     /// Every input ended and everything was processed.
     pub fn finished(&self) -> bool {
-        self.ended.iter().all(|e| *e) && self.asm.is_drained() && self.static_buf.is_none()
+        self.ended.iter().all(|e| *e) && self.asm.is_drained() && self.static_buf.is_none() && !self.motion_pending
     }
 
     /// Publishes the estimator's END_OF_STREAM and returns what the run did.
