@@ -71,6 +71,9 @@ run kuka-imu config/tcma/kuka-imu.toml T1 "${k1[@]}"
 run kuka-imu+smooth config/tcma/kuka-imu.toml T1 "${k1[@]}" --smooth
 run kuka-imu+registration+smooth config/tcma/kuka-imu-registration.toml T1 "${k1[@]}" --smooth
 run kuka-imu+registration+tilt+smooth "$OUT/configs/kuka-imu-registration-tilt.toml" T1 "${k1[@]}" --smooth
+# No encoder information at all (issue #18): T1 moves from its first sample, so q0 comes from [initial.motion].
+run kuka-imu-selfcal config/tcma/kuka-imu-selfcal.toml T1 "${k1[@]}"
+run kuka-imu-selfcal+smooth config/tcma/kuka-imu-selfcal.toml T1 "${k1[@]}" --smooth
 for t in 2 3; do
   k=(--imu "$TCMA/trials/kuka_T$t/imu.csv" --truth "$TCMA/trials/kuka_T$t/encoders.csv")
   run kuka-imu config/tcma/kuka-imu.toml "T$t" "${k[@]}"
