@@ -51,6 +51,7 @@ struct Launcher {
     dir: PathBuf,
     me: PathBuf,
     run_dir: PathBuf,
+    clock: kinefuse_pipeline::config::Clock,
 }
 
 impl Launcher {
@@ -65,7 +66,9 @@ impl Launcher {
             c.args(["service", s.kind.key()]);
             c
         };
-        cmd.args(&s.args).env(kinefuse_pipeline::driver::RESTART_COUNT_ENV, s.restarts.to_string());
+        cmd.args(&s.args)
+            .env(kinefuse_pipeline::driver::RESTART_COUNT_ENV, s.restarts.to_string())
+            .env(kinefuse_msgs::CLOCK_ENV, self.clock.env_value());
         if matches!(s.kind, ServiceKind::ImuAcquisition | ServiceKind::MocapIngest) {
             cmd.env(kinefuse_pipeline::driver::RESUME_FILE_ENV, self.run_dir.join(format!("{}.origin", s.kind.key())));
         }
@@ -147,39 +150,80 @@ impl Launcher {
     }
 }
 
+/// How long the tunnel keeps running after the other services of its host finished: what they sent last
+/// (end-of-stream events) still crosses to the other hosts.
+const TUNNEL_LINGER: Duration = Duration::from_secs(2);
+
+/// Stops the tunnel (SIGTERM, SIGKILL after its stop timeout) once every other service of this host has
+/// finished for [`TUNNEL_LINGER`]; a tunnel never ends by itself.
+fn stop_idle_tunnel(services: &mut [Service], idle_since: &mut Option<Instant>) {
+    let others_done = services.iter().all(|s| s.kind == ServiceKind::Tunnel || s.finished);
+    let Some(t) = services.iter_mut().find(|s| s.kind == ServiceKind::Tunnel && !s.finished) else { return };
+    if !others_done {
+        return;
+    }
+    if idle_since.get_or_insert_with(Instant::now).elapsed() < TUNNEL_LINGER {
+        return;
+    }
+    t.restart_at = None;
+    t.finished = true;
+    let Some(mut c) = t.child.take() else { return };
+    tracing::info!("the other services of this host finished: stopping {}", t.kind.binary());
+    let _ = Process::from_pid(ProcessId::new(c.id() as _)).send_signal(Signal::Terminate);
+    let deadline = Instant::now() + Duration::from_secs_f64(t.policy.stop_timeout_s);
+    while Instant::now() < deadline && matches!(c.try_wait(), Ok(None)) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    if matches!(c.try_wait(), Ok(None)) {
+        let _ = c.kill();
+    }
+    let _ = c.wait();
+}
+
 fn failed(st: &ExitStatus) -> bool {
     !st.success()
 }
 
-/// Runs the pipeline; returns the recorder's output folder.
-pub fn run(pipeline: &Path, out: Option<&Path>) -> Result<Option<PathBuf>> {
-    let cfg = PipelineConfig::load(pipeline)?;
-    // Trap SIGINT/SIGTERM from here on (reported by `termination_requested`, polled below).
-    let _ = SignalHandler::termination_requested();
-    let mut plan: Vec<(ServiceKind, Vec<String>)> = Vec::new();
+/// Services to start, each with its arguments.
+type Plan = Vec<(ServiceKind, Vec<String>)>;
+
+/// The services to start and their arguments, tunnel first, then consumers before producers (producers
+/// wait for their subscribers).
+fn plan(cfg: &PipelineConfig, pipeline: &Path, out_dir: Option<&Path>, host: Option<&str>) -> Result<Plan> {
     let p = pipeline.display().to_string();
-    let out_dir = cfg.recorder.as_ref().map(|r| out.map_or_else(|| cfg.resolve(&r.out), Path::to_path_buf));
-    // Consumers first; producers wait for their subscribers.
-    if cfg.recorder.is_some() {
-        let mut a = vec!["--pipeline".to_string(), p.clone()];
-        if let Some(o) = &out_dir {
-            a.push("--out".into());
-            a.push(o.display().to_string());
-        }
-        plan.push((ServiceKind::Recorder, a));
-    }
-    if cfg.estimator.is_some() {
-        plan.push((ServiceKind::Estimator, vec!["--pipeline".into(), p.clone()]));
-    }
-    if cfg.mocap.is_some() {
-        plan.push((ServiceKind::MocapIngest, vec!["--pipeline".into(), p.clone()]));
-    }
-    if cfg.imu.is_some() {
-        plan.push((ServiceKind::ImuAcquisition, vec!["--pipeline".into(), p.clone()]));
-    }
+    let mut kinds = cfg.services_on(host)?;
+    kinds.sort_by_key(|k| *k != ServiceKind::Tunnel);
+    let plan: Vec<_> = kinds
+        .into_iter()
+        .map(|kind| {
+            let mut a = vec!["--pipeline".to_string(), p.clone()];
+            match (kind, out_dir, host) {
+                (ServiceKind::Recorder, Some(o), _) => a.extend(["--out".into(), o.display().to_string()]),
+                (ServiceKind::Tunnel, _, Some(h)) => a.extend(["--host".into(), h.to_string()]),
+                _ => {}
+            }
+            (kind, a)
+        })
+        .collect();
     if plan.is_empty() {
         bail!("{}: no services configured ([imu], [mocap], [estimator], [recorder])", pipeline.display());
     }
+    Ok(plan)
+}
+
+/// Runs the pipeline (with `host`: that host's part of it and the tunnel); returns the recorder's output
+/// folder when the recorder ran here.
+pub fn run(pipeline: &Path, out: Option<&Path>, host: Option<&str>) -> Result<Option<PathBuf>> {
+    let cfg = PipelineConfig::load(pipeline)?;
+    // Trap SIGINT/SIGTERM from here on (reported by `termination_requested`, polled below).
+    let _ = SignalHandler::termination_requested();
+    let records_here = cfg.services_on(host)?.contains(&ServiceKind::Recorder);
+    let out_dir = cfg
+        .recorder
+        .as_ref()
+        .filter(|_| records_here)
+        .map(|r| out.map_or_else(|| cfg.resolve(&r.out), Path::to_path_buf));
+    let plan = plan(&cfg, pipeline, out_dir.as_deref(), host)?;
     let run_dir = std::env::temp_dir().join(format!("kinefuse-run-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&run_dir);
     std::fs::create_dir_all(&run_dir).with_context(|| format!("cannot create {}", run_dir.display()))?;
@@ -187,6 +231,7 @@ pub fn run(pipeline: &Path, out: Option<&Path>) -> Result<Option<PathBuf>> {
         dir: bin_dir()?,
         me: std::env::current_exe().context("locating the kinefuse binary")?,
         run_dir: run_dir.clone(),
+        clock: cfg.clock,
     };
     // Leftovers of an earlier run that was killed would otherwise hold the services' settings.
     l.cleanup();
@@ -211,6 +256,7 @@ pub fn run(pipeline: &Path, out: Option<&Path>) -> Result<Option<PathBuf>> {
         }
     }
     let mut interrupted = false;
+    let mut idle_since: Option<Instant> = None;
     while failure.is_none() {
         if SignalHandler::termination_requested() {
             interrupted = true;
@@ -272,6 +318,7 @@ pub fn run(pipeline: &Path, out: Option<&Path>) -> Result<Option<PathBuf>> {
         if failure.is_some() {
             break;
         }
+        stop_idle_tunnel(&mut services, &mut idle_since);
         if services.iter().all(|s| s.finished) {
             break;
         }

@@ -8,6 +8,7 @@ mod check;
 mod convert;
 mod decode;
 mod launcher;
+mod probe;
 mod report;
 
 use anyhow::{Context, Result};
@@ -53,6 +54,9 @@ enum Command {
     Echo(EchoArgs),
     /// List the live iceoryx2 services of a pipeline (or of every pipeline with --all).
     Topics(TopicsArgs),
+    /// One-way latency and loss of a pipeline's transport on `<prefix>/probe` (scripts/two_hosts.sh).
+    #[command(hide = true)]
+    LinkProbe(LinkProbeArgs),
     /// Serve a live page of a running (live-mode) pipeline on 127.0.0.1: rolling joint-angle and torque
     /// plots, a 3-D stick figure of the estimated pose, status flags, rate and latency (loopback only, no
     /// authentication).
@@ -112,6 +116,10 @@ struct RunArgs {
     /// Output folder of the recorder (log and states.csv); overrides [recorder] out.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Start only this host's services of a pipeline split across hosts (`[hosts.<name>]`) plus the tunnel
+    /// to the other hosts; without it the whole pipeline runs here.
+    #[arg(long)]
+    host: Option<String>,
 }
 
 #[derive(Args)]
@@ -125,6 +133,9 @@ struct ServiceArgs {
     /// Recorder output folder (overrides [recorder] out).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// The tunnel's host (`[hosts.<name>]`).
+    #[arg(long)]
+    host: Option<String>,
 }
 
 #[derive(Clone, Copy, clap::ValueEnum)]
@@ -133,6 +144,7 @@ enum ServiceName {
     MocapIngest,
     Estimator,
     Recorder,
+    Tunnel,
 }
 
 #[derive(Args)]
@@ -335,7 +347,7 @@ fn model(a: &ModelArgs) -> Result<()> {
 }
 
 fn run_pipeline(a: &RunArgs) -> Result<()> {
-    let out = launcher::run(&a.pipeline, a.out.as_deref())?;
+    let out = launcher::run(&a.pipeline, a.out.as_deref(), a.host.as_deref())?;
     if let Some(dir) = out {
         println!("pipeline finished; recorded estimates in {}", dir.join("states.csv").display());
         let rows = launcher::rmsd_of_recording(&a.pipeline, &dir)?;
@@ -376,8 +388,50 @@ fn service(a: &ServiceArgs) -> Result<()> {
             let out = kinefuse_recorder::out_dir(&cfg, a.out.as_deref());
             kinefuse_recorder::run(&cfg, &out, &|| false)?;
         }
+        ServiceName::Tunnel => {
+            let Some(host) = a.host.as_deref() else {
+                anyhow::bail!("kinefuse service tunnel needs --host <name> (one of the pipeline's [hosts.<name>])");
+            };
+            let s = kinefuse_tunnel::run(&cfg, host, &|| false)?;
+            for (peer, c) in &s.peers {
+                tracing::info!(
+                    "[{host}] stopped; clock of '{peer}' {:+.3} ms (round trip {:.3} ms, {} probes)",
+                    c.offset_ns as f64 * 1e-6,
+                    c.rtt_ns as f64 * 1e-6,
+                    c.answered
+                );
+            }
+        }
     }
     Ok(())
+}
+
+#[derive(Args)]
+struct LinkProbeArgs {
+    /// `send` or `receive`.
+    #[arg(value_parser = ["send", "receive"])]
+    role: String,
+    /// Pipeline config (for its prefix and mode).
+    #[arg(long)]
+    pipeline: PathBuf,
+    /// Samples per second (send).
+    #[arg(long, default_value_t = 1000.0)]
+    rate: f64,
+    /// Measured samples (after a second of warm-up).
+    #[arg(long, default_value_t = 3000)]
+    count: u64,
+    /// The receiver gives up after this long without a sample, s.
+    #[arg(long, default_value_t = 5.0)]
+    timeout_s: f64,
+}
+
+fn link_probe(a: &LinkProbeArgs) -> Result<()> {
+    let cfg = kinefuse_pipeline::config::PipelineConfig::load(&a.pipeline)?;
+    if a.role == "send" {
+        probe::send(&cfg, a.rate, a.count)
+    } else {
+        probe::receive(&cfg, a.count, std::time::Duration::from_secs_f64(a.timeout_s.clamp(0.1, 3600.0)))
+    }
 }
 
 fn echo(a: &EchoArgs) -> Result<()> {
@@ -529,6 +583,7 @@ fn main() -> ExitCode {
         Command::Service(a) => service(a),
         Command::Echo(a) => echo(a),
         Command::Topics(a) => topics(a),
+        Command::LinkProbe(a) => link_probe(a),
         Command::View(a) => kinefuse_viewer::main_with(a),
         Command::Decode(a) => decode::run(a),
     };

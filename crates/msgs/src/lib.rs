@@ -343,12 +343,20 @@ impl StateEstimate {
     }
 }
 
-/// Host `CLOCK_MONOTONIC`, ns (comparable between processes on one machine).
+/// Environment variable choosing the host clock of [`monotonic_ns`] for a process: `realtime` for
+/// `CLOCK_REALTIME` (a pipeline split across hosts whose clocks chrony or PTP keep together; `kinefuse run`
+/// sets it from the pipeline's `clock`), anything else or unset for `CLOCK_MONOTONIC`.
+pub const CLOCK_ENV: &str = "KINEFUSE_CLOCK";
+
+/// The pipeline's host clock, ns: `CLOCK_MONOTONIC` (comparable between processes on one machine), or
+/// `CLOCK_REALTIME` when [`CLOCK_ENV`] is `realtime` (comparable between synchronised machines).
 #[must_use]
 pub fn monotonic_ns() -> i64 {
     use iceoryx2_bb_posix::clock::{ClockType, Time};
-    Time::now_with_clock(ClockType::Monotonic)
-        .map_or(0, |t| t.seconds() as i64 * 1_000_000_000 + i64::from(t.nanoseconds()))
+    static CLOCK: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    let realtime = *CLOCK.get_or_init(|| std::env::var(CLOCK_ENV).is_ok_and(|v| v == "realtime"));
+    let clock = if realtime { ClockType::Realtime } else { ClockType::Monotonic };
+    Time::now_with_clock(clock).map_or(0, |t| t.seconds() as i64 * 1_000_000_000 + i64::from(t.nanoseconds()))
 }
 
 #[cfg(test)]

@@ -18,6 +18,29 @@ pub enum Mode {
     Live,
 }
 
+/// The host clock of the pipeline's stamps (`host_receive_ns`, the estimates' latency, `time-base =
+/// "host"` sources).
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum Clock {
+    /// `CLOCK_MONOTONIC`: one machine (or hosts sharing one kernel clock).
+    #[default]
+    Monotonic,
+    /// `CLOCK_REALTIME`: hosts whose clocks chrony or PTP keep together (docs/deployment.md).
+    Realtime,
+}
+
+impl Clock {
+    /// The value of [`kinefuse_msgs::CLOCK_ENV`].
+    #[must_use]
+    pub fn env_value(self) -> &'static str {
+        match self {
+            Clock::Monotonic => "monotonic",
+            Clock::Realtime => "realtime",
+        }
+    }
+}
+
 /// How a replay paces its samples.
 #[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq)]
 #[serde(rename_all = "kebab-case")]
@@ -443,6 +466,17 @@ pub struct PipelineConfig {
     /// `[services.<name>]`: how `kinefuse run` supervises each service (restart policy, stop timeout).
     #[serde(default)]
     pub services: std::collections::BTreeMap<ServiceKind, ServicePolicy>,
+    /// `[hosts.<name>]`: a pipeline split across machines (which services run where, the tunnel's Zenoh
+    /// endpoints; [`crate::hosts`]).
+    #[serde(default)]
+    pub hosts: std::collections::BTreeMap<String, crate::hosts::HostSection>,
+    /// `[tunnel]`: the Zenoh tunnel between the hosts.
+    #[serde(default)]
+    pub tunnel: crate::hosts::TunnelSection,
+    /// The host clock every service stamps with (`kinefuse run` passes it on as
+    /// [`kinefuse_msgs::CLOCK_ENV`]).
+    #[serde(default)]
+    pub clock: Clock,
     /// Folder relative paths resolve against (set by the loader).
     #[serde(skip)]
     pub base_dir: PathBuf,
@@ -463,6 +497,8 @@ pub enum ServiceKind {
     Estimator,
     /// `kinefuse-recorder`.
     Recorder,
+    /// `kinefuse-tunnel`: the Zenoh tunnel of a pipeline split across hosts (`kinefuse run --host`).
+    Tunnel,
 }
 
 impl ServiceKind {
@@ -474,6 +510,7 @@ impl ServiceKind {
             ServiceKind::MocapIngest => "kinefuse-mocap-ingest",
             ServiceKind::Estimator => "kinefuse-estimator",
             ServiceKind::Recorder => "kinefuse-recorder",
+            ServiceKind::Tunnel => "kinefuse-tunnel",
         }
     }
 
@@ -593,6 +630,7 @@ impl PipelineConfig {
                 message: "[joints] is published by imu-acquisition together with [imu]: add an [imu] section".into(),
             });
         }
+        crate::hosts::validate(&c).map_err(|message| PipelineError::Config { path: path.to_path_buf(), message })?;
         c.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
         c.source = path.to_path_buf();
         Ok(c)

@@ -7,6 +7,7 @@
 pub mod bus;
 pub mod config;
 pub mod driver;
+pub mod hosts;
 pub mod log;
 pub mod pace;
 pub mod ready;
