@@ -216,8 +216,7 @@ impl<'a> Control<'a> {
                 crate::ready::Ready::Partial(seen) => {
                     tracing::warn!(
                         "{} of {wanted} consumer(s) of `{stream}` announced READY within {:.1} s (a \
-                         consumer that does not announce itself, such as `kinefuse echo`?); starting after the {:.0} ms \
-                         grace period",
+                         consumer that does not announce itself?); starting after the {:.0} ms grace period",
                         seen.len(),
                         opts.ready_timeout.as_secs_f64(),
                         opts.connect_grace.as_secs_f64() * 1e3

@@ -3,8 +3,10 @@
 //! The subscriber lives on its own thread and hands formatted lines to the caller's thread through an
 //! unbounded queue, so a slow `out` (a terminal, a pipe into `less`) never leaves samples in the iceoryx2
 //! buffer: in lossless mode a full subscriber buffer would hold back the publishers and with them every
-//! other subscriber. Echo only subscribes (to the topic, and to `events` to see the topic's
-//! END_OF_STREAM); it never publishes or notifies.
+//! other subscriber. Echo subscribes to the topic, and to `events` to see the topic's END_OF_STREAM; on a
+//! producer's topic (imu, mocap, joints) it also announces READY on `events` until the first sample (the
+//! start-up handshake, [`kinefuse_pipeline::ready`]), so a producer that waits for it does not wait out its
+//! READY timeout (the only time it notifies).
 
 use std::fmt::Write as _;
 use std::io::Write;
@@ -18,6 +20,7 @@ use kinefuse_msgs::{
 };
 use kinefuse_pipeline::bus::Bus;
 use kinefuse_pipeline::config::Mode;
+use kinefuse_pipeline::ready::{Announcer, now_ns};
 
 use crate::TOPICS;
 
@@ -156,11 +159,15 @@ fn receive(
         _ => Port::Events(bus.subscriber(topic)?),
     };
     let events = if topic == topic::EVENTS { None } else { Some(bus.subscriber::<StreamEvent>(topic::EVENTS)?) };
+    let mut ready = Ready::open(&bus, topic)?;
+    let mut sent = 0u64;
     loop {
+        let pass_ns = now_ns();
         // A closed queue means the printer is done.
-        if !port.drain(&tx)? {
+        if !port.drain(&tx, &mut sent)? {
             return Ok(EchoEnd::Max);
         }
+        ready.after_pass(&bus, sent > 0, pass_ns);
         let mut ended = false;
         if let Some(ev) = &events {
             while let Some(s) = ev.receive().map_err(|e| anyhow::anyhow!("receiving on events: {e:?}"))? {
@@ -170,7 +177,7 @@ fn receive(
         }
         if ended {
             // The producer's samples precede its END_OF_STREAM.
-            port.drain(&tx)?;
+            port.drain(&tx, &mut sent)?;
             return Ok(EchoEnd::EndOfStream);
         }
         if halt.load(Ordering::Relaxed) {
@@ -191,8 +198,8 @@ enum Port {
 }
 
 impl Port {
-    /// Sends a line per pending sample; `false` when the queue is closed.
-    fn drain(&self, tx: &mpsc::Sender<String>) -> anyhow::Result<bool> {
+    /// Sends a line per pending sample (counted in `sent`); `false` when the queue is closed.
+    fn drain(&self, tx: &mpsc::Sender<String>, sent: &mut u64) -> anyhow::Result<bool> {
         let err = |e: &dyn std::fmt::Debug| anyhow::anyhow!("receiving: {e:?}");
         loop {
             let line = match self {
@@ -206,6 +213,34 @@ impl Port {
             if tx.send(line).is_err() {
                 return Ok(false);
             }
+            *sent += 1;
+        }
+    }
+}
+
+/// Echo's READY announcements on a producer's topic (none on `estimate` and `events`).
+struct Ready {
+    topic: &'static str,
+    announcer: Announcer,
+    events: Option<iceoryx2::port::publisher::Publisher<kinefuse_pipeline::bus::Ipc, StreamEvent, ()>>,
+}
+
+impl Ready {
+    fn open(bus: &Bus, topic: &'static str) -> anyhow::Result<Self> {
+        let announces = matches!(topic, topic::IMU | topic::MOCAP | topic::JOINTS);
+        let events = if announces { Some(bus.publisher::<StreamEvent>(topic::EVENTS)?) } else { None };
+        let streams: &[&str] = if announces { &[topic] } else { &[] };
+        Ok(Self { topic, announcer: Announcer::new(streams), events })
+    }
+
+    /// After a receive pass that began at `pass_ns`: READY until the first sample.
+    fn after_pass(&mut self, bus: &Bus, received: bool, pass_ns: i64) {
+        let Some(events) = &self.events else { return };
+        if received {
+            self.announcer.started(self.topic);
+        }
+        if !self.announcer.done() {
+            self.announcer.announce(bus, events, pass_ns);
         }
     }
 }

@@ -320,9 +320,12 @@ pub fn run(
 }
 
 fn drain_loop(src: &Source, p: &Ports, shared: &Mutex<Snapshot>, stop: &AtomicBool) -> anyhow::Result<ConsumerEnd> {
+    let mut ready = ImuReady::open(p)?;
     loop {
+        let pass_ns = kinefuse_pipeline::ready::now_ns();
         let more = drain_estimates(src, p, shared, stop)?;
-        drain_imu(p, shared)?;
+        let got_imu = drain_imu(p, shared)?;
+        ready.after_pass(&p.bus, got_imu, pass_ns);
         drain_events(p, shared)?;
         if stop.load(Ordering::Relaxed) {
             return Ok(ConsumerEnd::Stop);
@@ -368,8 +371,35 @@ fn drain_estimates(src: &Source, p: &Ports, shared: &Mutex<Snapshot>, stop: &Ato
     Ok(more)
 }
 
-fn drain_imu(p: &Ports, shared: &Mutex<Snapshot>) -> anyhow::Result<()> {
-    let Some(imu) = &p.imu else { return Ok(()) };
+/// With `--imu`: READY on `events` for `imu` until its first sample (the producers' start-up handshake,
+/// [`kinefuse_pipeline::ready`]), so an IMU source that waits for the viewer does not wait out its READY
+/// timeout.
+struct ImuReady {
+    announcer: kinefuse_pipeline::ready::Announcer,
+    events: Option<iceoryx2::port::publisher::Publisher<Ipc, StreamEvent, ()>>,
+}
+
+impl ImuReady {
+    fn open(p: &Ports) -> anyhow::Result<Self> {
+        let events = if p.imu.is_some() { Some(p.bus.publisher::<StreamEvent>(topic::EVENTS)?) } else { None };
+        let streams: &[&str] = if p.imu.is_some() { &[topic::IMU] } else { &[] };
+        Ok(Self { announcer: kinefuse_pipeline::ready::Announcer::new(streams), events })
+    }
+
+    fn after_pass(&mut self, bus: &Bus, received: bool, pass_ns: i64) {
+        let Some(events) = &self.events else { return };
+        if received {
+            self.announcer.started(topic::IMU);
+        }
+        if !self.announcer.done() {
+            self.announcer.announce(bus, events, pass_ns);
+        }
+    }
+}
+
+/// Takes the pending IMU samples into the snapshot's counts; `true` when there were any.
+fn drain_imu(p: &Ports, shared: &Mutex<Snapshot>) -> anyhow::Result<bool> {
+    let Some(imu) = &p.imu else { return Ok(false) };
     let mut counts = lock(shared).imu.unwrap_or_default();
     let mut any = false;
     for _ in 0..BATCH * 8 {
@@ -387,7 +417,7 @@ fn drain_imu(p: &Ports, shared: &Mutex<Snapshot>) -> anyhow::Result<()> {
     if any {
         lock(shared).imu = Some(counts);
     }
-    Ok(())
+    Ok(any)
 }
 
 fn drain_events(p: &Ports, shared: &Mutex<Snapshot>) -> anyhow::Result<()> {
