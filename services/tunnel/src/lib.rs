@@ -190,7 +190,7 @@ pub fn run(cfg: &PipelineConfig, host: &str, stop: &dyn Fn() -> bool) -> Result<
             probe.ping();
             let peers = probe.peers();
             judge(cfg, host, &peers)?;
-            liveness.update(host, &peers, (probe_every * 5).max(Duration::from_millis(500)));
+            liveness.update(host, &peers, (probe_every * 3).max(Duration::from_millis(300)));
         }
     }
     Ok(TunnelSummary { peers: probe.peers() })
