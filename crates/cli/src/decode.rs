@@ -1,5 +1,6 @@
 //! `kinefuse decode`: decode a raw sensor capture into CSV (`time_s,sensor,gx,gy,gz,ax,ay,az`, SI units).
 
+use std::collections::{BTreeMap, BTreeSet};
 use std::io::{BufReader, Write};
 use std::path::PathBuf;
 
@@ -8,7 +9,7 @@ use clap::{Args, ValueEnum};
 use kinefuse_protocols::can::CanRecord;
 use kinefuse_protocols::can::dbc::DbcDecoder;
 use kinefuse_protocols::can::source::{CanSource, CanSourceError, CandumpReplay};
-use kinefuse_protocols::can::xsens::{CanImuMapping, XSENS_MTI_DBC, XsensCanAssembler};
+use kinefuse_protocols::can::xsens::{CanImuMapping, CanSample, XSENS_MTI_DBC, XsensCanAssembler};
 use kinefuse_protocols::clock::DeviceClock;
 use kinefuse_protocols::text::{TextConfig, TextDecoder};
 use kinefuse_protocols::vectornav::VnDecoder;
@@ -54,21 +55,22 @@ fn cell(out: &mut String, v: Option<f64>) {
     }
 }
 
-/// Writes CSV rows; the device clock unwraps wrapping device timestamps.
+/// Writes CSV rows; a device clock per sensor unwraps its wrapping timestamps.
 struct Csv<W: Write> {
     out: W,
-    clock: DeviceClock,
+    clocks: BTreeMap<u32, DeviceClock>,
     line: String,
 }
 
 impl<W: Write> Csv<W> {
     fn new(mut out: W) -> Result<Self> {
         writeln!(out, "time_s,sensor,gx,gy,gz,ax,ay,az").context("writing to stdout")?;
-        Ok(Self { out, clock: DeviceClock::new(), line: String::new() })
+        Ok(Self { out, clocks: BTreeMap::new(), line: String::new() })
     }
 
     fn row(&mut self, f: &ImuFrame, fallback_time_s: Option<f64>) -> Result<()> {
-        let t = f.device_time.map(|t| self.clock.device_ns(t) as f64 * 1e-9).or(fallback_time_s);
+        let clock = self.clocks.entry(f.sensor).or_default();
+        let t = f.device_time.map(|t| clock.device_ns(t) as f64 * 1e-9).or(fallback_time_s);
         self.line.clear();
         if let Some(t) = t {
             self.line.push_str(&t.to_string());
@@ -184,14 +186,12 @@ fn candump<W: Write>(a: &DecodeArgs, csv: &mut Csv<W>) -> Result<(DecodeStats, O
             .with_context(|| format!("parsing {}", p.display()))?,
         None => CanImuMapping::default(),
     };
-    let file = std::fs::File::open(&a.capture).with_context(|| format!("reading capture {}", a.capture.display()))?;
-    let mut src = CandumpReplay::new(BufReader::new(file));
-    let mut asm = XsensCanAssembler::new(dbc, mapping);
+    let bases = node_bases(&candump_ids(a)?, &dbc, &mapping);
+    let mut nodes = Nodes::new(&bases, &dbc, &mapping);
+    let mut src = CandumpReplay::new(BufReader::new(open_capture(a)?));
     let mut bad_lines = 0u64;
     let mut note = None;
-    let emit = |csv: &mut Csv<W>, s: kinefuse_protocols::can::xsens::CanSample| {
-        csv.row(&s.frame, Some(s.host_time_us as f64 * 1e-6))
-    };
+    let emit = |csv: &mut Csv<W>, s: CanSample| csv.row(&s.frame, Some(s.host_time_us as f64 * 1e-6));
     while let Some(r) = src.next_record() {
         let rec: CanRecord = match r {
             Ok(rec) => rec,
@@ -202,14 +202,88 @@ fn candump<W: Write>(a: &DecodeArgs, csv: &mut Csv<W>) -> Result<(DecodeStats, O
             }
             Err(e) => return Err(e).with_context(|| format!("reading capture {}", a.capture.display())),
         };
-        if let Some(s) = asm.push(&rec) {
+        if let Some(s) = nodes.push(rec) {
             emit(csv, s)?;
         }
     }
-    if let Some(s) = asm.finish() {
+    for s in nodes.finish() {
         emit(csv, s)?;
     }
-    let mut stats = asm.stats();
+    let mut stats = nodes.stats();
     stats.malformed += bad_lines;
-    Ok((stats, note.or_else(|| asm.last_error().map(str::to_string))))
+    Ok((stats, note.or_else(|| nodes.last_error())))
+}
+
+fn open_capture(a: &DecodeArgs) -> Result<std::fs::File> {
+    std::fs::File::open(&a.capture).with_context(|| format!("reading capture {}", a.capture.display()))
+}
+
+/// The standard CAN ids of the log (a first pass; unreadable lines are counted in the second).
+fn candump_ids(a: &DecodeArgs) -> Result<BTreeSet<u32>> {
+    let mut src = CandumpReplay::new(BufReader::new(open_capture(a)?));
+    let mut ids = BTreeSet::new();
+    while let Some(r) = src.next_record() {
+        match r {
+            Ok(rec) if !rec.frame.extended => {
+                ids.insert(rec.frame.id);
+            }
+            Ok(_) | Err(CanSourceError::Parse(_)) => {}
+            Err(e) => return Err(e).with_context(|| format!("reading capture {}", a.capture.display())),
+        }
+    }
+    Ok(ids)
+}
+
+/// The id bases of the devices in a log: `b` such that `b + sample-start-id` occurs and so does `b + m` for a
+/// DBC message `m` carrying the gyroscope or accelerometer signals (the Xsens default: 0x000, 0x100, …). At
+/// least base 0 (one device on the DBC's own ids).
+fn node_bases(ids: &BTreeSet<u32>, dbc: &DbcDecoder, m: &CanImuMapping) -> Vec<u32> {
+    let inertial = |id: u32| {
+        dbc.message(id, false)
+            .is_some_and(|msg| msg.signals.iter().any(|s| s.name == m.gyro[0] || s.name == m.accel[0]))
+    };
+    let is_node = |b: u32| ids.iter().any(|&j| j.checked_sub(b).is_some_and(inertial));
+    let bases: Vec<u32> =
+        ids.iter().filter_map(|&i| i.checked_sub(m.sample_start_id)).filter(|&b| is_node(b)).collect();
+    if bases.is_empty() { vec![0] } else { bases }
+}
+
+/// One assembler per device; a frame belongs to the device with the largest base not above its id (as in
+/// the imu-acquisition service) and is decoded at its id minus that base; `sensor` is the device's index.
+struct Nodes {
+    bases: Vec<u32>,
+    asm: Vec<XsensCanAssembler>,
+}
+
+impl Nodes {
+    fn new(bases: &[u32], dbc: &DbcDecoder, mapping: &CanImuMapping) -> Self {
+        let asm = (0..bases.len())
+            .map(|i| XsensCanAssembler::new(dbc.clone(), CanImuMapping { sensor: i as u32, ..mapping.clone() }))
+            .collect();
+        Self { bases: bases.to_vec(), asm }
+    }
+
+    fn push(&mut self, mut rec: CanRecord) -> Option<CanSample> {
+        let k = self.bases.iter().rposition(|&b| b <= rec.frame.id || rec.frame.extended).unwrap_or(0);
+        if !rec.frame.extended {
+            rec.frame.id = rec.frame.id.saturating_sub(self.bases[k]);
+        }
+        self.asm[k].push(&rec)
+    }
+
+    fn finish(&mut self) -> Vec<CanSample> {
+        self.asm.iter_mut().filter_map(XsensCanAssembler::finish).collect()
+    }
+
+    fn stats(&self) -> DecodeStats {
+        let mut total = DecodeStats::default();
+        for a in &self.asm {
+            total.merge(&a.stats());
+        }
+        total
+    }
+
+    fn last_error(&self) -> Option<String> {
+        self.asm.iter().rev().find_map(|a| a.last_error().map(str::to_string))
+    }
 }

@@ -113,3 +113,29 @@ fn unreadable_file_fails_clearly() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("reading DBC /nonexistent.dbc"));
 }
+
+#[test]
+fn candump_capture_of_several_devices_decodes_every_device() {
+    // The shipped pendulum capture: four MTi at id bases 0x000, 0x100, 0x200, 0x300, 1024 samples each.
+    let log = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/can/pendulum_T1_xsens_can.log");
+    let o = decode(&["--protocol", "candump", log.to_str().expect("path")]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = rows(&o);
+    let mut per_sensor = std::collections::BTreeMap::<String, Vec<(f64, f64)>>::new();
+    for row in &r {
+        let a: Vec<f64> = row[5..8].iter().map(|s| num(s)).collect();
+        let norm = (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+        per_sensor.entry(row[1].clone()).or_default().push((num(&row[0]), norm));
+    }
+    assert_eq!(per_sensor.keys().collect::<Vec<_>>(), ["0", "1", "2", "3"]);
+    for (sensor, v) in &per_sensor {
+        assert_eq!(v.len(), 1024, "sensor {sensor}");
+        assert!(v.windows(2).all(|w| w[1].0 > w[0].0), "sensor {sensor}: time not increasing");
+    }
+    // Sensor 3 sits on the fixed frame: gravity alone.
+    let s3 = &per_sensor["3"];
+    let mean = s3.iter().map(|(_, n)| n).sum::<f64>() / s3.len() as f64;
+    assert!((mean - 9.81).abs() < 0.05 && s3.iter().all(|(_, n)| (n - 9.81).abs() < 0.5), "mean {mean}");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("frames decoded 4096") && err.contains("other messages 0"), "{err}");
+}
