@@ -46,7 +46,15 @@ fn html(dir: &Path, truth_args: &[PathBuf], out: Option<&Path>) -> Result<()> {
     }
     let summary_path = dir.join("summary.json");
     let summary = if summary_path.is_file() { Some(kinefuse_report::read_summary(&summary_path)?) } else { None };
-    let (truth, notes) = truth_for_folder(summary.as_ref(), truth_args)?;
+    let (truth, notes) = match summary.as_ref().map_or_else(|| live_run(dir), |s| Ok(Some(recorded_run(s))))? {
+        Some(run) => truth_for_folder(&run, truth_args)?,
+        None if truth_args.is_empty() => (None, Vec::new()),
+        None => bail!(
+            "--truth: {} has neither a summary.json (kinefuse estimate) nor a recorder.json (kinefuse run) naming \
+             the estimator config whose [truth] rules map the reference columns",
+            dir.display()
+        ),
+    };
     let options = ReportOptions { truth, notes };
     let w = kinefuse_report::write_report(dir, &options, &out)?;
     println!("wrote {} ({} plot panels, {:.0} kB)", out.display(), w.panels, w.bytes as f64 / 1e3);
@@ -55,26 +63,56 @@ fn html(dir: &Path, truth_args: &[PathBuf], out: Option<&Path>) -> Result<()> {
 
 /// The reference of a run folder: `--truth` files (an error when they cannot be mapped), else the files
 /// the summary lists, else the config's `[data] truth` (a note when those cannot be read).
-fn truth_for_folder(
-    summary: Option<&kinefuse_report::Summary>,
-    truth_args: &[PathBuf],
-) -> Result<(Option<Truth>, Vec<String>)> {
-    let config = summary.and_then(|s| s.config.as_deref()).map(PathBuf::from);
+/// What a run folder says about its estimator config and reference: `truth` `None` = not recorded (draw it
+/// from the config's own references), empty = the run had none.
+struct RunRefs {
+    config: Option<PathBuf>,
+    truth: Option<Vec<PathBuf>>,
+}
+
+/// An offline run's summary.json.
+fn recorded_run(s: &kinefuse_report::Summary) -> RunRefs {
+    RunRefs {
+        config: s.config.as_deref().map(PathBuf::from),
+        truth: s.truth.as_ref().map(|t| t.iter().map(PathBuf::from).collect()),
+    }
+}
+
+/// A live run folder (the recorder's): recorder.json names the pipeline config, whose `[estimator]` names
+/// the estimator config; the references are the pipeline's `[estimator] truth`, else the config's own.
+fn live_run(dir: &Path) -> Result<Option<RunRefs>> {
+    let path = dir.join("recorder.json");
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    let Some(pipeline) = v["pipeline_config"].as_str() else { return Ok(None) };
+    let pcfg = kinefuse_pipeline::config::PipelineConfig::load(Path::new(pipeline))
+        .with_context(|| format!("the pipeline config named by {}", path.display()))?;
+    let Some(est) = &pcfg.estimator else { return Ok(None) };
+    let truth = (!est.truth.is_empty()).then(|| est.truth.iter().map(|p| pcfg.resolve(p)).collect());
+    Ok(Some(RunRefs { config: Some(pcfg.resolve(&est.config)), truth }))
+}
+
+/// The reference of a run: `--truth` files mapped by the run's config, else the run's own references.
+fn truth_for_folder(run: &RunRefs, truth_args: &[PathBuf]) -> Result<(Option<Truth>, Vec<String>)> {
+    let Some(config) = &run.config else {
+        if truth_args.is_empty() {
+            return Ok((None, Vec::new()));
+        }
+        bail!("--truth: the run folder names no config, whose [truth] rules map the columns");
+    };
     if !truth_args.is_empty() {
-        let Some(config) = config else {
-            bail!("--truth: the run folder has no summary.json naming its config, whose [truth] rules map the columns");
-        };
-        let (r, names) = kinefuse_batch::reference::reference_from_files(&config, truth_args)
+        let (r, names) = kinefuse_batch::reference::reference_from_files(config, truth_args)
             .with_context(|| format!("--truth with the run's config {}", config.display()))?;
         return Ok((Some(truth_from_reference(&r, &names)), Vec::new()));
     }
-    let Some(config) = config else { return Ok((None, Vec::new())) };
-    let recorded: Vec<PathBuf> =
-        summary.and_then(|s| s.truth.clone()).unwrap_or_default().into_iter().map(PathBuf::from).collect();
-    if summary.is_some_and(|s| s.truth.as_ref().is_some_and(Vec::is_empty)) {
+    if run.truth.as_ref().is_some_and(Vec::is_empty) {
         return Ok((None, Vec::new()));
     }
-    match kinefuse_batch::reference::reference_from_files(&config, &recorded) {
+    let recorded = run.truth.clone().unwrap_or_default();
+    match kinefuse_batch::reference::reference_from_files(config, &recorded) {
         Ok((r, _)) if r.is_empty() => Ok((None, Vec::new())),
         Ok((r, names)) => Ok((Some(truth_from_reference(&r, &names)), Vec::new())),
         Err(e) => Ok((None, vec![format!("no reference drawn: {e:#}")])),
