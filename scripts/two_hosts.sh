@@ -11,7 +11,8 @@
 #  4. two hosts again, the desk tunnel then the rig tunnel killed with SIGKILL: each is restarted by its
 #     supervisor, nothing else restarts, the estimates run to the end, the gap is flagged.
 # Exits non-zero on any failure; the last line carries the loss and latency figures.
-# KINEFUSE_BIN: the kinefuse binary (default target/debug/kinefuse, built if missing).
+# KINEFUSE_BIN: the kinefuse binary (default target/debug/kinefuse, built if missing); KEEP=1 keeps the run
+# folder; TWO_HOSTS_LOOPBACK=1 forces the loopback fallback.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -35,7 +36,8 @@ fail() { echo "two_hosts: FAILED: $*" >&2; exit 1; }
 
 # --- the hosts --------------------------------------------------------------------------------------
 RIG_ADDR=192.168.77.1 DESK_ADDR=192.168.77.2
-if ip netns add "$NS_RIG" 2>/dev/null && ip netns add "$NS_DESK"; then
+# TWO_HOSTS_LOOPBACK=1 takes the fallback even where namespaces work.
+if [[ ${TWO_HOSTS_LOOPBACK:-0} != 1 ]] && ip netns add "$NS_RIG" 2>/dev/null && ip netns add "$NS_DESK"; then
     ip link add "kfr$ID" type veth peer name "kfd$ID"
     ip link set "kfr$ID" netns "$NS_RIG"
     ip link set "kfd$ID" netns "$NS_DESK"
@@ -52,10 +54,13 @@ else
     ISOLATION="loopback (no network namespaces here)"
     in_ns() { shift; "$@"; }
 fi
-# A host: its own /dev/shm and iceoryx2 root (a private mount namespace).
+# A host: its own /dev/shm and iceoryx2 root (a private mount namespace; as another user than root, inside
+# a user namespace).
+UNSHARE=(unshare -m --propagation private)
+[[ $(id -u) == 0 ]] || UNSHARE=(unshare -r -m --propagation private)
 host() {
     local ns=$1; shift
-    in_ns "$ns" unshare -m --propagation private sh -c \
+    in_ns "$ns" "${UNSHARE[@]}" sh -c \
         'mount -t tmpfs kf-shm /dev/shm && mkdir -p /tmp/iceoryx2 && mount -t tmpfs kf-iox /tmp/iceoryx2 && exec "$@"' \
         host "$@"
 }
