@@ -336,7 +336,8 @@ impl Node {
             if let Err(BatchError::NotAtRest(why)) = &state
                 && built.initial.motion.is_some()
             {
-                return Ok(self.fall_back_to_motion(why.clone(), ready));
+                self.fall_back_to_motion(why.clone(), ready);
+                return Ok(());
             }
             if state? == StaticWindowState::Decided {
                 let (mut x0, mut p0) = (built.initial.x0.clone(), built.initial.p0.clone());
@@ -344,7 +345,8 @@ impl Node {
                 if let Err(BatchError::NotAtRest(why)) = &solved
                     && built.initial.motion.is_some()
                 {
-                    return Ok(self.fall_back_to_motion(why.clone(), ready));
+                    self.fall_back_to_motion(why.clone(), ready);
+                    return Ok(());
                 }
                 if let Some((report, warnings)) = solved? {
                     for w in &warnings {
