@@ -96,22 +96,33 @@ impl SequenceTracker {
     /// Records `sequence` from `publisher` into `stats`.
     pub(crate) fn observe(&mut self, publisher: u128, sequence: u64, stats: &mut TopicStats) {
         match self.last.insert(publisher, sequence) {
+            // A new publisher continuing the topic's numbering took the stream over (the tunnel of a split
+            // pipeline, restarted, re-publishes it under a new port): what it skipped is a gap.
+            None if stats.last_sequence.is_some_and(|last| sequence > last) => {
+                stats.publishers = self.last.len();
+                let last = stats.last_sequence.unwrap_or_default();
+                gap(&mut stats.gaps, last, sequence);
+            }
             None => {
                 stats.publishers = self.last.len();
                 stats.missing_at_start += sequence;
             }
-            Some(prev) if sequence > prev.saturating_add(1) => {
-                let g = &mut stats.gaps;
-                g.jumps += 1;
-                g.missing += sequence - prev - 1;
-                g.first_missing.get_or_insert(prev + 1);
-                g.last_missing = Some(sequence - 1);
-            }
+            Some(prev) if sequence > prev.saturating_add(1) => gap(&mut stats.gaps, prev, sequence),
             Some(prev) if sequence <= prev => stats.non_increasing += 1,
             Some(_) => {}
         }
         stats.first_sequence.get_or_insert(sequence);
         stats.last_sequence = Some(sequence);
+    }
+}
+
+/// Counts the sequence numbers strictly between `prev` and `next` as one gap (none when adjacent).
+fn gap(g: &mut GapStats, prev: u64, next: u64) {
+    if next > prev.saturating_add(1) {
+        g.jumps += 1;
+        g.missing += next - prev - 1;
+        g.first_missing.get_or_insert(prev + 1);
+        g.last_missing = Some(next - 1);
     }
 }
 
@@ -138,6 +149,22 @@ mod tests {
         assert_eq!(s.non_increasing, 1);
         assert_eq!(s.publishers, 2);
         assert_eq!(s.missing_at_start, 0);
+    }
+
+    #[test]
+    fn a_publisher_taking_the_stream_over_continues_it() {
+        let mut t = SequenceTracker::default();
+        let mut s = TopicStats::default();
+        for q in [0, 1, 2] {
+            t.observe(1, q, &mut s);
+        }
+        // A restarted tunnel's new port re-publishes the same stream from 6 on: 3..=5 are a gap, not
+        // missing at the start.
+        for q in [6, 7] {
+            t.observe(2, q, &mut s);
+        }
+        assert_eq!(s.gaps, GapStats { jumps: 1, missing: 3, first_missing: Some(3), last_missing: Some(5) });
+        assert_eq!((s.missing_at_start, s.publishers), (0, 2));
     }
 
     #[test]
