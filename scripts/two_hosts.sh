@@ -113,6 +113,9 @@ cat "$WORK/compare.txt"
 grep -h "clock of" "$WORK/two.desk.log" "$WORK/two.rig.log" | head -n 2
 
 # --- 3. latency -------------------------------------------------------------------------------------
+# Stamped with CLOCK_REALTIME, the clock of separate hosts (clock = "realtime"): the tunnels' clock check
+# runs on it too.
+export KINEFUSE_CLOCK=realtime
 declare -A LAT
 probe() { # $1 label, $2 rate, $3 count; sender on rig, receiver on desk (or both on desk: same host)
     local label=$1 rate=$2 count=$3 rx
@@ -136,6 +139,8 @@ probe same-100Hz 100 500
 probe same-1kHz 1000 3000
 probe link-100Hz 100 500
 probe link-1kHz 1000 3000
+
+unset KINEFUSE_CLOCK
 
 # --- 4. killing the tunnels -------------------------------------------------------------------------
 kill_tunnels() {
