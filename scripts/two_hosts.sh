@@ -165,4 +165,4 @@ grep -h "link down\|is back" "$WORK/kill.desk.log" "$WORK/kill.rig.log" | head -
 
 OK=1
 elapsed=$(echo "$(date +%s.%N) - $t0" | bc)
-echo "two_hosts ($ISOLATION, ${elapsed%.*} s): $(head -n 1 "$WORK/compare.txt" | cut -d: -f2-); latency same host 100 Hz ${LAT[same-100Hz]#*latency }, 1 kHz ${LAT[same-1kHz]#*latency }; across the link 100 Hz ${LAT[link-100Hz]#*latency } (${LAT[link-100Hz]%%,*}), 1 kHz ${LAT[link-1kHz]#*latency } (${LAT[link-1kHz]%%,*})"
+echo "two_hosts ($ISOLATION, ${elapsed%.*} s): $(head -n 1 "$WORK/compare.txt"); latency same host 100 Hz ${LAT[same-100Hz]#*latency }, 1 kHz ${LAT[same-1kHz]#*latency }; across the link 100 Hz ${LAT[link-100Hz]#*latency } (${LAT[link-100Hz]%%,*}), 1 kHz ${LAT[link-1kHz]#*latency } (${LAT[link-1kHz]%%,*})"
