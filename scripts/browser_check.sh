@@ -6,7 +6,7 @@
 # One function per check (check_report_*); main() runs them in order. Each check prints one `ok …` or
 # `FAIL …` line and the summary line counts them. Needs root for the one-time `apt-get install chromium`
 # (and python3 for the PNG test, installed the same way when missing). Uses the debug binary
-# (`cargo build -p kinefuse-cli`), which CI builds for its tests anyway. Output: $BROWSER_CHECK_OUT
+# (`target/debug/kinefuse`, from `cargo test --workspace --no-run`), which CI builds for its tests anyway. Output: $BROWSER_CHECK_OUT
 # (default: a temporary folder, removed at the end unless BROWSER_CHECK_KEEP=1).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -32,8 +32,10 @@ ensure_tools() {
     fi
 }
 
+# The binary `cargo test --workspace` builds (a no-op after CI's test step). `cargo build -p kinefuse-cli`
+# would resolve features for that package alone and rebuild the Zenoh stack with another feature set.
 build_kinefuse() {
-    cargo build -q -p kinefuse-cli
+    cargo test -q --workspace --no-run
 }
 
 # Headless Chromium on a local file; stderr (D-Bus noise of a machine without a session bus) dropped.
