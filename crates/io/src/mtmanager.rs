@@ -14,7 +14,7 @@ use std::path::Path;
 
 use crate::IoError;
 use crate::imu::{ImuChannels, ImuRecording};
-use crate::text::{lines, parse_number, read_text};
+use crate::text::{Line, lines, parse_number, read_text};
 
 /// SampleTimeFine ticks per second.
 pub const SAMPLE_TIME_FINE_HZ: f64 = 10_000.0;
@@ -68,7 +68,48 @@ pub fn read_mtmanager(path: &Path) -> Result<MtManagerExport, IoError> {
 pub fn parse_mtmanager(text: &str, path: &Path, name: &str) -> Result<MtManagerExport, IoError> {
     let mut it = lines(text);
     let mut out = MtManagerExport::default();
-    let header_line = loop {
+    let header_line = read_header(&mut it, path, &mut out)?;
+    let cols = find_columns(&header_line, path, &mut out)?;
+    let rows = read_rows(it, path, &cols, &mut out)?;
+    let time_s = sample_times(&rows, path, &out)?;
+    out.packet_counter = cols.counter.map(|_| rows.counters);
+    out.orientation = cols.mat.map(|_| rows.orientation);
+    out.recording = ImuRecording {
+        time_s,
+        imus: vec![ImuChannels { name: name.to_string(), gyro_radps: rows.gyro, accel_mps2: rows.accel }],
+    };
+    Ok(out)
+}
+
+/// The columns a sample row is read from.
+struct Columns {
+    acc: [usize; 3],
+    gyr: [usize; 3],
+    counter: Option<usize>,
+    stf: Option<usize>,
+    /// The nine `Mat[r][c]` columns, row-major, when all are present.
+    mat: Option<Vec<usize>>,
+}
+
+/// The values of the sample rows, before they are timed.
+#[derive(Default)]
+struct Rows {
+    /// Unwrapped `PacketCounter` per row (empty without the column).
+    counters: Vec<u64>,
+    /// Unwrapped `SampleTimeFine` per row (`None` without the column or the value).
+    ticks: Vec<Option<u64>>,
+    gyro: Vec<[f64; 3]>,
+    accel: Vec<[f64; 3]>,
+    orientation: Vec<[[f64; 3]; 3]>,
+}
+
+/// Reads the `// key: value` comment lines into `out.header` and returns the column header line.
+fn read_header<'a>(
+    it: &mut impl Iterator<Item = Line<'a>>,
+    path: &Path,
+    out: &mut MtManagerExport,
+) -> Result<Line<'a>, IoError> {
+    loop {
         let Some(l) = it.next() else {
             return Err(IoError::format(
                 path,
@@ -86,8 +127,13 @@ pub fn parse_mtmanager(text: &str, path: &Path, name: &str) -> Result<MtManagerE
             }
             continue;
         }
-        break l;
-    };
+        return Ok(l);
+    }
+}
+
+/// Sets `out.columns` and `out.rate_hz` from the header line and the header, and finds the columns to read;
+/// an error when the accelerometer or gyroscope columns, or what times the samples, are missing.
+fn find_columns(header_line: &Line<'_>, path: &Path, out: &mut MtManagerExport) -> Result<Columns, IoError> {
     out.columns = header_line.text.split('\t').map(|s| s.trim().to_string()).collect();
     while out.columns.last().is_some_and(String::is_empty) {
         out.columns.pop();
@@ -118,13 +164,18 @@ pub fn parse_mtmanager(text: &str, path: &Path, name: &str) -> Result<MtManagerE
             "expected a `SampleTimeFine` column, or a `PacketCounter` column and an `// Update Rate: <Hz>` header line, to time the samples",
         ));
     }
+    Ok(Columns { acc, gyr, counter: counter_col, stf: stf_col, mat: mat_cols })
+}
 
+/// Reads the sample rows after the header line (their line numbers into `out.row_lines`).
+fn read_rows<'a>(
+    it: impl Iterator<Item = Line<'a>>,
+    path: &Path,
+    cols: &Columns,
+    out: &mut MtManagerExport,
+) -> Result<Rows, IoError> {
     let width = out.columns.len();
-    let mut counters: Vec<u64> = Vec::new();
-    let mut ticks: Vec<Option<u64>> = Vec::new();
-    let mut gyro = Vec::new();
-    let mut accel = Vec::new();
-    let mut orientation = Vec::new();
+    let mut rows = Rows::default();
     let mut fields: Vec<&str> = Vec::with_capacity(width + 1);
     let mut last_counter: Option<(u64, u64)> = None; // (raw, unwrapped)
     let mut last_stf: Option<(u64, u64)> = None;
@@ -166,30 +217,36 @@ pub fn parse_mtmanager(text: &str, path: &Path, name: &str) -> Result<MtManagerE
                 )
             })
         };
-        if let Some(j) = counter_col {
+        if let Some(j) = cols.counter {
             let raw = int(j, 1 << 16)?
                 .ok_or_else(|| IoError::value(path, Some(l.no), "PacketCounter", "a packet counter (integer)", ""))?;
             let unwrapped = unwrap(&mut last_counter, raw, 1 << 16);
-            counters.push(unwrapped);
+            rows.counters.push(unwrapped);
         }
-        match stf_col {
-            Some(j) => ticks.push(int(j, 1 << 32)?.map(|raw| unwrap(&mut last_stf, raw, 1 << 32))),
-            None => ticks.push(None),
+        match cols.stf {
+            Some(j) => rows.ticks.push(int(j, 1 << 32)?.map(|raw| unwrap(&mut last_stf, raw, 1 << 32))),
+            None => rows.ticks.push(None),
         }
-        gyro.push([num(gyr[0])?, num(gyr[1])?, num(gyr[2])?]);
-        accel.push([num(acc[0])?, num(acc[1])?, num(acc[2])?]);
-        if let Some(m) = &mat_cols {
+        let (acc, gyr) = (cols.acc, cols.gyr);
+        rows.gyro.push([num(gyr[0])?, num(gyr[1])?, num(gyr[2])?]);
+        rows.accel.push([num(acc[0])?, num(acc[1])?, num(acc[2])?]);
+        if let Some(m) = &cols.mat {
             let mut r = [[f64::NAN; 3]; 3];
             for (k, &j) in m.iter().enumerate() {
                 r[k / 3][k % 3] = num(j)?;
             }
-            orientation.push(r);
+            rows.orientation.push(r);
         }
         out.row_lines.push(l.no);
     }
+    Ok(rows)
+}
 
-    // Times: SampleTimeFine where present; rows without it from the packet counter and the rate.
-    let n = gyro.len();
+/// The sample times: SampleTimeFine where present; rows without it from the packet counter and the rate.
+/// An error when a sample cannot be timed or is not after the previous one.
+fn sample_times(rows: &Rows, path: &Path, out: &MtManagerExport) -> Result<Vec<f64>, IoError> {
+    let (counters, ticks) = (&rows.counters, &rows.ticks);
+    let n = rows.gyro.len();
     let mut time_s = Vec::with_capacity(n);
     let t0_ticks = ticks.iter().flatten().next().copied();
     let c0 = counters.first().copied();
@@ -230,13 +287,7 @@ pub fn parse_mtmanager(text: &str, path: &Path, name: &str) -> Result<MtManagerE
             format!("sample time {} s is not after the previous one ({} s)", time_s[i], time_s[i - 1]),
         ));
     }
-    out.packet_counter = counter_col.map(|_| counters);
-    out.orientation = mat_cols.map(|_| orientation);
-    out.recording = ImuRecording {
-        time_s,
-        imus: vec![ImuChannels { name: name.to_string(), gyro_radps: gyro, accel_mps2: accel }],
-    };
-    Ok(out)
+    Ok(time_s)
 }
 
 /// Unwraps a counter that wraps at `modulus` (each step forward is taken as less than one wrap).

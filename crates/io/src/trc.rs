@@ -75,12 +75,47 @@ pub fn read_trc(path: &Path) -> Result<MarkerTrial, IoError> {
 
 pub(crate) fn parse_trc(text: &str, path: &Path) -> Result<MarkerTrial, IoError> {
     let mut it = lines(text);
-    let l1 = next_line(&mut it, path, None, "a `PathFileType` line")?;
+    let head = read_header(&mut it, path)?;
+    let marker_names = read_marker_names(&mut it, path, &head)?;
+    let rows = read_rows(it, path, &head, &marker_names)?;
+    let num_frames = head.num_frames;
+    if rows.frame.len() != num_frames {
+        return Err(IoError::format(
+            path,
+            Some(head.values_line),
+            format!("header says NumFrames={num_frames}, but the file has {} data rows (truncated?)", rows.frame.len()),
+        ));
+    }
+    let Rows { frame, time_s, positions_m } = rows;
+    Ok(MarkerTrial {
+        marker_names,
+        frame,
+        time_s,
+        positions_m,
+        data_rate_hz: head.data_rate_hz,
+        source: path.to_path_buf(),
+    })
+}
+
+/// What the first three lines of a TRC file say.
+struct Header {
+    data_rate_hz: f64,
+    num_frames: usize,
+    num_markers: usize,
+    /// Metres per file unit.
+    scale: f64,
+    /// The 1-based line of the header values (errors about them, and about the frame count, name it).
+    values_line: usize,
+}
+
+/// Reads the `PathFileType` line, the header-keys line and the header-values line.
+fn read_header<'a>(it: &mut impl Iterator<Item = Line<'a>>, path: &Path) -> Result<Header, IoError> {
+    let l1 = next_line(it, path, None, "a `PathFileType` line")?;
     if l1.text.split('\t').next().map(str::trim) != Some("PathFileType") {
         return Err(IoError::format(path, Some(l1.no), "expected a TRC file starting with a `PathFileType` line"));
     }
-    let l2 = next_line(&mut it, path, Some(l1.no), "the header-keys line (DataRate ...)")?;
-    let l3 = next_line(&mut it, path, Some(l2.no), "the header-values line")?;
+    let l2 = next_line(it, path, Some(l1.no), "the header-keys line (DataRate ...)")?;
+    let l3 = next_line(it, path, Some(l2.no), "the header-values line")?;
     let keys: Vec<&str> = l2.text.split('\t').map(str::trim).collect();
     let values: Vec<&str> = l3.text.split('\t').map(str::trim).collect();
     let get = |key: &str| -> Result<&str, IoError> {
@@ -112,8 +147,17 @@ pub(crate) fn parse_trc(text: &str, path: &Path) -> Result<MarkerTrial, IoError>
         "mm" => 1e-3,
         _ => return Err(IoError::value(path, Some(l3.no), "Units", "`m`, `cm` or `mm`", units)),
     };
+    Ok(Header { data_rate_hz, num_frames, num_markers, scale, values_line: l3.no })
+}
 
-    let l4 = next_line(&mut it, path, Some(l3.no), "the `Frame#  Time  <marker names>` line")?;
+/// Reads the `Frame#  Time  <marker names>` line and checks the `X1  Y1  Z1 ...` line after it.
+fn read_marker_names<'a>(
+    it: &mut impl Iterator<Item = Line<'a>>,
+    path: &Path,
+    head: &Header,
+) -> Result<Vec<String>, IoError> {
+    let num_markers = head.num_markers;
+    let l4 = next_line(it, path, Some(head.values_line), "the `Frame#  Time  <marker names>` line")?;
     let f4: Vec<&str> = l4.text.split('\t').map(str::trim).collect();
     if f4.first() != Some(&"Frame#") || !f4.get(1).is_some_and(|t| t.eq_ignore_ascii_case("Time")) {
         return Err(IoError::format(
@@ -146,7 +190,7 @@ pub(crate) fn parse_trc(text: &str, path: &Path) -> Result<MarkerTrial, IoError>
             format!("header says NumMarkers={num_markers}, but the marker-name line has {} names", marker_names.len()),
         ));
     }
-    let l5 = next_line(&mut it, path, Some(l4.no), "the `X1  Y1  Z1 ...` line")?;
+    let l5 = next_line(it, path, Some(l4.no), "the `X1  Y1  Z1 ...` line")?;
     let first_coord = l5.text.split('\t').map(str::trim).find(|f| !f.is_empty());
     if num_markers > 0 && !first_coord.is_some_and(|f| f.starts_with(['X', 'x'])) {
         return Err(IoError::format(
@@ -155,7 +199,24 @@ pub(crate) fn parse_trc(text: &str, path: &Path) -> Result<MarkerTrial, IoError>
             format!("expected the coordinate-label line `X1  Y1  Z1 ...`, found `{}`", first_coord.unwrap_or("")),
         ));
     }
+    Ok(marker_names)
+}
 
+/// The data rows of a TRC file.
+struct Rows {
+    frame: Vec<u64>,
+    time_s: Vec<f64>,
+    positions_m: Vec<Vec<[f64; 3]>>,
+}
+
+/// Reads the data rows after the coordinate-label line.
+fn read_rows<'a>(
+    it: impl Iterator<Item = Line<'a>>,
+    path: &Path,
+    head: &Header,
+    marker_names: &[String],
+) -> Result<Rows, IoError> {
+    let (num_frames, num_markers) = (head.num_frames, head.num_markers);
     let width = 2 + 3 * num_markers;
     let coord_names: Vec<String> =
         marker_names.iter().flat_map(|m| AXES.iter().map(move |a| format!("{m} {a}"))).collect();
@@ -180,39 +241,7 @@ pub(crate) fn parse_trc(text: &str, path: &Path) -> Result<MarkerTrial, IoError>
         while fields.len() > width && fields.last().is_some_and(|f| f.trim().is_empty()) {
             fields.pop();
         }
-        let found = fields.len();
-        if found > width {
-            return Err(IoError::format(path, Some(l.no), format!("expected {width} fields, found {found}")));
-        }
-        if found < width {
-            if !l.terminated {
-                return Err(IoError::format(
-                    path,
-                    Some(l.no),
-                    format!("file ends in the middle of a row (truncated?): expected {width} fields, found {found}"),
-                ));
-            }
-            if found < 2 {
-                return Err(IoError::format(
-                    path,
-                    Some(l.no),
-                    format!("expected {width} fields (at least `Frame#` and `Time`), found {found}"),
-                ));
-            }
-            let partial = (found - 2) % 3;
-            let partial_filled = fields.iter().skip(found - partial).any(|f| !f.trim().is_empty());
-            if partial_filled {
-                let k = (found - 2) / 3;
-                return Err(IoError::format(
-                    path,
-                    Some(l.no),
-                    format!(
-                        "row ends inside the X/Y/Z group of marker `{}`: expected {width} fields, found {found}",
-                        marker_names.get(k).map_or("?", String::as_str)
-                    ),
-                ));
-            }
-        }
+        check_row_width(&fields, &l, width, marker_names, path)?;
         let f0 = fields.first().copied().unwrap_or("");
         let fr = parse_frame(f0)
             .ok_or_else(|| IoError::value(path, Some(l.no), "Frame#", "a frame number (non-negative integer)", f0))?;
@@ -225,21 +254,59 @@ pub(crate) fn parse_trc(text: &str, path: &Path) -> Result<MarkerTrial, IoError>
         for (c, (f, cname)) in coords.enumerate() {
             let v = parse_number(f).ok_or_else(|| IoError::value(path, Some(l.no), cname, "a number", f))?;
             if let Some(slot) = row.get_mut(c / 3).and_then(|p| p.get_mut(c % 3)) {
-                *slot = v * scale;
+                *slot = v * head.scale;
             }
         }
         frame.push(fr);
         time_s.push(t);
         positions_m.push(row);
     }
-    if frame.len() != num_frames {
-        return Err(IoError::format(
-            path,
-            Some(l3.no),
-            format!("header says NumFrames={num_frames}, but the file has {} data rows (truncated?)", frame.len()),
-        ));
+    Ok(Rows { frame, time_s, positions_m })
+}
+
+/// A row of `fields.len()` fields (trailing empty ones dropped) is fine when it has `width`, or fewer that
+/// stop at a marker's X/Y/Z group on a terminated line; else the error.
+fn check_row_width(
+    fields: &[&str],
+    l: &Line<'_>,
+    width: usize,
+    marker_names: &[String],
+    path: &Path,
+) -> Result<(), IoError> {
+    let found = fields.len();
+    if found > width {
+        return Err(IoError::format(path, Some(l.no), format!("expected {width} fields, found {found}")));
     }
-    Ok(MarkerTrial { marker_names, frame, time_s, positions_m, data_rate_hz, source: path.to_path_buf() })
+    if found < width {
+        if !l.terminated {
+            return Err(IoError::format(
+                path,
+                Some(l.no),
+                format!("file ends in the middle of a row (truncated?): expected {width} fields, found {found}"),
+            ));
+        }
+        if found < 2 {
+            return Err(IoError::format(
+                path,
+                Some(l.no),
+                format!("expected {width} fields (at least `Frame#` and `Time`), found {found}"),
+            ));
+        }
+        let partial = (found - 2) % 3;
+        let partial_filled = fields.iter().skip(found - partial).any(|f| !f.trim().is_empty());
+        if partial_filled {
+            let k = (found - 2) / 3;
+            return Err(IoError::format(
+                path,
+                Some(l.no),
+                format!(
+                    "row ends inside the X/Y/Z group of marker `{}`: expected {width} fields, found {found}",
+                    marker_names.get(k).map_or("?", String::as_str)
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn parse_frame(s: &str) -> Option<u64> {
