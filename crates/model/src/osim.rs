@@ -11,6 +11,7 @@ use roxmltree::{Document, Node};
 use crate::error::{ModelError, close_names};
 use crate::model::{JointIndex, JointModel, JointParams, Model, ModelBuilder};
 use crate::spatial::{Inertia, Mat3, Se3, Vec3};
+use crate::urdf::check_no_massless_subtree;
 
 /// OpenSim's default gravity when the model has no `<gravity>`.
 const OPENSIM_DEFAULT_GRAVITY: [f64; 3] = [0.0, -9.80665, 0.0];
@@ -980,6 +981,64 @@ fn push_fixed(r: &mut Vec<Resolved>, x: Se3) {
     }
 }
 
+/// A joint's parent and child frames, resolved to the ground or bodies they are fixed to.
+struct Link {
+    parent: Base,
+    x_parent_f: Se3,
+    child: usize,
+    x_child_m: Se3,
+    /// The child frame when it is an offset frame (it may become the joint's body frame).
+    child_offset: Option<usize>,
+}
+
+/// The model as it is assembled, and what the steps share.
+struct Assembly {
+    builder: ModelBuilder,
+    /// Frame names taken (ground, bodies, then each frame added).
+    used_names: HashSet<String>,
+    warnings: Vec<String>,
+    /// (model joint, placement in it) of each body.
+    body_place: Vec<Option<(JointIndex, Se3)>>,
+    /// Offset frames that became a joint's body frame.
+    offset_frame_name: HashMap<usize, String>,
+    coordinates_fixed: HashMap<String, Option<f64>>,
+}
+
+impl Assembly {
+    fn new(r: &Reader) -> Self {
+        let mut used_names: HashSet<String> = HashSet::new();
+        used_names.insert(r.ground_name.clone());
+        // Names that stay as they are: bodies (unique in OpenSim).
+        for b in &r.bodies {
+            used_names.insert(b.name.clone());
+        }
+        Assembly {
+            builder: ModelBuilder::new(&r.model_name, &r.ground_name),
+            used_names,
+            warnings: Vec::new(),
+            body_place: vec![None; r.bodies.len()],
+            offset_frame_name: HashMap::new(),
+            coordinates_fixed: HashMap::new(),
+        }
+    }
+
+    /// (model joint, placement in it) of placement `x` in `base`.
+    fn place_of(&self, base: Base, x: &Se3) -> (JointIndex, Se3) {
+        match base {
+            Base::Ground => (0, *x),
+            Base::Body(b) => {
+                let (j, xb) = self.body_place[b].unwrap_or((0, Se3::IDENTITY));
+                (j, xb.compose(x))
+            }
+        }
+    }
+}
+
+/// A coordinate's value when it is locked by the caller or in the file.
+fn fixed_value(locked: &[(String, f64)], c: &CoordDef) -> Option<f64> {
+    locked.iter().find(|(n, _)| *n == c.name).map(|(_, q)| *q).or(c.fixed)
+}
+
 impl Reader {
     fn resolve(&self, from: &str, socket: &str, element: &str) -> Result<FrameRef, ModelError> {
         let abs = normalize(from, socket);
@@ -1030,8 +1089,48 @@ impl Reader {
     }
 
     fn build(self, locked: &[(String, f64)]) -> Result<OsimModel, ModelError> {
-        let nb = self.bodies.len();
-        // Caller locks.
+        self.check_locks(locked)?;
+        let (links, children) = self.links()?;
+        let mut out = Assembly::new(&self);
+        self.place_bodies(&links, &children, locked, &mut out)?;
+        self.add_inertias(&mut out)?;
+        let frame_of_offset = self.add_offset_frames(&mut out)?;
+        let markers = self.add_markers(&mut out)?;
+        let frame_name = |f: FrameRef| -> String {
+            match f {
+                FrameRef::Ground => self.ground_name.clone(),
+                FrameRef::Body(b) => self.bodies[b].name.clone(),
+                FrameRef::Offset(o) => frame_of_offset.get(&o).cloned().unwrap_or_default(),
+            }
+        };
+
+        // IMUs.
+        let mut imus = Vec::new();
+        for imu in &self.imus {
+            let f = self.resolve(&imu.path, &imu.frame_socket, &imu.element)?;
+            imus.push(OsimImu { name: imu.name.clone(), frame: frame_name(f) });
+        }
+
+        let Assembly { builder, mut warnings, coordinates_fixed, .. } = out;
+        let model = self.finish_model(builder, &mut warnings)?;
+        let coordinates = self
+            .joints
+            .iter()
+            .flat_map(|j| {
+                j.coords.iter().map(|c| OsimCoordinate {
+                    name: c.name.clone(),
+                    joint: j.name.clone(),
+                    default_value: c.default_value,
+                    range: c.range,
+                    fixed: coordinates_fixed.get(&c.name).copied().flatten(),
+                })
+            })
+            .collect();
+        Ok(OsimModel { model, coordinates, imus, markers })
+    }
+
+    /// Checks the caller's locks: each names a coordinate and has a finite value.
+    fn check_locks(&self, locked: &[(String, f64)]) -> Result<(), ModelError> {
         let all_coords: Vec<&str> = self.joints.iter().flat_map(|j| j.coords.iter().map(|c| c.name.as_str())).collect();
         for (name, q) in locked {
             if !all_coords.contains(&name.as_str()) {
@@ -1044,17 +1143,14 @@ impl Reader {
                 return Err(ModelError::NonFinite { element: format!("locked coordinate '{name}'"), field: "value" });
             }
         }
-        let fixed_value = |c: &CoordDef| locked.iter().find(|(n, _)| *n == c.name).map(|(_, q)| *q).or(c.fixed);
+        Ok(())
+    }
 
-        // Joint frames → bases; the tree.
-        struct Link {
-            parent: Base,
-            x_parent_f: Se3,
-            child: usize,
-            x_child_m: Se3,
-            /// The child frame when it is an offset frame (it may become the joint's body frame).
-            child_offset: Option<usize>,
-        }
+    /// Joint frames → bases; the tree: a link per joint, and the joints under ground (`[0]`) and under each
+    /// body `b` (`[b + 1]`). An error for a joint whose child is ground or its parent's body, a body with two
+    /// parent joints, or a body with none.
+    fn links(&self) -> Result<(Vec<Link>, Vec<Vec<usize>>), ModelError> {
+        let nb = self.bodies.len();
         let mut links = Vec::with_capacity(self.joints.len());
         let mut parent_joint: Vec<Option<usize>> = vec![None; nb];
         let mut children: Vec<Vec<usize>> = vec![Vec::new(); nb + 1]; // [0] = ground, [b + 1] = body b
@@ -1108,170 +1204,181 @@ impl Reader {
                 reason: "no joint connects this body to its parent (add a joint, e.g. a FreeJoint to ground)".into(),
             });
         }
+        Ok((links, children))
+    }
 
-        let mut builder = ModelBuilder::new(&self.model_name, &self.ground_name);
-        let mut used_names: HashSet<String> = HashSet::new();
-        used_names.insert(self.ground_name.clone());
-        let mut warnings: Vec<String> = Vec::new();
-        // Names that stay as they are: bodies (unique in OpenSim).
-        for b in &self.bodies {
-            used_names.insert(b.name.clone());
-        }
-        // (model joint, placement in it) of each body.
-        let mut body_place: Vec<Option<(JointIndex, Se3)>> = vec![None; nb];
-        // Offset frames that became a joint's body frame.
-        let mut offset_frame_name: HashMap<usize, String> = HashMap::new();
-        let mut coordinates_fixed: HashMap<String, Option<f64>> = HashMap::new();
-
+    /// Adds the joints from ground down the tree (depth first, in file order), placing each body; an error
+    /// for a body not connected to ground.
+    fn place_bodies(
+        &self,
+        links: &[Link],
+        children: &[Vec<usize>],
+        locked: &[(String, f64)],
+        out: &mut Assembly,
+    ) -> Result<(), ModelError> {
         let mut stack: Vec<usize> = children[0].iter().rev().copied().collect();
         while let Some(ji) = stack.pop() {
-            let j = &self.joints[ji];
             let l = &links[ji];
-            let (pj, x_pj_parent) = match l.parent {
-                Base::Ground => (0, Se3::IDENTITY),
-                Base::Body(b) => body_place[b].ok_or_else(|| ModelError::Osim {
-                    element: j.element.clone(),
-                    reason: format!("parent body '{}' is not connected to ground", self.bodies[b].name),
-                })?,
-            };
-            // Resolve the coordinates' values into fixed transforms and movable joints.
-            let mut resolved: Vec<Resolved> = Vec::new();
-            for c in &j.coords {
-                coordinates_fixed.insert(c.name.clone(), fixed_value(c));
-            }
-            for s in &j.steps {
-                match s {
-                    Step::Fixed(x) => push_fixed(&mut resolved, *x),
-                    Step::Coord { coord, prismatic, axis, slope, intercept } => {
-                        let c = &j.coords[*coord];
-                        if let Some(q) = fixed_value(c) {
-                            push_fixed(&mut resolved, motion(*prismatic, axis, slope * q + intercept));
-                            continue;
-                        }
-                        if *intercept != 0.0 {
-                            push_fixed(&mut resolved, motion(*prismatic, axis, *intercept));
-                        }
-                        let a = snap_axis(axis * *slope);
-                        let model = if *prismatic { JointModel::prismatic(a) } else { JointModel::revolute(a) };
-                        let params = JointParams { lower: c.range[0], upper: c.range[1], ..JointParams::default() };
-                        resolved.push(Resolved::Joint { name: c.name.clone(), model, params });
-                    }
-                }
-            }
-            let n_movable = resolved.iter().filter(|r| matches!(r, Resolved::Joint { .. })).count();
-            let ends_with_joint = matches!(resolved.last(), Some(Resolved::Joint { .. }));
-            let body = &self.bodies[l.child];
-            let x_m_b = l.x_child_m.inverse();
-            let mut cur = pj;
-            let mut pending = x_pj_parent.compose(&l.x_parent_f);
-            let mut k = 0usize;
-            let mut placed: Option<(JointIndex, Se3)> = None;
-            for r in resolved {
-                match r {
-                    Resolved::Fixed(x) => pending = pending.compose(&x),
-                    Resolved::Joint { name, model, params } => {
-                        k += 1;
-                        let last = k == n_movable && ends_with_joint;
-                        if !last {
-                            let dummy = unique_name(&mut used_names, format!("{}_dummy{k}", j.name), &mut warnings);
-                            cur = builder.add_joint(cur, &name, model, pending, params, &dummy);
-                            pending = Se3::IDENTITY;
-                        } else if l.x_child_m.translation == Vec3::zeros() {
-                            // The joint frame takes the body's axes: it is the body frame.
-                            let r_mb = x_m_b.rotation;
-                            let model = match model {
-                                JointModel::Revolute { axis, .. } => {
-                                    JointModel::revolute(snap_axis(r_mb.transpose() * axis))
-                                }
-                                JointModel::Prismatic { axis } => {
-                                    JointModel::prismatic(snap_axis(r_mb.transpose() * axis))
-                                }
-                                JointModel::Universe => model,
-                            };
-                            let placement = pending.compose(&Se3::new(r_mb, Vec3::zeros()));
-                            cur = builder.add_joint(cur, &name, model, placement, params, &body.name);
-                            placed = Some((cur, Se3::IDENTITY));
-                        } else {
-                            // The joint frame is the child offset frame; the body is a fixed frame on it.
-                            let fname = match l.child_offset {
-                                Some(oi) => {
-                                    let n = unique_name(&mut used_names, self.offset_name(oi), &mut warnings);
-                                    offset_frame_name.insert(oi, n.clone());
-                                    n
-                                }
-                                None => unique_name(&mut used_names, format!("{}_child", j.name), &mut warnings),
-                            };
-                            cur = builder.add_joint(cur, &name, model, pending, params, &fname);
-                            builder.add_frame(&body.name, cur, x_m_b);
-                            placed = Some((cur, x_m_b));
-                        }
-                    }
-                }
-            }
-            let placed = match placed {
-                Some(p) => p,
-                None => {
-                    let x = pending.compose(&x_m_b);
-                    builder.add_frame(&body.name, cur, x);
-                    (cur, x)
-                }
-            };
-            body_place[l.child] = Some(placed);
+            self.place_joint(ji, l, locked, out)?;
             stack.extend(children[l.child + 1].iter().rev().copied());
         }
-        if let Some(b) = (0..nb).find(|&b| body_place[b].is_none()) {
+        if let Some(b) = (0..self.bodies.len()).find(|&b| out.body_place[b].is_none()) {
             return Err(ModelError::Osim {
                 element: self.bodies[b].element.clone(),
                 reason: "this body is not connected to ground (its joints form a loop)".into(),
             });
         }
-        let place_of = |base: Base, x: &Se3| -> (JointIndex, Se3) {
-            match base {
-                Base::Ground => (0, *x),
-                Base::Body(b) => {
-                    let (j, xb) = body_place[b].unwrap_or((0, Se3::IDENTITY));
-                    (j, xb.compose(x))
+        Ok(())
+    }
+
+    /// Adds joint `ji` (its movable coordinates as model joints, the rest as fixed transforms) below its
+    /// parent body, and places its child body.
+    fn place_joint(&self, ji: usize, l: &Link, locked: &[(String, f64)], out: &mut Assembly) -> Result<(), ModelError> {
+        let j = &self.joints[ji];
+        let (pj, x_pj_parent) = match l.parent {
+            Base::Ground => (0, Se3::IDENTITY),
+            Base::Body(b) => out.body_place[b].ok_or_else(|| ModelError::Osim {
+                element: j.element.clone(),
+                reason: format!("parent body '{}' is not connected to ground", self.bodies[b].name),
+            })?,
+        };
+        // Resolve the coordinates' values into fixed transforms and movable joints.
+        let mut resolved: Vec<Resolved> = Vec::new();
+        for c in &j.coords {
+            out.coordinates_fixed.insert(c.name.clone(), fixed_value(locked, c));
+        }
+        for s in &j.steps {
+            match s {
+                Step::Fixed(x) => push_fixed(&mut resolved, *x),
+                Step::Coord { coord, prismatic, axis, slope, intercept } => {
+                    let c = &j.coords[*coord];
+                    if let Some(q) = fixed_value(locked, c) {
+                        push_fixed(&mut resolved, motion(*prismatic, axis, slope * q + intercept));
+                        continue;
+                    }
+                    if *intercept != 0.0 {
+                        push_fixed(&mut resolved, motion(*prismatic, axis, *intercept));
+                    }
+                    let a = snap_axis(axis * *slope);
+                    let model = if *prismatic { JointModel::prismatic(a) } else { JointModel::revolute(a) };
+                    let params = JointParams { lower: c.range[0], upper: c.range[1], ..JointParams::default() };
+                    resolved.push(Resolved::Joint { name: c.name.clone(), model, params });
                 }
             }
-        };
+        }
+        let placed = self.add_chain(j, l, resolved, pj, x_pj_parent.compose(&l.x_parent_f), out);
+        out.body_place[l.child] = Some(placed);
+        Ok(())
+    }
 
-        // Inertias.
+    /// Adds the resolved steps of joint `j` after model joint `cur` and the placement `pending` in it, and
+    /// returns where the child body is: (model joint, placement in it).
+    fn add_chain(
+        &self,
+        j: &JointDef,
+        l: &Link,
+        resolved: Vec<Resolved>,
+        cur: JointIndex,
+        pending: Se3,
+        out: &mut Assembly,
+    ) -> (JointIndex, Se3) {
+        let n_movable = resolved.iter().filter(|r| matches!(r, Resolved::Joint { .. })).count();
+        let ends_with_joint = matches!(resolved.last(), Some(Resolved::Joint { .. }));
+        let body = &self.bodies[l.child];
+        let x_m_b = l.x_child_m.inverse();
+        let (mut cur, mut pending) = (cur, pending);
+        let mut k = 0usize;
+        let mut placed: Option<(JointIndex, Se3)> = None;
+        let builder = &mut out.builder;
+        for r in resolved {
+            match r {
+                Resolved::Fixed(x) => pending = pending.compose(&x),
+                Resolved::Joint { name, model, params } => {
+                    k += 1;
+                    let last = k == n_movable && ends_with_joint;
+                    if !last {
+                        let dummy = unique_name(&mut out.used_names, format!("{}_dummy{k}", j.name), &mut out.warnings);
+                        cur = builder.add_joint(cur, &name, model, pending, params, &dummy);
+                        pending = Se3::IDENTITY;
+                    } else if l.x_child_m.translation == Vec3::zeros() {
+                        // The joint frame takes the body's axes: it is the body frame.
+                        let r_mb = x_m_b.rotation;
+                        let model = match model {
+                            JointModel::Revolute { axis, .. } => {
+                                JointModel::revolute(snap_axis(r_mb.transpose() * axis))
+                            }
+                            JointModel::Prismatic { axis } => JointModel::prismatic(snap_axis(r_mb.transpose() * axis)),
+                            JointModel::Universe => model,
+                        };
+                        let placement = pending.compose(&Se3::new(r_mb, Vec3::zeros()));
+                        cur = builder.add_joint(cur, &name, model, placement, params, &body.name);
+                        placed = Some((cur, Se3::IDENTITY));
+                    } else {
+                        // The joint frame is the child offset frame; the body is a fixed frame on it.
+                        let fname = match l.child_offset {
+                            Some(oi) => {
+                                let n = unique_name(&mut out.used_names, self.offset_name(oi), &mut out.warnings);
+                                out.offset_frame_name.insert(oi, n.clone());
+                                n
+                            }
+                            None => unique_name(&mut out.used_names, format!("{}_child", j.name), &mut out.warnings),
+                        };
+                        cur = builder.add_joint(cur, &name, model, pending, params, &fname);
+                        builder.add_frame(&body.name, cur, x_m_b);
+                        placed = Some((cur, x_m_b));
+                    }
+                }
+            }
+        }
+        match placed {
+            Some(p) => p,
+            None => {
+                let x = pending.compose(&x_m_b);
+                builder.add_frame(&body.name, cur, x);
+                (cur, x)
+            }
+        }
+    }
+
+    /// Adds each body's inertia (checked) where the body is placed.
+    fn add_inertias(&self, out: &mut Assembly) -> Result<(), ModelError> {
         for (bi, b) in self.bodies.iter().enumerate() {
-            check_inertia(b, &mut warnings)?;
-            let (j, x) = place_of(Base::Body(bi), &Se3::IDENTITY);
+            check_inertia(b, &mut out.warnings)?;
+            let (j, x) = out.place_of(Base::Body(bi), &Se3::IDENTITY);
             let local = Inertia::from_com(b.mass, Vec3::zeros(), b.inertia_com);
             let y = Se3::new(Mat3::identity(), b.com).act_inertia(&local);
-            builder.add_inertia(j, &x, &y);
+            out.builder.add_inertia(j, &x, &y);
         }
+        Ok(())
+    }
 
-        // Offset frames (every one is a named frame).
-        let mut frame_of_offset: HashMap<usize, String> = offset_frame_name.clone();
+    /// Adds the offset frames that are not a joint's body frame (every one is a named frame); returns the
+    /// frame name of every offset frame.
+    fn add_offset_frames(&self, out: &mut Assembly) -> Result<HashMap<usize, String>, ModelError> {
+        let mut frame_of_offset: HashMap<usize, String> = out.offset_frame_name.clone();
         for (oi, _) in self.offsets.iter().enumerate() {
-            if offset_frame_name.contains_key(&oi) {
+            if out.offset_frame_name.contains_key(&oi) {
                 continue;
             }
             let (base, x) = self.base_of(FrameRef::Offset(oi))?;
-            let (j, xj) = place_of(base, &x);
-            let name = unique_name(&mut used_names, self.offset_name(oi), &mut warnings);
-            builder.add_frame(&name, j, xj);
+            let (j, xj) = out.place_of(base, &x);
+            let name = unique_name(&mut out.used_names, self.offset_name(oi), &mut out.warnings);
+            out.builder.add_frame(&name, j, xj);
             frame_of_offset.insert(oi, name);
         }
-        let frame_name = |f: FrameRef| -> String {
-            match f {
-                FrameRef::Ground => self.ground_name.clone(),
-                FrameRef::Body(b) => self.bodies[b].name.clone(),
-                FrameRef::Offset(o) => frame_of_offset.get(&o).cloned().unwrap_or_default(),
-            }
-        };
+        Ok(frame_of_offset)
+    }
 
-        // Markers.
+    /// Adds a frame per marker (one for markers listed again with the same name and placement); returns
+    /// their names.
+    fn add_markers(&self, out: &mut Assembly) -> Result<Vec<String>, ModelError> {
         let mut markers: Vec<String> = Vec::new();
         let mut marker_place: HashMap<String, (JointIndex, Se3)> = HashMap::new();
         let mut merged = 0usize;
         for m in &self.markers {
             let f = self.resolve(&m.path, &m.parent_socket, &m.element)?;
             let (base, x) = self.base_of(f)?;
-            let (j, xj) = place_of(base, &x.compose(&Se3::new(Mat3::identity(), m.location)));
+            let (j, xj) = out.place_of(base, &x.compose(&Se3::new(Mat3::identity(), m.location)));
             if let Some(prev) = marker_place.get(&m.name)
                 && prev.0 == j
                 && prev.1 == xj
@@ -1279,42 +1386,30 @@ impl Reader {
                 merged += 1;
                 continue;
             }
-            let name = unique_name(&mut used_names, m.name.clone(), &mut warnings);
+            let name = unique_name(&mut out.used_names, m.name.clone(), &mut out.warnings);
             marker_place.entry(name.clone()).or_insert((j, xj));
-            builder.add_frame(&name, j, xj);
+            out.builder.add_frame(&name, j, xj);
             markers.push(name);
         }
         if merged > 0 {
-            warnings.push(format!(
+            out.warnings.push(format!(
                 "OpenSim model: {merged} marker(s) listed again with the same name and placement (e.g. in \
                  <components> and a MarkerSet) were merged"
             ));
         }
+        Ok(markers)
+    }
 
-        // IMUs.
-        let mut imus = Vec::new();
-        for imu in &self.imus {
-            let f = self.resolve(&imu.path, &imu.frame_socket, &imu.element)?;
-            imus.push(OsimImu { name: imu.name.clone(), frame: frame_name(f) });
-        }
-
+    /// Builds the model with the file's gravity and the warnings (with one about what was ignored); an error
+    /// for a movable joint whose whole subtree is massless (it makes M singular).
+    fn finish_model(&self, builder: ModelBuilder, warnings: &mut Vec<String>) -> Result<Model, ModelError> {
         let mut model = builder.build();
         model.gravity = self.gravity.unwrap_or(Vec3::new(
             OPENSIM_DEFAULT_GRAVITY[0],
             OPENSIM_DEFAULT_GRAVITY[1],
             OPENSIM_DEFAULT_GRAVITY[2],
         ));
-        // A movable joint whose whole subtree is massless makes M singular.
-        let mut subtree_empty: Vec<bool> = model.inertias.iter().map(Inertia::is_zero).collect();
-        for i in (1..model.njoints()).rev() {
-            if !subtree_empty[i] {
-                subtree_empty[model.parents[i]] = false;
-            }
-        }
-        if let Some(i) = (1..model.njoints()).find(|&i| subtree_empty[i]) {
-            let link = model.frames.iter().find(|f| f.parent_joint == i).map_or(String::new(), |f| f.name.clone());
-            return Err(ModelError::MissingInertial { joint: model.joint_names[i].clone(), link });
-        }
+        check_no_massless_subtree(&model)?;
         if !self.ignored.is_empty() {
             let parts: Vec<String> = self
                 .ignored
@@ -1328,22 +1423,8 @@ impl Reader {
             warnings
                 .push(format!("OpenSim model: ignored what the rigid-body model does not use: {}", parts.join("; ")));
         }
-        model.warnings = warnings;
-
-        let coordinates = self
-            .joints
-            .iter()
-            .flat_map(|j| {
-                j.coords.iter().map(|c| OsimCoordinate {
-                    name: c.name.clone(),
-                    joint: j.name.clone(),
-                    default_value: c.default_value,
-                    range: c.range,
-                    fixed: coordinates_fixed.get(&c.name).copied().flatten(),
-                })
-            })
-            .collect();
-        Ok(OsimModel { model, coordinates, imus, markers })
+        model.warnings = std::mem::take(warnings);
+        Ok(model)
     }
 
     /// Frame name of an offset frame: its own name, or `<joint>/<name>` inside a joint.

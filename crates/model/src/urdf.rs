@@ -134,7 +134,75 @@ impl TryFrom<&urdf_rs::Robot> for Model {
     type Error = ModelError;
 
     fn try_from(robot: &urdf_rs::Robot) -> Result<Model, ModelError> {
-        // Names → indices, uniqueness.
+        let tree = LinkTree::of(robot)?;
+        let root = tree.root;
+        let mut builder = ModelBuilder::new(&robot.name, &robot.links[root].name);
+        // (body joint index, link placement in that body) per link.
+        let mut link_body: Vec<Option<(JointIndex, Se3)>> = vec![None; robot.links.len()];
+        link_body[root] = Some((0, Se3::IDENTITY));
+        // Depth-first traversal; a stack of joints to process, in file order.
+        let mut stack: Vec<usize> = tree.children[root].iter().rev().copied().collect();
+        let mut visited = 1usize;
+        while let Some(ji) = stack.pop() {
+            let j = &robot.joints[ji];
+            let parent_link = tree.link_index[j.parent.link.as_str()];
+            let child_link = tree.link_index[j.child.link.as_str()];
+            let Some((body, parent_in_body)) = link_body[parent_link] else {
+                return Err(ModelError::Cycle { link: j.parent.link.clone() });
+            };
+            if j.mimic.is_some() {
+                return Err(ModelError::Mimic { joint: j.name.clone() });
+            }
+            let origin = pose_to_se3(&format!("joint '{}'", j.name), &j.origin)?;
+            let placement = parent_in_body.compose(&origin);
+            let (model_joint, params) = joint_model(j)?;
+            let child_name = &robot.links[child_link].name;
+            link_body[child_link] = Some(match model_joint {
+                Some(mj) => {
+                    let id = builder.add_joint(body, &j.name, mj, placement, params, child_name);
+                    (id, Se3::IDENTITY)
+                }
+                None => {
+                    builder.add_frame(child_name, body, placement);
+                    (body, placement)
+                }
+            });
+            visited += 1;
+            stack.extend(tree.children[child_link].iter().rev().copied());
+        }
+        if visited != robot.links.len() {
+            let l = (0..robot.links.len()).find(|&l| link_body[l].is_none()).unwrap_or(0);
+            return Err(ModelError::Cycle { link: robot.links[l].name.clone() });
+        }
+        // Inertias.
+        let mut warnings = Vec::new();
+        for (li, link) in robot.links.iter().enumerate() {
+            let y = link_inertia(link, &mut warnings)?;
+            if let Some((body, placement)) = link_body[li] {
+                builder.add_inertia(body, &placement, &y);
+            }
+        }
+        let mut model = builder.build();
+        model.warnings = warnings;
+        check_no_massless_subtree(&model)?;
+        Ok(model)
+    }
+}
+
+/// The links of a robot as a tree.
+struct LinkTree<'r> {
+    /// Link name → index.
+    link_index: HashMap<&'r str, usize>,
+    /// The joints whose parent is each link, in file order.
+    children: Vec<Vec<usize>>,
+    /// The one link without a parent joint.
+    root: usize,
+}
+
+impl<'r> LinkTree<'r> {
+    /// Names → indices, uniqueness; the parent joint of each link and the children of each link; an error
+    /// for a duplicate name, a joint naming a missing link, a link with two parents, or not one root.
+    fn of(robot: &'r urdf_rs::Robot) -> Result<Self, ModelError> {
         let mut link_index: HashMap<&str, usize> = HashMap::new();
         for (i, l) in robot.links.iter().enumerate() {
             if link_index.insert(l.name.as_str(), i).is_some() {
@@ -178,107 +246,66 @@ impl TryFrom<&urdf_rs::Robot> for Model {
             }
             return Err(ModelError::Roots { found: roots.iter().map(|&l| robot.links[l].name.clone()).collect() });
         }
-        let root = roots[0];
-
-        let mut builder = ModelBuilder::new(&robot.name, &robot.links[root].name);
-        // (body joint index, link placement in that body) per link.
-        let mut link_body: Vec<Option<(JointIndex, Se3)>> = vec![None; robot.links.len()];
-        link_body[root] = Some((0, Se3::IDENTITY));
-        // Depth-first traversal; a stack of joints to process, in file order.
-        let mut stack: Vec<usize> = children[root].iter().rev().copied().collect();
-        let mut visited = 1usize;
-        while let Some(ji) = stack.pop() {
-            let j = &robot.joints[ji];
-            let parent_link = link_index[j.parent.link.as_str()];
-            let child_link = link_index[j.child.link.as_str()];
-            let Some((body, parent_in_body)) = link_body[parent_link] else {
-                return Err(ModelError::Cycle { link: j.parent.link.clone() });
-            };
-            if j.mimic.is_some() {
-                return Err(ModelError::Mimic { joint: j.name.clone() });
-            }
-            let origin = pose_to_se3(&format!("joint '{}'", j.name), &j.origin)?;
-            let placement = parent_in_body.compose(&origin);
-            let axis = Vec3::new(j.axis.xyz.0[0], j.axis.xyz.0[1], j.axis.xyz.0[2]);
-            let axis_ok = axis.iter().all(|v| v.is_finite()) && axis.norm() > 1e-12;
-            let (damping, friction) = j.dynamics.as_ref().map_or((0.0, 0.0), |d| (d.damping, d.friction));
-            let mut params = JointParams { damping, friction, ..JointParams::default() };
-            let lim = &j.limit;
-            if lim.lower < lim.upper {
-                params.lower = lim.lower;
-                params.upper = lim.upper;
-            }
-            if lim.velocity > 0.0 {
-                params.velocity = lim.velocity;
-            }
-            if lim.effort > 0.0 {
-                params.effort = lim.effort;
-            }
-            let model_joint = match j.joint_type {
-                urdf_rs::JointType::Fixed => None,
-                urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous | urdf_rs::JointType::Prismatic
-                    if !axis_ok =>
-                {
-                    return Err(ModelError::InvalidAxis { joint: j.name.clone(), axis: j.axis.xyz.0 });
-                }
-                urdf_rs::JointType::Revolute => Some(JointModel::revolute(axis)),
-                urdf_rs::JointType::Continuous => {
-                    params.lower = f64::NEG_INFINITY;
-                    params.upper = f64::INFINITY;
-                    Some(JointModel::revolute(axis))
-                }
-                urdf_rs::JointType::Prismatic => Some(JointModel::prismatic(axis)),
-                urdf_rs::JointType::Floating => {
-                    return Err(ModelError::UnsupportedJoint { joint: j.name.clone(), kind: "floating".into() });
-                }
-                urdf_rs::JointType::Planar => {
-                    return Err(ModelError::UnsupportedJoint { joint: j.name.clone(), kind: "planar".into() });
-                }
-                urdf_rs::JointType::Spherical => {
-                    return Err(ModelError::UnsupportedJoint { joint: j.name.clone(), kind: "spherical".into() });
-                }
-            };
-            let child_name = &robot.links[child_link].name;
-            link_body[child_link] = Some(match model_joint {
-                Some(mj) => {
-                    let id = builder.add_joint(body, &j.name, mj, placement, params, child_name);
-                    (id, Se3::IDENTITY)
-                }
-                None => {
-                    builder.add_frame(child_name, body, placement);
-                    (body, placement)
-                }
-            });
-            visited += 1;
-            stack.extend(children[child_link].iter().rev().copied());
-        }
-        if visited != robot.links.len() {
-            let l = (0..robot.links.len()).find(|&l| link_body[l].is_none()).unwrap_or(0);
-            return Err(ModelError::Cycle { link: robot.links[l].name.clone() });
-        }
-        // Inertias.
-        let mut warnings = Vec::new();
-        for (li, link) in robot.links.iter().enumerate() {
-            let y = link_inertia(link, &mut warnings)?;
-            if let Some((body, placement)) = link_body[li] {
-                builder.add_inertia(body, &placement, &y);
-            }
-        }
-        let mut model = builder.build();
-        model.warnings = warnings;
-        // A movable joint whose whole subtree is massless makes M singular.
-        let mut subtree_empty: Vec<bool> = model.inertias.iter().map(Inertia::is_zero).collect();
-        for i in (1..model.njoints()).rev() {
-            if !subtree_empty[i] {
-                subtree_empty[model.parents[i]] = false;
-            }
-        }
-        for i in 1..model.njoints() {
-            if subtree_empty[i] {
-                let link = model.frames.iter().find(|f| f.parent_joint == i).map_or(String::new(), |f| f.name.clone());
-                return Err(ModelError::MissingInertial { joint: model.joint_names[i].clone(), link });
-            }
-        }
-        Ok(model)
+        Ok(LinkTree { link_index, children, root: roots[0] })
     }
+}
+
+/// A URDF joint's model (`None` for a fixed joint) and parameters (limits, damping, friction); an error for
+/// a movable joint without a usable axis or a joint type the model does not support.
+fn joint_model(j: &urdf_rs::Joint) -> Result<(Option<JointModel>, JointParams), ModelError> {
+    let axis = Vec3::new(j.axis.xyz.0[0], j.axis.xyz.0[1], j.axis.xyz.0[2]);
+    let axis_ok = axis.iter().all(|v| v.is_finite()) && axis.norm() > 1e-12;
+    let (damping, friction) = j.dynamics.as_ref().map_or((0.0, 0.0), |d| (d.damping, d.friction));
+    let mut params = JointParams { damping, friction, ..JointParams::default() };
+    let lim = &j.limit;
+    if lim.lower < lim.upper {
+        params.lower = lim.lower;
+        params.upper = lim.upper;
+    }
+    if lim.velocity > 0.0 {
+        params.velocity = lim.velocity;
+    }
+    if lim.effort > 0.0 {
+        params.effort = lim.effort;
+    }
+    let model_joint = match j.joint_type {
+        urdf_rs::JointType::Fixed => None,
+        urdf_rs::JointType::Revolute | urdf_rs::JointType::Continuous | urdf_rs::JointType::Prismatic if !axis_ok => {
+            return Err(ModelError::InvalidAxis { joint: j.name.clone(), axis: j.axis.xyz.0 });
+        }
+        urdf_rs::JointType::Revolute => Some(JointModel::revolute(axis)),
+        urdf_rs::JointType::Continuous => {
+            params.lower = f64::NEG_INFINITY;
+            params.upper = f64::INFINITY;
+            Some(JointModel::revolute(axis))
+        }
+        urdf_rs::JointType::Prismatic => Some(JointModel::prismatic(axis)),
+        urdf_rs::JointType::Floating => {
+            return Err(ModelError::UnsupportedJoint { joint: j.name.clone(), kind: "floating".into() });
+        }
+        urdf_rs::JointType::Planar => {
+            return Err(ModelError::UnsupportedJoint { joint: j.name.clone(), kind: "planar".into() });
+        }
+        urdf_rs::JointType::Spherical => {
+            return Err(ModelError::UnsupportedJoint { joint: j.name.clone(), kind: "spherical".into() });
+        }
+    };
+    Ok((model_joint, params))
+}
+
+/// A movable joint whose whole subtree is massless makes M singular: an error naming the first one.
+pub(crate) fn check_no_massless_subtree(model: &Model) -> Result<(), ModelError> {
+    let mut subtree_empty: Vec<bool> = model.inertias.iter().map(Inertia::is_zero).collect();
+    for i in (1..model.njoints()).rev() {
+        if !subtree_empty[i] {
+            subtree_empty[model.parents[i]] = false;
+        }
+    }
+    for i in 1..model.njoints() {
+        if subtree_empty[i] {
+            let link = model.frames.iter().find(|f| f.parent_joint == i).map_or(String::new(), |f| f.name.clone());
+            return Err(ModelError::MissingInertial { joint: model.joint_names[i].clone(), link });
+        }
+    }
+    Ok(())
 }
