@@ -255,18 +255,85 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         .and_then(|t| t.measured_on_imu.clone());
     let n = model.nv;
     let joint_names = model.velocity_names();
-    let joint_index = |what: &str, name: &str| -> Result<usize, ConfigError> {
-        model.joint_id(name).map(|j| model.idx_v[j]).map_err(|e| ConfigError::new(src, format!("{what}: {e}")))
-    };
-    let frame_index = |what: &str, name: &str| -> Result<usize, ConfigError> {
-        model.frame_id(name).map_err(|e| ConfigError::new(src, format!("{what}: {e}")))
-    };
 
     let mut sensors = Vec::new();
+    let imus = imu_sensors(cfg, &model, &mut sensors)?;
+    let markers = marker_sensors(cfg, &model, available_markers, &mut sensors)?;
+    let ZeroTorque { zero_torque, release_detect, release_s } =
+        zero_torque_sensors(cfg, &model, &joint_names, &mut sensors)?;
+    let joint_sensors = joint_sensors(cfg, &model, &mut sensors)?;
+
+    let mut opts = filter_options(cfg, n)?;
+    if let Some(a) = adaptive_noise(cfg)? {
+        opts.adaptive_noise = Some(a);
+    }
+    if let Some(i) = integrity(cfg)? {
+        opts.integrity = i;
+    }
+    opts.process_noise = process_noise(cfg, n)?;
+
+    let init = &cfg.initial;
+    let Initial { mut x0, mut p0, static_window, motion } = initial(cfg, n)?;
+    let mut augmented = augment(cfg, &imus, &mut sensors, &mut opts, &mut x0, &mut p0)?;
+    if cfg.registration.hold_unexcited_ratio.is_some_and(|r| !(r > 0.0 && r < 1.0)) {
+        return Err(ConfigError::new(src, "[registration] hold-unexcited-ratio must be in (0, 1), e.g. 0.1"));
+    }
+    if cfg.registration.lock_unobservable_axis.unwrap_or(true) {
+        lock_unobservable_axes(&model, &sensors, &mut augmented);
+    }
+    lock_tilt_about_horizontal_root_joints(&model, &sensors, &mut augmented);
+    let mut p0 = DMatrix::from_diagonal(&DVector::from_vec(p0));
+    hold_locked_axes(&model, &augmented, &mut p0);
+    let setup = FilterSetup::new(model, sensors, opts).map_err(|e| ConfigError::new(src, e.to_string()))?;
+    let mut built = Built {
+        setup,
+        initial: InitialState { x0: DVector::from_vec(x0), p0, q_from_truth: init.q_from_truth, static_window, motion },
+        imus,
+        markers,
+        joint_sensors,
+        zero_torque,
+        release_s: None,
+        release_detect,
+        joint_names,
+        registration_hold_unexcited_ratio: cfg.registration.hold_unexcited_ratio,
+        augmented,
+        registration_applied,
+        lever_arm_applied,
+        base_tilt_applied,
+        marker_time_offset_s,
+        joint_time_offset_s,
+        time_offset_measured_on,
+    };
+    if let Some(t) = release_s {
+        built.set_release_time(t);
+    }
+    Ok(built)
+}
+
+/// The index in the velocity vector of the joint called `name` (`what` names the config key in errors).
+fn joint_index(cfg: &Config, model: &Model, what: &str, name: &str) -> Result<usize, ConfigError> {
+    model.joint_id(name).map(|j| model.idx_v[j]).map_err(|e| ConfigError::new(&cfg.source, format!("{what}: {e}")))
+}
+
+/// The index of the frame called `name` (`what` names the config key in errors).
+fn frame_index(cfg: &Config, model: &Model, what: &str, name: &str) -> Result<usize, ConfigError> {
+    model.frame_id(name).map_err(|e| ConfigError::new(&cfg.source, format!("{what}: {e}")))
+}
+
+/// `(imu name, gyro sensor index, accel sensor index)`, as in [`Built::imus`].
+type ImuSensors = (String, Option<usize>, Option<usize>);
+
+/// The `[[imu]]` sections: their gyroscope and accelerometer sensors (pushed onto `sensors`), and
+/// `(imu name, gyro sensor index, accel sensor index)` of each.
+fn imu_sensors(
+    cfg: &Config,
+    model: &Model,
+    sensors: &mut Vec<SensorSpec>,
+) -> Result<Vec<ImuSensors>, ConfigError> {
     let mut imus = Vec::new();
     for imu in &cfg.imus {
         let frame_name = imu.frame.as_deref().unwrap_or(&imu.name);
-        let frame = frame_index(&format!("[[imu]] '{}'", imu.name), frame_name)?;
+        let frame = frame_index(cfg, model, &format!("[[imu]] '{}'", imu.name), frame_name)?;
         let mut gi = None;
         let mut ai = None;
         if imu.gyro {
@@ -287,7 +354,17 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         }
         imus.push((imu.name.clone(), gi, ai));
     }
+    Ok(imus)
+}
 
+/// The `[markers]` section: a marker sensor per marker (pushed onto `sensors`; without `names`, each of
+/// `available_markers` that has a frame), and `(marker name, sensor index)` of each.
+fn marker_sensors(
+    cfg: &Config,
+    model: &Model,
+    available_markers: Option<&[String]>,
+    sensors: &mut Vec<SensorSpec>,
+) -> Result<Vec<(String, usize)>, ConfigError> {
     let mut markers = Vec::new();
     if let Some(ms) = &cfg.markers {
         let camera_m_world = match &ms.camera_in_world {
@@ -305,7 +382,7 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         };
         for name in names {
             let frame_name = ms.frames.get(&name).cloned().unwrap_or_else(|| format!("{}{name}", ms.frame_prefix));
-            let frame = frame_index(&format!("[markers] marker '{name}'"), &frame_name)?;
+            let frame = frame_index(cfg, model, &format!("[markers] marker '{name}'"), &frame_name)?;
             markers.push((name.clone(), sensors.len()));
             sensors.push(SensorSpec::new(
                 format!("marker.{name}"),
@@ -314,12 +391,31 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
             ));
         }
     }
+    Ok(markers)
+}
 
+/// What the `[zero-torque]` section adds beside its sensors.
+struct ZeroTorque {
+    /// Zero-torque sensors and their post-release variances.
+    zero_torque: Vec<(usize, f64)>,
+    release_detect: Option<ReleaseDetect>,
+    release_s: Option<f64>,
+}
+
+/// The `[zero-torque]` section: a zero-torque sensor per joint (pushed onto `sensors`), the tightened
+/// variances and the release time or rule.
+fn zero_torque_sensors(
+    cfg: &Config,
+    model: &Model,
+    joint_names: &[String],
+    sensors: &mut Vec<SensorSpec>,
+) -> Result<ZeroTorque, ConfigError> {
+    let src = &cfg.source;
     let mut zero_torque = Vec::new();
     let mut release_detect = None;
     let mut release_s = None;
     if let Some(zt) = &cfg.zero_torque {
-        let joints: Vec<String> = zt.joints.clone().unwrap_or_else(|| joint_names.clone());
+        let joints: Vec<String> = zt.joints.clone().unwrap_or_else(|| joint_names.to_vec());
         let var = match &zt.variance {
             PerJoint::All(v) => vec![*v; joints.len()],
             PerJoint::Each(v) => vec_len(cfg, "[zero-torque] variance", v, joints.len())?,
@@ -353,7 +449,7 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
             }
         }
         for (k, j) in joints.iter().enumerate() {
-            let joint = joint_index("[zero-torque] joints", j)?;
+            let joint = joint_index(cfg, model, "[zero-torque] joints", j)?;
             if let Some(a) = &after {
                 zero_torque.push((sensors.len(), a[k]));
             }
@@ -364,10 +460,20 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
             ));
         }
     }
+    Ok(ZeroTorque { zero_torque, release_detect, release_s })
+}
 
+/// The `[[encoder]]` and `[[torque-sensor]]` sections: their sensors (pushed onto `sensors`), and
+/// `(encoders-file column, sensor index)` of each.
+fn joint_sensors(
+    cfg: &Config,
+    model: &Model,
+    sensors: &mut Vec<SensorSpec>,
+) -> Result<Vec<(String, usize)>, ConfigError> {
+    let src = &cfg.source;
     let mut joint_sensors = Vec::new();
     for e in &cfg.encoders {
-        let joint = joint_index("[[encoder]] joint", &e.joint)?;
+        let joint = joint_index(cfg, model, "[[encoder]] joint", &e.joint)?;
         if e.sign.is_some() {
             return Err(ConfigError::new(
                 src,
@@ -385,7 +491,7 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         ));
     }
     for e in &cfg.torque_sensors {
-        let joint = joint_index("[[torque-sensor]] joint", &e.joint)?;
+        let joint = joint_index(cfg, model, "[[torque-sensor]] joint", &e.joint)?;
         let sign = e.sign.unwrap_or(1.0);
         if !(sign.is_finite() && sign != 0.0 && e.variance > 0.0 && e.variance.is_finite()) {
             return Err(ConfigError::new(
@@ -400,8 +506,12 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
             DMatrix::from_element(1, 1, e.variance),
         ));
     }
+    Ok(joint_sensors)
+}
 
-    // Options, checked with the config's own key names.
+/// The `[filter]` section as filter options for `n` velocities, checked with the config's own key names.
+fn filter_options(cfg: &Config, n: usize) -> Result<FilterOptions, ConfigError> {
+    let src = &cfg.source;
     let f = &cfg.filter;
     let bad = |key: &str, why: &str| Err(ConfigError::new(src, format!("[filter] {key}: {why}")));
     if !(f.dt_s > 0.0 && f.dt_s.is_finite()) {
@@ -451,73 +561,87 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
         MeasurementJacobianName::ExactTorque => MeasurementJacobian::ExactTorque,
         MeasurementJacobianName::Exact => MeasurementJacobian::Exact,
     };
-    if let Some(a) = cfg.adaptive_noise.as_ref().filter(|a| a.enabled) {
-        let kinds = a.sensors.clone().unwrap_or_else(|| vec!["gyro".into(), "accel".into(), "marker".into()]);
-        if let Some(k) = kinds.iter().find(|k| !matches!(k.as_str(), "gyro" | "accel" | "marker")) {
-            return Err(ConfigError::new(
-                src,
-                format!("[adaptive-noise] sensors: '{k}' is not one of \"gyro\", \"accel\", \"marker\""),
-            ));
-        }
-        if !(a.window_steps >= 1.0 && a.max_ratio >= 1.0) {
-            return Err(ConfigError::new(src, "[adaptive-noise]: window-steps and max-ratio must be >= 1"));
-        }
-        opts.adaptive_noise = Some(kinefuse_estimator::AdaptiveNoise {
-            window_steps: a.window_steps,
-            max_ratio: a.max_ratio,
-            warmup_steps: a.warmup_steps,
-            gyroscopes: kinds.iter().any(|k| k == "gyro"),
-            accelerometers: kinds.iter().any(|k| k == "accel"),
-            markers: kinds.iter().any(|k| k == "marker"),
-            torque: a.torque,
-        });
+    Ok(opts)
+}
+
+/// The `[adaptive-noise]` section, `None` without it or when it is not enabled.
+fn adaptive_noise(cfg: &Config) -> Result<Option<kinefuse_estimator::AdaptiveNoise>, ConfigError> {
+    let src = &cfg.source;
+    let Some(a) = cfg.adaptive_noise.as_ref().filter(|a| a.enabled) else { return Ok(None) };
+    let kinds = a.sensors.clone().unwrap_or_else(|| vec!["gyro".into(), "accel".into(), "marker".into()]);
+    if let Some(k) = kinds.iter().find(|k| !matches!(k.as_str(), "gyro" | "accel" | "marker")) {
+        return Err(ConfigError::new(
+            src,
+            format!("[adaptive-noise] sensors: '{k}' is not one of \"gyro\", \"accel\", \"marker\""),
+        ));
     }
-    if let Some(i) = &cfg.integrity {
-        use kinefuse_estimator::integrity::GateThreshold;
-        let g = &i.gate;
-        let pick = |kind: &str, p: Option<f64>, d: Option<f64>| -> Result<Option<GateThreshold>, ConfigError> {
-            match (p, d) {
-                (Some(_), Some(_)) => {
-                    Err(ConfigError::new(src, format!("[integrity] gate: give {kind} or {kind}-distance, not both")))
-                }
-                (Some(p), None) if !(p > 0.5 && p < 1.0) => {
-                    Err(ConfigError::new(src, format!("[integrity] gate.{kind} = {p}: a probability in (0.5, 1)")))
-                }
-                (None, Some(d)) if !(d > 0.0 && d.is_finite()) => {
-                    Err(ConfigError::new(src, format!("[integrity] gate.{kind}-distance = {d}: must be > 0")))
-                }
-                (Some(p), None) => Ok(Some(GateThreshold::Probability(p))),
-                (None, Some(d)) => Ok(Some(GateThreshold::Distance(d))),
-                (None, None) => Ok(None),
+    if !(a.window_steps >= 1.0 && a.max_ratio >= 1.0) {
+        return Err(ConfigError::new(src, "[adaptive-noise]: window-steps and max-ratio must be >= 1"));
+    }
+    Ok(Some(kinefuse_estimator::AdaptiveNoise {
+        window_steps: a.window_steps,
+        max_ratio: a.max_ratio,
+        warmup_steps: a.warmup_steps,
+        gyroscopes: kinds.iter().any(|k| k == "gyro"),
+        accelerometers: kinds.iter().any(|k| k == "accel"),
+        markers: kinds.iter().any(|k| k == "marker"),
+        torque: a.torque,
+    }))
+}
+
+/// The `[integrity]` section, `None` without it.
+fn integrity(cfg: &Config) -> Result<Option<kinefuse_estimator::integrity::Integrity>, ConfigError> {
+    use kinefuse_estimator::integrity::GateThreshold;
+    let src = &cfg.source;
+    let Some(i) = &cfg.integrity else { return Ok(None) };
+    let g = &i.gate;
+    let pick = |kind: &str, p: Option<f64>, d: Option<f64>| -> Result<Option<GateThreshold>, ConfigError> {
+        match (p, d) {
+            (Some(_), Some(_)) => {
+                Err(ConfigError::new(src, format!("[integrity] gate: give {kind} or {kind}-distance, not both")))
             }
-        };
-        let markers = pick("marker", g.marker, g.marker_distance)?;
-        let imus = pick("imu", g.imu, g.imu_distance)?;
-        let joint_sensors = pick("joint", g.joint, g.joint_distance)?;
-        let any = markers.is_some() || imus.is_some() || joint_sensors.is_some();
-        opts.integrity = kinefuse_estimator::integrity::Integrity {
-            gate: any.then_some(kinefuse_estimator::integrity::Gate {
-                markers,
-                imus,
-                joint_sensors,
-                after_steps: i.gate_after_steps,
+            (Some(p), None) if !(p > 0.5 && p < 1.0) => {
+                Err(ConfigError::new(src, format!("[integrity] gate.{kind} = {p}: a probability in (0.5, 1)")))
+            }
+            (None, Some(d)) if !(d > 0.0 && d.is_finite()) => {
+                Err(ConfigError::new(src, format!("[integrity] gate.{kind}-distance = {d}: must be > 0")))
+            }
+            (Some(p), None) => Ok(Some(GateThreshold::Probability(p))),
+            (None, Some(d)) => Ok(Some(GateThreshold::Distance(d))),
+            (None, None) => Ok(None),
+        }
+    };
+    let markers = pick("marker", g.marker, g.marker_distance)?;
+    let imus = pick("imu", g.imu, g.imu_distance)?;
+    let joint_sensors = pick("joint", g.joint, g.joint_distance)?;
+    let any = markers.is_some() || imus.is_some() || joint_sensors.is_some();
+    Ok(Some(kinefuse_estimator::integrity::Integrity {
+        gate: any.then_some(kinefuse_estimator::integrity::Gate {
+            markers,
+            imus,
+            joint_sensors,
+            after_steps: i.gate_after_steps,
+        }),
+        clamp_to_limits: i.clamp_to_limits,
+        nis_reset: match &i.nis_reset {
+            Some(r) if r.window_steps == 0 || !(r.max_mean_nis_per_row > 0.0) => {
+                return Err(ConfigError::new(
+                    src,
+                    "[integrity.nis-reset]: window-steps must be >= 1 and max-mean-nis-per-row > 0",
+                ));
+            }
+            Some(r) => Some(kinefuse_estimator::integrity::NisReset {
+                window_steps: r.window_steps,
+                max_mean_nis_per_row: r.max_mean_nis_per_row,
             }),
-            clamp_to_limits: i.clamp_to_limits,
-            nis_reset: match &i.nis_reset {
-                Some(r) if r.window_steps == 0 || !(r.max_mean_nis_per_row > 0.0) => {
-                    return Err(ConfigError::new(
-                        src,
-                        "[integrity.nis-reset]: window-steps must be >= 1 and max-mean-nis-per-row > 0",
-                    ));
-                }
-                Some(r) => Some(kinefuse_estimator::integrity::NisReset {
-                    window_steps: r.window_steps,
-                    max_mean_nis_per_row: r.max_mean_nis_per_row,
-                }),
-                None => None,
-            },
-        };
-    }
+            None => None,
+        },
+    }))
+}
+
+/// The `[process-noise]` section: the variances of `(q, q̇, τ)` for `n` velocities.
+fn process_noise(cfg: &Config, n: usize) -> Result<DVector<f64>, ConfigError> {
+    let src = &cfg.source;
     let pn = &cfg.process_noise;
     let mut q = per_joint(cfg, "[process-noise] q", &pn.q, n)?;
     q.extend(per_joint(cfg, "[process-noise] qd", &pn.qd, n)?);
@@ -525,9 +649,21 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     if q.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
         return Err(ConfigError::new(src, "[process-noise]: variances must be finite and >= 0"));
     }
-    opts.process_noise = DVector::from_vec(q);
+    Ok(DVector::from_vec(q))
+}
 
-    // Initial state.
+/// The `[initial]` section, before augmentation: state and variances as vectors.
+struct Initial {
+    x0: Vec<f64>,
+    p0: Vec<f64>,
+    static_window: Option<(crate::schema::StaticWindowSection, Vec<f64>)>,
+    motion: Option<(crate::schema::MotionInitSection, Vec<f64>)>,
+}
+
+/// The `[initial]` section for `n` velocities: `(q, q̇, τ)`, their variances, and the static-window or
+/// motion rule that gives q0.
+fn initial(cfg: &Config, n: usize) -> Result<Initial, ConfigError> {
+    let src = &cfg.source;
     let init = &cfg.initial;
     if init.q_from_truth && (init.static_window.is_some() || init.motion.is_some()) {
         return Err(ConfigError::new(
@@ -580,15 +716,11 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
     if p0.iter().any(|v| !(*v > 0.0 && v.is_finite())) {
         return Err(ConfigError::new(src, "[initial.p0]: every variance must be finite and > 0"));
     }
-    let mut augmented = augment(cfg, &imus, &mut sensors, &mut opts, &mut x0, &mut p0)?;
-    if cfg.registration.hold_unexcited_ratio.is_some_and(|r| !(r > 0.0 && r < 1.0)) {
-        return Err(ConfigError::new(src, "[registration] hold-unexcited-ratio must be in (0, 1), e.g. 0.1"));
-    }
-    if cfg.registration.lock_unobservable_axis.unwrap_or(true) {
-        lock_unobservable_axes(&model, &sensors, &mut augmented);
-    }
-    lock_tilt_about_horizontal_root_joints(&model, &sensors, &mut augmented);
-    let mut p0 = DMatrix::from_diagonal(&DVector::from_vec(p0));
+    Ok(Initial { x0, p0, static_window, motion })
+}
+
+/// Holds a locked axis of a base-tilt or rotation state: its variance along the axis divided by 10⁴.
+fn hold_locked_axes(model: &Model, augmented: &[AugmentedState], p0: &mut DMatrix<f64>) {
     for a in augmented.iter().filter(|a| a.kind == AugmentKind::BaseTilt) {
         if let (Some(axis), Some(t)) = (a.locked_axis, kinefuse_estimator::BaseTilt::axes_for(&model.gravity)) {
             // σ²(I − c cᵀ) + (σ/100)² c cᵀ with c the held direction in the (e_a, e_b) basis.
@@ -616,30 +748,6 @@ pub fn build(cfg: &Config, available_markers: Option<&[String]>) -> Result<Built
             }
         }
     }
-    let setup = FilterSetup::new(model, sensors, opts).map_err(|e| ConfigError::new(src, e.to_string()))?;
-    let mut built = Built {
-        setup,
-        initial: InitialState { x0: DVector::from_vec(x0), p0, q_from_truth: init.q_from_truth, static_window, motion },
-        imus,
-        markers,
-        joint_sensors,
-        zero_torque,
-        release_s: None,
-        release_detect,
-        joint_names,
-        registration_hold_unexcited_ratio: cfg.registration.hold_unexcited_ratio,
-        augmented,
-        registration_applied,
-        lever_arm_applied,
-        base_tilt_applied,
-        marker_time_offset_s,
-        joint_time_offset_s,
-        time_offset_measured_on,
-    };
-    if let Some(t) = release_s {
-        built.set_release_time(t);
-    }
-    Ok(built)
 }
 
 /// What a registration file applied (or carries) beyond the config.
