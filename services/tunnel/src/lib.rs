@@ -2,14 +2,17 @@
 //!
 //! `kinefuse service tunnel --pipeline <p.toml> --host <name>`: joins this host's part of a pipeline split
 //! across hosts (`[hosts.<name>]`) to the other hosts' over Zenoh, with iceoryx2's own link tunnel
-//! (`iceoryx2-link-tunnel` and the Zenoh carrier, driven here as a library). `kinefuse run --host <name>`
+//! (`iceoryx2-link-tunnel`, driven here as a library, over this crate's Zenoh carrier [`carrier`], TCP
+//! only). `kinefuse run --host <name>`
 //! starts it as one more supervised service; the other services do not know it exists.
 //!
 //! Before any topic is bridged the tunnel measures the clock offset to every other host with its clock
 //! probe ([`clock`]) and refuses (exits with an error naming the hosts) when it exceeds
 //! `[tunnel] max-clock-offset-s`; it keeps measuring while it runs, stops the same way when the offset
 //! grows past the bound, and reports a peer whose replies stop (the link is down) and when they resume.
+//! Frames dropped by a full receive buffer are warned about with their count and summed at the end.
 
+pub mod carrier;
 pub mod clock;
 pub mod link;
 pub mod session;
@@ -40,6 +43,8 @@ pub enum TunnelError {
 pub struct TunnelSummary {
     /// The last clock estimate per peer host.
     pub peers: BTreeMap<String, PeerClock>,
+    /// Frames from the peers dropped by a full receive buffer.
+    pub dropped_frames: u64,
 }
 
 /// One info line naming the host (the line prefix names the service and its pid).
@@ -157,10 +162,11 @@ pub fn run(cfg: &PipelineConfig, host: &str, stop: &dyn Fn() -> bool) -> Result<
     let held = link::Held::open(cfg).map_err(TunnelError::Setup)?;
     let session = session::open(host, h).map_err(TunnelError::Setup)?;
     let probe = clock::ClockProbe::start(&session, &cfg.prefix, host).map_err(TunnelError::Setup)?;
+    let capacity = link::receive_buffer().map_err(TunnelError::Setup)?;
     if !await_clocks(cfg, host, &probe, stop)? {
-        return Ok(TunnelSummary { peers: probe.peers() });
+        return Ok(TunnelSummary { peers: probe.peers(), dropped_frames: 0 });
     }
-    let mut link = link::create(cfg, session.clone()).map_err(TunnelError::Setup)?;
+    let (mut link, drops) = link::create(cfg, session.clone(), capacity).map_err(TunnelError::Setup)?;
     let wake = link.listener().map_err(|e| TunnelError::Setup(format!("the link's listener: {e:?}")))?;
     let notify = link::notify_listener(&link, &cfg.prefix).map_err(TunnelError::Setup)?;
     let waitset = WaitSetBuilder::new().create::<Ipc>().map_err(|e| TunnelError::Setup(format!("wait set: {e:?}")))?;
@@ -171,7 +177,7 @@ pub fn run(cfg: &PipelineConfig, host: &str, stop: &dyn Fn() -> bool) -> Result<
     let mut rounds = link::Rounds::new(Duration::from_millis(cfg.tunnel.discovery_ms));
     let mut liveness = Liveness::default();
     let mut last_probe = Instant::now();
-    log(host, format_args!("bridging {}/* over Zenoh", cfg.prefix));
+    log(host, format_args!("bridging {}/* over Zenoh (receive buffer {capacity} frames per topic)", cfg.prefix));
     loop {
         let r = waitset
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, poll)
@@ -191,9 +197,29 @@ pub fn run(cfg: &PipelineConfig, host: &str, stop: &dyn Fn() -> bool) -> Result<
             let peers = probe.peers();
             judge(cfg, host, &peers)?;
             liveness.update(host, &peers, (probe_every * 3).max(Duration::from_millis(300)));
+            report_drops(host, &drops, capacity);
         }
     }
-    Ok(TunnelSummary { peers: probe.peers() })
+    report_drops(host, &drops, capacity);
+    let dropped_frames = drops.total();
+    log(host, format_args!("stopped; {dropped_frames} frame(s) dropped by the receive buffers"));
+    Ok(TunnelSummary { peers: probe.peers(), dropped_frames })
+}
+
+/// A warning with the count when the receive buffers dropped frames since the last report.
+fn report_drops(host: &str, drops: &carrier::Drops, capacity: usize) {
+    let n = drops.since_last_report();
+    if n > 0 {
+        warn(
+            host,
+            format_args!(
+                "receive buffer full: {n} frame(s) from the peers dropped ({} since start); the buffer holds \
+                 {capacity} frames per topic, raise it with {}=<frames>",
+                drops.total(),
+                link::RECEIVE_BUFFER_VAR
+            ),
+        );
+    }
 }
 
 /// The `Ipc` service type, re-exported for the wait set.

@@ -1,5 +1,5 @@
-//! The iceoryx2 side: iceoryx2's link tunnel (`iceoryx2-link-tunnel` over the Zenoh carrier) restricted
-//! to the pipeline's topics, the topics held open with the pipeline's QoS, and the wake-ups.
+//! The iceoryx2 side: iceoryx2's link tunnel (`iceoryx2-link-tunnel` over this crate's Zenoh carrier,
+//! [`crate::carrier`]) restricted to the pipeline's topics, the topics held open with the pipeline's QoS, and the wake-ups.
 //!
 //! * **Settings.** The link mirrors a service another host offers with the *local* defaults unless the
 //!   service already exists here; so this process opens every pipeline topic first, with the pipeline's
@@ -12,20 +12,37 @@
 //! * `<prefix>/notify` itself is not bridged: consumers are woken here after the samples are published,
 //!   never before they arrive.
 
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2_integrations_zenoh_link_carrier::ZenohCarrier;
 use iceoryx2_link::Link;
 use iceoryx2_link_tunnel::Tunnel;
 use kinefuse_msgs::{ImuSample, JointSample, Marker, MarkerFrameHeader, StateEstimate, StreamEvent, topic};
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::{Mode, PipelineConfig};
 
+use crate::carrier::{DEFAULT_RECEIVE_BUFFER, Drops, TunnelCarrier};
+
 /// iceoryx2's tunnel over Zenoh.
-pub type ZenohLink = Link<Ipc, Tunnel<ZenohCarrier>>;
+pub type ZenohLink = Link<Ipc, Tunnel<TunnelCarrier>>;
+
+/// The environment variable that sizes each topic's receive buffer, frames.
+pub const RECEIVE_BUFFER_VAR: &str = "KINEFUSE_TUNNEL_RECEIVE_BUFFER";
+
+/// Frames each bridged topic buffers on arrival until the tunnel's thread publishes them:
+/// `$KINEFUSE_TUNNEL_RECEIVE_BUFFER`, else [`DEFAULT_RECEIVE_BUFFER`].
+pub fn receive_buffer() -> Result<usize, String> {
+    match std::env::var(RECEIVE_BUFFER_VAR) {
+        Err(_) => Ok(DEFAULT_RECEIVE_BUFFER),
+        Ok(v) => match v.trim().parse::<usize>() {
+            Ok(n) if (1..=1_000_000).contains(&n) => Ok(n),
+            _ => Err(format!("{RECEIVE_BUFFER_VAR} = {v:?}: give a number of frames in 1..=1000000")),
+        },
+    }
+}
 
 /// The pipeline's topics, held open by this process with the pipeline's QoS.
 pub struct Held {
@@ -73,8 +90,13 @@ fn iceoryx_config(cfg: &PipelineConfig) -> iceoryx2::config::Config {
     c
 }
 
-/// The link over `session`, admitting the pipeline's topics except notify.
-pub fn create(cfg: &PipelineConfig, session: zenoh::Session) -> Result<ZenohLink, String> {
+/// The link over `session`, admitting the pipeline's topics except notify, each topic buffering up to
+/// `receive_buffer` received frames; with the carrier's count of the frames it dropped.
+pub fn create(
+    cfg: &PipelineConfig,
+    session: zenoh::Session,
+    receive_buffer: usize,
+) -> Result<(ZenohLink, Arc<Drops>), String> {
     let iox = iceoryx_config(cfg);
     let name = NodeName::new("kinefuse-tunnel-link").map_err(|e| format!("node name: {e:?}"))?;
     let node = NodeBuilder::new()
@@ -82,14 +104,16 @@ pub fn create(cfg: &PipelineConfig, session: zenoh::Session) -> Result<ZenohLink
         .config(&iox)
         .create::<Ipc>()
         .map_err(|e| format!("iceoryx2 node of the link: {e:?}"))?;
-    let carrier = ZenohCarrier::open(session).map_err(|e| format!("Zenoh carrier: {e}"))?;
+    let carrier = TunnelCarrier::open(session, receive_buffer).map_err(|e| format!("Zenoh carrier: {e}"))?;
+    let drops = carrier.drops();
     let scope = format!("{}/", cfg.prefix);
     let notify = topic::service_name(&cfg.prefix, "notify");
     let link = Link::new(node, Tunnel::new(carrier, &iox));
-    Ok(link.with_filter(move |n: &ServiceName| {
+    let link = link.with_filter(move |n: &ServiceName| {
         let n = n.as_str();
         n.starts_with(&scope) && n != notify
-    }))
+    });
+    Ok((link, drops))
 }
 
 /// The notify listener of the link's node (local publications wake the tunnel).

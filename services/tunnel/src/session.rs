@@ -1,12 +1,22 @@
 //! The tunnel's Zenoh session from a `[hosts.<name>]` section: a peer that listens and connects on the
 //! configured endpoints only (no multicast scouting, so a lab network sees no discovery traffic and a
-//! test's namespaces stay apart), and that keeps retrying a peer that is not up yet or went away.
+//! test's namespaces stay apart), and that keeps retrying a peer that is not up yet or went away. Only
+//! `tcp/` endpoints: the tunnel is built with Zenoh's TCP transport alone.
 
 use kinefuse_pipeline::hosts::HostSection;
 use zenoh::Wait as _;
 
-/// The session's config. Errors name the host section and the key Zenoh refused.
+/// The only transport this build of Zenoh has.
+const TRANSPORT: &str = "tcp/";
+
+/// The session's config. Errors name the host section and the endpoint or the key Zenoh refused.
 pub fn config(host: &str, h: &HostSection) -> Result<zenoh::Config, String> {
+    if let Some(e) = h.listen.iter().chain(&h.connect).find(|e| !e.starts_with(TRANSPORT)) {
+        return Err(format!(
+            "[hosts.{host}]: endpoint {e:?}: the tunnel supports {TRANSPORT}<address>:<port> endpoints only \
+             (it is built with Zenoh's TCP transport alone)"
+        ));
+    }
     let json = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
     let settings = [
         ("mode", "\"peer\"".to_string()),
@@ -46,5 +56,17 @@ mod tests {
         assert!(config("rig", &h).is_ok());
         let e = open("rig", &h).err().unwrap();
         assert!(e.starts_with("[hosts.rig]: cannot open the Zenoh session (listen [\"tcp/203.0.113.1:7447\"]"), "{e}");
+    }
+
+    #[test]
+    fn only_tcp_endpoints_are_taken() {
+        for (listen, connect) in [("udp/127.0.0.1:7447", "tcp/127.0.0.1:7448"), ("tcp/127.0.0.1:7447", "quic/h:1")] {
+            let h = HostSection { listen: vec![listen.into()], connect: vec![connect.into()], ..Default::default() };
+            let e = config("desk", &h).err().unwrap();
+            assert!(
+                e.starts_with("[hosts.desk]: endpoint \"") && e.contains("tcp/<address>:<port> endpoints only"),
+                "{e}"
+            );
+        }
     }
 }
