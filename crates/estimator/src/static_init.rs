@@ -150,52 +150,12 @@ pub fn detect_static_window_with_band<G: AsRef<[Vec3]>, A: AsRef<[Vec3]>>(
 ) -> Result<Range<usize>, StaticInitError> {
     let n = times_s.len();
     let m = gyro_radps.len();
-    if m == 0 || accel_mps2.len() != m {
-        return Err(StaticInitError::InvalidInput(format!(
-            "detect_static_window: need the same non-zero number of gyro and accelerometer series (got {m} and {})",
-            accel_mps2.len()
-        )));
-    }
-    for k in 0..m {
-        let (g, a) = (gyro_radps[k].as_ref().len(), accel_mps2[k].as_ref().len());
-        if g != n || a != n {
-            return Err(StaticInitError::InvalidInput(format!(
-                "detect_static_window: IMU #{k} has {g} gyro and {a} accelerometer samples, but there are {n} times"
-            )));
-        }
-    }
-    if times_s.iter().any(|t| !t.is_finite()) || times_s.windows(2).any(|w| w[1] < w[0]) {
-        return Err(StaticInitError::InvalidInput(
-            "detect_static_window: times must be finite and non-decreasing".into(),
-        ));
-    }
-    if !(threshold_radps > 0.0) || !(accel_band_mps2 >= 0.0) || !(min_duration_s >= 0.0) {
-        return Err(StaticInitError::InvalidInput(format!(
-            "detect_static_window: threshold_radps ({threshold_radps}) must be > 0, accel_band_mps2 \
-             ({accel_band_mps2}) and min_duration_s ({min_duration_s}) >= 0"
-        )));
-    }
-
-    // Per-sample largest gyro norm over the IMUs (NaN-safe: non-finite -> infinity) and accel norms.
-    let max_gyro: Vec<f64> = (0..n)
-        .map(|i| {
-            (0..m)
-                .map(|k| {
-                    let w = gyro_radps[k].as_ref()[i].norm();
-                    let a = accel_mps2[k].as_ref()[i].norm();
-                    if w.is_finite() && a.is_finite() { w } else { f64::INFINITY }
-                })
-                .fold(0.0, f64::max)
-        })
-        .collect();
+    check_window_series(times_s, gyro_radps, accel_mps2)?;
+    check_window_thresholds(threshold_radps, min_duration_s, accel_band_mps2)?;
+    let max_gyro = max_gyro_norms(n, gyro_radps, accel_mps2);
     let acc_norm = |k: usize, i: usize| accel_mps2[k].as_ref()[i].norm();
 
-    let mut quietest: Option<(usize, f64)> = None;
-    for (i, &w) in max_gyro.iter().enumerate() {
-        if w.is_finite() && quietest.is_none_or(|(_, b)| w < b) {
-            quietest = Some((i, w));
-        }
-    }
+    let quietest = quietest_sample(&max_gyro);
 
     // Sliding window [s, i] with per-IMU monotone deques of accel norms (min and max).
     let mut mins: Vec<std::collections::VecDeque<usize>> = vec![Default::default(); m];
@@ -282,6 +242,79 @@ pub fn detect_static_window_with_band<G: AsRef<[Vec3]>, A: AsRef<[Vec3]>>(
         best,
         quietest_sample: quietest,
     })
+}
+
+/// The series checks of [`detect_static_window_with_band`]: as many gyro as accelerometer series (at least
+/// one), each as long as the times, the times finite and non-decreasing.
+fn check_window_series<G: AsRef<[Vec3]>, A: AsRef<[Vec3]>>(
+    times_s: &[f64],
+    gyro_radps: &[G],
+    accel_mps2: &[A],
+) -> Result<(), StaticInitError> {
+    let n = times_s.len();
+    let m = gyro_radps.len();
+    if m == 0 || accel_mps2.len() != m {
+        return Err(StaticInitError::InvalidInput(format!(
+            "detect_static_window: need the same non-zero number of gyro and accelerometer series (got {m} and {})",
+            accel_mps2.len()
+        )));
+    }
+    for k in 0..m {
+        let (g, a) = (gyro_radps[k].as_ref().len(), accel_mps2[k].as_ref().len());
+        if g != n || a != n {
+            return Err(StaticInitError::InvalidInput(format!(
+                "detect_static_window: IMU #{k} has {g} gyro and {a} accelerometer samples, but there are {n} times"
+            )));
+        }
+    }
+    if times_s.iter().any(|t| !t.is_finite()) || times_s.windows(2).any(|w| w[1] < w[0]) {
+        return Err(StaticInitError::InvalidInput(
+            "detect_static_window: times must be finite and non-decreasing".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// The threshold checks of [`detect_static_window_with_band`].
+fn check_window_thresholds(
+    threshold_radps: f64,
+    min_duration_s: f64,
+    accel_band_mps2: f64,
+) -> Result<(), StaticInitError> {
+    if !(threshold_radps > 0.0) || !(accel_band_mps2 >= 0.0) || !(min_duration_s >= 0.0) {
+        return Err(StaticInitError::InvalidInput(format!(
+            "detect_static_window: threshold_radps ({threshold_radps}) must be > 0, accel_band_mps2 \
+             ({accel_band_mps2}) and min_duration_s ({min_duration_s}) >= 0"
+        )));
+    }
+    Ok(())
+}
+
+/// Per-sample largest gyro norm over the IMUs (NaN-safe: non-finite -> infinity) and accel norms.
+fn max_gyro_norms<G: AsRef<[Vec3]>, A: AsRef<[Vec3]>>(n: usize, gyro_radps: &[G], accel_mps2: &[A]) -> Vec<f64> {
+    let m = gyro_radps.len();
+    (0..n)
+        .map(|i| {
+            (0..m)
+                .map(|k| {
+                    let w = gyro_radps[k].as_ref()[i].norm();
+                    let a = accel_mps2[k].as_ref()[i].norm();
+                    if w.is_finite() && a.is_finite() { w } else { f64::INFINITY }
+                })
+                .fold(0.0, f64::max)
+        })
+        .collect()
+}
+
+/// The sample with the smallest finite largest gyro norm (the first of equals), and that norm.
+fn quietest_sample(max_gyro: &[f64]) -> Option<(usize, f64)> {
+    let mut quietest: Option<(usize, f64)> = None;
+    for (i, &w) in max_gyro.iter().enumerate() {
+        if w.is_finite() && quietest.is_none_or(|(_, b)| w < b) {
+            quietest = Some((i, w));
+        }
+    }
+    quietest
 }
 
 /// One IMU's static-window statistics, the input of [`solve_static_init`].
@@ -722,6 +755,109 @@ pub fn solve_static_init(
     options: &StaticInitOptions,
 ) -> Result<StaticInit, StaticInitError> {
     let n = model.nq;
+    let g_norm = check_static_init_inputs(model, imus, prior, options)?;
+    let prepared = prepare_imus(model, imus, options)?;
+    let mut problem = Problem {
+        model,
+        data: Data::new(model),
+        jac: Matrix6xX::zeros(model.nv),
+        imus: prepared,
+        prior_q: &prior.q_rad,
+        prior_info: prior.std_rad.iter().map(|s| 1.0 / (s * s)).collect(),
+        revolute: revolute_joints(model),
+        free: vec![true; n],
+        up_mps2: -model.gravity,
+    };
+
+    let mut warnings = Vec::new();
+    let Starts { outcomes, stage1_ratio, stage1_observable } = solve_starts(&mut problem, prior, options)?;
+    let n_starts = outcomes.len();
+    let n_not_converged = outcomes.iter().filter(|o| !o.converged).count();
+    let mut minima = distinct_minima(&problem, &outcomes);
+    if !outcomes[0].converged {
+        warnings.push(format!(
+            "the start from the prior did not converge in {} iterations ({n_not_converged} of {n_starts} starts did \
+             not)",
+            options.max_iterations
+        ));
+    }
+    minima.sort_by(|a, b| a.0.cost.total_cmp(&b.0.cost));
+    let eligible = |m: &StaticMinimum| !options.enforce_limits || m.within_limits;
+    let best_idx = minima.iter().position(|(m, _)| eligible(m)).unwrap_or(0);
+    let (best, iterations) = minima[best_idx].clone();
+    if !best.within_limits {
+        warnings.push(format!("the solution {} is outside the model's position limits", fmt_deg(&best.q_rad)));
+    }
+    let ambiguity = minima
+        .iter()
+        .enumerate()
+        .filter(|(i, (m, _))| *i != best_idx && eligible(m))
+        .map(|(_, (m, _))| m)
+        .find(|m| m.cost - best.cost < options.ambiguity_cost_delta)
+        .map(|alt| describe_ambiguity(model, &best, alt, options));
+
+    // Covariance, observability and residuals at the chosen minimum.
+    let q0 = best.q_rad.clone();
+    let ev = problem.evaluate(&q0)?;
+    let covariance = problem.covariance(&ev.h_data)?;
+    let std_rad: Vec<f64> = (0..n).map(|j| covariance[(j, j)].max(0.0).sqrt()).collect();
+    // Information ratio at q0 with every joint free (what the data say about each joint there).
+    let free = std::mem::replace(&mut problem.free, vec![true; n]);
+    let information_ratio = information_ratios(&problem, &problem.covariance(&ev.h_data)?);
+    problem.free = free;
+    let observable = stage1_observable;
+    let names = model.velocity_names();
+    for j in 0..n {
+        if observable[j] != (information_ratio[j] >= options.observable_information_ratio) {
+            warnings.push(format!(
+                "joint '{}': observability by gravity differs between the first solution (information ratio \
+                 {:.3e}) and the final one ({:.3e}); the first decided",
+                names.get(j).map_or("?", String::as_str),
+                stage1_ratio[j],
+                information_ratio[j]
+            ));
+        }
+    }
+    let pred = problem.predicted(&q0)?;
+    let residuals = residuals(model, imus, &pred, &problem.imus, g_norm, &mut warnings);
+    for j in 0..n {
+        let z = (q0[j] - prior.q_rad[j]) / prior.std_rad[j];
+        if z.abs() > 3.0 {
+            warnings.push(format!(
+                "joint '{}': the solution is {:.1} prior standard deviations from the prior ({:.2} deg vs {:.2} deg)",
+                names.get(j).map_or("?", String::as_str),
+                z.abs(),
+                q0[j].to_degrees(),
+                prior.q_rad[j].to_degrees()
+            ));
+        }
+    }
+    let gyro_biases = gyro_biases(model, imus, &mut warnings);
+
+    Ok(StaticInit {
+        q0_rad: q0,
+        covariance_rad2: covariance,
+        std_rad,
+        information_ratio,
+        observable_by_gravity: observable,
+        residuals,
+        gyro_biases,
+        cost: ev.cost,
+        iterations,
+        minima: minima.into_iter().map(|(m, _)| m).collect(),
+        ambiguity,
+        warnings,
+    })
+}
+
+/// Checks the sizes and values [`solve_static_init`] is given; returns ‖g‖.
+fn check_static_init_inputs(
+    model: &Model,
+    imus: &[StaticImu],
+    prior: &JointPrior,
+    options: &StaticInitOptions,
+) -> Result<f64, StaticInitError> {
+    let n = model.nq;
     if model.nv != n {
         return Err(StaticInitError::InvalidInput(format!("model has nq = {n} != nv = {}", model.nv)));
     }
@@ -752,6 +888,15 @@ pub fn solve_static_init(
     if !(options.force_floor_std_mps2 >= 0.0) {
         return Err(StaticInitError::InvalidInput("force_floor_std_mps2 must be >= 0".into()));
     }
+    Ok(g_norm)
+}
+
+/// Each IMU's frame, mean specific force and weight (the inverse of the mean's covariance plus the floor).
+fn prepare_imus(
+    model: &Model,
+    imus: &[StaticImu],
+    options: &StaticInitOptions,
+) -> Result<Vec<Prepared>, StaticInitError> {
     let floor2 = options.force_floor_std_mps2.powi(2);
     let mut prepared = Vec::with_capacity(imus.len());
     for (k, imu) in imus.iter().enumerate() {
@@ -776,35 +921,45 @@ pub fn solve_static_init(
             })?;
         prepared.push(Prepared { frame: imu.frame, f_meas: imu.specific_force_mean_mps2, w });
     }
-    let revolute: Vec<bool> = {
-        let mut r = vec![false; n];
-        for i in 1..model.njoints() {
-            if matches!(model.joints[i], JointModel::Revolute { .. }) {
-                r[model.idx_q[i]] = true;
-            }
-        }
-        r
-    };
-    let mut problem = Problem {
-        model,
-        data: Data::new(model),
-        jac: Matrix6xX::zeros(model.nv),
-        imus: prepared,
-        prior_q: &prior.q_rad,
-        prior_info: prior.std_rad.iter().map(|s| 1.0 / (s * s)).collect(),
-        revolute,
-        free: vec![true; n],
-        up_mps2: -model.gravity,
-    };
-    let ratios = |problem: &Problem, cov: &DMatrix<f64>| -> Vec<f64> {
-        (0..n).map(|j| (problem.prior_info[j].recip() / cov[(j, j)] - 1.0).max(0.0)).collect()
-    };
+    Ok(prepared)
+}
 
-    // Stage 1: every joint free, from the prior; decides which joints gravity observes.
-    let mut warnings = Vec::new();
+/// Which configuration coordinates are revolute joints.
+fn revolute_joints(model: &Model) -> Vec<bool> {
+    let mut r = vec![false; model.nq];
+    for i in 1..model.njoints() {
+        if matches!(model.joints[i], JointModel::Revolute { .. }) {
+            r[model.idx_q[i]] = true;
+        }
+    }
+    r
+}
+
+/// Per joint, how much the data add to the prior's information: `prior variance / variance − 1` (≥ 0).
+fn information_ratios(problem: &Problem<'_>, cov: &DMatrix<f64>) -> Vec<f64> {
+    (0..problem.prior_info.len()).map(|j| (problem.prior_info[j].recip() / cov[(j, j)] - 1.0).max(0.0)).collect()
+}
+
+/// The solutions from every start, and what the first solution says about observability.
+struct Starts {
+    /// The first is the start from the prior.
+    outcomes: Vec<Outcome>,
+    stage1_ratio: Vec<f64>,
+    stage1_observable: Vec<bool>,
+}
+
+/// Stage 1: every joint free, from the prior; decides which joints gravity observes. Stage 2 (with
+/// `fix_unobservable_to_prior`): unobservable joints held at the prior, the others re-solved. Then, with
+/// `try_flipped_starts`, starts with each observable revolute joint turned by ±π.
+fn solve_starts(
+    problem: &mut Problem<'_>,
+    prior: &JointPrior,
+    options: &StaticInitOptions,
+) -> Result<Starts, StaticInitError> {
+    let n = problem.nq();
     let first = problem.solve_from(&prior.q_rad, options)?;
     let ev = problem.evaluate(&first.q)?;
-    let stage1_ratio = ratios(&problem, &problem.covariance(&ev.h_data)?);
+    let stage1_ratio = information_ratios(problem, &problem.covariance(&ev.h_data)?);
     let stage1_observable: Vec<bool> =
         stage1_ratio.iter().map(|&r| r >= options.observable_information_ratio).collect();
     let mut outcomes = Vec::new();
@@ -830,8 +985,12 @@ pub fn solve_static_init(
             }
         }
     }
-    let n_starts = outcomes.len();
-    let n_not_converged = outcomes.iter().filter(|o| !o.converged).count();
+    Ok(Starts { outcomes, stage1_ratio, stage1_observable })
+}
+
+/// The distinct minima the starts reached (within 1e-4 rad; the lower cost kept), with their iterations.
+fn distinct_minima(problem: &Problem<'_>, outcomes: &[Outcome]) -> Vec<(StaticMinimum, usize)> {
+    let n = problem.nq();
     let mut minima: Vec<(StaticMinimum, usize)> = Vec::new();
     for (i, o) in outcomes.iter().enumerate() {
         // A start that ran out of iterations is no minimum (the first one is kept as a fallback).
@@ -846,7 +1005,7 @@ pub fn solve_static_init(
             })
         });
         let entry = (
-            StaticMinimum { q_rad: o.q.clone(), cost: o.cost, within_limits: within_limits(model, &o.q) },
+            StaticMinimum { q_rad: o.q.clone(), cost: o.cost, within_limits: within_limits(problem.model, &o.q) },
             o.iterations,
         );
         match dup {
@@ -855,69 +1014,41 @@ pub fn solve_static_init(
             None => minima.push(entry),
         }
     }
-    if !outcomes[0].converged {
-        warnings.push(format!(
-            "the start from the prior did not converge in {} iterations ({n_not_converged} of {n_starts} starts did \
-             not)",
-            options.max_iterations
-        ));
-    }
-    minima.sort_by(|a, b| a.0.cost.total_cmp(&b.0.cost));
-    let eligible = |m: &StaticMinimum| !options.enforce_limits || m.within_limits;
-    let best_idx = minima.iter().position(|(m, _)| eligible(m)).unwrap_or(0);
-    let (best, iterations) = minima[best_idx].clone();
-    if !best.within_limits {
-        warnings.push(format!("the solution {} is outside the model's position limits", fmt_deg(&best.q_rad)));
-    }
-    let ambiguity = minima
-        .iter()
-        .enumerate()
-        .filter(|(i, (m, _))| *i != best_idx && eligible(m))
-        .map(|(_, (m, _))| m)
-        .find(|m| m.cost - best.cost < options.ambiguity_cost_delta)
-        .map(|alt| {
-            let differ: Vec<String> = (0..n)
-                .filter(|&j| wrap_pi(alt.q_rad[j] - best.q_rad[j]).abs() > 1e-3)
-                .map(|j| model.velocity_names().get(j).cloned().unwrap_or_else(|| format!("#{j}")))
-                .collect();
-            format!(
-                "ambiguous static initialisation: two minima within Δcost {:.3} (< {}): chosen q = {} (cost {:.4}), \
-                 alternative q = {} (cost {:.4}); joints that differ: {}",
-                alt.cost - best.cost,
-                options.ambiguity_cost_delta,
-                fmt_deg(&best.q_rad),
-                best.cost,
-                fmt_deg(&alt.q_rad),
-                alt.cost,
-                differ.join(", ")
-            )
-        });
+    minima
+}
 
-    // Covariance, observability and residuals at the chosen minimum.
-    let q0 = best.q_rad.clone();
-    let ev = problem.evaluate(&q0)?;
-    let covariance = problem.covariance(&ev.h_data)?;
-    let std_rad: Vec<f64> = (0..n).map(|j| covariance[(j, j)].max(0.0).sqrt()).collect();
-    // Information ratio at q0 with every joint free (what the data say about each joint there).
-    let free = std::mem::replace(&mut problem.free, vec![true; n]);
-    let information_ratio = ratios(&problem, &problem.covariance(&ev.h_data)?);
-    problem.free = free;
-    let observable = stage1_observable;
-    let names = model.velocity_names();
-    for j in 0..n {
-        if observable[j] != (information_ratio[j] >= options.observable_information_ratio) {
-            warnings.push(format!(
-                "joint '{}': observability by gravity differs between the first solution (information ratio \
-                 {:.3e}) and the final one ({:.3e}); the first decided",
-                names.get(j).map_or("?", String::as_str),
-                stage1_ratio[j],
-                information_ratio[j]
-            ));
-        }
-    }
-    let pred = problem.predicted(&q0)?;
+/// The warning for an alternative minimum `alt` close in cost to the chosen one.
+fn describe_ambiguity(model: &Model, best: &StaticMinimum, alt: &StaticMinimum, options: &StaticInitOptions) -> String {
+    let n = model.nq;
+    let differ: Vec<String> = (0..n)
+        .filter(|&j| wrap_pi(alt.q_rad[j] - best.q_rad[j]).abs() > 1e-3)
+        .map(|j| model.velocity_names().get(j).cloned().unwrap_or_else(|| format!("#{j}")))
+        .collect();
+    format!(
+        "ambiguous static initialisation: two minima within Δcost {:.3} (< {}): chosen q = {} (cost {:.4}), \
+         alternative q = {} (cost {:.4}); joints that differ: {}",
+        alt.cost - best.cost,
+        options.ambiguity_cost_delta,
+        fmt_deg(&best.q_rad),
+        best.cost,
+        fmt_deg(&alt.q_rad),
+        alt.cost,
+        differ.join(", ")
+    )
+}
+
+/// Each IMU's residual at the solution (`pred`: the predicted specific forces), with warnings for a
+/// specific force whose norm is off |g| by more than 5 % or whose direction is off by more than 5°.
+fn residuals(
+    model: &Model,
+    imus: &[StaticImu],
+    pred: &[Vec3],
+    prepared: &[Prepared],
+    g_norm: f64,
+    warnings: &mut Vec<String>,
+) -> Vec<StaticImuResidual> {
     let mut residuals = Vec::with_capacity(imus.len());
-    for ((imu, p), prep) in imus.iter().zip(&pred).zip(&problem.imus) {
+    for ((imu, p), prep) in imus.iter().zip(pred).zip(prepared) {
         let e = imu.specific_force_mean_mps2 - p;
         let fm = imu.specific_force_mean_mps2;
         let tilt = fm.cross(p).norm().atan2(fm.dot(p));
@@ -946,20 +1077,12 @@ pub fn solve_static_init(
             chi2: e.dot(&(prep.w * e)),
         });
     }
-    for j in 0..n {
-        let z = (q0[j] - prior.q_rad[j]) / prior.std_rad[j];
-        if z.abs() > 3.0 {
-            warnings.push(format!(
-                "joint '{}': the solution is {:.1} prior standard deviations from the prior ({:.2} deg vs {:.2} deg)",
-                names.get(j).map_or("?", String::as_str),
-                z.abs(),
-                q0[j].to_degrees(),
-                prior.q_rad[j].to_degrees()
-            ));
-        }
-    }
-    let gyro_biases: Vec<Option<GyroBias>> = imus
-        .iter()
+    residuals
+}
+
+/// Each IMU's gyro bias (its mean gyro over the window), with a warning for one above 0.05 rad/s.
+fn gyro_biases(model: &Model, imus: &[StaticImu], warnings: &mut Vec<String>) -> Vec<Option<GyroBias>> {
+    imus.iter()
         .map(|imu| {
             imu.gyro_mean_radps.map(|b| {
                 if b.norm() > 0.05 {
@@ -977,22 +1100,7 @@ pub fn solve_static_init(
                 }
             })
         })
-        .collect();
-
-    Ok(StaticInit {
-        q0_rad: q0,
-        covariance_rad2: covariance,
-        std_rad,
-        information_ratio,
-        observable_by_gravity: observable,
-        residuals,
-        gyro_biases,
-        cost: ev.cost,
-        iterations,
-        minima: minima.into_iter().map(|(m, _)| m).collect(),
-        ambiguity,
-        warnings,
-    })
+        .collect()
 }
 
 #[cfg(test)]
