@@ -3,7 +3,7 @@
 use kinefuse_io::{ImuChannels, ImuRecording, MarkerTrial};
 use kinefuse_model::{Data, Model, aba, frame_placement, imu_reading};
 
-use crate::config::{SimConfig, validate};
+use crate::config::{Resolved, SimConfig, validate};
 use crate::error::SimError;
 use crate::rng::Rng;
 use crate::torque::TorqueProfile;
@@ -49,8 +49,6 @@ pub fn simulate_with_truth_rate(model: &Model, cfg: &SimConfig, truth_rate_hz: f
     if !(truth_rate_hz.is_finite() && truth_rate_hz > 0.0) {
         return Err(SimError::NonPositive { what: "truth rate".into(), value: truth_rate_hz });
     }
-    let nv = model.nv;
-    let joint_names = model.velocity_names();
 
     // Schedules: (stamp, measuring time) per sensor.
     let truth_sched = schedule(truth_rate_hz, 0.0, cfg.duration_s, "truth")?;
@@ -65,6 +63,39 @@ pub fn simulate_with_truth_rate(model: &Model, cfg: &SimConfig, truth_rate_hz: f
         .map(|s| schedule(s.rate_hz, 0.0, cfg.duration_s, &format!("marker '{}'", s.name)))
         .collect::<Result<_, _>>()?;
 
+    let Ideal { truth, gyro: ideal_gyro, accel: ideal_accel, pos: ideal_pos } =
+        integrate(model, cfg, &resolved, &truth_sched, &imu_sched, &marker_sched)?;
+    let (imu_per_sensor, ideal_imu_per_sensor) = imu_recordings(cfg, &imu_sched, ideal_gyro, ideal_accel);
+    let imu = merge_imus(&imu_per_sensor);
+    let ideal_imu = merge_imus(&ideal_imu_per_sensor);
+    let (markers, ideal_markers) = marker_trials(cfg, &marker_sched, &ideal_pos);
+
+    Ok(Trial { truth, imu, ideal_imu, imu_per_sensor, ideal_imu_per_sensor, markers, ideal_markers })
+}
+
+/// The truth and the ideal (noise-free) sensor readings at their sample times.
+struct Ideal {
+    truth: Truth,
+    /// `gyro[s][k]`: IMU `s`'s angular velocity at its sample `k`, rad/s.
+    gyro: Vec<Vec<[f64; 3]>>,
+    /// `accel[s][k]`: IMU `s`'s specific force at its sample `k`, m/s².
+    accel: Vec<Vec<[f64; 3]>>,
+    /// `pos[m][k]`: marker `m`'s position at its sample `k`, m.
+    pos: Vec<Vec<[f64; 3]>>,
+}
+
+/// Integrates the dynamics through every sample time (in time order; samples at the same instant share
+/// one state) and records the truth and the ideal readings there.
+fn integrate(
+    model: &Model,
+    cfg: &SimConfig,
+    resolved: &Resolved,
+    truth_sched: &Schedule,
+    imu_sched: &[Schedule],
+    marker_sched: &[Schedule],
+) -> Result<Ideal, SimError> {
+    let nv = model.nv;
+    let joint_names = model.velocity_names();
     let mut events: Vec<(f64, Consumer)> = Vec::new();
     events.extend(truth_sched.time.iter().enumerate().map(|(k, &t)| (t, Consumer::Truth(k))));
     for (s, sch) in imu_sched.iter().enumerate() {
@@ -135,8 +166,16 @@ pub fn simulate_with_truth_rate(model: &Model, cfg: &SimConfig, truth_rate_hz: f
         }
         i = j;
     }
+    Ok(Ideal { truth, gyro: ideal_gyro, accel: ideal_accel, pos: ideal_pos })
+}
 
-    // IMUs: noise, bias, dropouts; per-sensor and union tables.
+/// IMUs: noise, bias, dropouts; the per-sensor recordings, measured and ideal.
+fn imu_recordings(
+    cfg: &SimConfig,
+    imu_sched: &[Schedule],
+    mut ideal_gyro: Vec<Vec<[f64; 3]>>,
+    mut ideal_accel: Vec<Vec<[f64; 3]>>,
+) -> (Vec<ImuRecording>, Vec<ImuRecording>) {
     let mut imu_per_sensor = Vec::with_capacity(cfg.imus.len());
     let mut ideal_imu_per_sensor = Vec::with_capacity(cfg.imus.len());
     for (s, spec) in cfg.imus.iter().enumerate() {
@@ -177,36 +216,38 @@ pub fn simulate_with_truth_rate(model: &Model, cfg: &SimConfig, truth_rate_hz: f
             }],
         });
     }
-    let imu = merge_imus(&imu_per_sensor);
-    let ideal_imu = merge_imus(&ideal_imu_per_sensor);
+    (imu_per_sensor, ideal_imu_per_sensor)
+}
 
-    // Markers: noise, occlusions; union table.
-    let (markers, ideal_markers) = if cfg.markers.is_empty() {
-        (None, None)
-    } else {
-        let mut noisy = Vec::with_capacity(cfg.markers.len());
-        for (m, spec) in cfg.markers.iter().enumerate() {
-            let mut noise = Rng::stream(cfg.seed, STREAM_MARKER_NOISE + m as u64);
-            let track: Vec<[f64; 3]> = ideal_pos[m]
-                .iter()
-                .zip(&marker_sched[m].stamp)
-                .map(|(p, &t)| {
-                    let mut out = [0.0; 3];
-                    for (c, o) in out.iter_mut().enumerate() {
-                        *o = p[c] + spec.noise_sd_m * noise.normal();
-                    }
-                    if spec.occlusion.iter().any(|&(a, b)| a <= t && t <= b) { [f64::NAN; 3] } else { out }
-                })
-                .collect();
-            noisy.push(track);
-        }
-        let names: Vec<String> = cfg.markers.iter().map(|m| m.name.clone()).collect();
-        let rate = cfg.markers.iter().map(|m| m.rate_hz).fold(0.0, f64::max);
-        let stamps: Vec<&[f64]> = marker_sched.iter().map(|s| s.stamp.as_slice()).collect();
-        (Some(merge_markers(&names, &stamps, &noisy, rate)), Some(merge_markers(&names, &stamps, &ideal_pos, rate)))
-    };
-
-    Ok(Trial { truth, imu, ideal_imu, imu_per_sensor, ideal_imu_per_sensor, markers, ideal_markers })
+/// Markers: noise, occlusions; the union tables, measured and ideal (`None` without markers).
+fn marker_trials(
+    cfg: &SimConfig,
+    marker_sched: &[Schedule],
+    ideal_pos: &[Vec<[f64; 3]>],
+) -> (Option<MarkerTrial>, Option<MarkerTrial>) {
+    if cfg.markers.is_empty() {
+        return (None, None);
+    }
+    let mut noisy = Vec::with_capacity(cfg.markers.len());
+    for (m, spec) in cfg.markers.iter().enumerate() {
+        let mut noise = Rng::stream(cfg.seed, STREAM_MARKER_NOISE + m as u64);
+        let track: Vec<[f64; 3]> = ideal_pos[m]
+            .iter()
+            .zip(&marker_sched[m].stamp)
+            .map(|(p, &t)| {
+                let mut out = [0.0; 3];
+                for (c, o) in out.iter_mut().enumerate() {
+                    *o = p[c] + spec.noise_sd_m * noise.normal();
+                }
+                if spec.occlusion.iter().any(|&(a, b)| a <= t && t <= b) { [f64::NAN; 3] } else { out }
+            })
+            .collect();
+        noisy.push(track);
+    }
+    let names: Vec<String> = cfg.markers.iter().map(|m| m.name.clone()).collect();
+    let rate = cfg.markers.iter().map(|m| m.rate_hz).fold(0.0, f64::max);
+    let stamps: Vec<&[f64]> = marker_sched.iter().map(|s| s.stamp.as_slice()).collect();
+    (Some(merge_markers(&names, &stamps, &noisy, rate)), Some(merge_markers(&names, &stamps, ideal_pos, rate)))
 }
 
 #[derive(Clone, Copy, Debug)]
