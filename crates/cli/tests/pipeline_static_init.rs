@@ -3,9 +3,8 @@
 //! estimator config plus `[initial.static]` and `[base-tilt]` (augmented states live). The live estimator
 //! buffers until the static window is decided,
 //! solves q0 from it and runs through the held epochs: the recorded estimates equal `kinefuse estimate` on
-//! the same data bit for bit, and the offline summary reports the static initialisation. The same is meant
-//! to hold for `[initial.motion]` (q0 from the first second of motion, the live estimator holding that
-//! second back); it does not yet (see the ignored test).
+//! the same data bit for bit, and the offline summary reports the static initialisation. The same holds for
+//! `[initial.motion]` (q0 from the first second of motion, the live estimator holding that second back).
 #![allow(clippy::unwrap_used)]
 
 mod common;
@@ -56,6 +55,17 @@ out = "{out}"
     p
 }
 
+/// `kinefuse run` of the lossless pendulum pipeline with estimator config `est`: the recorded states and the
+/// recording folder.
+fn run_live(dir: &Path, tag: &str, est: &Path) -> (kinefuse_io::Table, PathBuf) {
+    let prefix = format!("kinefuse/test-{tag}-{}", std::process::id());
+    let pipeline = write_pipeline(dir, &prefix, est);
+    let out = dir.join("rec");
+    let status = kinefuse(dir).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&out).status().unwrap();
+    assert!(status.success(), "kinefuse run failed: {status}");
+    (kinefuse_io::read_csv_table(&out.join("states.csv")).unwrap(), out)
+}
+
 #[test]
 fn lossless_replay_with_static_init_equals_offline_estimate() {
     let dir = temp_dir("static-init");
@@ -76,13 +86,7 @@ fn lossless_replay_with_static_init_equals_offline_estimate() {
     assert!(summary["static_init"].is_object(), "summary.json static_init: {}", summary["static_init"]);
     let offline = kinefuse_io::read_csv_table(&dir.join("offline/states.csv")).unwrap();
 
-    // Live, lossless.
-    let prefix = format!("kinefuse/test-static-{}", std::process::id());
-    let pipeline = write_pipeline(&dir, &prefix, &est);
-    let out = dir.join("rec");
-    let status = kinefuse(&dir).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&out).status().unwrap();
-    assert!(status.success(), "kinefuse run failed: {status}");
-    let live = kinefuse_io::read_csv_table(&out.join("states.csv")).unwrap();
+    let (live, out) = run_live(&dir, "static", &est);
     assert_tables_bitwise_equal(&live, &offline);
     let rec: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("recorder.json")).unwrap()).unwrap();
@@ -90,9 +94,9 @@ fn lossless_replay_with_static_init_equals_offline_estimate() {
     assert_eq!(rec["topics"]["estimate"]["gaps"]["missing"].as_u64(), Some(0), "{}", rec["topics"]);
 }
 
+/// The IMU replay usually ends long before the marker replay has caught up: the live estimator must still
+/// wait for the whole window (it used to start on the epochs released by then, a flaky difference).
 #[test]
-#[ignore = "known defect: the live [initial.motion] start differs from offline (q1 at the first estimate: \
-            -1.5e-4 vs 3.4e-4 rad, clean-clone CI 2026-12-25); to be found and fixed, then un-ignored"]
 fn lossless_replay_with_moving_start_equals_offline_estimate() {
     let dir = temp_dir("motion-init");
     let est = write_estimator_config(&dir, "[initial.motion]\nwindow-s = 1.0\npasses = 2\n");
@@ -101,11 +105,6 @@ fn lossless_replay_with_moving_start_equals_offline_estimate() {
     assert!(mi.steps > 90, "{mi:?}");
     kinefuse_batch::output::write(&dir.join("offline"), &o).unwrap();
     let offline = kinefuse_io::read_csv_table(&dir.join("offline/states.csv")).unwrap();
-    let prefix = format!("kinefuse/test-motion-{}", std::process::id());
-    let pipeline = write_pipeline(&dir, &prefix, &est);
-    let out = dir.join("rec");
-    let status = kinefuse(&dir).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&out).status().unwrap();
-    assert!(status.success(), "kinefuse run failed: {status}");
-    let live = kinefuse_io::read_csv_table(&out.join("states.csv")).unwrap();
+    let (live, _) = run_live(&dir, "motion", &est);
     assert_tables_bitwise_equal(&live, &offline);
 }

@@ -381,7 +381,7 @@ impl Node {
         self.held.append(ready);
     }
 
-    /// `[initial.motion]`: holds the epochs back until they cover its window (or the IMU stream ended),
+    /// `[initial.motion]`: holds the epochs back until they cover its window (or every stream ended),
     /// then finds (x₀, P₀) on them exactly as offline and releases them.
     fn hold_for_motion_window(&mut self, ready: &mut Vec<Epoch>) -> Result<()> {
         self.held.append(ready);
@@ -391,7 +391,9 @@ impl Node {
             return Ok(());
         };
         let t0 = first.t_s - self.set.dt_s;
-        if !(last.t_s > t0 + rule.window_s || self.ended[IMU]) {
+        // Complete once an epoch past the window is held, or no epoch is still to come. The IMU stream's
+        // end is not enough: its epochs are released only as the other streams catch up.
+        if !(last.t_s > t0 + rule.window_s || self.asm.is_drained()) {
             return Ok(());
         }
         let (mut x0, mut p0) = (built.initial.x0.clone(), built.initial.p0.clone());
@@ -590,4 +592,79 @@ fn estimate_message(f: &Iekf, n: usize) -> StateEstimate {
         m.sd_tau_nm[j] = p[(2 * n + j, 2 * n + j)].max(0.0).sqrt();
     }
     m
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use std::path::PathBuf;
+
+    const MOTION: &str = "[initial.motion]\nwindow-s = 1.0\npasses = 2\n";
+
+    fn config() -> kinefuse_config::Config {
+        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/pipeline/pendulum-estimator.toml");
+        let text = format!("{}\n{MOTION}", std::fs::read_to_string(&path).unwrap());
+        kinefuse_config::parse(&text, &path).unwrap()
+    }
+
+    /// A live node on the pendulum config with markers, as `run` builds it (lossless, no checkpoint).
+    fn node(cfg: &kinefuse_config::Config) -> Node {
+        let built = kinefuse_config::build(cfg, None).unwrap();
+        let window = Window { start_s: cfg.filter.start_s, end_s: cfg.filter.end_s };
+        let assoc = cfg.filter.association_window_s.unwrap_or(0.5 * cfg.filter.dt_s);
+        let asm = Assembler::new(&built, window, assoc, true, false);
+        let n = built.setup.nv();
+        let reference = Reference { q: vec![None; n], tau: vec![None; n], revolute: vec![true; n] };
+        let set = Settings {
+            reference,
+            window,
+            dt_s: cfg.filter.dt_s,
+            mode: Mode::Lossless,
+            max_wait: Duration::from_secs(1),
+            static_source: "test".into(),
+            built,
+        };
+        Node::new(set, asm, None, None, None, [false, false, true], 0)
+    }
+
+    fn push_markers(node: &mut Node, trc: &kinefuse_io::MarkerTrial, frames: std::ops::Range<usize>) {
+        for i in frames {
+            let m = trc.marker_names.iter().map(String::as_str).zip(trc.positions_m[i].iter().copied());
+            node.asm.push_markers(trc.time_s[i], m);
+        }
+    }
+
+    /// The IMU stream can end long before the markers have caught up (lossless producers run as fast as
+    /// they can): the moving start must still wait for the epochs of its whole window, and then start from
+    /// the offline (x₀, P₀) bit for bit.
+    #[test]
+    fn the_moving_start_waits_for_the_window_the_marker_stream_still_holds_back() {
+        let cfg = config();
+        let inputs = kinefuse_batch::inputs::load(&cfg, &Default::default()).unwrap();
+        let offline = kinefuse_batch::run::estimate_config(cfg.clone(), &Default::default(), &mut |_, _| {}).unwrap();
+        assert!(offline.motion_init.is_some());
+        let mut node = node(&cfg);
+        let imu = &inputs.imu;
+        for (row, &t) in imu.time_s.iter().enumerate() {
+            for c in &imu.imus {
+                node.asm.push_imu(row as u64, t, &c.name, c.gyro_radps[row], c.accel_mps2[row]);
+            }
+        }
+        node.ends_seen.push(EndOf::Imu);
+        node.apply_ends();
+        let trc = inputs.markers.as_ref().unwrap();
+        let early = trc.time_s.iter().take_while(|&&t| t < 0.4).count();
+        push_markers(&mut node, trc, 0..early);
+        assert!(node.release().unwrap().is_empty(), "epochs released before the moving start's window was complete");
+        assert!(node.motion_pending && node.start.is_none());
+        push_markers(&mut node, trc, early..trc.time_s.len());
+        node.ends_seen.push(EndOf::Mocap);
+        node.apply_ends();
+        let released = node.release().unwrap();
+        assert!(released.len() > 100, "{} epochs", released.len());
+        let Some(Start::Initial(x0, _)) = &node.start else { panic!("no initial state") };
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(x0.as_slice()), bits(&offline.x0), "live x0 {x0} vs offline {:?}", offline.x0);
+    }
 }
