@@ -111,6 +111,9 @@ python3 scripts/two_hosts_compare.py "$WORK/single" "$WORK/two" > "$WORK/compare
     || { cat "$WORK/compare.txt" >&2; fail "two-host estimates"; }
 cat "$WORK/compare.txt"
 grep -h "clock of" "$WORK/two.desk.log" "$WORK/two.rig.log" | head -n 2
+# What the tunnels' receive buffers dropped (their last line: "stopped; N frame(s) dropped by ...").
+drops() { { grep -ho "[0-9]* frame(s) dropped by the receive buffers" "$1" || true; } | tail -n 1 | cut -d' ' -f1; }
+DROP_RIG=$(drops "$WORK/two.rig.log") DROP_DESK=$(drops "$WORK/two.desk.log")
 
 # --- 3. latency -------------------------------------------------------------------------------------
 # Stamped with CLOCK_REALTIME, the clock of separate hosts (clock = "realtime"): the tunnels' clock check
@@ -165,4 +168,4 @@ grep -h "link down\|is back" "$WORK/kill.desk.log" "$WORK/kill.rig.log" | head -
 
 OK=1
 elapsed=$(echo "$(date +%s.%N) - $t0" | bc)
-echo "two_hosts ($ISOLATION, ${elapsed%.*} s): $(head -n 1 "$WORK/compare.txt"); latency same host 100 Hz ${LAT[same-100Hz]#*latency }, 1 kHz ${LAT[same-1kHz]#*latency }; across the link 100 Hz ${LAT[link-100Hz]#*latency } (${LAT[link-100Hz]%%,*}), 1 kHz ${LAT[link-1kHz]#*latency } (${LAT[link-1kHz]%%,*})"
+echo "two_hosts ($ISOLATION, ${elapsed%.*} s): $(head -n 1 "$WORK/compare.txt"); latency same host 100 Hz ${LAT[same-100Hz]#*latency }, 1 kHz ${LAT[same-1kHz]#*latency }; across the link 100 Hz ${LAT[link-100Hz]#*latency } (${LAT[link-100Hz]%%,*}), 1 kHz ${LAT[link-1kHz]#*latency } (${LAT[link-1kHz]%%,*}); receive buffers dropped rig ${DROP_RIG:-?}, desk ${DROP_DESK:-?}"

@@ -3,8 +3,8 @@
 //! `kinefuse service tunnel --pipeline <p.toml> --host <name>`: joins this host's part of a pipeline split
 //! across hosts (`[hosts.<name>]`) to the other hosts' over Zenoh, with iceoryx2's own link tunnel
 //! (`iceoryx2-link-tunnel`, driven here as a library, over this crate's Zenoh carrier [`carrier`], TCP
-//! only). `kinefuse run --host <name>`
-//! starts it as one more supervised service; the other services do not know it exists.
+//! only). `kinefuse run --host <name>` starts it as one more supervised service; the other services do not
+//! know it exists.
 //!
 //! Before any topic is bridged the tunnel measures the clock offset to every other host with its clock
 //! probe ([`clock`]) and refuses (exits with an error naming the hosts) when it exceeds
