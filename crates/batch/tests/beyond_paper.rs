@@ -8,6 +8,7 @@
 
 mod common;
 
+use common::kuka::{imu_sections, noisy_imu};
 use common::{TempDir, data, q_rmsd_after, same_bits, toml_path, zoh_torque};
 use kinefuse_batch::calibrate::{CalibrateOptions, calibrate, write_registration};
 use kinefuse_batch::run::{EstimateOptions, Outcome, estimate};
@@ -18,8 +19,6 @@ use kinefuse_sim::{ImuSpec, SimConfig, simulate};
 
 const RATE: f64 = 100.0;
 const DURATION: f64 = 6.0;
-const GYRO_SD: f64 = 0.002;
-const ACCEL_SD: f64 = 0.015;
 const IMUS: [&str; 3] = ["imu_upper", "imu_middle", "imu_lower"];
 
 /// True mounting error δ (rad, rotation vector: R_true = R_urdf · Exp(δ)) and gyro bias (rad/s) per IMU.
@@ -49,8 +48,7 @@ fn trial_with(dir: &TempDir, fault: impl Fn(&mut Model, usize, &mut ImuSpec)) ->
     let mut model = load_urdf(data("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
     let mut imus = Vec::new();
     for (k, name) in IMUS.iter().enumerate() {
-        let mut spec =
-            ImuSpec { gyro_noise_sd_radps: GYRO_SD, accel_noise_sd_mps2: ACCEL_SD, ..ImuSpec::ideal(name, name, RATE) };
+        let mut spec = noisy_imu(name, RATE);
         fault(&mut model, k, &mut spec);
         imus.push(spec);
     }
@@ -78,16 +76,7 @@ fn config_noise(dir: &TempDir, name: &str, extra: &str, factor: f64) -> std::pat
 
 /// [`config_noise`] with the τ random-walk variance per step `tau` (N² m²).
 fn config_noise_tau(dir: &TempDir, name: &str, extra: &str, factor: f64, tau: f64) -> std::path::PathBuf {
-    let imus: String = IMUS
-        .iter()
-        .map(|n| {
-            format!(
-                "[[imu]]\nname = \"{n}\"\ngyro-covariance = {}\naccel-covariance = {}\n\n",
-                GYRO_SD.powi(2) * factor,
-                ACCEL_SD.powi(2) * factor
-            )
-        })
-        .collect();
+    let imus = imu_sections(&IMUS, factor);
     let text = format!(
         r#"[model]
 urdf = {urdf}

@@ -20,15 +20,14 @@
 
 mod common;
 
+use common::kuka::{imu_sections, noisy_imu};
 use common::{TempDir, data, toml_path};
 use kinefuse_batch::run::{EstimateOptions, estimate};
 use kinefuse_model::{Vec3, load_urdf};
-use kinefuse_sim::{ImuSpec, SimConfig, TorqueProfile, simulate};
+use kinefuse_sim::{SimConfig, TorqueProfile, simulate};
 
 const RATE: f64 = 100.0;
 const DURATION: f64 = 6.0;
-const GYRO_SD: f64 = 0.002;
-const ACCEL_SD: f64 = 0.015;
 
 fn smooth_torque(t: f64) -> Vec<f64> {
     common::pendulum_torque(t)
@@ -43,11 +42,7 @@ fn noisy_imus_recover_q_and_tau() {
     let urdf = data("tcma/models/pendulum.urdf");
     let model = load_urdf(&urdf).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
     let q0 = [0.3, -0.2, 0.4];
-    let imu = |name: &str| ImuSpec {
-        gyro_noise_sd_radps: GYRO_SD,
-        accel_noise_sd_mps2: ACCEL_SD,
-        ..ImuSpec::ideal(name, name, RATE)
-    };
+    let imu = |name: &str| noisy_imu(name, RATE);
     let cfg = SimConfig {
         integration_dt_s: 2.5e-4,
         torque: zoh_torque(),
@@ -73,16 +68,7 @@ fn noisy_imus_recover_q_and_tau() {
     trial.write_dir(&*dir).unwrap();
     // The filter starts at t0 = first epoch − dt = 0 (start-s = 0.01): x0 is the simulation's initial
     // q and q̇ (a lab would have a static pose); τ0 = 0 with a large variance (unknown).
-    let imus: String = ["imu_upper", "imu_middle", "imu_lower"]
-        .iter()
-        .map(|n| {
-            format!(
-                "[[imu]]\nname = \"{n}\"\ngyro-covariance = {}\naccel-covariance = {}\n\n",
-                GYRO_SD * GYRO_SD,
-                ACCEL_SD * ACCEL_SD
-            )
-        })
-        .collect();
+    let imus = imu_sections(&["imu_upper", "imu_middle", "imu_lower"], 1.0);
     let text = format!(
         r#"description = "kinefuse-sim: TCMA pendulum, ZOH torques, Xsens-like IMU noise"
 [model]

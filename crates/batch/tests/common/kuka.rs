@@ -8,6 +8,8 @@ use kinefuse_sim::{ImuSpec, SimConfig, TorqueProfile, simulate};
 
 pub const RATE: f64 = 100.0;
 pub const DURATION: f64 = 8.0;
+/// Xsens-like white noise per axis and sample (the pendulum trials of beyond_paper.rs and
+/// synthetic_noise.rs use it too): gyroscope rad/s, accelerometer m/s².
 pub const GYRO_SD: f64 = 0.002;
 pub const ACCEL_SD: f64 = 0.015;
 /// Level model gravity: the robot hangs from the ceiling, world Y up.
@@ -15,22 +17,34 @@ pub const G_LEVEL: [f64; 3] = [0.0, 9.81, 0.0];
 /// A stable hanging pose (∂g/∂q positive definite): the sines swing about it instead of toppling.
 pub const Q0: [f64; 6] = [0.0, 0.5, 0.0, 0.6, 0.0, 0.5];
 
+/// An IMU at frame `name` sampled at `rate_hz` with the white noise [`GYRO_SD`], [`ACCEL_SD`].
+pub fn noisy_imu(name: &str, rate_hz: f64) -> ImuSpec {
+    ImuSpec { gyro_noise_sd_radps: GYRO_SD, accel_noise_sd_mps2: ACCEL_SD, ..ImuSpec::ideal(name, name, rate_hz) }
+}
+
+/// The `[[imu]]` sections of an estimator config for the IMUs `names`, their covariances `factor` × the
+/// simulated noise variances.
+pub fn imu_sections<S: AsRef<str>>(names: &[S], factor: f64) -> String {
+    names
+        .iter()
+        .map(|n| {
+            format!(
+                "[[imu]]\nname = \"{}\"\ngyro-covariance = {}\naccel-covariance = {}\n\n",
+                n.as_ref(),
+                GYRO_SD.powi(2) * factor,
+                ACCEL_SD.powi(2) * factor
+            )
+        })
+        .collect()
+}
+
 /// Simulates the robot under `gravity` (optionally at rest for the first `rest_s`) and writes the trial.
 pub fn trial(dir: &TempDir, gravity: Vec3, rest_s: f64) -> kinefuse_sim::Trial {
     let mut model = load_urdf(data("tcma/models/iiwa7.urdf")).unwrap().with_gravity(gravity);
     // Light viscous friction keeps the undamped arm from pumping energy into the light wrist joints
     // (which otherwise spin up within seconds); the estimator does not model it, its τ states absorb it.
     model.damping = vec![0.5, 0.5, 0.2, 0.2, 0.05, 0.05];
-    let imus = (1..=6)
-        .map(|k| {
-            let name = format!("imu_link_{k}");
-            ImuSpec {
-                gyro_noise_sd_radps: GYRO_SD,
-                accel_noise_sd_mps2: ACCEL_SD,
-                ..ImuSpec::ideal(&name, &name, RATE)
-            }
-        })
-        .collect();
+    let imus = (1..=6).map(|k| noisy_imu(&format!("imu_link_{k}"), RATE)).collect();
     // Static holding torque g(q0) plus sines switched on after `rest_s` (a zero-order hold at the IMU rate,
     // the filter's own process model).
     let mut d = kinefuse_model::Data::new(&model);
@@ -63,15 +77,8 @@ pub fn trial(dir: &TempDir, gravity: Vec3, rest_s: f64) -> kinefuse_sim::Trial {
 
 /// The estimator config for the trial in `dir`: gravity `g`, q0 = `q0` (or the static start), `extra`.
 pub fn config(dir: &TempDir, name: &str, g: Vec3, initial: &str, extra: &str) -> std::path::PathBuf {
-    let imus: String = (1..=6)
-        .map(|k| {
-            format!(
-                "[[imu]]\nname = \"imu_link_{k}\"\ngyro-covariance = {}\naccel-covariance = {}\n\n",
-                GYRO_SD.powi(2),
-                ACCEL_SD.powi(2)
-            )
-        })
-        .collect();
+    let names: Vec<String> = (1..=6).map(|k| format!("imu_link_{k}")).collect();
+    let imus = imu_sections(&names, 1.0);
     let q: Vec<String> = (1..=6).map(|j| format!("Rotation{}_{j} = \"q_Rotation{}_{j}\"", j - 1, j - 1)).collect();
     let tau: Vec<String> = (1..=6).map(|j| format!("Rotation{}_{j} = \"tau_Rotation{}_{j}\"", j - 1, j - 1)).collect();
     let text = format!(
