@@ -265,55 +265,7 @@ pub fn run(pipeline: &Path, out: Option<&Path>, host: Option<&str>) -> Result<Op
         }
         let now = Instant::now();
         for s in &mut services {
-            if let Some(c) = &mut s.child {
-                let st = match c.try_wait() {
-                    Ok(Some(st)) => st,
-                    Ok(None) => continue,
-                    Err(e) => {
-                        failure.get_or_insert_with(|| format!("{}: {e}", s.kind.binary()));
-                        continue;
-                    }
-                };
-                s.child = None;
-                let (name, secs) = (s.kind.binary(), s.started.elapsed().as_secs_f64());
-                if failed(&st) {
-                    tracing::warn!("{name} exited ({st}) after {secs:.2} s");
-                } else {
-                    tracing::info!("{name} exited ({st}) after {secs:.2} s");
-                }
-                if !failed(&st) {
-                    s.finished = true;
-                    continue;
-                }
-                if st.code().is_none() {
-                    // Killed by a signal: its iceoryx2 node is dead and its ports are stale.
-                    l.cleanup();
-                }
-                if s.policy.restart == Restart::OnFailure && s.restarts < s.policy.max_restarts {
-                    let delay = s.policy.backoff(s.restarts + 1);
-                    tracing::warn!(
-                        "{} failed; restart {} of {} in {:.2} s",
-                        s.kind.binary(),
-                        s.restarts + 1,
-                        s.policy.max_restarts,
-                        delay.as_secs_f64()
-                    );
-                    s.restart_at = Some(now + delay);
-                } else {
-                    let why = if s.policy.restart == Restart::OnFailure {
-                        format!(" after {} restart(s)", s.restarts)
-                    } else {
-                        String::new()
-                    };
-                    failure.get_or_insert_with(|| format!("{} failed ({st}){why}", s.kind.binary()));
-                }
-            } else if s.restart_at.is_some_and(|t| t <= now) {
-                s.restart_at = None;
-                s.restarts += 1;
-                if let Err(e) = l.spawn(s) {
-                    failure.get_or_insert_with(|| format!("{e:#}"));
-                }
-            }
+            poll_service(&l, s, now, &mut failure);
         }
         if failure.is_some() {
             break;
@@ -335,6 +287,60 @@ pub fn run(pipeline: &Path, out: Option<&Path>, host: Option<&str>) -> Result<Op
         bail!("pipeline {}: interrupted (SIGINT/SIGTERM); the services were stopped", pipeline.display());
     }
     Ok(out_dir)
+}
+
+/// Polls one service: notes its exit (a failure, unless restarted by its policy, goes into `failure`, the
+/// first one kept) and restarts it when its back-off has passed.
+fn poll_service(l: &Launcher, s: &mut Service, now: Instant, failure: &mut Option<String>) {
+    if let Some(c) = &mut s.child {
+        let st = match c.try_wait() {
+            Ok(Some(st)) => st,
+            Ok(None) => return,
+            Err(e) => {
+                failure.get_or_insert_with(|| format!("{}: {e}", s.kind.binary()));
+                return;
+            }
+        };
+        s.child = None;
+        let (name, secs) = (s.kind.binary(), s.started.elapsed().as_secs_f64());
+        if failed(&st) {
+            tracing::warn!("{name} exited ({st}) after {secs:.2} s");
+        } else {
+            tracing::info!("{name} exited ({st}) after {secs:.2} s");
+        }
+        if !failed(&st) {
+            s.finished = true;
+            return;
+        }
+        if st.code().is_none() {
+            // Killed by a signal: its iceoryx2 node is dead and its ports are stale.
+            l.cleanup();
+        }
+        if s.policy.restart == Restart::OnFailure && s.restarts < s.policy.max_restarts {
+            let delay = s.policy.backoff(s.restarts + 1);
+            tracing::warn!(
+                "{} failed; restart {} of {} in {:.2} s",
+                s.kind.binary(),
+                s.restarts + 1,
+                s.policy.max_restarts,
+                delay.as_secs_f64()
+            );
+            s.restart_at = Some(now + delay);
+        } else {
+            let why = if s.policy.restart == Restart::OnFailure {
+                format!(" after {} restart(s)", s.restarts)
+            } else {
+                String::new()
+            };
+            failure.get_or_insert_with(|| format!("{} failed ({st}){why}", s.kind.binary()));
+        }
+    } else if s.restart_at.is_some_and(|t| t <= now) {
+        s.restart_at = None;
+        s.restarts += 1;
+        if let Err(e) = l.spawn(s) {
+            failure.get_or_insert_with(|| format!("{e:#}"));
+        }
+    }
 }
 
 /// Per joint: name, angle RMSD (deg), torque RMSD (N m).
