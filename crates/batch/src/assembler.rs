@@ -60,6 +60,9 @@ struct Stream {
     samples: Vec<Sample>,
     last_t: Option<f64>,
     ended: bool,
+    /// Not waited for since a live run's wait bound ran out ([`Assembler::give_up_on`]); cleared when the
+    /// stream catches up.
+    given_up: bool,
 }
 
 /// Buffers samples and releases final epochs in time order.
@@ -92,6 +95,7 @@ pub struct Assembler {
     last_imu_t: Option<f64>,
     faults: StreamFaults,
     clock_jump_s: f64,
+    readmitted: u64,
 }
 
 impl Assembler {
@@ -138,6 +142,7 @@ impl Assembler {
             last_imu_t: None,
             faults: StreamFaults::default(),
             clock_jump_s: DEFAULT_CLOCK_JUMP_S,
+            readmitted: 0,
         }
     }
 
@@ -303,24 +308,69 @@ impl Assembler {
     /// The marker stream ended.
     pub fn end_markers(&mut self) {
         if let Some(si) = self.marker_stream {
-            self.streams[si].ended = true;
+            (self.streams[si].ended, self.streams[si].given_up) = (true, false);
         }
     }
 
     /// The joint stream ended.
     pub fn end_joints(&mut self) {
         if let Some(si) = self.joint_stream {
-            self.streams[si].ended = true;
+            (self.streams[si].ended, self.streams[si].given_up) = (true, false);
         }
     }
 
     /// Gives up waiting for stream `is_marker` (live mode: a stream later than the wait bound). Its
-    /// samples that arrive later than the released epochs are dropped.
+    /// samples that arrive later than the released epochs are dropped (counted as late) until
+    /// [`Self::readmit`].
     pub fn give_up_on(&mut self, is_marker: bool) {
-        let si = if is_marker { self.marker_stream } else { self.joint_stream };
-        if let Some(si) = si {
-            self.streams[si].ended = true;
+        if let Some(si) = self.stream_index(is_marker)
+            && !self.streams[si].ended
+        {
+            (self.streams[si].ended, self.streams[si].given_up) = (true, true);
         }
+    }
+
+    /// Waits for a given-up stream `is_marker` again (it caught up, see [`Self::lag_s`]); `false` when it was
+    /// not given up (or has really ended).
+    pub fn readmit(&mut self, is_marker: bool) -> bool {
+        let Some(si) = self.stream_index(is_marker).filter(|&si| self.streams[si].given_up) else { return false };
+        (self.streams[si].ended, self.streams[si].given_up) = (false, false);
+        self.readmitted += 1;
+        true
+    }
+
+    /// How far stream `is_marker`'s newest sample (used or late) is behind the newest IMU row, s, on the IMU
+    /// clock; `None` before both have a sample.
+    #[must_use]
+    pub fn lag_s(&self, is_marker: bool) -> Option<f64> {
+        let last = self.stream_index(is_marker).and_then(|si| self.streams[si].last_t)?;
+        Some(self.last_imu_t? - last)
+    }
+
+    /// Whether stream `is_marker` exists, has not ended and is not given up: epochs wait for it.
+    #[must_use]
+    pub fn waits_for(&self, is_marker: bool) -> bool {
+        self.stream_index(is_marker).is_some_and(|si| !self.streams[si].ended)
+    }
+
+    /// Whether the oldest buffered IMU epoch waits for stream `is_marker` (see [`Self::blocked_by_secondary`]).
+    #[must_use]
+    pub fn blocked_by(&self, is_marker: bool) -> bool {
+        let Some(first) = self.imu_epochs.first() else { return false };
+        let w = self.w.max(0.0);
+        self.stream_index(is_marker)
+            .map(|si| &self.streams[si])
+            .is_some_and(|s| !s.ended && !s.last_t.is_some_and(|l| first.t_s + w < l))
+    }
+
+    /// How many times a given-up stream was waited for again.
+    #[must_use]
+    pub fn readmitted(&self) -> u64 {
+        self.readmitted
+    }
+
+    fn stream_index(&self, is_marker: bool) -> Option<usize> {
+        if is_marker { self.marker_stream } else { self.joint_stream }
     }
 
     /// Whether every stream ended and nothing is buffered.

@@ -138,3 +138,58 @@ fn a_silent_imu_does_not_make_the_markers_late() {
     }
     assert!(a.blocked_by_secondary());
 }
+
+fn push_marker(a: &mut Assembler, t: f64, out: &mut Vec<Epoch>) {
+    a.push_markers(t, [("StaticO", [0.0, 0.0, 0.5])]);
+    out.extend(a.pop_ready());
+}
+
+/// A live run gives up on a marker stream later than its wait bound: the epochs go on without it, its
+/// frames for released epochs are counted as late, and once it is waited for again (`readmit`, which the
+/// estimator does when the stream's lag is small again) the epochs wait for its frames.
+#[test]
+fn a_given_up_marker_stream_can_be_waited_for_again() {
+    let (b, dt) = built();
+    let mut a = Assembler::new(&b, Window::default(), 0.5 * dt, true, false);
+    let mut out = Vec::new();
+    for row in 0..50u64 {
+        let t = row as f64 * dt;
+        push_row(&mut a, row, t, [0.0; 3], &mut out);
+        if row < 10 {
+            push_marker(&mut a, t, &mut out);
+        }
+    }
+    let released = out.len();
+    assert!((8..=10).contains(&released), "{released} epochs released before the markers stopped");
+    assert!(a.blocked_by(true) && a.blocked_by_secondary() && !a.blocked_by(false));
+    assert!(!a.readmit(true), "not given up yet");
+    a.give_up_on(true);
+    assert!(!a.waits_for(true) && !a.blocked_by(true));
+    out.extend(a.pop_ready());
+    assert!(out.len() >= 47, "given up: {} epochs released", out.len());
+    // A frame of an epoch already released: too late, dropped and counted; its lag is what the estimator
+    // watches.
+    push_marker(&mut a, 45.0 * dt, &mut out);
+    assert_eq!(a.faults().late, 1);
+    assert!((a.lag_s(true).unwrap() - 4.0 * dt).abs() < 1e-12, "lag {:?}", a.lag_s(true));
+    assert!(a.readmit(true) && a.waits_for(true) && a.readmitted() == 1);
+    // Waited for again: the IMU epochs after its last frame wait for the next one.
+    let before = out.len();
+    for row in 50..60u64 {
+        push_row(&mut a, row, row as f64 * dt, [0.0; 3], &mut out);
+    }
+    assert_eq!(out.len(), before, "epochs released without waiting for the readmitted stream");
+    push_marker(&mut a, 55.0 * dt, &mut out);
+    push_marker(&mut a, 58.0 * dt, &mut out);
+    let t_released = out.last().unwrap().t_s;
+    assert!((t_released - 57.0 * dt).abs() < 1e-9, "released up to {t_released} s, not to the frame at 58 dt");
+    let with_marker: Vec<f64> =
+        out[before..].iter().filter(|e| e.obs.iter().any(|o| o.values == [0.0, 0.0, 0.5])).map(|e| e.t_s).collect();
+    assert_eq!(with_marker.len(), 1, "the frame at 55 dt fused once: {with_marker:?}");
+    assert!((with_marker[0] - 55.0 * dt).abs() < 1e-9);
+    check(&out);
+    // A real end of a given-up stream is final.
+    a.give_up_on(true);
+    a.end_markers();
+    assert!(!a.readmit(true));
+}

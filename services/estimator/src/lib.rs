@@ -114,6 +114,10 @@ pub struct EstimatorStats {
     pub stale_epochs: u64,
     /// Checkpoint files written.
     pub checkpoints_written: u64,
+    /// Live mode: times a mocap or joint stream was given up as later than `max-wait-s` (`LATE_STREAM`).
+    pub streams_given_up: u64,
+    /// … and times such a stream caught up and was waited for again.
+    pub streams_readmitted: u64,
 }
 
 #[derive(Default)]

@@ -23,7 +23,7 @@ fn main() -> ExitCode {
         let s = kinefuse_estimator_service::run(&cfg, &|| false)?;
         tracing::info!(
             "{} estimates from {} IMU samples, {} marker frames and {} joint rows, {} input gaps, \
-             {:.0} µs/step; faults {:?}; {} gaps bridged ({} prediction steps), {} failed steps, {} dead nodes cleaned",
+             {:.0} µs/step; faults {:?}; {} gaps bridged ({} prediction steps), {} failed steps, {} dead nodes cleaned, late streams given up {} / caught up {}",
             s.estimates,
             s.imu_samples,
             s.marker_frames,
@@ -34,7 +34,9 @@ fn main() -> ExitCode {
             s.bridged_gaps,
             s.bridge_steps,
             s.failed_steps,
-            s.dead_nodes_cleaned
+            s.dead_nodes_cleaned,
+            s.streams_given_up,
+            s.streams_readmitted
         );
         Ok(())
     };

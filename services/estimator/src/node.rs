@@ -96,7 +96,10 @@ pub(crate) struct Node {
     checkpoint: Option<Writer>,
     pub stats: EstimatorStats,
     seq: [SeqCheck; 3],
+    /// END_OF_STREAM seen, or (live) given up as late.
     ended: [bool; 3],
+    /// Given up as late (live) and not ended: waited for again once it catches up.
+    given_up: [bool; 3],
     ends_seen: Vec<EndOf>,
     marker_names: Vec<(usize, String)>,
     joint_names: Vec<String>,
@@ -119,6 +122,7 @@ pub(crate) struct Node {
 const IMU: usize = 0;
 const MOCAP: usize = 1;
 const JOINTS: usize = 2;
+const STREAM_NAMES: [&str; 3] = ["IMU", "mocap", "joints"];
 
 impl Node {
     pub fn new(
@@ -145,6 +149,7 @@ impl Node {
             stats: EstimatorStats::default(),
             seq: Default::default(),
             ended,
+            given_up: [false; 3],
             ends_seen: Vec::with_capacity(3),
             marker_names: Vec::new(),
             joint_names: Vec::new(),
@@ -277,11 +282,11 @@ impl Node {
                     }
                 }
                 EndOf::Mocap => {
-                    self.ended[MOCAP] = true;
+                    (self.ended[MOCAP], self.given_up[MOCAP]) = (true, false);
                     self.asm.end_markers();
                 }
                 EndOf::Joints => {
-                    self.ended[JOINTS] = true;
+                    (self.ended[JOINTS], self.given_up[JOINTS]) = (true, false);
                     self.asm.end_joints();
                 }
             }
@@ -291,20 +296,13 @@ impl Node {
     /// The epochs ready to be processed: complete ones, those a late stream held back past the wait bound
     /// (live mode), and, once the static window is decided, the ones held back for it.
     pub fn release(&mut self) -> Result<Vec<Epoch>> {
+        self.readmit_caught_up_streams();
         let mut ready = self.asm.pop_ready();
         let secondary_open = !(self.ended[MOCAP] && self.ended[JOINTS]);
         if ready.is_empty() && self.set.mode == Mode::Live && secondary_open && self.asm.blocked_by_secondary() {
             let since = *self.late_since.get_or_insert_with(Instant::now);
             if since.elapsed() > self.set.max_wait {
-                if !self.ended[MOCAP] {
-                    self.asm.give_up_on(true);
-                    self.ended[MOCAP] = true;
-                }
-                if !self.ended[JOINTS] {
-                    self.asm.give_up_on(false);
-                    self.ended[JOINTS] = true;
-                }
-                self.gap_flag |= estimate_status::LATE_STREAM;
+                self.give_up_on_late_streams();
                 ready = self.asm.pop_ready();
             }
         } else {
@@ -322,6 +320,40 @@ impl Node {
             self.hold_for_motion_window(&mut ready)?;
         }
         Ok(ready)
+    }
+
+    /// Live mode, the wait bound ran out: the streams that hold the oldest epoch back are no longer waited for
+    /// (`LATE_STREAM`); the epochs go on with what has arrived.
+    fn give_up_on_late_streams(&mut self) {
+        for (k, is_marker) in [(MOCAP, true), (JOINTS, false)] {
+            if !self.ended[k] && self.asm.blocked_by(is_marker) {
+                tracing::warn!(
+                    "the {} stream is more than {:.2} s late: epochs go on without waiting for it until it \
+                     catches up",
+                    STREAM_NAMES[k],
+                    self.set.max_wait.as_secs_f64()
+                );
+                self.asm.give_up_on(is_marker);
+                (self.ended[k], self.given_up[k]) = (true, true);
+                self.stats.streams_given_up += 1;
+            }
+        }
+        self.gap_flag |= estimate_status::LATE_STREAM;
+    }
+
+    /// A given-up stream whose newest sample is again less than half the wait bound behind the IMU stream
+    /// (stream time) has caught up: it is waited for again (the half keeps a stream whose lag hovers at
+    /// the bound from being given up and readmitted at every pass).
+    fn readmit_caught_up_streams(&mut self) {
+        let bound_s = 0.5 * self.set.max_wait.as_secs_f64();
+        for (k, is_marker) in [(MOCAP, true), (JOINTS, false)] {
+            if self.given_up[k] && self.asm.lag_s(is_marker).is_some_and(|lag| lag < bound_s) {
+                self.asm.readmit(is_marker);
+                tracing::info!("the {} stream caught up: waited for again", STREAM_NAMES[k]);
+                (self.ended[k], self.given_up[k]) = (false, false);
+                self.stats.streams_readmitted += 1;
+            }
+        }
     }
 
     /// `[initial.static]`: holds the epochs back until the static window is decided, then solves (x₀, P₀)
@@ -602,30 +634,29 @@ mod tests {
 
     const MOTION: &str = "[initial.motion]\nwindow-s = 1.0\npasses = 2\n";
 
-    fn config() -> kinefuse_config::Config {
+    fn config(extra: &str) -> kinefuse_config::Config {
         let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../config/pipeline/pendulum-estimator.toml");
-        let text = format!("{}\n{MOTION}", std::fs::read_to_string(&path).unwrap());
+        let text = format!("{}\n{extra}", std::fs::read_to_string(&path).unwrap());
         kinefuse_config::parse(&text, &path).unwrap()
     }
 
-    /// A live node on the pendulum config with markers, as `run` builds it (lossless, no checkpoint).
-    fn node(cfg: &kinefuse_config::Config) -> Node {
+    /// A node on the pendulum config with markers, as `run` builds it (no checkpoint).
+    fn node(cfg: &kinefuse_config::Config, mode: Mode, max_wait: Duration) -> Node {
         let built = kinefuse_config::build(cfg, None).unwrap();
         let window = Window { start_s: cfg.filter.start_s, end_s: cfg.filter.end_s };
         let assoc = cfg.filter.association_window_s.unwrap_or(0.5 * cfg.filter.dt_s);
         let asm = Assembler::new(&built, window, assoc, true, false);
         let n = built.setup.nv();
         let reference = Reference { q: vec![None; n], tau: vec![None; n], revolute: vec![true; n] };
-        let set = Settings {
-            reference,
-            window,
-            dt_s: cfg.filter.dt_s,
-            mode: Mode::Lossless,
-            max_wait: Duration::from_secs(1),
-            static_source: "test".into(),
-            built,
-        };
-        Node::new(set, asm, None, None, None, [false, false, true], 0)
+        let set =
+            Settings { reference, window, dt_s: cfg.filter.dt_s, mode, max_wait, static_source: "test".into(), built };
+        let start = set
+            .built
+            .initial
+            .motion
+            .is_none()
+            .then(|| Start::Initial(set.built.initial.x0.clone(), set.built.initial.p0.clone()));
+        Node::new(set, asm, None, start, None, [false, false, true], 0)
     }
 
     fn push_markers(node: &mut Node, trc: &kinefuse_io::MarkerTrial, frames: std::ops::Range<usize>) {
@@ -640,11 +671,11 @@ mod tests {
     /// the offline (x₀, P₀) bit for bit.
     #[test]
     fn the_moving_start_waits_for_the_window_the_marker_stream_still_holds_back() {
-        let cfg = config();
+        let cfg = config(MOTION);
         let inputs = kinefuse_batch::inputs::load(&cfg, &Default::default()).unwrap();
         let offline = kinefuse_batch::run::estimate_config(cfg.clone(), &Default::default(), &mut |_, _| {}).unwrap();
         assert!(offline.motion_init.is_some());
-        let mut node = node(&cfg);
+        let mut node = node(&cfg, Mode::Lossless, Duration::from_secs(1));
         let imu = &inputs.imu;
         for (row, &t) in imu.time_s.iter().enumerate() {
             for c in &imu.imus {
@@ -666,5 +697,46 @@ mod tests {
         let Some(Start::Initial(x0, _)) = &node.start else { panic!("no initial state") };
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(bits(x0.as_slice()), bits(&offline.x0), "live x0 {x0} vs offline {:?}", offline.x0);
+    }
+
+    /// Live mode: a marker stream silent for longer than the wait bound is given up (`LATE_STREAM`, the
+    /// epochs go on IMU-only), and waited for again once its frames are close behind the IMU stream.
+    #[test]
+    fn a_late_marker_stream_is_given_up_and_readmitted_when_it_catches_up() {
+        let cfg = config("");
+        let inputs = kinefuse_batch::inputs::load(&cfg, &Default::default()).unwrap();
+        let (imu, trc) = (&inputs.imu, inputs.markers.as_ref().unwrap());
+        let mut node = node(&cfg, Mode::Live, Duration::from_millis(20));
+        let push_imu = |node: &mut Node, rows: std::ops::Range<usize>| {
+            for row in rows {
+                for c in &imu.imus {
+                    node.asm.push_imu(row as u64, imu.time_s[row], &c.name, c.gyro_radps[row], c.accel_mps2[row]);
+                }
+            }
+        };
+        let frame_at = |t: f64| trc.time_s.iter().position(|&tm| tm >= t).unwrap();
+        push_imu(&mut node, 0..300);
+        push_markers(&mut node, trc, 0..frame_at(0.3));
+        let first = node.release().unwrap();
+        assert!(!first.is_empty() && first.last().unwrap().t_s < 0.31, "released up to {:?}", first.last());
+        assert!(node.release().unwrap().is_empty(), "released before the wait bound");
+        std::thread::sleep(Duration::from_millis(30));
+        let late = node.release().unwrap();
+        assert!(late.len() > 100, "{} epochs after giving up", late.len());
+        assert!(node.given_up[MOCAP] && node.gap_flag & estimate_status::LATE_STREAM != 0);
+        assert_eq!((node.stats.streams_given_up, node.stats.streams_readmitted), (1, 0));
+        // Frames far behind the IMU stream: late, still given up.
+        let t_imu = imu.time_s[299];
+        push_markers(&mut node, trc, frame_at(0.5)..frame_at(0.6));
+        assert!(!node.release().unwrap().is_empty() || node.given_up[MOCAP]);
+        assert!(node.given_up[MOCAP]);
+        // Frames close behind the IMU stream again: waited for again.
+        push_markers(&mut node, trc, frame_at(t_imu - 0.005)..frame_at(t_imu));
+        node.release().unwrap();
+        assert!(!node.given_up[MOCAP] && !node.ended[MOCAP]);
+        assert_eq!(node.stats.streams_readmitted, 1);
+        push_imu(&mut node, 300..400);
+        let waiting = node.release().unwrap();
+        assert!(waiting.iter().all(|e| e.t_s <= t_imu + 0.01), "released past the markers: {:?}", waiting.last());
     }
 }
