@@ -325,11 +325,7 @@ type ImuSensors = (String, Option<usize>, Option<usize>);
 
 /// The `[[imu]]` sections: their gyroscope and accelerometer sensors (pushed onto `sensors`), and
 /// `(imu name, gyro sensor index, accel sensor index)` of each.
-fn imu_sensors(
-    cfg: &Config,
-    model: &Model,
-    sensors: &mut Vec<SensorSpec>,
-) -> Result<Vec<ImuSensors>, ConfigError> {
+fn imu_sensors(cfg: &Config, model: &Model, sensors: &mut Vec<SensorSpec>) -> Result<Vec<ImuSensors>, ConfigError> {
     let mut imus = Vec::new();
     for imu in &cfg.imus {
         let frame_name = imu.frame.as_deref().unwrap_or(&imu.name);
