@@ -35,12 +35,15 @@ pub const RECEIVE_BUFFER_VAR: &str = "KINEFUSE_TUNNEL_RECEIVE_BUFFER";
 /// Frames each bridged topic buffers on arrival until the tunnel's thread publishes them:
 /// `$KINEFUSE_TUNNEL_RECEIVE_BUFFER`, else [`DEFAULT_RECEIVE_BUFFER`].
 pub fn receive_buffer() -> Result<usize, String> {
-    match std::env::var(RECEIVE_BUFFER_VAR) {
-        Err(_) => Ok(DEFAULT_RECEIVE_BUFFER),
-        Ok(v) => match v.trim().parse::<usize>() {
-            Ok(n) if (1..=1_000_000).contains(&n) => Ok(n),
-            _ => Err(format!("{RECEIVE_BUFFER_VAR} = {v:?}: give a number of frames in 1..=1000000")),
-        },
+    parse_receive_buffer(std::env::var(RECEIVE_BUFFER_VAR).ok().as_deref())
+}
+
+/// The receive buffer from the variable's value (`None`: unset), frames in 1..=1 000 000.
+fn parse_receive_buffer(value: Option<&str>) -> Result<usize, String> {
+    let Some(v) = value else { return Ok(DEFAULT_RECEIVE_BUFFER) };
+    match v.trim().parse::<usize>() {
+        Ok(n) if (1..=1_000_000).contains(&n) => Ok(n),
+        _ => Err(format!("{RECEIVE_BUFFER_VAR} = {v:?}: give a number of frames in 1..=1000000")),
     }
 }
 
@@ -171,6 +174,21 @@ impl Rounds {
         if self.last_warning.is_none_or(|t| t.elapsed() >= Duration::from_secs(5)) {
             self.last_warning = Some(Instant::now());
             crate::warn(host, format_args!("{what}"));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_receive_buffer_defaults_to_4096_frames_and_refuses_nonsense() {
+        assert_eq!(parse_receive_buffer(None), Ok(4096));
+        assert_eq!(parse_receive_buffer(Some(" 64 ")), Ok(64));
+        for bad in ["0", "-3", "lots", "1000001"] {
+            let e = parse_receive_buffer(Some(bad)).expect_err(bad);
+            assert!(e.starts_with("KINEFUSE_TUNNEL_RECEIVE_BUFFER = "), "{e}");
         }
     }
 }

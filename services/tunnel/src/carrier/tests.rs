@@ -2,6 +2,8 @@
 
 #![allow(clippy::unwrap_used)]
 
+use iceoryx2::prelude::*;
+use iceoryx2_link_backend::{Reactive, WakeHandle, WakeService};
 use iceoryx2_link_carrier::{Announcement, Carrier, Channel, Frame, Offer};
 
 use super::testing::{event_descriptor, eventually, pair};
@@ -90,4 +92,26 @@ fn a_full_receive_buffer_counts_its_drops() {
     let got: Vec<Vec<u8>> = std::iter::from_fn(|| receive(&mut cb)).collect();
     assert_eq!(got, vec![vec![0], vec![1], vec![2], vec![3]], "the oldest are kept");
     assert_eq!(drops.since_last_report(), 6);
+}
+
+/// `Some` when `l` was notified since the last call.
+fn woken(l: &iceoryx2::port::listener::Listener<WakeService>) -> Option<()> {
+    (l.try_wait(|_| {}).unwrap() > 0).then_some(())
+}
+
+#[test]
+fn arrivals_and_offers_wake_the_tunnel() {
+    let node = NodeBuilder::new().create::<WakeService>().unwrap();
+    let event = node.service_builder(&"kinefuse/test/carrier/wake".try_into().unwrap()).event().create().unwrap();
+    let listener = event.listener_builder().create().unwrap();
+    let (mut a, mut b) = pair(16);
+    b.attach(WakeHandle::new(event.notifier_builder().create().unwrap()));
+    let (mut ca, _cb) = joined(&mut a, &mut b, "kinefuse/test/carrier/wake-frames");
+    woken(&listener);
+    send(&mut ca, b"wake up");
+    eventually("a wake for the frame", || woken(&listener));
+    woken(&listener);
+    let d = event_descriptor("kinefuse/test/carrier/wake-offer");
+    a.announce(Announcement::Offered { descriptor: d }).unwrap();
+    eventually("a wake for the offer", || woken(&listener));
 }
