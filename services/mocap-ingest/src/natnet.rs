@@ -1362,8 +1362,8 @@ pub mod mock {
         pub model_defs: bool,
         /// Raw datagrams sent before the frame of that index.
         pub inject: Vec<(usize, Vec<u8>)>,
-        /// Pause of 1 ms after every this many frames (0 = no pause).
-        pub burst: usize,
+        /// Frames sent per second (a camera system streams at its frame rate; 0 = as fast as possible).
+        pub rate_hz: f64,
     }
 
     impl Default for Behaviour {
@@ -1373,7 +1373,7 @@ pub mod mock {
                 set_name: "pendulum".into(),
                 model_defs: true,
                 inject: Vec::new(),
-                burst: 8,
+                rate_hz: 2000.0,
             }
         }
     }
@@ -1472,12 +1472,16 @@ pub mod mock {
         let mut dest: Option<SocketAddr> = None;
         let mut streaming = false;
         let mut next = 0usize;
+        let mut first_sent: Option<Instant> = None;
         let mut buf = vec![0u8; 65_536];
         let desc = MarkerSetDescription { name: b.set_name.clone(), markers: trial.marker_names.clone() };
         while !stop.load(Ordering::SeqCst) {
-            // Requests (non-blocking while streaming).
-            let wait = if streaming { Duration::from_micros(1) } else { Duration::from_millis(5) };
-            let _ = sock.set_read_timeout(Some(wait));
+            // Requests: non-blocking while streaming (a read timeout of a microsecond is rounded up to a
+            // scheduler tick, which paced the stream at one frame per tick), else a 5 ms wait.
+            let _ = sock.set_nonblocking(streaming);
+            if !streaming {
+                let _ = sock.set_read_timeout(Some(Duration::from_millis(5)));
+            }
             if let Ok((n, from)) = sock.recv_from(&mut buf) {
                 match split_packet(&buf[..n]) {
                     Ok((msg::CONNECT, _)) => {
@@ -1513,17 +1517,19 @@ pub mod mock {
             if next >= trial.time_s.len() {
                 return;
             }
+            let started = *first_sent.get_or_insert_with(Instant::now);
+            if b.rate_hz > 0.0 {
+                let due = started + Duration::from_secs_f64(next as f64 / b.rate_hz);
+                if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                    std::thread::sleep(wait.min(Duration::from_millis(1)));
+                    continue;
+                }
+            }
             for (_, bytes) in b.inject.iter().filter(|(at, _)| *at == next) {
                 let _ = sock.send_to(bytes, to);
             }
             let _ = sock.send_to(&encode_frame(&trial_frame(trial, next, &b.set_name), v), to);
             next += 1;
-            if b.burst > 0 && next.is_multiple_of(b.burst) {
-                let t = Instant::now();
-                while t.elapsed() < Duration::from_millis(1) {
-                    std::thread::sleep(Duration::from_micros(200));
-                }
-            }
         }
     }
 }
