@@ -54,6 +54,10 @@ pub struct TunnelSection {
     /// Time between two clock probes, s.
     #[serde(default = "default_probe_interval")]
     pub probe_interval_s: f64,
+    /// Frames each bridged topic buffers on arrival from the peers until the tunnel's thread publishes
+    /// them; an overflow is dropped and counted (`KINEFUSE_TUNNEL_RECEIVE_BUFFER` overrides it).
+    #[serde(default = "default_receive_buffer")]
+    pub receive_buffer: usize,
 }
 
 impl Default for TunnelSection {
@@ -63,6 +67,7 @@ impl Default for TunnelSection {
             discovery_ms: default_discovery_ms(),
             max_clock_offset_s: default_max_clock_offset(),
             probe_interval_s: default_probe_interval(),
+            receive_buffer: default_receive_buffer(),
         }
     }
 }
@@ -78,6 +83,10 @@ fn default_max_clock_offset() -> f64 {
 }
 fn default_probe_interval() -> f64 {
     0.2
+}
+/// 1.7 s of the KUKA's IMU samples replayed at 4× (2400 frames/s).
+fn default_receive_buffer() -> usize {
+    4096
 }
 
 /// The services a config has sections for, in start order (consumers first).
@@ -156,6 +165,9 @@ fn validate_tunnel(t: &TunnelSection) -> Result<(), String> {
         if !(1..=10_000).contains(&v) {
             return Err(format!("[tunnel]: {key} = {v} must be in 1..=10000"));
         }
+    }
+    if !(1..=1_000_000).contains(&t.receive_buffer) {
+        return Err(format!("[tunnel]: receive-buffer = {} must be in 1..=1000000 frames", t.receive_buffer));
     }
     let seconds = |v: f64| v.is_finite() && v > 0.0 && v < 1e6;
     if !seconds(t.max_clock_offset_s) || !seconds(t.probe_interval_s) {
@@ -245,6 +257,7 @@ connect = ["tcp/10.0.0.2:7447"]
             (SPLIT.replace("[hosts.rig]", "[hosts.\"r ig\"]"), "host names"),
             (format!("{SPLIT}[tunnel]\npoll-ms = 0\n"), "poll-ms"),
             (format!("{SPLIT}[tunnel]\nmax-clock-offset-s = -1\n"), "max-clock-offset-s"),
+            (format!("{SPLIT}[tunnel]\nreceive-buffer = 0\n"), "receive-buffer = 0 must be in 1..=1000000"),
             (SPLIT.replace("listen =", "lisen ="), "unknown field"),
         ];
         for (text, want) in cases {

@@ -162,7 +162,7 @@ pub fn run(cfg: &PipelineConfig, host: &str, stop: &dyn Fn() -> bool) -> Result<
     let held = link::Held::open(cfg).map_err(TunnelError::Setup)?;
     let session = session::open(host, h).map_err(TunnelError::Setup)?;
     let probe = clock::ClockProbe::start(&session, &cfg.prefix, host).map_err(TunnelError::Setup)?;
-    let capacity = link::receive_buffer().map_err(TunnelError::Setup)?;
+    let capacity = link::receive_buffer(cfg.tunnel.receive_buffer).map_err(TunnelError::Setup)?;
     if !await_clocks(cfg, host, &probe, stop)? {
         return Ok(TunnelSummary { peers: probe.peers(), dropped_frames: 0 });
     }
@@ -214,7 +214,7 @@ fn report_drops(host: &str, drops: &carrier::Drops, capacity: usize) {
             host,
             format_args!(
                 "receive buffer full: {n} frame(s) from the peers dropped ({} since start); the buffer holds \
-                 {capacity} frames per topic, raise it with {}=<frames>",
+                 {capacity} frames per topic, raise it with [tunnel] receive-buffer or {}=<frames>",
                 drops.total(),
                 link::RECEIVE_BUFFER_VAR
             ),

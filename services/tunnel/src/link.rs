@@ -24,7 +24,7 @@ use kinefuse_msgs::{ImuSample, JointSample, Marker, MarkerFrameHeader, StateEsti
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::{Mode, PipelineConfig};
 
-use crate::carrier::{DEFAULT_RECEIVE_BUFFER, Drops, TunnelCarrier};
+use crate::carrier::{Drops, TunnelCarrier};
 
 /// iceoryx2's tunnel over Zenoh.
 pub type ZenohLink = Link<Ipc, Tunnel<TunnelCarrier>>;
@@ -33,14 +33,14 @@ pub type ZenohLink = Link<Ipc, Tunnel<TunnelCarrier>>;
 pub const RECEIVE_BUFFER_VAR: &str = "KINEFUSE_TUNNEL_RECEIVE_BUFFER";
 
 /// Frames each bridged topic buffers on arrival until the tunnel's thread publishes them:
-/// `$KINEFUSE_TUNNEL_RECEIVE_BUFFER`, else [`DEFAULT_RECEIVE_BUFFER`].
-pub fn receive_buffer() -> Result<usize, String> {
-    parse_receive_buffer(std::env::var(RECEIVE_BUFFER_VAR).ok().as_deref())
+/// `$KINEFUSE_TUNNEL_RECEIVE_BUFFER` when set, else the config's `[tunnel] receive-buffer` (`configured`).
+pub fn receive_buffer(configured: usize) -> Result<usize, String> {
+    parse_receive_buffer(std::env::var(RECEIVE_BUFFER_VAR).ok().as_deref(), configured)
 }
 
-/// The receive buffer from the variable's value (`None`: unset), frames in 1..=1 000 000.
-fn parse_receive_buffer(value: Option<&str>) -> Result<usize, String> {
-    let Some(v) = value else { return Ok(DEFAULT_RECEIVE_BUFFER) };
+/// The receive buffer from the variable's value (`None`: unset, `configured`), frames in 1..=1 000 000.
+fn parse_receive_buffer(value: Option<&str>, configured: usize) -> Result<usize, String> {
+    let Some(v) = value else { return Ok(configured) };
     match v.trim().parse::<usize>() {
         Ok(n) if (1..=1_000_000).contains(&n) => Ok(n),
         _ => Err(format!("{RECEIVE_BUFFER_VAR} = {v:?}: give a number of frames in 1..=1000000")),
@@ -181,13 +181,16 @@ impl Rounds {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::carrier::DEFAULT_RECEIVE_BUFFER;
 
     #[test]
-    fn the_receive_buffer_defaults_to_4096_frames_and_refuses_nonsense() {
-        assert_eq!(parse_receive_buffer(None), Ok(4096));
-        assert_eq!(parse_receive_buffer(Some(" 64 ")), Ok(64));
+    fn the_receive_buffer_is_the_configs_unless_the_variable_says_otherwise() {
+        let configured = kinefuse_pipeline::hosts::TunnelSection::default().receive_buffer;
+        assert_eq!(configured, DEFAULT_RECEIVE_BUFFER);
+        assert_eq!(parse_receive_buffer(None, 512), Ok(512));
+        assert_eq!(parse_receive_buffer(Some(" 64 "), 512), Ok(64));
         for bad in ["0", "-3", "lots", "1000001"] {
-            let e = parse_receive_buffer(Some(bad)).expect_err(bad);
+            let e = parse_receive_buffer(Some(bad), 512).expect_err(bad);
             assert!(e.starts_with("KINEFUSE_TUNNEL_RECEIVE_BUFFER = "), "{e}");
         }
     }
