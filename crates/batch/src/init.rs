@@ -235,10 +235,77 @@ pub fn apply_static_init_recording(
     let n = model.nv;
     let err = |m: String| BatchError::Data(format!("[initial.static] on {source}: {m}"));
     let StaticSeries { times, names, frames, gyro, accel } = static_series(built, rec, window, &err)?;
+    let (range, mut warnings) = static_range(rule, source, times, &gyro, &accel, &err)?;
+    let mut imus = Vec::new();
+    for k in 0..names.len() {
+        imus.push(
+            StaticImu::from_samples(frames[k], &gyro[k][range.clone()], &accel[k][range.clone()])
+                .map_err(|e| err(format!("IMU '{}': {e}", names[k])))?,
+        );
+    }
+    let prior = JointPrior { q_rad: x0.as_slice()[..n].to_vec(), std_rad: prior_sd.clone() };
+    let opts = StaticInitOptions { force_floor_std_mps2: rule.force_floor_mps2, ..StaticInitOptions::default() };
+    let sol = solve_static_init(model, &imus, &prior, &opts).map_err(|e| err(e.to_string()))?;
+    // With the base tilt estimated, a vertical first joint is the yaw gauge: it is held (below), or its
+    // angle and the tilt azimuth would drift together.
+    let gauge: Vec<usize> = if built.setup.base_tilt.is_some() {
+        yaw_gauge_joints(built).into_iter().filter(|&j| !sol.observable_by_gravity[j]).collect()
+    } else {
+        Vec::new()
+    };
+    // The tighter of the [initial.p0] variance and the static prior's.
+    let gauge_var: Vec<f64> = gauge.iter().map(|&j| p0[(j, j)].min(prior_sd[j] * prior_sd[j])).collect();
+    x0.as_mut_slice()[..n].copy_from_slice(&sol.q0_rad);
+    p0.view_mut((0, 0), (n, n)).copy_from(&sol.covariance_rad2);
+    if let Some(t) = &built.setup.base_tilt {
+        tilt_sensitivity(model, t, &imus, &prior, &opts, p0).map_err(|e| err(e.to_string()))?;
+    }
+    hold_gauges(p0, &gauge, &gauge_var);
+    if rule.gyro_bias {
+        set_gyro_biases(built, &names, &sol, x0);
+    }
+    for (&j, &v) in gauge.iter().zip(&gauge_var) {
+        warnings.push(format!(
+            "[initial.static]: joint '{}' is vertical, so with [base-tilt] it fixes the yaw: held at {:.4} rad \
+             ± {:.4} rad (the tighter of [initial.p0] q and prior-sd-rad), not left free",
+            built.joint_names[j],
+            x0[j],
+            v.sqrt()
+        ));
+    }
+    warnings.extend(sol.warnings.iter().map(|w| format!("[initial.static]: {w}")));
+    if let Some(a) = &sol.ambiguity {
+        warnings.push(format!("[initial.static]: {a}"));
+    }
+    let report = StaticInitReport {
+        window_s: [times[range.start], times[range.end - 1]],
+        samples: range.len(),
+        q0_rad: sol.q0_rad.clone(),
+        sd_rad: sol.std_rad.clone(),
+        observable_by_gravity: sol.observable_by_gravity.clone(),
+        tilt_residual_deg: names
+            .iter()
+            .zip(&sol.residuals)
+            .map(|(n, r)| (n.clone(), r.tilt_error_rad.to_degrees()))
+            .collect(),
+    };
+    Ok(Some((report, warnings)))
+}
+
+/// The static window's sample range, checked against `latest-start-s` (a later start is
+/// [`BatchError::NotAtRest`]), and a warning when it starts more than a second after the first sample.
+fn static_range(
+    rule: &kinefuse_config::StaticWindowSection,
+    source: &str,
+    times: &[f64],
+    gyro: &[Vec<Vec3>],
+    accel: &[Vec<Vec3>],
+    err: &dyn Fn(String) -> BatchError,
+) -> Result<(std::ops::Range<usize>, Vec<String>), BatchError> {
     let range = detect_static_window_with_band(
         times,
-        &gyro,
-        &accel,
+        gyro,
+        accel,
         rule.gyro_threshold_radps,
         rule.min_duration_s,
         rule.accel_band_mps2,
@@ -267,84 +334,42 @@ pub fn apply_static_init_recording(
             times[range.start] - times[0]
         ));
     }
-    let mut imus = Vec::new();
-    for k in 0..names.len() {
-        imus.push(
-            StaticImu::from_samples(frames[k], &gyro[k][range.clone()], &accel[k][range.clone()])
-                .map_err(|e| err(format!("IMU '{}': {e}", names[k])))?,
-        );
-    }
-    let prior = JointPrior { q_rad: x0.as_slice()[..n].to_vec(), std_rad: prior_sd.clone() };
-    let opts = StaticInitOptions { force_floor_std_mps2: rule.force_floor_mps2, ..StaticInitOptions::default() };
-    let sol = solve_static_init(model, &imus, &prior, &opts).map_err(|e| err(e.to_string()))?;
-    // With the base tilt estimated, a vertical first joint is the yaw gauge: it is held (below), or its
-    // angle and the tilt azimuth would drift together. Markers or an encoder on the joint observe its
-    // angle: then there is no gauge.
-    let gauge: Vec<usize> = if built.setup.base_tilt.is_some() {
-        kinefuse_estimator::BaseTilt::yaw_gauge_joints(model, YAW_GAUGE_MAX_ANGLE_RAD)
-            .into_iter()
-            .filter(|&j| {
-                !sol.observable_by_gravity[j]
-                    && !kinefuse_estimator::BaseTilt::angle_observed_directly(&built.setup.sensors, j)
-            })
-            .collect()
-    } else {
-        Vec::new()
-    };
-    // The tighter of the [initial.p0] variance and the static prior's.
-    let gauge_var: Vec<f64> = gauge.iter().map(|&j| p0[(j, j)].min(prior_sd[j] * prior_sd[j])).collect();
-    for j in 0..n {
-        x0[j] = sol.q0_rad[j];
-        for i in 0..n {
-            p0[(i, j)] = sol.covariance_rad2[(i, j)];
-        }
-    }
-    if let Some(t) = &built.setup.base_tilt {
-        tilt_sensitivity(model, t, &imus, &prior, &opts, p0).map_err(|e| err(e.to_string()))?;
-    }
-    for (&j, &v) in gauge.iter().zip(&gauge_var) {
-        for i in 0..p0.nrows() {
-            p0[(i, j)] = 0.0;
-            p0[(j, i)] = 0.0;
-        }
+    Ok((range, late))
+}
+
+/// Vertical first joints (within 5° of gravity) whose angle no marker or encoder observes: the yaw gauge of
+/// a start from gravity (the static start with `[base-tilt]`, the moving start), whose angle the start
+/// leaves at its configured value.
+pub(crate) fn yaw_gauge_joints(built: &Built) -> Vec<usize> {
+    kinefuse_estimator::BaseTilt::yaw_gauge_joints(&built.setup.model, YAW_GAUGE_MAX_ANGLE_RAD)
+        .into_iter()
+        .filter(|&j| !kinefuse_estimator::BaseTilt::angle_observed_directly(&built.setup.sensors, j))
+        .collect()
+}
+
+/// Each gauge joint's row and column of `p0` cleared, its variance set to `var`.
+fn hold_gauges(p0: &mut DMatrix<f64>, gauge: &[usize], var: &[f64]) {
+    for (&j, &v) in gauge.iter().zip(var) {
+        p0.row_mut(j).fill(0.0);
+        p0.column_mut(j).fill(0.0);
         p0[(j, j)] = v;
     }
-    if rule.gyro_bias {
-        for a in built.augmented.iter().filter(|a| a.kind == AugmentKind::GyroBias) {
-            if let Some(k) = names.iter().position(|n| *n == a.imu)
-                && let Some(b) = &sol.gyro_biases[k]
-            {
-                for c in 0..3 {
-                    x0[a.state + c] = b.bias_radps[c];
-                }
+}
+
+/// The gyroscope biases of the static window as the initial values of the augmented bias states.
+fn set_gyro_biases(
+    built: &Built,
+    names: &[String],
+    sol: &kinefuse_estimator::static_init::StaticInit,
+    x0: &mut DVector<f64>,
+) {
+    for a in built.augmented.iter().filter(|a| a.kind == AugmentKind::GyroBias) {
+        if let Some(k) = names.iter().position(|n| *n == a.imu)
+            && let Some(b) = &sol.gyro_biases[k]
+        {
+            for c in 0..3 {
+                x0[a.state + c] = b.bias_radps[c];
             }
         }
     }
-    let mut warnings: Vec<String> = late;
-    for (&j, &v) in gauge.iter().zip(&gauge_var) {
-        warnings.push(format!(
-            "[initial.static]: joint '{}' is vertical, so with [base-tilt] it fixes the yaw: held at {:.4} rad \
-             ± {:.4} rad (the tighter of [initial.p0] q and prior-sd-rad), not left free",
-            built.joint_names[j],
-            x0[j],
-            v.sqrt()
-        ));
-    }
-    warnings.extend(sol.warnings.iter().map(|w| format!("[initial.static]: {w}")));
-    if let Some(a) = &sol.ambiguity {
-        warnings.push(format!("[initial.static]: {a}"));
-    }
-    let report = StaticInitReport {
-        window_s: [times[range.start], times[range.end - 1]],
-        samples: range.len(),
-        q0_rad: sol.q0_rad.clone(),
-        sd_rad: sol.std_rad.clone(),
-        observable_by_gravity: sol.observable_by_gravity.clone(),
-        tilt_residual_deg: names
-            .iter()
-            .zip(&sol.residuals)
-            .map(|(n, r)| (n.clone(), r.tilt_error_rad.to_degrees()))
-            .collect(),
-    };
-    Ok(Some((report, warnings)))
 }

@@ -21,16 +21,13 @@ use std::sync::Arc;
 use kinefuse_config::Built;
 use kinefuse_config::MotionInitSection;
 use kinefuse_estimator::static_init::{JointPrior, StaticImu, StaticInitOptions, solve_static_init};
-use kinefuse_estimator::{BaseTilt, Iekf, SensorKind};
+use kinefuse_estimator::{Iekf, SensorKind};
 use kinefuse_model::Vec3;
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
 use crate::BatchError;
 use crate::epochs::Epoch;
-
-/// A first joint within this angle of vertical is a yaw gauge (as for the static start).
-const YAW_GAUGE_MAX_ANGLE_RAD: f64 = 0.087; // 5°
 
 /// Fewest filter steps a window must hold.
 const MIN_STEPS: usize = 10;
@@ -77,7 +74,7 @@ pub fn apply_motion_init(
     let window = &epochs[..steps];
     let setup = Arc::new(init_setup(built, rule));
     let nv = built.setup.model.nv;
-    let gauge = gauge_joints(built);
+    let gauge = crate::init::yaw_gauge_joints(built);
     let wide = wide_prior(p0, prior_sd, &gauge);
     let mut x = x0.clone();
     let mut notes = Vec::new();
@@ -167,14 +164,6 @@ fn init_setup(built: &Built, rule: &MotionInitSection) -> kinefuse_estimator::Fi
     let mut setup = built.setup.clone();
     setup.options.max_iterations = rule.iterations.unwrap_or(setup.options.max_iterations.max(5));
     setup
-}
-
-/// Vertical first joints no sensor observes directly: the yaw gauge.
-fn gauge_joints(built: &Built) -> Vec<usize> {
-    BaseTilt::yaw_gauge_joints(&built.setup.model, YAW_GAUGE_MAX_ANGLE_RAD)
-        .into_iter()
-        .filter(|&j| !BaseTilt::angle_observed_directly(&built.setup.sensors, j))
-        .collect()
 }
 
 /// `p0` with the joint-angle variances set to `prior_sd²` (gauge joints keep theirs) and no q cross terms.
