@@ -16,6 +16,7 @@ use clap::{Args, Parser, Subcommand};
 use kinefuse_batch::epochs::Window;
 use kinefuse_batch::inputs::Overrides;
 use kinefuse_batch::run::EstimateOptions;
+use kinefuse_pipeline::config::ServiceKind;
 use kinefuse_pipeline::log::LogArgs;
 
 #[derive(Parser)]
@@ -122,29 +123,57 @@ struct RunArgs {
     host: Option<String>,
 }
 
+/// `kinefuse service <name> <its arguments>`: each service's own front-end (`Args` and `main_with` of its
+/// library, exactly what its `kinefuse-<name>` binary runs), so both print the same lines.
 #[derive(Args)]
 struct ServiceArgs {
-    /// Which service.
-    #[arg(value_enum)]
+    #[command(subcommand)]
     name: ServiceName,
+}
+
+#[derive(Subcommand)]
+enum ServiceName {
+    /// kinefuse-imu-acquisition (`kinefuse service imu-acquisition --help`: its arguments).
+    #[command(disable_help_flag = true, disable_version_flag = true)]
+    ImuAcquisition(Forwarded),
+    /// kinefuse-mocap-ingest (`kinefuse service mocap-ingest --help`: its arguments).
+    #[command(disable_help_flag = true, disable_version_flag = true)]
+    MocapIngest(Forwarded),
+    /// kinefuse-estimator (`kinefuse service estimator --help`: its arguments).
+    #[command(disable_help_flag = true, disable_version_flag = true)]
+    Estimator(Forwarded),
+    /// kinefuse-recorder (`kinefuse service recorder --help`: its arguments).
+    #[command(disable_help_flag = true, disable_version_flag = true)]
+    Recorder(Forwarded),
+    /// kinefuse-viewer, the same as `kinefuse view` (`kinefuse service viewer --help`: its arguments).
+    #[command(disable_help_flag = true, disable_version_flag = true)]
+    Viewer(Forwarded),
+    /// kinefuse-tunnel, which has no binary of its own (`kinefuse service tunnel --help`: its arguments).
+    #[command(disable_help_flag = true, disable_version_flag = true)]
+    Tunnel(Forwarded),
+}
+
+/// The service's arguments, parsed by the service's own `Args` (its `--help`, `--version` and errors too).
+#[derive(Args)]
+struct Forwarded {
+    /// The arguments of the service binary.
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, value_name = "ARGS")]
+    args: Vec<String>,
+}
+
+/// The Zenoh tunnel of a pipeline split across hosts (run as `kinefuse service tunnel`, which is how
+/// `kinefuse run --host` starts it).
+#[derive(Debug, Parser)]
+#[command(name = "kinefuse-tunnel", version)]
+struct TunnelArgs {
     /// Pipeline config (TOML).
     #[arg(long)]
     pipeline: PathBuf,
-    /// Recorder output folder (overrides [recorder] out).
-    #[arg(long)]
-    out: Option<PathBuf>,
     /// The tunnel's host (`[hosts.<name>]`).
     #[arg(long)]
     host: Option<String>,
-}
-
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum ServiceName {
-    ImuAcquisition,
-    MocapIngest,
-    Estimator,
-    Recorder,
-    Tunnel,
+    #[command(flatten)]
+    log: LogArgs,
 }
 
 #[derive(Args)]
@@ -362,48 +391,54 @@ fn run_pipeline(a: &RunArgs) -> Result<()> {
     Ok(())
 }
 
-fn service(a: &ServiceArgs) -> Result<()> {
-    let cfg = kinefuse_pipeline::config::PipelineConfig::load(&a.pipeline)?;
-    match a.name {
-        ServiceName::ImuAcquisition => {
-            let s = kinefuse_imu_acquisition::run(&cfg, &|| false)?;
-            tracing::info!("{s}");
+/// `kinefuse service <name> …`: the arguments after the name parsed by the service's `Args` as if they were
+/// its binary's (`-v`/`-q` given to `kinefuse` itself are passed on), then its `main_with`.
+fn service(a: &ServiceArgs, log: LogArgs) -> ExitCode {
+    fn parse<A: Parser>(binary: &str, f: &Forwarded, log: LogArgs) -> A {
+        A::parse_from(std::iter::once(binary.to_string()).chain(f.args.iter().cloned()).chain(log.to_args()))
+    }
+    match &a.name {
+        ServiceName::ImuAcquisition(f) => {
+            kinefuse_imu_acquisition::main_with(parse(ServiceKind::ImuAcquisition.binary(), f, log))
         }
-        ServiceName::MocapIngest => {
-            let s = kinefuse_mocap_ingest::run(&cfg, &|| false)?;
-            tracing::info!("{s}");
+        ServiceName::MocapIngest(f) => {
+            kinefuse_mocap_ingest::main_with(parse(ServiceKind::MocapIngest.binary(), f, log))
         }
-        ServiceName::Estimator => {
-            let s = kinefuse_estimator_service::run(&cfg, &|| false)?;
+        ServiceName::Estimator(f) => {
+            kinefuse_estimator_service::main_with(parse(ServiceKind::Estimator.binary(), f, log))
+        }
+        ServiceName::Recorder(f) => kinefuse_recorder::main_with(parse(ServiceKind::Recorder.binary(), f, log)),
+        ServiceName::Viewer(f) => kinefuse_viewer::main_with(parse("kinefuse-viewer", f, log)),
+        ServiceName::Tunnel(f) => tunnel(parse(ServiceKind::Tunnel.binary(), f, log)),
+    }
+}
+
+/// `kinefuse service tunnel` (`kinefuse-tunnel[<pid>]: …`); kinefuse-tunnel has no `main_with` of its own.
+fn tunnel(a: TunnelArgs) -> ExitCode {
+    kinefuse_pipeline::log::init_service(ServiceKind::Tunnel.binary(), a.log);
+    let run = || -> Result<()> {
+        let cfg = kinefuse_pipeline::config::PipelineConfig::load(&a.pipeline)?;
+        let Some(host) = a.host.as_deref() else {
+            anyhow::bail!("kinefuse service tunnel needs --host <name> (one of the pipeline's [hosts.<name>])");
+        };
+        let s = kinefuse_tunnel::run(&cfg, host, &|| false)?;
+        for (peer, c) in &s.peers {
             tracing::info!(
-                "{} estimates from {} IMU samples and {} marker frames, {} input gaps, {:.0} µs/step",
-                s.estimates,
-                s.imu_samples,
-                s.marker_frames,
-                s.input_gaps,
-                s.mean_step_us
+                "[{host}] stopped; clock of '{peer}' {:+.3} ms (round trip {:.3} ms, {} probes)",
+                c.offset_ns as f64 * 1e-6,
+                c.rtt_ns as f64 * 1e-6,
+                c.answered
             );
         }
-        ServiceName::Recorder => {
-            let out = kinefuse_recorder::out_dir(&cfg, a.out.as_deref());
-            kinefuse_recorder::run(&cfg, &out, &|| false)?;
-        }
-        ServiceName::Tunnel => {
-            let Some(host) = a.host.as_deref() else {
-                anyhow::bail!("kinefuse service tunnel needs --host <name> (one of the pipeline's [hosts.<name>])");
-            };
-            let s = kinefuse_tunnel::run(&cfg, host, &|| false)?;
-            for (peer, c) in &s.peers {
-                tracing::info!(
-                    "[{host}] stopped; clock of '{peer}' {:+.3} ms (round trip {:.3} ms, {} probes)",
-                    c.offset_ns as f64 * 1e-6,
-                    c.rtt_ns as f64 * 1e-6,
-                    c.answered
-                );
-            }
+        Ok(())
+    };
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            ExitCode::FAILURE
         }
     }
-    Ok(())
 }
 
 #[derive(Args)]
@@ -568,6 +603,9 @@ fn quiet_on_broken_pipe() {
 fn main() -> ExitCode {
     quiet_on_broken_pipe();
     let cli = Cli::parse();
+    if let Command::Service(a) = &cli.command {
+        return service(a, cli.log);
+    }
     match log_name(&cli.command) {
         (name, true) => kinefuse_pipeline::log::init_service(&name, cli.log),
         (name, false) => kinefuse_pipeline::log::init(&name, cli.log),
@@ -580,11 +618,12 @@ fn main() -> ExitCode {
         Command::Report(a) => report::run(a),
         Command::Convert(a) => convert::run(a).map(|summary| println!("{summary}")),
         Command::Run(a) => run_pipeline(a),
-        Command::Service(a) => service(a),
+        // Returned above (the service sets up its own logging).
+        Command::Service(_) => Ok(()),
         Command::Echo(a) => echo(a),
         Command::Topics(a) => topics(a),
         Command::LinkProbe(a) => link_probe(a),
-        Command::View(a) => kinefuse_viewer::main_with(a),
+        Command::View(a) => kinefuse_viewer::serve(a),
         Command::Decode(a) => decode::run(a),
     };
     match r {
@@ -596,17 +635,12 @@ fn main() -> ExitCode {
     }
 }
 
-/// The name on the diagnostic lines, and whether it is a live process whose lines carry its pid (a
-/// service as `kinefuse-<name>` like its own binary, the viewer, echo); the launcher's own lines are
-/// `kinefuse run: …`.
+/// The name on the diagnostic lines, and whether it is a live process whose lines carry its pid (echo,
+/// the viewer as `kinefuse-viewer`; `kinefuse service <name>` logs as its service binary, see [`service`]);
+/// the launcher's own lines are `kinefuse run: …`.
 fn log_name(c: &Command) -> (String, bool) {
-    let service = |s: &ServiceArgs| {
-        let name = clap::ValueEnum::to_possible_value(&s.name).map(|v| v.get_name().to_string());
-        format!("kinefuse-{}", name.unwrap_or_default())
-    };
     match c {
         Command::Run(_) => ("kinefuse run".into(), false),
-        Command::Service(s) => (service(s), true),
         Command::Echo(_) => ("kinefuse echo".into(), true),
         Command::View(_) => ("kinefuse-viewer".into(), true),
         _ => ("kinefuse".into(), false),

@@ -48,9 +48,11 @@ use kinefuse_pipeline::bus::Bus;
 use kinefuse_pipeline::config::{CHECKPOINT_FILE_ENV, EstimatorSection, PipelineConfig};
 
 pub mod checkpoint;
+mod front;
 mod node;
 mod static_buffer;
 
+pub use front::{Args, main_with};
 use node::{Node, Ports, Settings, Start};
 pub use static_buffer::StaticBuffer;
 

@@ -30,6 +30,7 @@
 
 pub mod can;
 mod candump;
+mod front;
 mod replay;
 pub mod serial;
 #[cfg(target_os = "linux")]
@@ -47,6 +48,7 @@ use kinefuse_pipeline::config::{PipelineConfig, SourceSection, Timing};
 
 pub use can::{CanNodeSpec, LiveEvent};
 pub use candump::{CandumpInput, CandumpSource};
+pub use front::{Args, main_with};
 pub use replay::{JointReplay, ReplaySource, accel_sibling, read_recording};
 pub use serial::{PortSpec, SerialProtocol, SerialSource, TimeBase, XbusSerialSource};
 #[cfg(target_os = "linux")]

@@ -21,6 +21,7 @@
 //! A stop request (the `stop` callback, SIGINT, SIGTERM) ends the run between frames; `END_OF_STREAM`
 //! is still sent with the `count`/`last_sequence` actually published ([`RunStats::stopped`] is set).
 
+mod front;
 pub mod natnet;
 pub mod qtm;
 mod source;
@@ -34,6 +35,7 @@ use kinefuse_pipeline::PipelineError;
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::{MocapSection, PipelineConfig, Timing};
 
+pub use front::{Args, main_with};
 pub use source::{Frame, FrameSource, Next, TrcReplay, marker};
 
 use kinefuse_pipeline::driver::{Control, DriverError, Pace, check_timing};

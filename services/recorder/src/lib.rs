@@ -38,12 +38,14 @@
 
 mod echo;
 pub mod foxglove;
+mod front;
 pub mod json;
 pub mod states;
 pub mod stats;
 pub mod timing;
 
 pub use echo::{DEFAULT_BUFFER, EchoEnd, EchoStats, echo, echo_with_buffer};
+pub use front::{Args, main_with};
 
 use std::collections::BTreeMap;
 use std::fs::File;

@@ -38,7 +38,7 @@ pub use consumer::{ConsumerEnd, Snapshot};
 /// The default port of `kinefuse view`.
 pub const DEFAULT_PORT: u16 = 8750;
 
-/// The arguments of `kinefuse view` and `kinefuse-viewer`.
+/// The arguments of `kinefuse view`, `kinefuse-viewer` and `kinefuse service viewer` ([`Args`]).
 #[derive(Clone, Debug, clap::Args)]
 pub struct ViewArgs {
     /// The running pipeline's config (TOML): its prefix, mode and buffer, and the model of its
@@ -217,8 +217,8 @@ fn spawn_server(listener: TcpListener, app: Arc<api::App>, stop: &Arc<AtomicBool
         .context("cannot start the viewer's HTTP thread")
 }
 
-/// `kinefuse view` / `kinefuse-viewer`: serves the page until SIGINT/SIGTERM.
-pub fn main_with(args: &ViewArgs) -> anyhow::Result<()> {
+/// `kinefuse view` (and [`main_with`]): serves the page until SIGINT/SIGTERM.
+pub fn serve(args: &ViewArgs) -> anyhow::Result<()> {
     let viewer = Viewer::start(&ViewOptions::from(args))?;
     println!(
         "kinefuse view: {} (pipeline '{}'; loopback only, no authentication: other local users can open it too; \
@@ -230,4 +230,28 @@ pub fn main_with(args: &ViewArgs) -> anyhow::Result<()> {
     let _ = std::io::stdout().flush();
     viewer.wait()?;
     Ok(())
+}
+
+/// A live page of a running kinefuse pipeline on a loopback address.
+#[derive(Debug, clap::Parser)]
+#[command(name = "kinefuse-viewer", version)]
+pub struct Args {
+    // The arguments of `kinefuse-viewer` and `kinefuse service viewer`: `kinefuse view`'s and the log flags.
+    #[command(flatten)]
+    pub args: ViewArgs,
+    #[command(flatten)]
+    pub log: kinefuse_pipeline::log::LogArgs,
+}
+
+/// `kinefuse-viewer` and `kinefuse service viewer`: logging (`kinefuse-viewer[<pid>]: …`), then [`serve`];
+/// errors as one `error:` line and a failure exit.
+pub fn main_with(args: Args) -> std::process::ExitCode {
+    kinefuse_pipeline::log::init_service("kinefuse-viewer", args.log);
+    match serve(&args.args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
 }

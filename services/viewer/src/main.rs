@@ -1,28 +1,11 @@
 //! `kinefuse-viewer --pipeline <toml> [--port N]`: the live page of a running pipeline (see the library
-//! docs); the same as `kinefuse view`.
+//! docs); the same as `kinefuse view` and `kinefuse service viewer`.
 
 use std::process::ExitCode;
 
-use clap::Parser;
-
-/// A live page of a running kinefuse pipeline on a loopback address.
-#[derive(Debug, Parser)]
-#[command(name = "kinefuse-viewer", version)]
-struct Cli {
-    #[command(flatten)]
-    args: kinefuse_viewer::ViewArgs,
-    #[command(flatten)]
-    log: kinefuse_pipeline::log::LogArgs,
-}
+use clap::Parser as _;
+use kinefuse_viewer::{Args, main_with};
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    kinefuse_pipeline::log::init_service("kinefuse-viewer", cli.log);
-    match kinefuse_viewer::main_with(&cli.args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    main_with(Args::parse())
 }
