@@ -1,0 +1,25 @@
+//! Helpers shared by the workspace's integration tests (issue #15), so that each crate's `tests/` does not
+//! write them again. A dev-dependency only: no library or binary of the workspace depends on it.
+//!
+//! It depends on no other crate (not even the workspace's), so every crate can dev-depend on it without a
+//! cycle. Crate-specific helpers (anything that needs a crate's types) stay in that crate's
+//! `tests/common/`.
+//!
+//! - [`paths`]: the repository root and the bundled data under `data/` (`KINEFUSE_DATA_DIR`);
+//! - [`temp`]: temporary folders that remove themselves when the test passes and stay when it panics;
+//! - [`prefix`]: iceoryx2 pipeline prefixes unique to a process and test;
+//! - [`pipeline`]: the text of pipeline configs (`pipeline.toml`);
+//! - [`models`]: small URDF models written inline by the tests;
+//! - [`bits`]: bitwise float comparisons (NaN = NaN where said).
+#![allow(clippy::unwrap_used)]
+
+pub mod bits;
+pub mod models;
+pub mod paths;
+pub mod pipeline;
+pub mod prefix;
+pub mod temp;
+
+pub use paths::{data, data_dir, repo, repo_root};
+pub use prefix::prefix;
+pub use temp::{TempDir, temp_dir};
