@@ -22,8 +22,8 @@ impl fmt::Display for EstimatorStats {
         write!(
             f,
             "{} estimates from {} IMU samples, {} marker frames and {} joint rows, {} input gaps, \
-             {:.0} µs/step; faults {:?}; {} gaps bridged ({} prediction steps), {} failed steps, {} dead nodes \
-             cleaned, late streams given up {} / caught up {}",
+             {:.0} µs/step; faults {:?}; {} gaps bridged ({} prediction steps), {} failed steps ({} re-initialisations), \
+             {} dead nodes cleaned, late streams given up {} / caught up {}",
             self.estimates,
             self.imu_samples,
             self.marker_frames,
@@ -34,6 +34,7 @@ impl fmt::Display for EstimatorStats {
             self.bridged_gaps,
             self.bridge_steps,
             self.failed_steps,
+            self.reinitialised,
             self.dead_nodes_cleaned,
             self.streams_given_up,
             self.streams_readmitted

@@ -116,6 +116,8 @@ pub struct EstimatorStats {
     pub stale_epochs: u64,
     /// Checkpoint files written.
     pub checkpoints_written: u64,
+    /// Times the filter was re-initialised after failing step after step (`RESET`).
+    pub reinitialised: u64,
     /// Live mode: times a mocap or joint stream was given up as later than `max-wait-s` (`LATE_STREAM`).
     pub streams_given_up: u64,
     /// … and times such a stream caught up and was waited for again.

@@ -111,6 +111,8 @@ pub(crate) struct Node {
     /// Estimates computed by this process (after a resume, fewer than `stats.estimates`).
     steps_here: u64,
     late_since: Option<Instant>,
+    /// Filter steps failed since the last good one.
+    failed_in_row: u32,
     /// READY announcements of the streams not started yet (the producers' start-up handshake).
     announcer: Announcer,
     /// IMU names: the config's (and whether each was heard from), and those heard that it does not have.
@@ -122,6 +124,8 @@ pub(crate) struct Node {
 const IMU: usize = 0;
 const MOCAP: usize = 1;
 const JOINTS: usize = 2;
+/// Failed filter steps in a row after which the filter is re-initialised ([`Node::reinitialise`]).
+const MAX_FAILED_IN_ROW: u32 = 20;
 const STREAM_NAMES: [&str; 3] = ["IMU", "mocap", "joints"];
 
 impl Node {
@@ -160,6 +164,7 @@ impl Node {
             compute: Duration::ZERO,
             steps_here: 0,
             late_since: None,
+            failed_in_row: 0,
             announcer: Announcer::new(&announced(ended)),
             imu_names,
             unknown_imus: Vec::new(),
@@ -496,6 +501,34 @@ impl Node {
         Ok(Iekf::new(Arc::clone(&self.setup), x0.as_slice(), &p0, t0)?)
     }
 
+    /// After [`MAX_FAILED_IN_ROW`] failed steps the filter has diverged (a long gap predicted into nonsense,
+    /// a state no measurement can pull back): it starts again at `epoch` from its joint angles and augmented
+    /// states where they are finite (else the configured ones), zero speeds, the configured torques and P₀;
+    /// this epoch is skipped and the next estimate is flagged `RESET`.
+    fn reinitialise(&mut self, epoch: &Epoch, why: &str) -> Result<()> {
+        let Some(f) = &self.filter else { return Ok(()) };
+        let (built, n) = (&self.set.built, self.set.built.setup.nv());
+        let mut x0 = built.initial.x0.clone();
+        let x = f.state();
+        for (i, v) in x.iter().enumerate() {
+            let kept = i < n || i >= 3 * n;
+            if kept && v.is_finite() {
+                x0[i] = *v;
+            }
+        }
+        tracing::warn!(
+            "the filter failed {} steps in a row (the last: {why}): re-initialised at t = {:.3} s from its joint \
+             angles with zero speeds, the configured torques and P0 (RESET)",
+            self.failed_in_row,
+            epoch.t_s
+        );
+        self.filter = Some(Iekf::new(Arc::clone(&self.setup), x0.as_slice(), &built.initial.p0, epoch.t_s)?);
+        self.failed_in_row = 0;
+        self.stats.reinitialised += 1;
+        self.pending_flags |= estimate_status::RESET;
+        Ok(())
+    }
+
     /// Bridges a gap before `epoch` (dropout, restarted producer or estimator, clock jump) by prediction at
     /// the filter period, steps the filter on it and publishes the estimate (then the checkpoint).
     pub fn step_and_publish(&mut self, epoch: &Epoch, p: &Ports) -> Result<()> {
@@ -514,12 +547,19 @@ impl Node {
         }
         let start = Instant::now();
         let report = match f.step(epoch.t_s, &epoch.obs) {
-            Ok(r) => r,
+            Ok(r) => {
+                self.failed_in_row = 0;
+                r
+            }
             Err(e) => {
                 self.stats.failed_steps += 1;
+                self.failed_in_row += 1;
                 self.pending_flags |= estimate_status::STEP_FAILED;
                 if self.stats.failed_steps <= 3 {
                     tracing::warn!("step at t = {} s skipped (coasted over): {e}", epoch.t_s);
+                }
+                if self.failed_in_row >= MAX_FAILED_IN_ROW {
+                    return self.reinitialise(epoch, &e.to_string());
                 }
                 // Move on in time, so the next epoch predicts one period and not the whole span since the
                 // last good step (which would fail again and again).
@@ -738,5 +778,39 @@ mod tests {
         push_imu(&mut node, 300..400);
         let waiting = node.release().unwrap();
         assert!(waiting.iter().all(|e| e.t_s <= t_imu + 0.01), "released past the markers: {:?}", waiting.last());
+    }
+
+    /// A filter that diverged (here: started with a joint speed no prediction survives) fails step after
+    /// step; after `MAX_FAILED_IN_ROW` of them it is re-initialised and estimates come out again.
+    #[test]
+    fn a_filter_failing_step_after_step_is_reinitialised() {
+        let cfg = config("");
+        let inputs = kinefuse_batch::inputs::load(&cfg, &Default::default()).unwrap();
+        let mut node = node(&cfg, Mode::Live, Duration::from_secs(1));
+        let n = node.set.built.setup.nv();
+        let (mut x0, p0) = (node.set.built.initial.x0.clone(), node.set.built.initial.p0.clone());
+        x0[n] = 1e300;
+        node.start = Some(Start::Initial(x0, p0));
+        let prefix = format!("kinefuse/test-node-reinit-{}", std::process::id());
+        let bus = Bus::open("kinefuse-estimator-test", &prefix, Mode::Live, 4).unwrap();
+        let ports = Ports::open(bus, false).unwrap();
+        let imu = &inputs.imu;
+        for row in 0..80 {
+            for c in &imu.imus {
+                node.asm.push_imu(row as u64, imu.time_s[row], &c.name, c.gyro_radps[row], c.accel_mps2[row]);
+            }
+        }
+        node.ends_seen.extend([EndOf::Imu, EndOf::Mocap]);
+        node.apply_ends();
+        let epochs = node.release().unwrap();
+        assert!(epochs.len() > 60, "{} epochs", epochs.len());
+        for e in &epochs {
+            node.step_and_publish(e, &ports).unwrap();
+        }
+        let want_failed = u64::from(MAX_FAILED_IN_ROW);
+        assert_eq!((node.stats.failed_steps, node.stats.reinitialised), (want_failed, 1), "{:?}", node.stats);
+        assert_eq!(node.stats.estimates as usize, epochs.len() - MAX_FAILED_IN_ROW as usize);
+        let f = node.filter.as_ref().unwrap();
+        assert!(f.state().iter().all(|v| v.is_finite()) && f.state()[n].abs() < 100.0, "{:?}", f.state());
     }
 }
