@@ -1,7 +1,7 @@
 //! Energy conservation of the integrator (TCMA triple pendulum) and the trial files.
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use kinefuse_test_support as common;
 
 use std::path::PathBuf;
 

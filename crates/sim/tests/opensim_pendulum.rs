@@ -2,7 +2,7 @@
 //! `data/opensim_pendulum/` (see its README.md), simulated there with accuracy 1e-10.
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use kinefuse_test_support as common;
 
 use std::path::PathBuf;
 

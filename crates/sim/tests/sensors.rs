@@ -2,7 +2,7 @@
 //! consistency of the ideal readings with the ground truth, and configuration errors.
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use kinefuse_test_support as common;
 
 use kinefuse_model::{Data, Model, Vec3, forward_kinematics_acc, imu_reading, load_urdf, parse_urdf, rnea};
 use kinefuse_sim::{
