@@ -8,30 +8,8 @@ use std::sync::Arc;
 
 use kinefuse_estimator::integrity::{Integrity, NisReset};
 use kinefuse_estimator::*;
-use kinefuse_model::{Data, Model, Vec3, imu_reading, load_urdf};
+use kinefuse_model::{Data, Model, imu_reading};
 use nalgebra::{DMatrix, DVector};
-
-fn pendulum() -> Model {
-    load_urdf(common::data("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
-}
-
-fn sensors(model: &Model) -> Vec<SensorSpec> {
-    let mut s = vec![];
-    for name in ["imu_upper", "imu_middle", "imu_lower"] {
-        let frame = model.frame_id(name).unwrap();
-        s.push(SensorSpec::new(
-            format!("{name}.gyro"),
-            SensorKind::Gyroscope { frame },
-            DMatrix::identity(3, 3) * 1e-4,
-        ));
-        s.push(SensorSpec::new(
-            format!("{name}.accel"),
-            SensorKind::Accelerometer { frame },
-            DMatrix::identity(3, 3) * 1e-2,
-        ));
-    }
-    s
-}
 
 /// Readings of a swinging pendulum (kinematics only: q, q̇, q̈ prescribed), with a deterministic wobble
 /// standing in for noise so that the adaptive scales move.
@@ -90,8 +68,8 @@ fn bits(f: &Iekf) -> Vec<u64> {
 
 #[test]
 fn a_resumed_filter_steps_on_bit_for_bit() {
-    let model = pendulum();
-    let s = sensors(&model);
+    let model = common::pendulum();
+    let s = common::imu_sensors(&model, &common::PENDULUM_IMUS, 1e-4, 1e-2);
     let dt = 0.01;
     let obs = readings(&model, &s, 200, dt);
     let mut whole = filter(model.clone(), s.clone(), dt);
@@ -122,8 +100,8 @@ fn a_resumed_filter_steps_on_bit_for_bit() {
 
 #[test]
 fn bad_checkpoints_are_errors() {
-    let model = pendulum();
-    let s = sensors(&model);
+    let model = common::pendulum();
+    let s = common::imu_sensors(&model, &common::PENDULUM_IMUS, 1e-4, 1e-2);
     let f = filter(model.clone(), s.clone(), 0.01);
     let mut bytes = Vec::new();
     f.checkpoint().write_bytes(&mut bytes);
@@ -145,8 +123,8 @@ fn bad_checkpoints_are_errors() {
 
 #[test]
 fn coasting_extrapolates_at_constant_speed_and_propagates_the_covariance() {
-    let model = pendulum();
-    let s = sensors(&model);
+    let model = common::pendulum();
+    let s = common::imu_sensors(&model, &common::PENDULUM_IMUS, 1e-4, 1e-2);
     let obs = readings(&model, &s, 30, 0.01);
     let mut f = filter(model, s, 0.01);
     for (k, o) in obs.iter().enumerate() {

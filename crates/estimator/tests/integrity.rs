@@ -7,18 +7,11 @@ use std::sync::Arc;
 use kinefuse_estimator::integrity::{Gate, GateThreshold, Integrity, NisReset, chi2_quantile};
 use kinefuse_estimator::*;
 use kinefuse_model::{Vec3, parse_urdf};
+use kinefuse_test_support::models::slider_urdf;
 use nalgebra::{DMatrix, DVector};
 
-const SLIDER: &str = r#"<robot name="slider">
-  <link name="base"/>
-  <link name="cart"><inertial><origin xyz="0 0 0"/><mass value="2.0"/>
-    <inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <joint name="x" type="prismatic"><parent link="base"/><child link="cart"/><axis xyz="1 0 0"/>
-    <limit lower="-0.5" upper="0.5" effort="100" velocity="10"/></joint>
-</robot>"#;
-
 fn filter(integrity: Integrity) -> Iekf {
-    let model = parse_urdf(SLIDER).unwrap().with_gravity(Vec3::new(0.0, 0.0, -9.81));
+    let model = parse_urdf(&slider_urdf(2.0, -0.5, 0.5)).unwrap().with_gravity(Vec3::new(0.0, 0.0, -9.81));
     let sensors = vec![SensorSpec::new("enc", SensorKind::Encoder { joint: 0 }, DMatrix::from_element(1, 1, 1e-6))];
     let mut opts = FilterOptions::new(1, 0.01);
     opts.process_noise = DVector::from_vec(vec![1e-8, 1e-6, 0.01]);

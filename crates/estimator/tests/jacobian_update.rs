@@ -21,55 +21,19 @@ mod common;
 
 use std::sync::Arc;
 
-use kinefuse_estimator::{
-    FilterOptions, FilterSetup, Iekf, MeasurementJacobian, Observation, SensorKind, SensorSpec, StepStatus,
-};
-use kinefuse_model::{Model, Vec3, load_urdf};
+use kinefuse_estimator::{FilterOptions, FilterSetup, Iekf, MeasurementJacobian, Observation, StepStatus};
 use nalgebra::{DMatrix, DVector};
 
 const DT: f64 = 1.0 / 128.0;
 const T1: f64 = DT;
-
-fn pendulum() -> Model {
-    load_urdf(common::data("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
-}
-
-/// IMUs with the TCMA noise levels (R = cov × 150), two markers, an encoder and a torque sensor.
-fn sensors(model: &Model) -> Vec<SensorSpec> {
-    let mut s = Vec::new();
-    for (k, name) in ["imu_upper", "imu_middle", "imu_lower"].into_iter().enumerate() {
-        let frame = model.frame_id(name).unwrap();
-        // Full (non-diagonal) covariances, so that the block placement of R matters.
-        let g = DMatrix::from_row_slice(3, 3, &[3.1e-4, 2e-5, -1e-5, 2e-5, 3.5e-4, 1e-5, -1e-5, 1e-5, 3.3e-4]);
-        let a = DMatrix::from_row_slice(3, 3, &[2.8e-2, 1e-3, 5e-4, 1e-3, 4.0e-2, 2e-4, 5e-4, 2e-4, 5.8e-2]);
-        let f = 1.0 + 0.1 * k as f64;
-        s.push(SensorSpec::new(format!("{name}.gyro"), SensorKind::Gyroscope { frame }, g * f));
-        s.push(SensorSpec::new(format!("{name}.accel"), SensorKind::Accelerometer { frame }, a * f));
-    }
-    for m in ["marker_UpperX", "marker_Lower6"] {
-        let frame = model.frame_id(m).unwrap();
-        s.push(SensorSpec::new(
-            m,
-            SensorKind::Marker { frame, camera_m_world: kinefuse_model::Se3::IDENTITY },
-            DMatrix::identity(3, 3) * 4e-5,
-        ));
-    }
-    s.push(SensorSpec::new("encoder.q2", SensorKind::Encoder { joint: 1 }, DMatrix::from_element(1, 1, 1e-6)));
-    s.push(SensorSpec::new(
-        "torque.q3",
-        SensorKind::TorqueSensor { joint: 2, sign: -1.0 },
-        DMatrix::from_element(1, 1, 0.5),
-    ));
-    s
-}
 
 fn setup(iterations: usize) -> Arc<FilterSetup> {
     setup_with(iterations, MeasurementJacobian::Numeric)
 }
 
 fn setup_with(iterations: usize, mj: MeasurementJacobian) -> Arc<FilterSetup> {
-    let model = pendulum();
-    let sensors = sensors(&model);
+    let model = common::pendulum();
+    let sensors = common::full_sensors(&model);
     let mut o = FilterOptions::new(3, DT);
     o.max_iterations = iterations;
     o.measurement_jacobian = mj;

@@ -10,7 +10,7 @@ use std::sync::Arc;
 use kinefuse_estimator::{
     FilterOptions, FilterSetup, Iekf, Observation, SensorKind, SensorSpec, StepReport, StepStatus,
 };
-use kinefuse_model::{Model, Se3, Vec3, load_urdf};
+use kinefuse_model::Se3;
 use nalgebra::{DMatrix, DVector};
 
 const DT: f64 = 1.0 / 128.0;
@@ -20,27 +20,10 @@ const MARKERS: [&str; 16] = [
     "Middle5", "LowerO", "LowerX", "LowerY", "Lower4", "Lower6",
 ];
 
-fn pendulum() -> Model {
-    load_urdf(common::data("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
-}
-
 /// IMUs, the markers (except `skip`), zero-torque rows: the TCMA IMU + markers setup.
 fn setup_without(skip: Option<&str>, threads: usize) -> Arc<FilterSetup> {
-    let model = pendulum();
-    let mut s = Vec::new();
-    for name in ["imu_upper", "imu_middle", "imu_lower"] {
-        let frame = model.frame_id(name).unwrap();
-        s.push(SensorSpec::new(
-            format!("{name}.gyro"),
-            SensorKind::Gyroscope { frame },
-            DMatrix::identity(3, 3) * 3e-4,
-        ));
-        s.push(SensorSpec::new(
-            format!("{name}.accel"),
-            SensorKind::Accelerometer { frame },
-            DMatrix::identity(3, 3) * 3e-2,
-        ));
-    }
+    let model = common::pendulum();
+    let mut s = common::imu_sensors(&model, &common::PENDULUM_IMUS, 3e-4, 3e-2);
     for m in MARKERS.iter().filter(|m| Some(**m) != skip) {
         let frame = model.frame_id(&format!("marker_{m}")).unwrap();
         s.push(SensorSpec::new(
@@ -256,7 +239,7 @@ fn jacobian_threads_do_not_change_results() {
 /// P = 0). It now grows before predicting. Expected: the same as two identical sensors observed once.
 #[test]
 fn repeated_sensor_in_one_step_equals_two_identical_sensors() {
-    let model = pendulum();
+    let model = common::pendulum();
     let frame = model.frame_id("imu_lower").unwrap();
     let gyro = |n: &str| SensorSpec::new(n, SensorKind::Gyroscope { frame }, DMatrix::identity(3, 3) * 3e-4);
     let o = FilterOptions::new(3, DT);

@@ -7,16 +7,8 @@ use std::sync::Arc;
 use kinefuse_estimator::smoother::rts_smooth;
 use kinefuse_estimator::*;
 use kinefuse_model::{Vec3, parse_urdf};
+use kinefuse_test_support::models::slider_urdf;
 use nalgebra::{DMatrix, DVector};
-
-/// A 2 kg slider on a prismatic joint along x, gravity along −z: `q̈ = τ / m`, a linear system.
-const SLIDER: &str = r#"<robot name="slider">
-  <link name="base"/>
-  <link name="cart"><inertial><origin xyz="0 0 0"/><mass value="2.0"/>
-    <inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <joint name="x" type="prismatic"><parent link="base"/><child link="cart"/><axis xyz="1 0 0"/>
-    <limit lower="-10" upper="10" effort="100" velocity="10"/></joint>
-</robot>"#;
 
 #[test]
 fn rts_equals_batch_least_squares_on_a_linear_system() {
@@ -46,7 +38,7 @@ fn rts_with_adapted_q_equals_batch_least_squares_with_the_q_of_each_step() {
 /// smoothed mean and variance with batch weighted least squares that uses, per step, the Q the filter
 /// used. Returns the history.
 fn rts_vs_batch_least_squares(adaptive: Option<AdaptiveNoise>) -> History {
-    let model = parse_urdf(SLIDER).unwrap().with_gravity(Vec3::new(0.0, 0.0, -9.81));
+    let model = parse_urdf(&slider_urdf(2.0, -10.0, 10.0)).unwrap().with_gravity(Vec3::new(0.0, 0.0, -9.81));
     let r_enc = 1e-4;
     let sensors = vec![SensorSpec::new("enc", SensorKind::Encoder { joint: 0 }, DMatrix::from_element(1, 1, r_enc))];
     let dt = 0.01;
@@ -118,7 +110,7 @@ fn rts_vs_batch_least_squares(adaptive: Option<AdaptiveNoise>) -> History {
 
 #[test]
 fn empty_history_smooths_to_nothing() {
-    let model = parse_urdf(SLIDER).unwrap();
+    let model = parse_urdf(&slider_urdf(2.0, -10.0, 10.0)).unwrap();
     let sensors = vec![SensorSpec::new("enc", SensorKind::Encoder { joint: 0 }, DMatrix::from_element(1, 1, 1e-4))];
     let setup = Arc::new(FilterSetup::new(model, sensors, FilterOptions::new(1, 0.01)).unwrap());
     let mut f = Iekf::new(setup.clone(), &[0.0; 3], &DMatrix::identity(3, 3), 0.0).unwrap();

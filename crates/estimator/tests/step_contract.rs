@@ -6,30 +6,14 @@ mod common;
 
 use std::sync::Arc;
 
-use kinefuse_estimator::{
-    EstimatorError, FilterOptions, FilterSetup, Iekf, Observation, SensorKind, SensorSpec, StepStatus,
-};
-use kinefuse_model::{Vec3, load_urdf};
+use kinefuse_estimator::{EstimatorError, FilterOptions, FilterSetup, Iekf, Observation, StepStatus};
 use nalgebra::{DMatrix, DVector};
 
 const DT: f64 = 1.0 / 128.0;
 
 fn setup() -> Arc<FilterSetup> {
-    let model = load_urdf(common::data("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0));
-    let mut s = Vec::new();
-    for name in ["imu_upper", "imu_lower"] {
-        let frame = model.frame_id(name).unwrap();
-        s.push(SensorSpec::new(
-            format!("{name}.gyro"),
-            SensorKind::Gyroscope { frame },
-            DMatrix::identity(3, 3) * 3e-4,
-        ));
-        s.push(SensorSpec::new(
-            format!("{name}.accel"),
-            SensorKind::Accelerometer { frame },
-            DMatrix::identity(3, 3) * 3e-2,
-        ));
-    }
+    let model = common::pendulum();
+    let s = common::imu_sensors(&model, &["imu_upper", "imu_lower"], 3e-4, 3e-2);
     Arc::new(FilterSetup::new(model, s, FilterOptions::new(3, DT)).unwrap())
 }
 

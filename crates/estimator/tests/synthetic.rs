@@ -6,12 +6,8 @@ mod common;
 use std::sync::Arc;
 
 use kinefuse_estimator::*;
-use kinefuse_model::{Data, Model, Vec3, aba, imu_reading, load_urdf};
+use kinefuse_model::{Data, Model, aba, imu_reading};
 use nalgebra::{DMatrix, DVector};
-
-fn pendulum() -> Model {
-    load_urdf(common::data("tcma/models/pendulum.urdf")).unwrap().with_gravity(Vec3::new(0.0, -9.81, 0.0))
-}
 
 /// Ideal gyro + accelerometer of the three pendulum IMUs along a trajectory driven by smooth torques.
 struct Truth {
@@ -63,28 +59,10 @@ fn simulate(model: &Model, sensors: &[SensorSpec], dt: f64, steps: usize) -> Tru
     out
 }
 
-fn imu_sensors(model: &Model, sd_gyro: f64, sd_acc: f64) -> Vec<SensorSpec> {
-    let mut s = vec![];
-    for name in ["imu_upper", "imu_middle", "imu_lower"] {
-        let frame = model.frame_id(name).unwrap();
-        s.push(SensorSpec::new(
-            format!("{name}.gyro"),
-            SensorKind::Gyroscope { frame },
-            DMatrix::identity(3, 3) * sd_gyro.powi(2),
-        ));
-        s.push(SensorSpec::new(
-            format!("{name}.accel"),
-            SensorKind::Accelerometer { frame },
-            DMatrix::identity(3, 3) * sd_acc.powi(2),
-        ));
-    }
-    s
-}
-
 #[test]
 fn noise_free_imu_trial_recovers_q_and_tau() {
-    let model = pendulum();
-    let sensors = imu_sensors(&model, 1e-3, 1e-2);
+    let model = common::pendulum();
+    let sensors = common::imu_sensors(&model, &common::PENDULUM_IMUS, 1e-3f64.powi(2), 1e-2f64.powi(2));
     let dt = 0.01;
     let truth = simulate(&model, &sensors, dt, 300);
     let mut opts = FilterOptions::new(3, dt);
