@@ -1,7 +1,7 @@
 //! `[model] joints` selects the estimated joints; the others are locked at `[model] locked` (default 0).
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use kinefuse_test_support as common;
 
 use std::path::Path;
 

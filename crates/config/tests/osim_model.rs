@@ -1,7 +1,7 @@
 //! `[model] osim = "…"`: an OpenSim model read directly, instead of `urdf`; exactly one of the two.
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use kinefuse_test_support as common;
 
 use std::path::Path;
 

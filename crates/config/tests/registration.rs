@@ -2,7 +2,7 @@
 //! link's correction about its joint axis is held (nothing distal tells it from the joint angle).
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use kinefuse_test_support as common;
 
 use kinefuse_config::{AugmentKind, build, load};
 
