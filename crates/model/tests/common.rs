@@ -1,23 +1,10 @@
 //! Shared test helpers: locating the bundled data, comparing with tolerances, seeded random states.
-#![allow(dead_code, clippy::unwrap_used)]
+#![allow(dead_code, unused_imports, clippy::unwrap_used)]
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-/// The bundled datasets: `<repo>/data`, or the folder named by `KINEFUSE_DATA_DIR` (another copy of the
-/// same layout, data/README.md).
-pub fn data_dir() -> PathBuf {
-    std::env::var_os("KINEFUSE_DATA_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data"))
-}
-
-/// A file of the bundled datasets, `data_dir()/<rel>` (e.g. `reference/kuka_iiwa_model.urdf`). Panics (a
-/// test failure, never a skip) when it is missing.
-pub fn data(rel: &str) -> PathBuf {
-    let p = data_dir().join(rel);
-    assert!(p.is_file(), "data file {} is missing (see data/README.md)", p.display());
-    p
-}
+pub use kinefuse_test_support::paths::tcma_model;
+pub use kinefuse_test_support::{data, data_dir};
 
 /// The Pinocchio reference (`data/reference/iiwa_reference.json`), or the file named by
 /// `KINEFUSE_REFERENCE_JSON` (another file of the same schema; its URDF is looked up beside it).
@@ -25,10 +12,6 @@ pub fn reference_json() -> PathBuf {
     std::env::var_os("KINEFUSE_REFERENCE_JSON")
         .map(PathBuf::from)
         .unwrap_or_else(|| data("reference/iiwa_reference.json"))
-}
-
-pub fn tcma_model(name: &str) -> PathBuf {
-    data(&format!("tcma/models/{name}"))
 }
 
 /// |a − b| ≤ tol · max(1, |b|), with a message naming what failed.
