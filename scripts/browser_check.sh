@@ -253,7 +253,7 @@ EOF
     "$BIN" view --pipeline "$dir/pipeline.toml" --port 0 > "$dir/view.log" 2>&1 &
     local view_pid=$! url="" k
     for k in $(seq 100); do
-        url=$(grep -o 'http://127\.0\.0\.1:[0-9]*/' "$dir/view.log" || true)
+        url=$(grep -o 'http://127\.0\.0\.1:[0-9]*/?token=[0-9a-f]*' "$dir/view.log" || true)
         [[ -n $url ]] && break
         sleep 0.1
     done

@@ -2,7 +2,8 @@
 //! a second user (`kinefuse-other`, a system account without home or shell), starts a paced live replay as
 //! root, and shows that the other user cannot subscribe to (`kinefuse echo`), publish to (`kinefuse service
 //! imu-acquisition`) or list (`kinefuse topics`) its services, nor read its shared memory, and that the error
-//! names the cause; the pipeline itself runs on undisturbed. Needs root (to create the user); says so and
+//! names the cause; the pipeline itself runs on undisturbed. The live view (`kinefuse view`) refuses the
+//! other user without the access token its URL carries. Needs root (to create the user); says so and
 //! passes vacuously otherwise.
 #![allow(clippy::unwrap_used)]
 
@@ -111,4 +112,61 @@ fn another_user_cannot_subscribe_publish_list_or_read_a_running_pipeline() {
     let _ = run.wait();
     let bytes = std::fs::read(&mcap).unwrap();
     assert!(mcap::MessageStream::new(&bytes).unwrap().all(|m| m.is_ok()), "the MCAP is not complete");
+}
+
+/// One HTTP GET of `path` on 127.0.0.1:`port` as the other user (bash's /dev/tcp; no tool needed), with
+/// `extra` header lines: the status line.
+fn get_as_other(dir: &Path, port: u16, path: &str, extra: &str) -> String {
+    let script = format!(
+        "exec 3<>/dev/tcp/127.0.0.1/{port} && printf 'GET {path} HTTP/1.1\\r\\nHost: 127.0.0.1:{port}\\r\\n{extra}\\r\\n' >&3 \
+         && head -n 1 <&3"
+    );
+    let out = Command::new("timeout")
+        .args(["10", "runuser", "-u", OTHER, "--", "bash", "-c", &script])
+        .current_dir(dir)
+        .output()
+        .unwrap();
+    String::from_utf8_lossy(&out.stdout).trim().to_string()
+}
+
+/// The live view of root's pipeline on a loopback port: another local user reaches the port but is refused
+/// without the access token the URL carries (printed only to root), on every path.
+#[test]
+fn another_user_cannot_read_the_live_view() {
+    if !other_user() {
+        return;
+    }
+    let dir = temp_dir("access-view");
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let pipeline = dir.join("pipeline.toml");
+    let text = format!(
+        "prefix = \"kinefuse/test-access-view-{pid}\"\nmode = \"live\"\n[estimator]\nconfig = \"{est}\"\n",
+        pid = std::process::id(),
+        est = repo().join("config/pipeline/pendulum-estimator.toml").display(),
+    );
+    std::fs::write(&pipeline, text).unwrap();
+    let mut view = common::kinefuse(&dir)
+        .args(["view", "--port", "0", "--pipeline"])
+        .arg(&pipeline)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut line = String::new();
+    std::io::BufRead::read_line(&mut std::io::BufReader::new(view.stdout.take().unwrap()), &mut line).unwrap();
+    let url = line.split_whitespace().find(|w| w.starts_with("http://")).unwrap_or_else(|| panic!("{line}"));
+    let (host_port, token) = url.trim_start_matches("http://").split_once("/?token=").unwrap();
+    let port: u16 = host_port.rsplit_once(':').unwrap().1.parse().unwrap();
+    for path in ["/", "/state", "/model", "/history"] {
+        let status = get_as_other(&dir, port, path, "");
+        println!("GET {path} as {OTHER} without the token: {status}");
+        assert!(status.starts_with("HTTP/1.1 403"), "{path}: {status:?}");
+    }
+    let guessed = get_as_other(&dir, port, "/state", "Authorization: Bearer 00000000000000000000000000000000\\r\\n");
+    assert!(guessed.starts_with("HTTP/1.1 403"), "{guessed:?}");
+    // The owner's URL works (the same request with the token), so the refusal is the token's doing.
+    let owner = get_as_other(&dir, port, &format!("/state?token={token}"), "");
+    assert!(owner.starts_with("HTTP/1.1 200"), "{owner:?}");
+    let _ = Command::new("kill").arg("-TERM").arg(view.id().to_string()).status();
+    let _ = view.wait();
 }

@@ -47,11 +47,12 @@ out = "{out}"
 }
 
 /// `GET path`: (status, body, how long it took).
-fn get(addr: SocketAddr, path: &str) -> (u16, String, Duration) {
+/// `GET path` with the viewer's access token (a bearer header): (status, body, how long it took).
+fn get(addr: SocketAddr, token: &str, path: &str) -> (u16, String, Duration) {
     let t0 = Instant::now();
     let mut s = TcpStream::connect(addr).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\n\r\n").unwrap();
     let mut text = String::new();
     s.read_to_string(&mut text).unwrap();
     let code = text.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
@@ -59,27 +60,27 @@ fn get(addr: SocketAddr, path: &str) -> (u16, String, Duration) {
     (code, body, t0.elapsed())
 }
 
-fn state(addr: SocketAddr) -> (serde_json::Value, Duration) {
-    let (code, body, took) = get(addr, "/state");
+fn state(addr: SocketAddr, token: &str) -> (serde_json::Value, Duration) {
+    let (code, body, took) = get(addr, token, "/state");
     assert_eq!(code, 200, "{body}");
     (serde_json::from_str(&body).unwrap(), took)
 }
 
 /// Clients that never finish: an idle connection, a half-sent request, and `n` history requests whose
 /// answers are never read. Kept open until dropped.
-fn stalled_clients(addr: SocketAddr, n: usize) -> Vec<TcpStream> {
+fn stalled_clients(addr: SocketAddr, token: &str, n: usize) -> Vec<TcpStream> {
     let mut v = vec![TcpStream::connect(addr).unwrap()];
     let mut half = TcpStream::connect(addr).unwrap();
     half.write_all(b"GET /state HT").unwrap();
     v.push(half);
-    v.extend((0..n).map(|_| unread_history(addr)));
+    v.extend((0..n).map(|_| unread_history(addr, token)));
     v
 }
 
 /// A history request whose answer is never read.
-fn unread_history(addr: SocketAddr) -> TcpStream {
+fn unread_history(addr: SocketAddr, token: &str) -> TcpStream {
     let mut s = TcpStream::connect(addr).unwrap();
-    write!(s, "GET /history HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
+    write!(s, "GET /history HTTP/1.1\r\nHost: {addr}\r\nAuthorization: Bearer {token}\r\n\r\n").unwrap();
     s
 }
 
@@ -125,8 +126,8 @@ fn a_slow_viewer_with_a_stalled_page_drops_estimates_and_slows_nothing() {
         delay_per_estimate: delay,
     };
     let viewer = Viewer::start(&opts).unwrap();
-    let addr = viewer.local_addr();
-    let mut stalled = stalled_clients(addr, 4);
+    let (addr, token) = (viewer.local_addr(), viewer.token().to_string());
+    let mut stalled = stalled_clients(addr, &token, 4);
     let t0 = Instant::now();
     let mut run =
         kinefuse(&dir).args(["run", "-q"]).arg(&p).stdout(Stdio::null()).stderr(Stdio::piped()).spawn().unwrap();
@@ -134,13 +135,13 @@ fn a_slow_viewer_with_a_stalled_page_drops_estimates_and_slows_nothing() {
     let (mut seqs, mut slowest) = (Vec::new(), Duration::ZERO);
     while run.try_wait().unwrap().is_none() {
         assert!(t0.elapsed() < Duration::from_secs(120), "kinefuse run did not finish");
-        let (st, took) = state(addr);
+        let (st, took) = state(addr, &token);
         slowest = slowest.max(took);
         if let Some(s) = st["estimate"]["seq"].as_u64() {
             seqs.push(s);
         }
         if stalled.len() < 24 {
-            stalled.push(unread_history(addr));
+            stalled.push(unread_history(addr, &token));
         }
         std::thread::sleep(Duration::from_millis(100));
     }
@@ -168,7 +169,7 @@ fn a_slow_viewer_with_a_stalled_page_drops_estimates_and_slows_nothing() {
     let last = est["last_sequence"].as_u64().unwrap();
     let end = Instant::now() + Duration::from_secs(20);
     let st = loop {
-        let (st, _) = state(addr);
+        let (st, _) = state(addr, &token);
         if st["estimate"]["seq"].as_u64() == Some(last) && st["ended"] == true {
             break st;
         }
@@ -211,11 +212,15 @@ fn kinefuse_view_prints_its_url_serves_and_stops_on_sigterm() {
     BufReader::new(child.stdout.take().unwrap()).read_line(&mut line).unwrap();
     let url = line.split_whitespace().find(|w| w.starts_with("http://")).unwrap_or_else(|| panic!("{line}"));
     assert!(url.starts_with("http://127.0.0.1:") && line.contains("loopback only"), "{line}");
-    let addr: SocketAddr = url.trim_start_matches("http://").trim_end_matches('/').parse().unwrap();
-    let (code, page, _) = get(addr, "/");
+    let (host_port, token) =
+        url.trim_start_matches("http://").split_once("/?token=").unwrap_or_else(|| panic!("{url}"));
+    let addr: SocketAddr = host_port.parse().unwrap();
+    assert_eq!(token.len(), 32, "{url}");
+    assert_eq!(get(addr, "", "/state").0, 403, "served without the URL's token");
+    let (code, page, _) = get(addr, token, "/");
     assert_eq!(code, 200);
     assert!(page.contains("kinefuse view"));
-    let (st, _) = state(addr);
+    let (st, _) = state(addr, token);
     assert!(st["estimate"].is_null() && st["prefix"].as_str().unwrap().contains("view-cli"), "{st}");
     let pid = child.id().to_string();
     assert!(std::process::Command::new("kill").args(["-TERM", &pid]).status().unwrap().success());

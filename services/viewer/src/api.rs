@@ -21,6 +21,10 @@ pub struct App {
     pub prefix: String,
     /// The `/model` body, built once.
     pub model_json: Vec<u8>,
+    /// The access token every request must carry ([`crate::http::access`]).
+    pub token: String,
+    /// The port served (names the token cookie).
+    pub port: u16,
 }
 
 #[derive(Serialize)]
@@ -43,7 +47,7 @@ struct ModelJson<'a> {
 
 impl App {
     /// The app over `shared`.
-    pub fn new(shared: Arc<Mutex<Snapshot>>, scene: Scene, prefix: String) -> Self {
+    pub fn new(shared: Arc<Mutex<Snapshot>>, scene: Scene, prefix: String, token: String, port: u16) -> Self {
         let body = ModelJson {
             prefix: &prefix,
             model: &scene.model_name,
@@ -55,7 +59,7 @@ impl App {
             history_s: HISTORY_S,
         };
         let model_json = serde_json::to_vec(&body).unwrap_or_else(|_| b"{}".to_vec());
-        Self { shared, scene, prefix, model_json }
+        Self { shared, scene, prefix, model_json, token, port }
     }
 }
 

@@ -4,6 +4,10 @@
 //!
 //! Requests whose `Host` is not a loopback name (`localhost`, `127.x.y.z`, `[::1]`) are refused (403): a web
 //! page elsewhere that points a domain of its own at 127.0.0.1 (DNS rebinding) cannot read the state.
+//! Every request must carry the viewer's access token ([`App::token`], random per start, printed only in the
+//! URL): in the query (`?token=…`, which also sets an HttpOnly cookie for the page's own requests), in that
+//! cookie, or as `Authorization: Bearer …`; else 403. Other local users can reach a loopback port, but not
+//! without the token.
 
 use std::io::{Read, Write};
 use std::net::{IpAddr, SocketAddr, TcpListener, TcpStream};
@@ -17,6 +21,10 @@ use crate::api::{App, history_json, state_json};
 const INDEX_HTML: &str = include_str!("../page/index.html");
 const VIEW_JS: &str = include_str!("../page/view.js");
 const VIEW_CSS: &str = include_str!("../page/view.css");
+
+/// The answer to a request without the access token.
+const FORBIDDEN_NO_TOKEN: &[u8] =
+    b"forbidden: open the URL kinefuse view printed (its ?token=... is the page's access key)\n";
 
 /// Connections served at once; more are answered 503 and closed.
 pub const MAX_CONNECTIONS: usize = 32;
@@ -91,6 +99,10 @@ pub struct Request {
     pub query: String,
     /// The `Host` header.
     pub host: Option<String>,
+    /// The `Cookie` header.
+    pub cookie: Option<String>,
+    /// The `Authorization` header.
+    pub authorization: Option<String>,
 }
 
 /// Parses a request head (the bytes up to the blank line). `None` when it is not HTTP/1.x.
@@ -103,11 +115,54 @@ pub fn parse_head(head: &str) -> Option<Request> {
         return None;
     }
     let (path, query) = target.split_once('?').unwrap_or((target, ""));
-    let host = lines
-        .filter_map(|l| l.split_once(':'))
-        .find(|(k, _)| k.trim().eq_ignore_ascii_case("host"))
-        .map(|(_, v)| v.trim().to_string());
-    Some(Request { method: method.to_string(), path: path.to_string(), query: query.to_string(), host })
+    let headers: Vec<(&str, &str)> = lines.filter_map(|l| l.split_once(':')).collect();
+    let header = |name: &str| {
+        headers.iter().find(|(k, _)| k.trim().eq_ignore_ascii_case(name)).map(|(_, v)| v.trim().to_string())
+    };
+    Some(Request {
+        method: method.to_string(),
+        path: path.to_string(),
+        query: query.to_string(),
+        host: header("host"),
+        cookie: header("cookie"),
+        authorization: header("authorization"),
+    })
+}
+
+/// The cookie that carries the token for the page's own requests (one per port: browsers send a
+/// 127.0.0.1 cookie to every port).
+#[must_use]
+pub fn token_cookie_name(port: u16) -> String {
+    format!("kinefuse_view_{port}")
+}
+
+/// How a request proved it has the token; `None` when it did not.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Access {
+    /// `?token=` in the query (the printed URL): the answer sets the cookie.
+    Query,
+    /// The cookie, or `Authorization: Bearer`.
+    Held,
+}
+
+/// Whether `req` carries `token` (compared in constant time), and how.
+#[must_use]
+pub fn access(req: &Request, token: &str, port: u16) -> Option<Access> {
+    if query_value(&req.query, "token").is_some_and(|t| same(t, token)) {
+        return Some(Access::Query);
+    }
+    let name = token_cookie_name(port);
+    let cookie = req.cookie.as_deref().is_some_and(|c| {
+        c.split(';').filter_map(|kv| kv.trim().split_once('=')).any(|(k, v)| k == name && same(v, token))
+    });
+    let bearer =
+        req.authorization.as_deref().and_then(|a| a.strip_prefix("Bearer ")).is_some_and(|t| same(t.trim(), token));
+    (cookie || bearer).then_some(Access::Held)
+}
+
+/// Byte-wise equality whose time does not depend on where the first difference is.
+fn same(a: &str, b: &str) -> bool {
+    a.len() == b.len() && a.bytes().zip(b.bytes()).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
 /// Whether a `Host` header names this machine's loopback (with or without a port).
@@ -161,6 +216,14 @@ fn handle(stream: &TcpStream, app: &App) -> std::io::Result<()> {
     if req.method != "GET" {
         return respond(stream, 405, "text/plain", b"GET only\n");
     }
+    let Some(how) = access(&req, &app.token, app.port) else {
+        return respond(stream, 403, "text/plain", FORBIDDEN_NO_TOKEN);
+    };
+    if how == Access::Query && matches!(req.path.as_str(), "/" | "/index.html") {
+        let cookie =
+            format!("Set-Cookie: {}={}; Path=/; HttpOnly; SameSite=Strict\r\n", token_cookie_name(app.port), app.token);
+        return respond_with(stream, 200, "text/html; charset=utf-8", INDEX_HTML.as_bytes(), &cookie);
+    }
     let number = |k: &str| query_value(&req.query, k).and_then(|v| v.parse::<u64>().ok());
     match req.path.as_str() {
         "/" | "/index.html" => respond(stream, 200, "text/html; charset=utf-8", INDEX_HTML.as_bytes()),
@@ -173,7 +236,18 @@ fn handle(stream: &TcpStream, app: &App) -> std::io::Result<()> {
     }
 }
 
-fn respond(mut stream: &TcpStream, code: u16, content_type: &str, body: &[u8]) -> std::io::Result<()> {
+fn respond(stream: &TcpStream, code: u16, content_type: &str, body: &[u8]) -> std::io::Result<()> {
+    respond_with(stream, code, content_type, body, "")
+}
+
+/// [`respond`] with `extra` header lines (each ending in CRLF).
+fn respond_with(
+    mut stream: &TcpStream,
+    code: u16,
+    content_type: &str,
+    body: &[u8],
+    extra: &str,
+) -> std::io::Result<()> {
     let reason = match code {
         200 => "OK",
         400 => "Bad Request",
@@ -185,7 +259,7 @@ fn respond(mut stream: &TcpStream, code: u16, content_type: &str, body: &[u8]) -
     let head = format!(
         "HTTP/1.1 {code} {reason}\r\nContent-Type: {content_type}\r\nContent-Length: {}\r\nCache-Control: \
          no-store\r\nConnection: close\r\nX-Content-Type-Options: nosniff\r\nContent-Security-Policy: \
-         default-src 'self'\r\n{}\r\n",
+         default-src 'self'\r\n{}{extra}\r\n",
         body.len(),
         if code == 405 { "Allow: GET\r\n" } else { "" }
     );
@@ -234,5 +308,24 @@ mod tests {
         for bad in ["evil.example:8750", "192.168.0.2:8750", "[fe80::1]:80", "", "localhost.evil.example"] {
             assert!(!loopback_host(bad), "{bad}");
         }
+    }
+
+    #[test]
+    fn the_token_opens_the_page_from_the_query_the_cookie_or_the_bearer_header() {
+        let t = "0123456789abcdef0123456789abcdef";
+        let req = |extra: &str, target: &str| {
+            parse_head(&format!("GET {target} HTTP/1.1\r\nHost: 127.0.0.1:8750\r\n{extra}")).unwrap()
+        };
+        assert_eq!(access(&req("", &format!("/?token={t}")), t, 8750), Some(Access::Query));
+        assert_eq!(access(&req("", &format!("/history?since=3&token={t}")), t, 8750), Some(Access::Query));
+        let cookie = format!("Cookie: other=1; kinefuse_view_8750={t}");
+        assert_eq!(access(&req(&cookie, "/state"), t, 8750), Some(Access::Held));
+        assert_eq!(access(&req(&format!("Authorization: Bearer {t}"), "/state"), t, 8750), Some(Access::Held));
+        // None, a wrong or truncated token, another port's cookie, another scheme.
+        assert_eq!(access(&req("", "/state"), t, 8750), None);
+        assert_eq!(access(&req("", "/?token=0123456789abcdef0123456789abcdee"), t, 8750), None);
+        assert_eq!(access(&req("", "/?token=0123"), t, 8750), None);
+        assert_eq!(access(&req(&format!("Cookie: kinefuse_view_8751={t}"), "/state"), t, 8750), None);
+        assert_eq!(access(&req(&format!("Authorization: Basic {t}"), "/state"), t, 8750), None);
     }
 }

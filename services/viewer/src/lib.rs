@@ -90,6 +90,7 @@ impl From<&ViewArgs> for ViewOptions {
 pub struct Viewer {
     addr: SocketAddr,
     prefix: String,
+    token: String,
     stop: Arc<AtomicBool>,
     shared: Arc<Mutex<Snapshot>>,
     consumer: JoinHandle<anyhow::Result<ConsumerEnd>>,
@@ -131,9 +132,10 @@ impl Viewer {
             delay_per_estimate: opts.delay_per_estimate,
         };
         let consumer = spawn_consumer(src, &shared, &stop, addr)?;
-        let app = Arc::new(api::App::new(Arc::clone(&shared), scene, cfg.prefix.clone()));
+        let token = new_token()?;
+        let app = Arc::new(api::App::new(Arc::clone(&shared), scene, cfg.prefix.clone(), token.clone(), addr.port()));
         let server = spawn_server(listener, app, &stop)?;
-        Ok(Self { addr, prefix: cfg.prefix, stop, shared, consumer, server })
+        Ok(Self { addr, prefix: cfg.prefix, token, stop, shared, consumer, server })
     }
 
     /// The address the server listens on.
@@ -142,10 +144,17 @@ impl Viewer {
         self.addr
     }
 
-    /// The page's URL.
+    /// The page's URL, with its access token.
     #[must_use]
     pub fn url(&self) -> String {
-        format!("http://{}/", self.addr)
+        format!("http://{}/?token={}", self.addr, self.token)
+    }
+
+    /// The access token every request must carry (`?token=`, the page's cookie, or
+    /// `Authorization: Bearer`).
+    #[must_use]
+    pub fn token(&self) -> &str {
+        &self.token
     }
 
     /// The consumer's snapshot (for tests and embedding).
@@ -209,6 +218,16 @@ fn spawn_consumer(
     }
 }
 
+/// 128 random bits from the kernel, as 32 hex digits.
+fn new_token() -> anyhow::Result<String> {
+    use std::io::Read as _;
+    let mut bytes = [0u8; 16];
+    std::fs::File::open("/dev/urandom")
+        .and_then(|mut f| f.read_exact(&mut bytes))
+        .context("the viewer's access token: reading /dev/urandom")?;
+    Ok(bytes.iter().map(|b| format!("{b:02x}")).collect())
+}
+
 fn spawn_server(listener: TcpListener, app: Arc<api::App>, stop: &Arc<AtomicBool>) -> anyhow::Result<JoinHandle<()>> {
     let stop = Arc::clone(stop);
     std::thread::Builder::new()
@@ -221,8 +240,8 @@ fn spawn_server(listener: TcpListener, app: Arc<api::App>, stop: &Arc<AtomicBool
 pub fn serve(args: &ViewArgs) -> anyhow::Result<()> {
     let viewer = Viewer::start(&ViewOptions::from(args))?;
     println!(
-        "kinefuse view: {} (pipeline '{}'; loopback only, no authentication: other local users can open it too; \
-         Ctrl-C stops)",
+        "kinefuse view: {} (pipeline '{}'; loopback only; the token in the URL is the page's key, other local users \
+         cannot open it without it; Ctrl-C stops)",
         viewer.url(),
         viewer.prefix
     );

@@ -45,11 +45,13 @@ fn options(pipeline: &Path) -> ViewOptions {
     }
 }
 
-/// `GET path` with `Host: host`: (status code, body).
-fn get(addr: SocketAddr, path: &str, host: &str) -> (u16, String) {
+/// `GET path` with `Host: host` and the access token `token` (as a bearer header; none when empty):
+/// (status code, body).
+fn get_with(addr: SocketAddr, path: &str, host: &str, token: &str) -> (u16, String) {
     let mut s = TcpStream::connect(addr).unwrap();
     s.set_read_timeout(Some(Duration::from_secs(10))).unwrap();
-    write!(s, "GET {path} HTTP/1.1\r\nHost: {host}\r\nConnection: close\r\n\r\n").unwrap();
+    let auth = if token.is_empty() { String::new() } else { format!("Authorization: Bearer {token}\r\n") };
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {host}\r\n{auth}Connection: close\r\n\r\n").unwrap();
     let mut text = String::new();
     s.read_to_string(&mut text).unwrap();
     let code = text.split(' ').nth(1).and_then(|c| c.parse().ok()).unwrap_or(0);
@@ -57,8 +59,23 @@ fn get(addr: SocketAddr, path: &str, host: &str) -> (u16, String) {
     (code, body)
 }
 
-fn get_json(addr: SocketAddr, path: &str) -> serde_json::Value {
-    let (code, body) = get(addr, path, &addr.to_string());
+/// A running viewer's address and access token.
+struct At {
+    addr: SocketAddr,
+    token: String,
+}
+
+fn at(v: &Viewer) -> At {
+    At { addr: v.local_addr(), token: v.token().to_string() }
+}
+
+/// `GET path` with `Host: host` and the viewer's token: (status code, body).
+fn get(at: &At, path: &str, host: &str) -> (u16, String) {
+    get_with(at.addr, path, host, &at.token)
+}
+
+fn get_json(at: &At, path: &str) -> serde_json::Value {
+    let (code, body) = get(at, path, &at.addr.to_string());
     assert_eq!(code, 200, "{path}: {body}");
     serde_json::from_str(&body).unwrap()
 }
@@ -77,10 +94,10 @@ fn estimate(seq: u64, q: [f64; 3]) -> StateEstimate {
 }
 
 /// Waits until `/state` reports sequence `seq`.
-fn wait_for_seq(addr: SocketAddr, seq: u64) -> serde_json::Value {
+fn wait_for_seq(at: &At, seq: u64) -> serde_json::Value {
     let end = Instant::now() + Duration::from_secs(20);
     loop {
-        let st = get_json(addr, "/state");
+        let st = get_json(at, "/state");
         if st["estimate"]["seq"].as_u64() == Some(seq) {
             return st;
         }
@@ -93,7 +110,8 @@ fn wait_for_seq(addr: SocketAddr, seq: u64) -> serde_json::Value {
 fn state_has_the_forward_kinematics_of_the_estimate() {
     let (p, prefix) = pipeline("fk", "live");
     let viewer = Viewer::start(&options(&p)).unwrap();
-    let addr = viewer.local_addr();
+    let at = at(&viewer);
+    let addr = at.addr;
     assert!(addr.ip().is_loopback(), "{addr}");
     let bus = Bus::open("kinefuse-test-view-pub", &prefix, Mode::Live, 64).unwrap();
     let publisher = bus.publisher::<StateEstimate>(topic::ESTIMATE).unwrap();
@@ -102,7 +120,7 @@ fn state_has_the_forward_kinematics_of_the_estimate() {
         publisher.send_copy(estimate(k as u64, *q)).unwrap();
         bus.notify();
     }
-    let st = wait_for_seq(addr, 3);
+    let st = wait_for_seq(&at, 3);
 
     // The reference: the estimator config's model, its forward kinematics of the last q.
     let cfg = kinefuse_config::load(estimator_config()).unwrap();
@@ -130,19 +148,19 @@ fn state_has_the_forward_kinematics_of_the_estimate() {
     assert_eq!((st["received"].as_u64(), st["dropped"].as_u64()), (Some(4), Some(0)), "{st}");
 
     // History: everything, then only what is new.
-    let h = get_json(addr, "/history");
+    let h = get_json(&at, "/history");
     assert_eq!(h["seq"], serde_json::json!([0, 1, 2, 3]));
     assert_eq!(h["tau_nm"][2], serde_json::json!([0.0, 1.0, 2.0, 3.0]));
     let run = h["run"].as_u64().unwrap();
-    let h = get_json(addr, &format!("/history?run={run}&since=2"));
+    let h = get_json(&at, &format!("/history?run={run}&since=2"));
     assert_eq!(h["seq"], serde_json::json!([3]));
     // A skipped sequence number counts as dropped.
     publisher.send_copy(estimate(6, qs[1])).unwrap();
     bus.notify();
-    let st = wait_for_seq(addr, 6);
+    let st = wait_for_seq(&at, 6);
     assert_eq!(st["dropped"].as_u64(), Some(2), "{st}");
 
-    let m = get_json(addr, "/model");
+    let m = get_json(&at, "/model");
     let names: Vec<&str> = m["joints"].as_array().unwrap().iter().map(|j| j["name"].as_str().unwrap()).collect();
     assert_eq!(names, ["q1", "q2", "q3"]);
     assert_eq!(m["joints"][0]["q_unit"], "deg");
@@ -155,21 +173,44 @@ fn state_has_the_forward_kinematics_of_the_estimate() {
 fn the_page_and_http_errors() {
     let (p, _prefix) = pipeline("http", "live");
     let viewer = Viewer::start(&options(&p)).unwrap();
-    let addr = viewer.local_addr();
+    let at = at(&viewer);
+    let addr = at.addr;
     let host = addr.to_string();
-    let (code, page) = get(addr, "/", &host);
+    let (code, page) = get(&at, "/", &host);
     assert_eq!(code, 200);
     assert!(page.contains("<canvas id=\"figure\"") && page.contains("/view.js"), "{page}");
     assert!(!page.contains("http://") && !page.contains("https://"), "the page must not load anything external");
-    let (code, js) = get(addr, "/view.js", "localhost");
+    let (code, js) = get(&at, "/view.js", "localhost");
     assert_eq!(code, 200);
     assert!(js.contains("/state") && js.contains("/history"));
-    assert_eq!(get(addr, "/view.css", &host).0, 200);
-    assert_eq!(get(addr, "/nope", &host).0, 404);
+    assert_eq!(get(&at, "/view.css", &host).0, 200);
+    assert_eq!(get(&at, "/nope", &host).0, 404);
     // DNS rebinding: a page of another origin that points its name at 127.0.0.1.
-    assert_eq!(get(addr, "/state", "evil.example:8750").0, 403);
+    assert_eq!(get(&at, "/state", "evil.example:8750").0, 403);
+    // The access token: without it (or with another) nothing is served; the printed URL's query sets the
+    // cookie the page's own requests then carry.
+    for path in ["/", "/state", "/model", "/history", "/view.js"] {
+        let (code, body) = get_with(addr, path, &host, "");
+        assert_eq!(code, 403, "{path}: {body}");
+        assert!(body.contains("open the URL kinefuse view printed"), "{body}");
+        assert_eq!(get_with(addr, path, &host, "0123456789abcdef0123456789abcdef").0, 403, "{path}");
+    }
+    assert_eq!(at.token.len(), 32, "{}", at.token);
+    assert!(viewer.url().ends_with(&format!("/?token={}", at.token)), "{}", viewer.url());
+    let mut s = TcpStream::connect(addr).unwrap();
+    write!(s, "GET /?token={} HTTP/1.1\r\nHost: {host}\r\n\r\n", at.token).unwrap();
+    let mut text = String::new();
+    s.read_to_string(&mut text).unwrap();
+    let cookie = format!("Set-Cookie: kinefuse_view_{}={}; Path=/; HttpOnly; SameSite=Strict", addr.port(), at.token);
+    assert!(text.starts_with("HTTP/1.1 200") && text.contains(&cookie), "{text}");
+    let mut s = TcpStream::connect(addr).unwrap();
+    write!(s, "GET /state HTTP/1.1\r\nHost: {host}\r\nCookie: kinefuse_view_{}={}\r\n\r\n", addr.port(), at.token)
+        .unwrap();
+    let mut text = String::new();
+    s.read_to_string(&mut text).unwrap();
+    assert!(text.starts_with("HTTP/1.1 200"), "{text}");
     // No estimate yet: a valid answer with nulls.
-    let st = get_json(addr, "/state");
+    let st = get_json(&at, "/state");
     assert!(st["estimate"].is_null() && st["points_m"].is_null(), "{st}");
     // Garbage and other methods.
     let mut s = TcpStream::connect(addr).unwrap();
