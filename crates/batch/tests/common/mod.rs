@@ -1,75 +1,12 @@
-//! Helpers shared by the batch integration tests.
-#![allow(dead_code, clippy::unwrap_used)]
-
-use std::path::{Path, PathBuf};
+//! Helpers shared by the batch integration tests (paths, temporary folders and bitwise comparisons come
+//! from kinefuse-test-support).
+#![allow(dead_code, unused_imports, clippy::unwrap_used)]
 
 pub mod kuka;
 
-/// The repository root (`config/`, `data/`).
-pub fn repo(rel: &str) -> PathBuf {
-    let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../..")).join(rel);
-    assert!(p.exists(), "repository file {} is missing", p.display());
-    p
-}
-
-/// The bundled datasets: `<repo>/data`, or the folder named by `KINEFUSE_DATA_DIR` (another copy of the
-/// same layout, data/README.md).
-pub fn data_dir() -> PathBuf {
-    std::env::var_os("KINEFUSE_DATA_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data")).to_path_buf())
-}
-
-/// A file of the bundled datasets, `data_dir()/<rel>` (e.g. `tcma/models/pendulum.urdf`). Panics (a test
-/// failure, never a skip) when it is missing.
-pub fn data(rel: &str) -> PathBuf {
-    let p = data_dir().join(rel);
-    assert!(p.exists(), "data file {} is missing (see data/README.md)", p.display());
-    p
-}
-
-/// A fresh, empty temporary folder unique to this process and test, removed when dropped.
-#[derive(Debug)]
-pub struct TempDir(PathBuf);
-
-impl TempDir {
-    pub fn new(test: &str) -> Self {
-        let d = std::env::temp_dir().join(format!("kinefuse-batch-{}-{test}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        TempDir(d)
-    }
-
-    /// Writes `text` to `name` inside the folder and returns its path.
-    pub fn write(&self, name: &str, text: &str) -> PathBuf {
-        let p = self.0.join(name);
-        std::fs::write(&p, text).unwrap();
-        p
-    }
-}
-
-impl std::ops::Deref for TempDir {
-    type Target = Path;
-    fn deref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-/// A TOML string literal of a path (forward slashes are fine on every platform we run on).
-pub fn toml_path(p: &Path) -> String {
-    format!("{:?}", p.display().to_string())
-}
-
-/// Bitwise equality of two float slices.
-pub fn same_bits(a: &[f64], b: &[f64]) -> bool {
-    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
-}
+pub use kinefuse_test_support::bits::same_bits;
+pub use kinefuse_test_support::paths::toml_path;
+pub use kinefuse_test_support::{TempDir, data, data_dir, repo};
 
 /// Smooth joint torques for the TCMA pendulum's three joints, N m.
 pub fn pendulum_torque(t: f64) -> Vec<f64> {
