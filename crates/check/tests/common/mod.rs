@@ -1,65 +1,10 @@
 //! Helpers shared by the check tests: the bundled data, doctored copies in a temporary folder.
-#![allow(dead_code, clippy::unwrap_used)]
+#![allow(dead_code, unused_imports, clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
 
 use kinefuse_check::{DataArgs, Report, Severity};
-
-/// The repository root (`config/`, `data/`).
-pub fn repo(rel: &str) -> PathBuf {
-    let p = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../..")).join(rel);
-    assert!(p.exists(), "repository file {} is missing", p.display());
-    p
-}
-
-/// The bundled datasets: `<repo>/data`, or the folder named by `KINEFUSE_DATA_DIR` (another copy of the
-/// same layout, data/README.md).
-pub fn data_dir() -> PathBuf {
-    std::env::var_os("KINEFUSE_DATA_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../data")).to_path_buf())
-}
-
-/// A file of the bundled datasets, `data_dir()/<rel>`. Panics (a test failure, never a skip) when it is
-/// missing.
-pub fn data(rel: &str) -> PathBuf {
-    let p = data_dir().join(rel);
-    assert!(p.exists(), "data file {} is missing (see data/README.md)", p.display());
-    p
-}
-
-/// A fresh, empty temporary folder unique to this process and test, removed when dropped.
-#[derive(Debug)]
-pub struct TempDir(PathBuf);
-
-impl TempDir {
-    pub fn new(test: &str) -> Self {
-        let d = std::env::temp_dir().join(format!("kinefuse-check-{}-{test}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        TempDir(d)
-    }
-
-    /// Writes `text` to `name` inside the folder and returns its path.
-    pub fn write(&self, name: &str, text: &str) -> PathBuf {
-        let p = self.0.join(name);
-        std::fs::write(&p, text).unwrap();
-        p
-    }
-}
-
-impl std::ops::Deref for TempDir {
-    type Target = Path;
-    fn deref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
+pub use kinefuse_test_support::{TempDir, data, data_dir, repo};
 
 /// A shipped config copied into `dir` with its relative paths made absolute (so that it still finds the
 /// model and data) and the text replacements `edits` applied (each must match).
