@@ -99,8 +99,9 @@ impl Table {
 
 /// Reads a comma-separated table with a header row of column names.
 ///
-/// * Fields are trimmed; an empty field is a missing value (`NaN`); `nan`/`NaN`/`inf` are
-///   accepted. Header names may be wrapped in double quotes (quoted commas are not supported).
+/// * Fields are split by the `csv` crate (a field in double quotes may hold commas) and trimmed; an empty
+///   field is a missing value (`NaN`); `nan`/`NaN`/`inf` are accepted. One record per line (a quoted
+///   field cannot span lines).
 /// * Every row must have exactly as many fields as the header, otherwise the error names the
 ///   1-based line; a field that is not a number names the line and the column.
 /// * A last line without newline that is shorter than the header is reported as a truncated file.
@@ -112,35 +113,23 @@ pub fn read_csv_table(path: &Path) -> Result<Table, IoError> {
 }
 
 pub(crate) fn parse_csv_table(text: &str, path: &Path) -> Result<Table, IoError> {
-    let mut it = lines(text);
-    let header = loop {
-        match it.next() {
-            None => {
-                return Err(IoError::format(
-                    path,
-                    None,
-                    "empty file: expected a header row of comma-separated column names",
-                ));
-            }
-            Some(l) if l.is_blank() => continue,
-            Some(l) => break l,
-        }
+    let mut records = csv_records(text);
+    let Some((_, header)) = records.next() else {
+        return Err(IoError::format(path, None, "empty file: expected a header row of comma-separated column names"));
     };
-    let names: Vec<String> = header.text.split(',').map(header_name).collect();
+    let names: Vec<String> = header.iter().map(str::to_string).collect();
     let n = names.len();
+    let last_line = lines(text).last().map(|l| (l.no, l.terminated));
     let mut columns: Vec<Vec<f64>> = vec![Vec::new(); n];
     let mut blanks = BlankLines::default();
-
-    for l in it {
-        if l.is_blank() {
-            blanks.push(l.no);
+    for (no, record) in records {
+        if record.len() == 1 && record[0].is_empty() {
+            blanks.push(no);
             continue;
         }
         for b in blanks.take() {
             if n == 1 {
-                if let Some(c) = columns.first_mut() {
-                    c.push(f64::NAN);
-                }
+                columns[0].push(f64::NAN);
             } else {
                 return Err(IoError::format(
                     path,
@@ -149,24 +138,39 @@ pub(crate) fn parse_csv_table(text: &str, path: &Path) -> Result<Table, IoError>
                 ));
             }
         }
-        let count = l.text.bytes().filter(|&b| b == b',').count() + 1;
-        if count != n {
-            return Err(field_count_error(path, &l, n, count, &names));
+        if record.len() != n {
+            let terminated = last_line.is_none_or(|(last, t)| last != no || t);
+            return Err(field_count_error(path, no, terminated, n, record.len(), &names));
         }
-        for ((field, col), name) in l.text.split(',').zip(columns.iter_mut()).zip(&names) {
-            let v = parse_number(field).ok_or_else(|| IoError::value(path, Some(l.no), name, "a number", field))?;
+        for ((field, col), name) in record.iter().zip(columns.iter_mut()).zip(&names) {
+            let v = parse_number(field).ok_or_else(|| IoError::value(path, Some(no), name, "a number", field))?;
             col.push(v);
         }
     }
     Ok(Table { names, columns, source: path.to_path_buf() })
 }
 
-fn header_name(raw: &str) -> String {
-    let t = raw.trim();
-    t.strip_prefix('"').and_then(|s| s.strip_suffix('"')).unwrap_or(t).to_string()
+/// The records of `text` with their 1-based line numbers, split by the `csv` crate (RFC 4180 quoting:
+/// a quoted field may hold commas; fields trimmed). Lines that are empty or only blanks come out as one
+/// empty field, so that the caller sees them (the crate itself skips empty lines).
+fn csv_records(text: &str) -> impl Iterator<Item = (usize, csv::StringRecord)> + '_ {
+    lines(text).filter_map(|l| {
+        if l.is_blank() {
+            return Some((l.no, csv::StringRecord::from(vec![""])));
+        }
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .trim(csv::Trim::All)
+            .buffer_capacity(l.text.len() + 1)
+            .from_reader(l.text.as_bytes());
+        // A line of text always yields one record (a reader error on an in-memory &str cannot happen;
+        // a malformed quote is read leniently, as the crate does).
+        reader.records().next().and_then(Result::ok).map(|r| (l.no, r))
+    })
 }
 
-fn field_count_error(path: &Path, l: &crate::text::Line<'_>, n: usize, count: usize, names: &[String]) -> IoError {
+fn field_count_error(path: &Path, no: usize, terminated: bool, n: usize, count: usize, names: &[String]) -> IoError {
     let detail = if count < n {
         match names.get(count) {
             Some(first_missing) => format!(" (no value for column `{first_missing}` and after)"),
@@ -178,14 +182,14 @@ fn field_count_error(path: &Path, l: &crate::text::Line<'_>, n: usize, count: us
             None => String::new(),
         }
     };
-    if !l.terminated && count < n {
+    if !terminated && count < n {
         IoError::format(
             path,
-            Some(l.no),
+            Some(no),
             format!("file ends in the middle of a row (truncated?): expected {n} fields, found {count}{detail}"),
         )
     } else {
-        IoError::format(path, Some(l.no), format!("expected {n} fields, found {count}{detail}"))
+        IoError::format(path, Some(no), format!("expected {n} fields, found {count}{detail}"))
     }
 }
 
@@ -224,6 +228,20 @@ mod tests {
 
     fn parse(s: &str) -> Result<Table, IoError> {
         parse_csv_table(s, Path::new("x.csv"))
+    }
+
+    /// Quoting as the `csv` crate reads it: a quoted header may hold a comma, a quoted number is a number,
+    /// and the field count of a row counts quoted commas as part of their field.
+    #[test]
+    fn quoted_fields_may_hold_commas() {
+        let t = parse("time_s,\"q1, deg\",\"tau\"\n0,\"1.5\",2\n0.01, 2 ,\"\"\n").unwrap();
+        assert_eq!(t.names, ["time_s", "q1, deg", "tau"]);
+        assert_eq!(t.column("q1, deg").unwrap(), [1.5, 2.0]);
+        assert!(t.column("tau").unwrap()[1].is_nan());
+        let e = parse("time_s,\"a,b\"\n0,1,2\n").unwrap_err().to_string();
+        assert!(e.contains("x.csv:2:") && e.contains("expected 2 fields, found 3"), "{e}");
+        let e = parse("time_s,a\n0,\"x,y\"\n").unwrap_err().to_string();
+        assert!(e.contains("x.csv:2") && e.contains("x,y"), "{e}");
     }
 
     #[test]
