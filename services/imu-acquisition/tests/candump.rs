@@ -67,7 +67,7 @@ fn candump_log_of_the_bundled_trial_is_published_within_can_quantisation() {
     )
     .unwrap();
     let cfg = PipelineConfig::load(&cfg_path).unwrap();
-    let probe = common::Probe::new(&cfg);
+    let probe = common::subscribe(&cfg);
     let run_cfg = cfg.clone();
     let opts = Options {
         subscriber_timeout: Duration::from_secs(10),
@@ -81,7 +81,7 @@ fn candump_log_of_the_bundled_trial_is_published_within_can_quantisation() {
 
     let n = rec.n_samples();
     let want = 4 * n - 1;
-    assert_eq!(r.samples.len(), want, "{stats}");
+    assert_eq!(r.items.len(), want, "{stats}");
     common::assert_end_of_stream(&r, want as u64);
     // Paced on the log's receive times: ~8 s of log at 40× ≥ 0.19 s.
     let span = rec.time_s[n - 1] - rec.time_s[0];
@@ -89,7 +89,7 @@ fn candump_log_of_the_bundled_trial_is_published_within_can_quantisation() {
 
     let mut seen = HashMap::new();
     let (g_lsb, a_lsb) = (2f64.powi(-9), 2f64.powi(-8));
-    for (j, s) in r.samples.iter().enumerate() {
+    for (j, s) in r.items.iter().enumerate() {
         assert_eq!(s.sequence, j as u64);
         let k = names.iter().position(|m| m == s.sensor.as_str()).expect("a configured node");
         let i = usize::try_from(s.epoch).unwrap();

@@ -56,7 +56,7 @@ fn candump_config(dir: &Path, test: &str, file: &str, extra: &str) -> PipelineCo
 
 /// Runs imu-acquisition on `cfg` in a thread and collects what it publishes.
 fn collect(cfg: &PipelineConfig) -> (common::Received, RunStats) {
-    let probe = common::Probe::new(cfg);
+    let probe = common::subscribe(cfg);
     let run_cfg = cfg.clone();
     let runner = std::thread::spawn(move || run_with(&run_cfg, &opts(), &|| false));
     let r = probe.receive(|_| {}, || runner.is_finished());
@@ -133,7 +133,7 @@ fn fifo_stream_of_the_shipped_capture_publishes_what_the_file_replay_does() {
     let file_cfg = candump_config(&dir, "can-fifo-file", &capture.display().to_string(), "");
     let (file, file_stats) = collect(&file_cfg);
     let n = 4 * read_imu_csv(&common::bundled("imu.csv")).unwrap().n_samples();
-    assert_eq!(file.samples.len(), n, "{file_stats}");
+    assert_eq!(file.items.len(), n, "{file_stats}");
 
     let fifo = dir.join("bus.fifo");
     mkfifo(&fifo);
@@ -142,7 +142,7 @@ fn fifo_stream_of_the_shipped_capture_publishes_what_the_file_replay_does() {
     let (live, stats) = collect(&live_cfg);
     let wrote = writer.join().unwrap();
 
-    assert_same_samples(&live.samples, &file.samples);
+    assert_same_samples(&live.items, &file.items);
     common::assert_end_of_stream(&live, n as u64);
     assert!(stats.source.starts_with("candump stream"), "{}", stats.source);
     let report = stats.source_report.clone().unwrap();
@@ -151,12 +151,12 @@ fn fifo_stream_of_the_shipped_capture_publishes_what_the_file_replay_does() {
     // Stamped on arrival: the host stamps follow the writer (the capture's span / SPEED), not a replay pacing.
     let span_s = 1023.0 / 128.0 / SPEED;
     let host = |s: &ImuSample| s.host_receive_ns as f64 * 1e-9;
-    let stamped = host(&live.samples[n - 1]) - host(&live.samples[0]);
+    let stamped = host(&live.items[n - 1]) - host(&live.items[0]);
     assert!(
         stamped >= 0.9 * span_s && stamped <= wrote.as_secs_f64() + 0.1,
         "stamps span {stamped} s, wrote {wrote:?}"
     );
-    assert!(live.samples.windows(2).all(|w| w[1].host_receive_ns >= w[0].host_receive_ns - 2_000_000));
+    assert!(live.items.windows(2).all(|w| w[1].host_receive_ns >= w[0].host_receive_ns - 2_000_000));
 }
 
 #[test]
@@ -166,7 +166,7 @@ fn standard_input_is_read_until_the_writer_closes_it() {
     let text = std::fs::read_to_string(shipped_capture()).unwrap();
     // The first 128 rows (1 s), at the capture's own rate.
     let lines: Vec<String> = text.lines().take(1 + 128 * 20).map(str::to_string).collect();
-    let probe = common::Probe::new(&cfg);
+    let probe = common::subscribe(&cfg);
     let mut child = Command::new(env!("CARGO_BIN_EXE_kinefuse-imu-acquisition"))
         .arg("--pipeline")
         .arg(&cfg.source)
@@ -194,13 +194,13 @@ fn standard_input_is_read_until_the_writer_closes_it() {
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    assert_eq!(r.samples.len(), 4 * 128, "{stderr}");
+    assert_eq!(r.items.len(), 4 * 128, "{stderr}");
     common::assert_end_of_stream(&r, 4 * 128);
     assert!(stderr.contains("candump stream standard input") && stderr.contains("closed: end of stream"), "{stderr}");
     // time-base = "host": time_s is host monotonic time through each node's clock fit, so it lies within a few
     // ms of the arrival stamp (the device clock starts at 0.0075 s); a reader descheduled under load only
     // delays some arrivals.
-    let mut lags: Vec<f64> = r.samples[40..].iter().map(|s| s.host_receive_ns as f64 * 1e-9 - s.time_s).collect();
+    let mut lags: Vec<f64> = r.items[40..].iter().map(|s| s.host_receive_ns as f64 * 1e-9 - s.time_s).collect();
     lags.sort_by(f64::total_cmp);
     let (median, worst) = (lags[lags.len() / 2], lags[0].abs().max(lags[lags.len() - 1].abs()));
     assert!(median.abs() < 0.02 && worst < 0.25, "arrival − time_s: median {median} s, worst {worst} s");

@@ -134,7 +134,7 @@ fn estimates_from_three_xbus_ptys_match_the_file_replay() {
     )
     .unwrap();
     let cfg = PipelineConfig::load(&cfg_path).unwrap();
-    let probe = common::Probe::new(&cfg);
+    let probe = common::subscribe(&cfg);
     let run_cfg = cfg.clone();
     let opts = Options {
         subscriber_timeout: Duration::from_secs(10),
@@ -157,11 +157,11 @@ fn estimates_from_three_xbus_ptys_match_the_file_replay() {
     }
     let stats = runner.join().unwrap().unwrap();
     drop(slaves);
-    assert_eq!(r.samples.len(), 3 * n, "{stats}");
+    assert_eq!(r.items.len(), 3 * n, "{stats}");
     common::assert_end_of_stream(&r, 3 * n as u64);
 
     let wire_csv = dir.join("imu-from-pty.csv");
-    assert_eq!(write_wide_csv(&wire_csv, &r.samples), n);
+    assert_eq!(write_wide_csv(&wire_csv, &r.items), n);
     let config = imu_only_config(&dir);
     let a = run_estimator(&config, &common::bundled("imu.csv"));
     let b = run_estimator(&config, &wire_csv);

@@ -5,8 +5,7 @@
 mod common;
 
 use std::process::{Command, Stdio};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -20,22 +19,10 @@ fn quick() -> Options {
 /// Subscribes, runs the library on a thread (the bus is created inside it: ports are `!Send`), collects.
 /// `stop_after`: raise the stop flag once that many samples have arrived.
 fn replay(cfg: &PipelineConfig, stop_after: Option<usize>) -> (Received, RunStats) {
-    let probe = Probe::new(cfg);
-    let stop = Arc::new(AtomicBool::new(false));
-    let handle = {
-        let (cfg, stop) = (cfg.clone(), Arc::clone(&stop));
-        std::thread::spawn(move || run_with(&cfg, &quick(), &|| stop.load(Ordering::SeqCst)))
-    };
-    let received = probe.receive(
-        |n| {
-            if stop_after.is_some_and(|m| n >= m) {
-                stop.store(true, Ordering::SeqCst);
-            }
-        },
-        || handle.is_finished(),
-    );
-    let stats = handle.join().unwrap().unwrap();
-    (received, stats)
+    let cfg = cfg.clone();
+    let (received, stats) =
+        subscribe(&cfg).receive_from(stop_after, move |stop| run_with(&cfg, &quick(), &|| stop.load(Ordering::SeqCst)));
+    (received, stats.unwrap())
 }
 
 #[test]
@@ -48,8 +35,8 @@ fn bundled_csv_is_published_completely_and_bit_for_bit() {
     assert_eq!((rec.n_samples(), rec.imus.len()), (1024, 4));
 
     let (r, stats) = replay(&cfg, None);
-    assert_eq!(r.samples.len(), 1024 * 4);
-    assert_matches_recording(&r.samples, &rec);
+    assert_eq!(r.items.len(), 1024 * 4);
+    assert_matches_recording(&r.items, &rec);
     assert_end_of_stream(&r, 4096);
     assert_eq!((stats.rows, stats.samples, stats.sensors, stats.stopped), (1024, 4096, Some(4), false));
     assert_eq!(stats.short_deliveries, 0, "{stats}");
@@ -67,12 +54,12 @@ fn nan_passes_through_with_invalid_bits() {
     let rec = kinefuse_io::read_imu_csv(&file).unwrap();
 
     let (r, stats) = replay(&cfg, None);
-    assert_matches_recording(&r.samples, &rec);
+    assert_matches_recording(&r.items, &rec);
     let flagged: Vec<(u64, &str, u32)> =
-        r.samples.iter().filter(|s| s.status != 0).map(|s| (s.epoch, s.sensor.as_str(), s.status)).collect();
+        r.items.iter().filter(|s| s.status != 0).map(|s| (s.epoch, s.sensor.as_str(), s.status)).collect();
     use kinefuse_msgs::imu_status::{ACCEL_INVALID, GYRO_INVALID};
     assert_eq!(flagged, vec![(7, "a", GYRO_INVALID), (7, "b", ACCEL_INVALID)]);
-    assert!(r.samples[14].gyro_radps[1].is_nan() && r.samples[15].specific_force_mps2[2].is_nan());
+    assert!(r.items[14].gyro_radps[1].is_nan() && r.items[15].specific_force_mps2[2].is_nan());
     assert_end_of_stream(&r, 100);
     assert_eq!(stats.samples, 100);
 }
@@ -100,8 +87,8 @@ fn opensense_gyro_and_accel_pair_is_replayed() {
     assert_eq!(rec.names(), ["link1_imu", "link2_imu"]);
 
     let (r, _) = replay(&cfg, None);
-    assert_matches_recording(&r.samples, &rec);
-    assert_eq!(r.samples[9].status, kinefuse_msgs::imu_status::ACCEL_INVALID);
+    assert_matches_recording(&r.items, &rec);
+    assert_eq!(r.items[9].status, kinefuse_msgs::imu_status::ACCEL_INVALID);
     assert_end_of_stream(&r, 60);
 }
 
@@ -115,9 +102,9 @@ fn realtime_replay_takes_at_least_the_recording_span() {
     let rec = kinefuse_io::read_imu_csv(&file).unwrap();
 
     let (r, stats) = replay(&cfg, None);
-    assert_matches_recording(&r.samples, &rec);
+    assert_matches_recording(&r.items, &rec);
     assert_end_of_stream(&r, 40);
-    let span_s = (r.samples[39].host_receive_ns - r.samples[0].host_receive_ns) as f64 * 1e-9;
+    let span_s = (r.items[39].host_receive_ns - r.items[0].host_receive_ns) as f64 * 1e-9;
     // Lower bounds only (a loaded machine may be slower, never faster); 1 ms slack for the stamping.
     assert!(span_s >= 0.189, "first to last sample took {span_s} s, expected ≥ 0.19 s");
     assert!(stats.duration >= Duration::from_millis(189), "{stats}");
@@ -133,8 +120,8 @@ fn speed_factor_paces_at_that_multiple_of_the_recording_rate() {
     let rec = kinefuse_io::read_imu_csv(&file).unwrap();
 
     let (r, _) = replay(&cfg, None);
-    assert_matches_recording(&r.samples, &rec);
-    let span_s = (r.samples[81].host_receive_ns - r.samples[0].host_receive_ns) as f64 * 1e-9;
+    assert_matches_recording(&r.items, &rec);
+    let span_s = (r.items[81].host_receive_ns - r.items[0].host_receive_ns) as f64 * 1e-9;
     assert!(span_s >= 0.099, "0.4 s at 4× took {span_s} s, expected ≥ 0.1 s");
 }
 
@@ -151,9 +138,9 @@ fn stop_request_ends_cleanly_with_end_of_stream() {
     assert!(stats.stopped, "{stats}");
     assert!(stats.rows < 1000 && stats.rows >= 4, "{stats}");
     // What was published is a complete prefix of the recording, and END_OF_STREAM says how much.
-    assert_eq!(r.samples.len() as u64, stats.samples);
+    assert_eq!(r.items.len() as u64, stats.samples);
     assert_eq!(stats.samples, stats.rows * 2);
-    assert_matches_recording(&r.samples, &first_rows(&rec, stats.rows as usize));
+    assert_matches_recording(&r.items, &first_rows(&rec, stats.rows as usize));
     assert_end_of_stream(&r, stats.samples);
 }
 
@@ -181,7 +168,7 @@ fn binary_replays_the_bundled_csv() {
     let (path, cfg) = config(&dir, test, &file, "\"as-fast-as-possible\"", 1);
     let rec = kinefuse_io::read_imu_csv(&file).unwrap();
 
-    let probe = Probe::new(&cfg);
+    let probe = subscribe(&cfg);
     let mut child = Command::new(env!("CARGO_BIN_EXE_kinefuse-imu-acquisition"))
         .arg("--pipeline")
         .arg(&path)
@@ -201,7 +188,7 @@ fn binary_replays_the_bundled_csv() {
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    assert_matches_recording(&r.samples, &rec);
+    assert_matches_recording(&r.items, &rec);
     assert_end_of_stream(&r, 4096);
     assert!(stderr.contains("published 4096 samples (1024 rows × 4 IMUs)"), "{stderr}");
 }
@@ -214,7 +201,7 @@ fn binary_stops_cleanly_on_sigterm() {
     let (path, cfg) = config(&dir, test, &file, "\"realtime\"", 1);
     let rec = kinefuse_io::read_imu_csv(&file).unwrap();
 
-    let probe = Probe::new(&cfg);
+    let probe = subscribe(&cfg);
     let mut child = Command::new(env!("CARGO_BIN_EXE_kinefuse-imu-acquisition"))
         .arg("--pipeline")
         .arg(&path)
@@ -245,8 +232,8 @@ fn binary_stops_cleanly_on_sigterm() {
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("stopped on request after"), "{stderr}");
     // Whole epochs only: a prefix of the recording, announced by END_OF_STREAM.
-    let n = r.samples.len();
+    let n = r.items.len();
     assert!((20..4096).contains(&n) && n.is_multiple_of(4), "{n} samples");
-    assert_matches_recording(&r.samples, &first_rows(&rec, n / 4));
+    assert_matches_recording(&r.items, &first_rows(&rec, n / 4));
     assert_end_of_stream(&r, n as u64);
 }

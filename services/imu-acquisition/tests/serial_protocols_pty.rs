@@ -175,8 +175,8 @@ fn full_text_run_over_a_pty_publishes_every_good_line() {
     );
 
     let want = good_rows(&rows);
-    assert_eq!(r.samples.len(), want.len(), "{stats}");
-    for (j, (s, (i, row))) in r.samples.iter().zip(&want).enumerate() {
+    assert_eq!(r.items.len(), want.len(), "{stats}");
+    for (j, (s, (i, row))) in r.items.iter().zip(&want).enumerate() {
         assert_eq!(s.sequence, j as u64);
         assert_eq!(s.sensor.as_str(), "imu_middle");
         assert_eq!(s.device_time_ns, i64::from(micros(row.t)) * 1000, "row {i}: the time column");

@@ -113,8 +113,8 @@ fn full_run_over_a_pty_publishes_every_good_frame() {
         stream(&rows),
     );
 
-    assert_eq!(r.samples.len(), ROWS - 1, "{stats}");
-    for (j, s) in r.samples.iter().enumerate() {
+    assert_eq!(r.items.len(), ROWS - 1, "{stats}");
+    for (j, s) in r.items.iter().enumerate() {
         assert_eq!(s.sequence, j as u64);
         let i = usize::try_from(s.epoch).unwrap();
         assert_eq!(i, if j < BAD { j } else { j + 1 });

@@ -106,7 +106,7 @@ pub fn run_over_pty(
     let text = format!("prefix = \"{}\"\nmode = \"lossless\"\n\n[imu]\n{}", super::prefix(test), imu_section(&path));
     std::fs::write(&cfg_path, text).unwrap();
     let cfg = kinefuse_pipeline::config::PipelineConfig::load(&cfg_path).unwrap();
-    let probe = super::Probe::new(&cfg);
+    let probe = super::subscribe(&cfg);
     let opts = kinefuse_imu_acquisition::Options {
         subscriber_timeout: Duration::from_secs(10),
         linger: Duration::from_secs(2),
