@@ -173,7 +173,7 @@ fn pipeline_with_a_natnet_source_publishes_the_stream() {
     );
     std::fs::write(&path, text).unwrap();
     let cfg = PipelineConfig::load(&path).unwrap();
-    let probe = Probe::new(&cfg);
+    let probe = subscribe(&cfg);
     let handle = {
         let cfg = cfg.clone();
         std::thread::spawn(move || {
@@ -184,8 +184,8 @@ fn pipeline_with_a_natnet_source_publishes_the_stream() {
     let stats = handle.join().unwrap().unwrap();
     assert_eq!(stats.frames, 200);
     assert_eq!(stats.occluded, 11);
-    assert_eq!(r.frames.len(), 200);
-    for (i, (h, m)) in r.frames.iter().enumerate() {
+    assert_eq!(r.items.len(), 200);
+    for (i, (h, m)) in r.items.iter().enumerate() {
         assert_eq!((h.sequence, h.frame_number, h.time_s), (i as u64, t.frame[i], t.time_s[i]));
         assert_eq!(m[0].name.as_str(), "StaticO");
         assert_eq!(m[3].valid, u32::from(!(10..20).contains(&i)));

@@ -179,7 +179,7 @@ fn pipeline_with_a_qtm_source_publishes_the_stream() {
     );
     std::fs::write(&path, text).unwrap();
     let cfg = PipelineConfig::load(&path).unwrap();
-    let probe = Probe::new(&cfg);
+    let probe = subscribe(&cfg);
     let handle = {
         let cfg = cfg.clone();
         std::thread::spawn(move || {
@@ -190,8 +190,8 @@ fn pipeline_with_a_qtm_source_publishes_the_stream() {
     let stats = handle.join().unwrap().unwrap();
     assert_eq!(stats.frames, 30);
     assert_eq!(stats.source, format!("QTM 127.0.0.1:{}", server.addr().port()));
-    assert_eq!(r.frames.len(), 30);
-    for (i, (h, m)) in r.frames.iter().enumerate() {
+    assert_eq!(r.items.len(), 30);
+    for (i, (h, m)) in r.items.iter().enumerate() {
         assert_eq!((h.sequence, h.frame_number), (i as u64, t.frame[i]));
         assert_eq!(m[0].name.as_str(), "A");
     }

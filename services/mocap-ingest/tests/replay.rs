@@ -5,8 +5,7 @@
 mod common;
 
 use std::process::{Command, Stdio};
-use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -19,21 +18,10 @@ fn quick() -> Options {
 
 /// Subscribes, runs the library on a thread (bus created inside it: ports are `!Send`), collects.
 fn replay(cfg: &PipelineConfig, stop_after: Option<usize>) -> (Received, RunStats) {
-    let probe = Probe::new(cfg);
-    let stop = Arc::new(AtomicBool::new(false));
-    let handle = {
-        let (cfg, stop) = (cfg.clone(), Arc::clone(&stop));
-        std::thread::spawn(move || run_with(&cfg, &quick(), &|| stop.load(Ordering::SeqCst)))
-    };
-    let received = probe.receive(
-        |n| {
-            if stop_after.is_some_and(|m| n >= m) {
-                stop.store(true, Ordering::SeqCst);
-            }
-        },
-        || handle.is_finished(),
-    );
-    (received, handle.join().unwrap().unwrap())
+    let cfg = cfg.clone();
+    let (received, stats) =
+        subscribe(&cfg).receive_from(stop_after, move |stop| run_with(&cfg, &quick(), &|| stop.load(Ordering::SeqCst)));
+    (received, stats.unwrap())
 }
 
 #[test]
@@ -46,8 +34,8 @@ fn bundled_trc_is_published_completely_and_bit_for_bit() {
     assert_eq!((trial.n_frames(), trial.marker_names.len()), (3201, 22));
 
     let (r, stats) = replay(&cfg, None);
-    assert_eq!(r.frames.len(), 3201);
-    assert_matches_trial(&r.frames, &trial);
+    assert_eq!(r.items.len(), 3201);
+    assert_matches_trial(&r.items, &trial);
     assert_end_of_stream(&r, 3201);
 
     // Lower5 is occluded in part of the trial: those frames arrive with NaN and valid = 0.
@@ -55,11 +43,11 @@ fn bundled_trc_is_published_completely_and_bit_for_bit() {
     let occluded: Vec<usize> = (0..3201).filter(|&i| trial.positions_m[i][k].iter().any(|c| c.is_nan())).collect();
     assert!(!occluded.is_empty() && occluded.len() == trial.missing_frames(k));
     for &i in &occluded {
-        let m = r.frames[i].1[k];
+        let m = r.items[i].1[k];
         assert_eq!((m.name.as_str(), m.valid), ("Lower5", 0), "frame {i}");
         assert!(m.position_m.iter().all(|c| c.is_nan()), "frame {i}: {:?}", m.position_m);
     }
-    let invalid = r.frames.iter().flat_map(|(_, ms)| ms).filter(|m| m.valid == 0).count() as u64;
+    let invalid = r.items.iter().flat_map(|(_, ms)| ms).filter(|m| m.valid == 0).count() as u64;
     assert!(invalid >= occluded.len() as u64);
     assert_eq!(
         (stats.frames, stats.markers, stats.occluded, stats.stopped, stats.short_deliveries),
@@ -79,10 +67,10 @@ fn realtime_replay_takes_at_least_the_recording_span() {
     let trial = kinefuse_io::read_trc(&file).unwrap();
 
     let (r, stats) = replay(&cfg, None);
-    assert_matches_trial(&r.frames, &trial);
-    assert_eq!(r.frames[3].1[1].valid, 0);
+    assert_matches_trial(&r.items, &trial);
+    assert_eq!(r.items[3].1[1].valid, 0);
     assert_end_of_stream(&r, 20);
-    let span_s = (r.frames[19].0.host_receive_ns - r.frames[0].0.host_receive_ns) as f64 * 1e-9;
+    let span_s = (r.items[19].0.host_receive_ns - r.items[0].0.host_receive_ns) as f64 * 1e-9;
     // Lower bounds only; 1 ms slack for the stamping.
     assert!(span_s >= 0.189, "first to last frame took {span_s} s, expected ≥ 0.19 s");
     assert!(stats.duration >= Duration::from_millis(189), "{stats}");
@@ -98,8 +86,8 @@ fn speed_factor_paces_at_that_multiple_of_the_recording_rate() {
     let trial = kinefuse_io::read_trc(&file).unwrap();
 
     let (r, _) = replay(&cfg, None);
-    assert_matches_trial(&r.frames, &trial);
-    let span_s = (r.frames[40].0.host_receive_ns - r.frames[0].0.host_receive_ns) as f64 * 1e-9;
+    assert_matches_trial(&r.items, &trial);
+    let span_s = (r.items[40].0.host_receive_ns - r.items[0].0.host_receive_ns) as f64 * 1e-9;
     assert!(span_s >= 0.099, "0.4 s at 4× took {span_s} s, expected ≥ 0.1 s");
 }
 
@@ -114,7 +102,7 @@ fn stop_request_ends_cleanly_with_end_of_stream() {
 
     let (r, stats) = replay(&cfg, Some(5));
     assert!(stats.stopped && stats.frames >= 5 && stats.frames < 1000, "{stats}");
-    assert_matches_trial(&r.frames, &first_frames(&trial, stats.frames as usize));
+    assert_matches_trial(&r.items, &first_frames(&trial, stats.frames as usize));
     assert_end_of_stream(&r, stats.frames);
 }
 
@@ -127,7 +115,7 @@ fn binary_replays_the_bundled_trc_and_stops_on_sigint() {
 
     // Complete replay.
     let (path, cfg) = config(&dir, test, &file, "\"as-fast-as-possible\"", 1);
-    let probe = Probe::new(&cfg);
+    let probe = subscribe(&cfg);
     let mut child = Command::new(env!("CARGO_BIN_EXE_kinefuse-mocap-ingest"))
         .arg("--pipeline")
         .arg(&path)
@@ -138,14 +126,14 @@ fn binary_replays_the_bundled_trc_and_stops_on_sigint() {
     let out = wait_for_exit(child);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
-    assert_matches_trial(&r.frames, &trial);
+    assert_matches_trial(&r.items, &trial);
     assert_end_of_stream(&r, 3201);
     assert!(stderr.contains("published 3201 frames (22 markers"), "{stderr}");
 
     // Realtime replay (8 s) interrupted by SIGINT: a clean stop, END_OF_STREAM, exit code 0.
     let test = "binary_sigint";
     let (path, cfg) = config(&dir, test, &file, "\"realtime\"", 1);
-    let probe = Probe::new(&cfg);
+    let probe = subscribe(&cfg);
     let mut child = Command::new(env!("CARGO_BIN_EXE_kinefuse-mocap-ingest"))
         .arg("--pipeline")
         .arg(&path)
@@ -167,9 +155,9 @@ fn binary_replays_the_bundled_trc_and_stops_on_sigint() {
     assert!(signalled);
     assert!(out.status.success(), "{stderr}");
     assert!(stderr.contains("stopped on request after"), "{stderr}");
-    assert!(r.frames.len() >= 10 && r.frames.len() < 3201);
-    assert_matches_trial(&r.frames, &first_frames(&trial, r.frames.len()));
-    assert_end_of_stream(&r, r.frames.len() as u64);
+    assert!(r.items.len() >= 10 && r.items.len() < 3201);
+    assert_matches_trial(&r.items, &first_frames(&trial, r.items.len()));
+    assert_end_of_stream(&r, r.items.len() as u64);
 }
 
 fn wait_for_exit(mut child: std::process::Child) -> std::process::Output {

@@ -25,7 +25,7 @@ fn restarted_realtime_replay_skips_the_overdue_frames() {
     let resume = dir.join("mocap-ingest.origin");
     std::fs::write(&resume, format!("{origin_ns} 0.0\n")).unwrap();
 
-    let probe = Probe::new(&cfg);
+    let probe = subscribe(&cfg);
     let mut child = Command::new(env!("CARGO_BIN_EXE_kinefuse-mocap-ingest"))
         .arg("--pipeline")
         .arg(&path)
@@ -38,17 +38,17 @@ fn restarted_realtime_replay_skips_the_overdue_frames() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
 
-    let n = r.frames.len();
+    let n = r.items.len();
     let skipped = 300 - n;
     assert!((100..300).contains(&skipped), "{skipped} skipped\n{stderr}");
     assert!(stderr.contains(&format!("resumed after a restart, {skipped} frames skipped")), "{stderr}");
     // What is published is the recording after the restart, unchanged, in order, with sequence numbers
     // from 0. On a loaded machine a frame can also fall overdue later and be skipped then (counted in the
     // same total), so the published frames are increasing but not necessarily contiguous.
-    let first = r.frames[0].0;
+    let first = r.items[0].0;
     assert!(first.time_s >= 1.0, "{first:?}");
     let mut last_k = None;
-    for (i, (h, ms)) in r.frames.iter().enumerate() {
+    for (i, (h, ms)) in r.items.iter().enumerate() {
         assert_eq!(h.sequence, i as u64);
         let k = trial.frame.iter().position(|f| *f == h.frame_number).unwrap();
         assert!(last_k.is_none_or(|l| k > l), "frame {k} after {last_k:?}");

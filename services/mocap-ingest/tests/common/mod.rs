@@ -1,70 +1,58 @@
 //! Helpers of the mocap-ingest tests: unique prefixes and scratch folders, pipeline configs, and a probe
-//! that subscribes (before the publisher starts) and collects every frame until END_OF_STREAM.
-#![allow(clippy::unwrap_used, dead_code)]
+//! of `mocap` that subscribes (before the publisher starts) and collects every frame until END_OF_STREAM
+//! (the generic parts are kinefuse-test-support's).
+#![allow(clippy::unwrap_used, dead_code, unused_imports)]
 
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
 
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
 use kinefuse_io::MarkerTrial;
-use kinefuse_msgs::{Marker, MarkerFrameHeader, SCHEMA_VERSION, StreamEvent, stream_event, topic};
-use kinefuse_pipeline::bus::{Bus, Ipc};
+use kinefuse_msgs::{Marker, MarkerFrameHeader, SCHEMA_VERSION, topic};
 use kinefuse_pipeline::config::PipelineConfig;
-use kinefuse_pipeline::ready::{Announcer, now_ns};
+use kinefuse_test_support::TempDir;
+pub use kinefuse_test_support::bits::same3;
+pub use kinefuse_test_support::probe::DEADLINE;
+use kinefuse_test_support::{pipeline, probe};
 
-/// Longest a test waits for END_OF_STREAM.
-pub const DEADLINE: Duration = Duration::from_secs(10);
+/// What a probe received (`items`: the frames, header and markers).
+pub type Received = probe::Received<(MarkerFrameHeader, Vec<Marker>)>;
+/// Subscribers of `mocap` and `events`: [`probe::Probe`].
+pub type Probe = probe::Probe<(MarkerFrameHeader, Vec<Marker>)>;
+
+/// A probe of `mocap`, created before the publisher starts.
+pub fn subscribe(cfg: &PipelineConfig) -> Probe {
+    Probe::new(cfg, topic::MOCAP, |bus| {
+        let frames = bus.slice_subscriber::<Marker, MarkerFrameHeader>(topic::MOCAP).unwrap();
+        Box::new(move |out| {
+            while let Some(s) = frames.receive().unwrap() {
+                out.push((*s.user_header(), s.payload().to_vec()));
+            }
+        })
+    })
+}
 
 /// A bundled file of the TCMA pendulum trial 1.
 pub fn bundled(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../data/tcma/trials/pendulum_T1").join(name)
+    kinefuse_test_support::data_dir().join("tcma/trials/pendulum_T1").join(name)
 }
 
-/// A scratch folder, removed when dropped.
-pub struct Scratch(PathBuf);
-
-impl std::ops::Deref for Scratch {
-    type Target = Path;
-    fn deref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
-/// A fresh scratch folder for `test`.
-pub fn scratch(test: &str) -> Scratch {
-    let d = std::env::temp_dir().join(format!("kinefuse-mocap-ingest-{}-{test}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    Scratch(d)
+/// A fresh scratch folder for `test` (kept if the test panics).
+pub fn scratch(test: &str) -> TempDir {
+    TempDir::new(&format!("mocap-ingest-{test}"))
 }
 
 /// A pipeline prefix unique to this process and test.
 pub fn prefix(test: &str) -> String {
-    format!("kinefuse-test/mocap-ingest-{}-{test}", std::process::id())
+    kinefuse_test_support::prefix(&format!("mocap-ingest-{test}"))
 }
 
 /// The text of a lossless pipeline config replaying `file` (`timing` is a TOML value).
 pub fn config_text(test: &str, file: &Path, timing: &str, wait_for: usize) -> String {
-    format!(
-        "prefix = \"{}\"\nmode = \"lossless\"\n\n[mocap]\nsource = \"replay\"\nfile = '{}'\ntiming = {timing}\n\
-         wait-for-subscribers = {wait_for}\n",
-        prefix(test),
-        file.display()
-    )
+    pipeline::replay_config(&prefix(test), "mocap", file, timing, wait_for)
 }
 
 /// Writes the config to `<dir>/pipeline.toml` and loads it.
 pub fn config(dir: &Path, test: &str, file: &Path, timing: &str, wait_for: usize) -> (PathBuf, PipelineConfig) {
-    let path = dir.join("pipeline.toml");
-    std::fs::write(&path, config_text(test, file, timing, wait_for)).unwrap();
-    (path.clone(), PipelineConfig::load(&path).unwrap())
+    probe::replay_pipeline(dir, &prefix(test), "mocap", file, timing, wait_for)
 }
 
 /// Writes a TRC (mm) with markers `A` and `B`, `frames` frames at `rate_hz`; `B` is occluded in frame
@@ -86,90 +74,6 @@ pub fn write_trc(path: &Path, frames: usize, rate_hz: f64, occluded: Option<usiz
         }
     }
     std::fs::write(path, s).unwrap();
-}
-
-/// What a probe received.
-#[derive(Debug, Default)]
-pub struct Received {
-    pub frames: Vec<(MarkerFrameHeader, Vec<Marker>)>,
-    pub events: Vec<StreamEvent>,
-}
-
-impl Received {
-    /// The END_OF_STREAM events of the `mocap` stream.
-    pub fn ends(&self) -> Vec<StreamEvent> {
-        self.events
-            .iter()
-            .filter(|e| e.kind == stream_event::END_OF_STREAM && e.stream.as_str() == topic::MOCAP)
-            .copied()
-            .collect()
-    }
-}
-
-/// Subscribers of `mocap` and `events`, created before the publisher starts.
-pub struct Probe {
-    bus: Bus,
-    frames: Subscriber<Ipc, [Marker], MarkerFrameHeader>,
-    events: Subscriber<Ipc, StreamEvent, ()>,
-    /// READY for the start-up handshake, as the pipeline's consumers send it.
-    events_out: Publisher<Ipc, StreamEvent, ()>,
-}
-
-impl Probe {
-    pub fn new(cfg: &PipelineConfig) -> Self {
-        let bus = Bus::open("kinefuse-test-probe", &cfg.prefix, cfg.mode, cfg.buffer).unwrap();
-        let events = bus.subscriber::<StreamEvent>(topic::EVENTS).unwrap();
-        let frames = bus.slice_subscriber::<Marker, MarkerFrameHeader>(topic::MOCAP).unwrap();
-        let events_out = bus.publisher::<StreamEvent>(topic::EVENTS).unwrap();
-        Self { bus, frames, events, events_out }
-    }
-
-    fn drain(&self, r: &mut Received) {
-        while let Some(s) = self.frames.receive().unwrap() {
-            r.frames.push((*s.user_header(), s.payload().to_vec()));
-        }
-    }
-
-    fn drain_events(&self, r: &mut Received) {
-        while let Some(e) = self.events.receive().unwrap() {
-            r.events.push(*e.payload());
-        }
-    }
-
-    /// Receives until END_OF_STREAM of `mocap` (or until `finished()`), calling `progress(frames so far)`
-    /// after each batch; drops the subscribers before returning so that the publisher stops lingering.
-    pub fn receive(self, mut progress: impl FnMut(usize), mut finished: impl FnMut() -> bool) -> Received {
-        let mut r = Received::default();
-        let start = Instant::now();
-        let mut announcer = Announcer::new(&[topic::MOCAP]);
-        loop {
-            let pass_ns = now_ns();
-            self.drain(&mut r);
-            if r.frames.is_empty() {
-                announcer.announce(&self.bus, &self.events_out, pass_ns);
-            }
-            progress(r.frames.len());
-            self.drain_events(&mut r);
-            if !r.ends().is_empty() {
-                self.drain(&mut r);
-                break;
-            }
-            if finished() {
-                self.drain(&mut r);
-                self.drain_events(&mut r);
-                break;
-            }
-            assert!(start.elapsed() < DEADLINE, "no END_OF_STREAM within {DEADLINE:?} ({} frames)", r.frames.len());
-            // Only the publisher's notifications wake the probe in practice (no reliance on polling).
-            let _ = self.bus.wait(Duration::from_secs(1)).unwrap();
-        }
-        r
-    }
-}
-
-/// Equal bit for bit (NaN included).
-pub fn same3(a: [f64; 3], b: [f64; 3]) -> bool {
-    a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits())
 }
 
 /// The first `n` frames of a trial.
@@ -207,9 +111,7 @@ pub fn assert_matches_trial(frames: &[(MarkerFrameHeader, Vec<Marker>)], trial: 
 }
 
 /// Exactly one END_OF_STREAM of `mocap`, counting `n` frames.
+#[track_caller]
 pub fn assert_end_of_stream(r: &Received, n: u64) {
-    let ends = r.ends();
-    assert_eq!(ends.len(), 1, "END_OF_STREAM events: {ends:?}");
-    assert_eq!(ends[0].schema_version, SCHEMA_VERSION);
-    assert_eq!((ends[0].count, ends[0].last_sequence), (n, n.saturating_sub(1)), "count, last_sequence");
+    r.assert_end_of_stream(n);
 }
