@@ -17,6 +17,9 @@ use kinefuse_pipeline::config::{Mode, PipelineConfig};
 use kinefuse_recorder::RecorderStats;
 use kinefuse_recorder::foxglove::{self, LinkPoses};
 use kinefuse_recorder::json::StateEstimateJson;
+use kinefuse_test_support::repo_root;
+use kinefuse_test_support::rotation::quaternion_matrix;
+use kinefuse_test_support::wait::wait_until;
 use serde_json::Value;
 
 /// Counts the allocations made per thread, so tests running in parallel do not disturb each other.
@@ -60,10 +63,6 @@ fn allocations() -> u64 {
 const BUFFER: usize = 64;
 const KUKA: &str = "kuka-estimator.toml";
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
 fn out_dir(test: &str) -> PathBuf {
     let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("foxglove-{}-{test}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -72,17 +71,17 @@ fn out_dir(test: &str) -> PathBuf {
 
 /// A pipeline whose only producer is the estimator (config anchored in `config/pipeline/`).
 fn pipeline(test: &str, estimator: &str, recorder: &str) -> PipelineConfig {
-    let prefix = format!("kinefuse-test/foxglove-{}/{test}", std::process::id());
+    let prefix = kinefuse_test_support::prefix(&format!("foxglove-{test}"));
     let text = format!(
         "prefix = \"{prefix}\"\nmode = \"lossless\"\nbuffer = {BUFFER}\n[estimator]\nconfig = \"{estimator}\"\n\
          [recorder]\nflush-interval-s = 0.05\n{recorder}"
     );
-    PipelineConfig::parse(&text, &repo().join("config/pipeline/foxglove-test.toml")).unwrap()
+    PipelineConfig::parse(&text, &repo_root().join("config/pipeline/foxglove-test.toml")).unwrap()
 }
 
 /// The model as the estimator builds it, from the same config (independently of the recorder).
 fn model(estimator: &str) -> Model {
-    let cfg = kinefuse_config::load(repo().join("config/pipeline").join(estimator)).unwrap();
+    let cfg = kinefuse_config::load(repo_root().join("config/pipeline").join(estimator)).unwrap();
     kinefuse_config::build(&cfg, None).unwrap().setup.model
 }
 
@@ -102,17 +101,6 @@ fn estimate(k: u64, n: usize) -> StateEstimate {
         e.tau_nm[j] = 10.0 * x * x;
     }
     e
-}
-
-fn wait_until(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
-    let end = Instant::now() + timeout;
-    while Instant::now() < end {
-        if f() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    f()
 }
 
 /// Runs the recorder on `cfg` while `ests` are published on `estimate`, then END_OF_STREAM.
@@ -172,17 +160,7 @@ fn rotation(q: &Value) -> Mat3 {
     let [x, y, z, w] = ["x", "y", "z", "w"].map(|k| q[k].as_f64().unwrap());
     let n = x * x + y * y + z * z + w * w;
     assert!((n - 1.0).abs() < 1e-12, "quaternion norm² {n}");
-    Mat3::new(
-        1.0 - 2.0 * (y * y + z * z),
-        2.0 * (x * y - z * w),
-        2.0 * (x * z + y * w),
-        2.0 * (x * y + z * w),
-        1.0 - 2.0 * (x * x + z * z),
-        2.0 * (y * z - x * w),
-        2.0 * (x * z - y * w),
-        2.0 * (y * z + x * w),
-        1.0 - 2.0 * (x * x + y * y),
-    )
+    Mat3::from_row_slice(&quaternion_matrix(x, y, z, w))
 }
 
 /// `world_M_child` of every child frame of a `/tf` message, by chaining the transforms up to `world`.

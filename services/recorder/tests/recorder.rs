@@ -18,16 +18,14 @@ use kinefuse_pipeline::config::{Mode, PipelineConfig};
 use kinefuse_recorder::json::{ImuSampleJson, MarkerFrameJson, StateEstimateJson, StreamEventJson};
 use kinefuse_recorder::stats::GapStats;
 use kinefuse_recorder::{EchoEnd, EndReason, RecorderStats};
+use kinefuse_test_support::repo_root;
+use kinefuse_test_support::wait::wait_until;
 
 const BUFFER: usize = 64;
 const FLUSH_S: f64 = 0.05;
 
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
 fn prefix(test: &str) -> String {
-    format!("kinefuse-test/recorder-{}/{test}", std::process::id())
+    kinefuse_test_support::prefix(&format!("recorder-{test}"))
 }
 
 fn out_dir(test: &str) -> PathBuf {
@@ -39,23 +37,12 @@ fn out_dir(test: &str) -> PathBuf {
 /// A pipeline config anchored in `config/pipeline/` (so `pendulum-estimator.toml` resolves).
 fn pipeline(prefix: &str, sections: &str) -> PipelineConfig {
     let text = format!("prefix = \"{prefix}\"\nmode = \"lossless\"\nbuffer = {BUFFER}\n{sections}");
-    PipelineConfig::parse(&text, &repo().join("config/pipeline/recorder-test.toml")).unwrap()
+    PipelineConfig::parse(&text, &repo_root().join("config/pipeline/recorder-test.toml")).unwrap()
 }
 
 const PRODUCERS: &str = "[imu]\nsource = \"replay\"\nfile = \"unused.csv\"\n\
                          [mocap]\nsource = \"replay\"\nfile = \"unused.trc\"\n\
                          [estimator]\nconfig = \"pendulum-estimator.toml\"\n";
-
-fn wait_until(timeout: Duration, mut f: impl FnMut() -> bool) -> bool {
-    let end = Instant::now() + timeout;
-    while Instant::now() < end {
-        if f() {
-            return true;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    f()
-}
 
 struct Running {
     handle: JoinHandle<anyhow::Result<RecorderStats>>,
@@ -220,7 +207,7 @@ fn records_topics_gaps_states_and_survives_a_cut() {
     let out = out_dir("full");
     let cfg = pipeline(&prefix, &format!("{PRODUCERS}[recorder]\nflush-interval-s = {FLUSH_S}\n"));
     // The estimator's joint order, from the same estimator config the recorder reads.
-    let ecfg = kinefuse_config::load(repo().join("config/pipeline/pendulum-estimator.toml")).unwrap();
+    let ecfg = kinefuse_config::load(repo_root().join("config/pipeline/pendulum-estimator.toml")).unwrap();
     let names = kinefuse_config::build(&ecfg, None).unwrap().joint_names;
     assert_eq!(names, ["q1", "q2", "q3"]);
 
