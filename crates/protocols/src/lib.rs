@@ -7,6 +7,8 @@
 //! - [`vectornav`]: VectorNav binary output frames (CRC-16/XMODEM).
 //! - [`text`]: configurable text-line IMU output (default: the i2cdevlib MPU6050 raw format).
 //! - [`can`]: candump logs, a DBC-driven signal decoder and the Xsens MTi CAN sample assembler.
+//! - [`natnet`]: OptiTrack NatNet packets (server info, frames of data 2.x–4.1, model definitions).
+//! - [`qtm`]: Qualisys QTM real-time protocol 1.25 packets (framing, 3D data, label XML).
 //! - [`framer`]: the streaming framer shared by the binary protocols (resynchronisation, statistics).
 //! - [`clock`]: device-counter unwrapping and the host/device clock fit.
 //!
@@ -17,6 +19,8 @@ pub mod can;
 pub mod clock;
 pub mod frame;
 pub mod framer;
+pub mod natnet;
+pub mod qtm;
 pub mod text;
 pub mod vectornav;
 pub mod xbus;

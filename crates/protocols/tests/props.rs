@@ -10,6 +10,7 @@ use kinefuse_protocols::can::xsens::{XSENS_MTI_DBC, XsensCanAssembler};
 use kinefuse_protocols::text::{TextConfig, TextDecoder};
 use kinefuse_protocols::vectornav::VnDecoder;
 use kinefuse_protocols::xbus::{self, XbusDecoder};
+use kinefuse_protocols::{natnet, qtm};
 use proptest::prelude::*;
 
 /// Splits `bytes` at the given cut points (taken modulo its length).
@@ -28,6 +29,27 @@ fn chunks(bytes: &[u8], cuts: &[usize]) -> Vec<Vec<u8>> {
 /// Garbage that cannot contain a preamble (so it cannot hide a false frame).
 fn garbage() -> impl Strategy<Value = Vec<u8>> {
     proptest::collection::vec(any::<u8>().prop_filter("no preamble", |b| *b != 0xFA), 0..40)
+}
+
+/// The NatNet versions whose layouts differ (2.x gates, 3.0 stamps, 4.1 section sizes).
+const NATNET_VERSIONS: [(u8, u8); 7] = [(2, 5), (2, 9), (3, 0), (3, 1), (4, 0), (4, 1), (4, 2)];
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 256, ..ProptestConfig::default() })]
+
+    /// Mocap packets (NatNet over UDP, QTM over TCP): arbitrary bytes never panic a decoder.
+    #[test]
+    fn mocap_decoders_never_panic(data in proptest::collection::vec(any::<u8>(), 0..2000)) {
+        let _ = natnet::split_packet(&data);
+        let _ = natnet::decode_server_info(&data);
+        for (major, minor) in NATNET_VERSIONS {
+            let v = natnet::Version::new(major, minor);
+            let _ = natnet::decode_frame(&data, v);
+            let _ = natnet::decode_model_defs(&data, v);
+        }
+        let _ = qtm::decode_data_packet(&data);
+        let _ = qtm::parse_3d_labels(&String::from_utf8_lossy(&data));
+    }
 }
 
 proptest! {
