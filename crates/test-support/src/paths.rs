@@ -44,3 +44,9 @@ pub fn tcma_trial(trial: &str, name: &str) -> PathBuf {
 pub fn toml_path(p: &Path) -> String {
     format!("{:?}", p.display().to_string())
 }
+
+/// A config's text with its repository-relative data paths (`"../../data/…"`, as in `config/pipeline/`)
+/// made absolute (`"<repo>/data/…"`), so that a copy elsewhere still finds the data.
+pub fn absolute_data_paths(text: &str) -> String {
+    text.replace("\"../../data/", &format!("\"{}/", repo_root().join("data").display()))
+}

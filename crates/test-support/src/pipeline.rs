@@ -43,7 +43,7 @@ impl PipelineToml {
     /// Raw text (e.g. the lines of another section), followed by a line break if it has none.
     pub fn raw(mut self, text: &str) -> Self {
         self.0.push_str(text);
-        if !text.ends_with('\n') {
+        if !text.is_empty() && !text.ends_with('\n') {
             self.0.push('\n');
         }
         self
@@ -53,6 +53,21 @@ impl PipelineToml {
     /// (the lossless start-up waits for that many consumers).
     pub fn replay(self, section: &str, file: &Path, wait_for: usize) -> Self {
         self.section(section).key("source", "\"replay\"").path("file", file).key("wait-for-subscribers", wait_for)
+    }
+
+    /// [`replay`](Self::replay) paced by `timing` (a TOML value: `"realtime"`, `{ speed = 4.0 }`).
+    pub fn replay_timed(self, section: &str, file: &Path, timing: &str, wait_for: usize) -> Self {
+        self.replay(section, file, wait_for).key("timing", timing)
+    }
+
+    /// `[estimator]` with `config = "<config>"`.
+    pub fn estimator(self, config: &Path) -> Self {
+        self.section("estimator").path("config", config)
+    }
+
+    /// `[recorder]` with `out = "<out>"`.
+    pub fn recorder(self, out: &Path) -> Self {
+        self.section("recorder").path("out", out)
     }
 
     /// The text.
@@ -88,4 +103,27 @@ pub fn replay_config(prefix: &str, section: &str, file: &Path, timing: &str, wai
         .key("timing", timing)
         .key("wait-for-subscribers", wait_for)
         .0
+}
+
+/// `config/pipeline/pendulum-estimator.toml` without its markers (the `[markers]` section and the
+/// `markers =` data key) and with absolute data paths, written to `<dir>/pendulum-imu-only.toml`: the
+/// pendulum estimated from its IMUs alone.
+pub fn pendulum_imu_only_estimator(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(crate::repo("config/pipeline/pendulum-estimator.toml")).unwrap();
+    assert!(text.contains("[markers]"), "the shipped config uses markers: they are removed here");
+    let mut out = String::new();
+    let mut in_markers = false;
+    for line in crate::paths::absolute_data_paths(&text).lines() {
+        if line.starts_with('[') {
+            in_markers = line.trim() == "[markers]";
+        }
+        if in_markers || line.starts_with("markers =") {
+            continue;
+        }
+        out.push_str(line);
+        out.push('\n');
+    }
+    let path = dir.join("pendulum-imu-only.toml");
+    std::fs::write(&path, out).unwrap();
+    path
 }

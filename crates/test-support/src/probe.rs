@@ -148,8 +148,13 @@ pub fn replay_pipeline(
     timing: &str,
     wait_for: usize,
 ) -> (std::path::PathBuf, PipelineConfig) {
+    load_config(dir, &crate::pipeline::replay_config(prefix, section, file, timing, wait_for))
+}
+
+/// Writes the pipeline config `text` to `<dir>/pipeline.toml` and loads it.
+pub fn load_config(dir: &std::path::Path, text: &str) -> (std::path::PathBuf, PipelineConfig) {
     let path = dir.join("pipeline.toml");
-    std::fs::write(&path, crate::pipeline::replay_config(prefix, section, file, timing, wait_for)).unwrap();
+    std::fs::write(&path, text).unwrap();
     let cfg = PipelineConfig::load(&path).unwrap();
     (path, cfg)
 }
