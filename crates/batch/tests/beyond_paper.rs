@@ -9,7 +9,7 @@
 mod common;
 
 use common::kuka::{imu_sections, noisy_imu};
-use common::{TempDir, data, q_rmsd_after, same_bits, toml_path, zoh_torque};
+use common::{SIM_DATA_AND_FILTER, TempDir, data, q_rmsd_after, same_bits, toml_path, zoh_torque};
 use kinefuse_batch::calibrate::{CalibrateOptions, calibrate, write_registration};
 use kinefuse_batch::run::{EstimateOptions, Outcome, estimate};
 use kinefuse_config::AugmentKind;
@@ -81,13 +81,7 @@ fn config_noise_tau(dir: &TempDir, name: &str, extra: &str, factor: f64, tau: f6
         r#"[model]
 urdf = {urdf}
 gravity-mps2 = [0.0, -9.81, 0.0]
-[data]
-imu = "imu.csv"
-truth = ["truth.csv"]
-[filter]
-dt-s = 0.01
-start-s = 0.01
-[initial]
+{SIM_DATA_AND_FILTER}[initial]
 q-rad = [0.3, -0.2, 0.4]
 p0 = {{ q = 1e-4, qd = 1e-4, tau = 1.0 }}
 [process-noise]

@@ -21,7 +21,7 @@
 mod common;
 
 use common::kuka::{imu_sections, noisy_imu};
-use common::{TempDir, data, toml_path};
+use common::{SIM_DATA_AND_FILTER, TempDir, data, toml_path};
 use kinefuse_batch::run::{EstimateOptions, estimate};
 use kinefuse_model::{Vec3, load_urdf};
 use kinefuse_sim::{SimConfig, TorqueProfile, simulate};
@@ -75,14 +75,7 @@ fn noisy_imus_recover_q_and_tau() {
 urdf = {urdf}
 gravity-mps2 = [0.0, -9.81, 0.0]
 
-[data]
-imu = "imu.csv"
-truth = ["truth.csv"]
-
-[filter]
-dt-s = 0.01
-start-s = 0.01
-iterations = 2
+{SIM_DATA_AND_FILTER}iterations = 2
 
 [initial]
 q-rad = [{q0}]

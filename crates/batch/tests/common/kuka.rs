@@ -2,7 +2,7 @@
 //! pose: a bounded, rich synthetic trial with six IMUs, and the estimator config for it.
 #![allow(dead_code, clippy::unwrap_used)]
 
-use super::{TempDir, data, toml_path};
+use super::{SIM_DATA_AND_FILTER, TempDir, data, toml_path};
 use kinefuse_model::{Vec3, load_urdf};
 use kinefuse_sim::{ImuSpec, SimConfig, TorqueProfile, simulate};
 
@@ -85,13 +85,7 @@ pub fn config(dir: &TempDir, name: &str, g: Vec3, initial: &str, extra: &str) ->
         r#"[model]
 urdf = {urdf}
 gravity-mps2 = [{gx:?}, {gy:?}, {gz:?}]
-[data]
-imu = "imu.csv"
-truth = ["truth.csv"]
-[filter]
-dt-s = 0.01
-start-s = 0.01
-[initial]
+{SIM_DATA_AND_FILTER}[initial]
 {initial}
 [process-noise]
 tau = 1e-2

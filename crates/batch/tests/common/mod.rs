@@ -8,6 +8,12 @@ pub use kinefuse_test_support::bits::same_bits;
 pub use kinefuse_test_support::paths::toml_path;
 pub use kinefuse_test_support::{TempDir, data, data_dir, repo};
 
+/// The `[data]` and `[filter]` sections of an estimator config for a simulated trial written by
+/// `Trial::write_dir` (`imu.csv`, `truth.csv`) at 100 Hz, starting at the first epoch; ends inside
+/// `[filter]`, so more filter keys may follow.
+pub const SIM_DATA_AND_FILTER: &str =
+    "[data]\nimu = \"imu.csv\"\ntruth = [\"truth.csv\"]\n[filter]\ndt-s = 0.01\nstart-s = 0.01\n";
+
 /// Smooth joint torques for the TCMA pendulum's three joints, N m.
 pub fn pendulum_torque(t: f64) -> Vec<f64> {
     vec![1.5 * (2.0 * t).sin(), 0.8 * (3.1 * t + 0.5).sin(), 0.3 * (4.3 * t + 1.0).sin()]
