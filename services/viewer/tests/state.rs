@@ -11,11 +11,9 @@ use std::time::{Duration, Instant};
 use kinefuse_msgs::{StateEstimate, estimate_status, topic};
 use kinefuse_pipeline::bus::Bus;
 use kinefuse_pipeline::config::Mode;
+use kinefuse_test_support::pipeline::PipelineToml;
+use kinefuse_test_support::repo_root as repo;
 use kinefuse_viewer::{ViewOptions, Viewer};
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
-}
 
 fn estimator_config() -> PathBuf {
     repo().join("config/pipeline/pendulum-estimator.toml")
@@ -25,13 +23,8 @@ fn estimator_config() -> PathBuf {
 fn pipeline(tag: &str, mode: &str) -> (PathBuf, String) {
     let dir = std::env::temp_dir().join(format!("kinefuse-viewer-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let prefix = format!("kinefuse/test-view-{tag}-{}", std::process::id());
-    let text = format!(
-        "prefix = \"{prefix}\"\nmode = \"{mode}\"\nbuffer = 64\n[estimator]\nconfig = \"{}\"\n",
-        estimator_config().display()
-    );
-    let p = dir.join("pipeline.toml");
-    std::fs::write(&p, text).unwrap();
+    let prefix = kinefuse_test_support::prefix(&format!("view-{tag}"));
+    let p = PipelineToml::new(&prefix, mode).key("buffer", 64).estimator(&estimator_config()).write(&dir);
     (p, prefix)
 }
 
