@@ -10,6 +10,7 @@ pub mod driver;
 pub mod hosts;
 pub mod log;
 pub mod pace;
+pub mod producer;
 pub mod ready;
 
 /// Errors of the shared plumbing.

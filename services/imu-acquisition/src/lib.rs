@@ -37,12 +37,10 @@ pub mod serial;
 pub mod socketcan;
 mod source;
 
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::publisher::Publisher;
 use kinefuse_msgs::{ImuSample, JointSample, MAX_JOINTS, Name, SCHEMA_VERSION, StreamEvent, monotonic_ns, topic};
-use kinefuse_pipeline::PipelineError;
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::{PipelineConfig, SourceSection, Timing};
 
@@ -55,65 +53,13 @@ pub use serial::{PortSpec, SerialProtocol, SerialSource, TimeBase, XbusSerialSou
 pub use socketcan::SocketCanSource;
 pub use source::{Epoch, Next, Reading, Source, seconds_to_ns};
 
-use kinefuse_pipeline::driver::{Control, DriverError, Pace, check_timing};
+use kinefuse_pipeline::driver::{Control, Pace, check_timing};
 
 /// The iceoryx2 node name of the service.
 pub const NODE_NAME: &str = "kinefuse-imu-acquisition";
 
-/// Errors of the IMU acquisition service.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum Error {
-    /// The pipeline config does not describe a usable IMU source.
-    #[error("{}: {message}", path.display())]
-    Config {
-        /// The pipeline config file.
-        path: PathBuf,
-        /// What is wrong.
-        message: String,
-    },
-    /// The recording cannot be read (the message names the file and line).
-    #[error(transparent)]
-    Io(#[from] kinefuse_io::IoError),
-    /// The recording was read but cannot be published as it is.
-    #[error("{}: {message}", path.display())]
-    Recording {
-        /// The recording.
-        path: PathBuf,
-        /// What is wrong.
-        message: String,
-    },
-    /// Opening the bus or a topic failed.
-    #[error(transparent)]
-    Pipeline(#[from] PipelineError),
-    /// Loaning or sending a sample failed.
-    #[error("iceoryx2: {0}")]
-    Ipc(String),
-    /// Lossless start-up: the subscribers did not come.
-    #[error(
-        "timed out after {:.1} s waiting for {wanted} subscriber(s) on `{service}` ({connected} connected); \
-         start the consumers first or lower `wait-for-subscribers`",
-        waited.as_secs_f64()
-    )]
-    NoSubscribers {
-        /// The service waited on.
-        service: String,
-        /// `wait-for-subscribers`.
-        wanted: usize,
-        /// Subscribers connected at the timeout.
-        connected: usize,
-        /// How long it waited.
-        waited: Duration,
-    },
-    /// A live source (device driver) failed.
-    #[error("{device}: {message}")]
-    Device {
-        /// The device (port, interface).
-        device: String,
-        /// What went wrong.
-        message: String,
-    },
-}
+/// Errors of the IMU acquisition service: the producers' one error type.
+pub use kinefuse_pipeline::producer::ProducerError as Error;
 
 pub use kinefuse_pipeline::driver::{Options, Plan};
 
@@ -621,17 +567,5 @@ fn publish_epochs(
         out.bus.notify();
         out.bus.cleanup_dead_nodes_every(Duration::from_secs(1));
         stats.rows += 1;
-    }
-}
-
-impl From<DriverError> for Error {
-    fn from(e: DriverError) -> Self {
-        match e {
-            DriverError::Config { path, message } => Error::Config { path, message },
-            DriverError::NoSubscribers { service, wanted, connected, waited } => {
-                Error::NoSubscribers { service, wanted, connected, waited }
-            }
-            DriverError::Pipeline(e) => Error::Pipeline(e),
-        }
     }
 }

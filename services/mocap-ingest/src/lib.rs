@@ -26,77 +26,23 @@ pub mod natnet;
 pub mod qtm;
 mod source;
 
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use iceoryx2::port::publisher::Publisher;
 use kinefuse_msgs::{Marker, MarkerFrameHeader, SCHEMA_VERSION, StreamEvent, monotonic_ns, topic};
-use kinefuse_pipeline::PipelineError;
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::{MocapSection, PipelineConfig, Timing};
 
 pub use front::{Args, main_with};
 pub use source::{Frame, FrameSource, Next, TrcReplay, marker};
 
-use kinefuse_pipeline::driver::{Control, DriverError, Pace, check_timing};
+use kinefuse_pipeline::driver::{Control, Pace, check_timing};
 
 /// The iceoryx2 node name of the service.
 pub const NODE_NAME: &str = "kinefuse-mocap-ingest";
 
-/// Errors of the mocap ingestion service.
-#[derive(Debug, thiserror::Error)]
-#[non_exhaustive]
-pub enum Error {
-    /// The pipeline config does not describe a usable mocap source.
-    #[error("{}: {message}", path.display())]
-    Config {
-        /// The pipeline config file.
-        path: PathBuf,
-        /// What is wrong.
-        message: String,
-    },
-    /// The recording cannot be read (the message names the file and line).
-    #[error(transparent)]
-    Io(#[from] kinefuse_io::IoError),
-    /// The recording was read but cannot be published as it is.
-    #[error("{}: {message}", path.display())]
-    Recording {
-        /// The recording.
-        path: PathBuf,
-        /// What is wrong.
-        message: String,
-    },
-    /// Opening the bus or a topic failed.
-    #[error(transparent)]
-    Pipeline(#[from] PipelineError),
-    /// Loaning or sending a frame failed.
-    #[error("iceoryx2: {0}")]
-    Ipc(String),
-    /// Lossless start-up: the subscribers did not come.
-    #[error(
-        "timed out after {:.1} s waiting for {wanted} subscriber(s) on `{service}` ({connected} connected); \
-         start the consumers first or lower `wait-for-subscribers`",
-        waited.as_secs_f64()
-    )]
-    NoSubscribers {
-        /// The service waited on.
-        service: String,
-        /// `wait-for-subscribers`.
-        wanted: usize,
-        /// Subscribers connected at the timeout.
-        connected: usize,
-        /// How long it waited.
-        waited: Duration,
-    },
-    /// A live source (mocap server client) failed.
-    #[error("{device}: {message}")]
-    Device {
-        /// The server or stream.
-        device: String,
-        /// What went wrong.
-        message: String,
-    },
-}
+/// Errors of the mocap ingestion service: the producers' one error type.
+pub use kinefuse_pipeline::producer::ProducerError as Error;
 
 pub use kinefuse_pipeline::driver::{Options, Plan};
 
@@ -366,17 +312,5 @@ fn publish_frames(
         stats.markers = stats.markers.max(frame.markers.len());
         stats.occluded += frame.markers.iter().filter(|m| m.valid == 0).count() as u64;
         bus.notify();
-    }
-}
-
-impl From<DriverError> for Error {
-    fn from(e: DriverError) -> Self {
-        match e {
-            DriverError::Config { path, message } => Error::Config { path, message },
-            DriverError::NoSubscribers { service, wanted, connected, waited } => {
-                Error::NoSubscribers { service, wanted, connected, waited }
-            }
-            DriverError::Pipeline(e) => Error::Pipeline(e),
-        }
     }
 }
