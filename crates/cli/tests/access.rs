@@ -8,7 +8,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{repo, temp_dir};
+use common::{PipelineToml, pendulum_trial, prefix, repo, temp_dir};
 
 use std::os::unix::fs::{MetadataExt as _, PermissionsExt as _};
 use std::path::Path;
@@ -54,15 +54,11 @@ fn another_user_cannot_subscribe_publish_list_or_read_a_running_pipeline() {
     }
     let dir = temp_dir("access");
     std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
-    let pipeline = dir.join("pipeline.toml");
-    let text = format!(
-        "prefix = \"kinefuse/test-access-{pid}\"\nmode = \"live\"\n[imu]\nsource = \"replay\"\nfile = \"{imu}\"\n\
-         timing = {{ speed = 1.0 }}\nwait-for-subscribers = 1\n[recorder]\nout = \"{out}\"\nflush-interval-s = 0.05\n",
-        pid = std::process::id(),
-        imu = repo().join("data/tcma/trials/pendulum_T1/imu.csv").display(),
-        out = dir.join("rec").display(),
-    );
-    std::fs::write(&pipeline, text).unwrap();
+    let pipeline = PipelineToml::new(&prefix("access"), "live")
+        .replay_timed("imu", &pendulum_trial("imu.csv"), "{ speed = 1.0 }", 1)
+        .recorder(&dir.join("rec"))
+        .key("flush-interval-s", 0.05)
+        .write(&dir);
     std::fs::set_permissions(&pipeline, std::fs::Permissions::from_mode(0o644)).unwrap();
     let mut run = common::kinefuse(&dir)
         .args(["run", "-q"])

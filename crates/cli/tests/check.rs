@@ -2,12 +2,9 @@
 //! broken data file given on the command line.
 #![allow(clippy::unwrap_used)]
 
-use std::path::PathBuf;
 use std::process::{Command, Output};
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
+use kinefuse_test_support::repo_root as repo;
 
 fn check(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_kinefuse")).current_dir(repo()).arg("check").args(args).output().unwrap()

@@ -8,7 +8,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Output;
 
-use common::{kinefuse, repo, temp_dir};
+use common::{PipelineToml, kinefuse, pendulum_estimator, pendulum_trial, prefix, repo, temp_dir};
 
 fn text_capture() -> PathBuf {
     repo().join("crates/protocols/tests/fixtures/mpu6050-capture.txt")
@@ -50,23 +50,16 @@ fn quiet_keeps_errors_only_and_rust_log_sets_the_level() {
 /// A lossless replay of the first 300 rows of the pendulum trial with one IMU name misspelt (the estimator
 /// warns about it).
 fn pipeline(dir: &Path) -> PathBuf {
-    let r = repo();
-    let imu = std::fs::read_to_string(r.join("data/tcma/trials/pendulum_T1/imu.csv")).unwrap();
+    let imu = std::fs::read_to_string(pendulum_trial("imu.csv")).unwrap();
     let mut lines = imu.lines();
     let head = lines.next().unwrap().replace("imu_upper_", "imu_uper_");
     let rows: Vec<&str> = lines.take(300).collect();
     std::fs::write(dir.join("imu.csv"), format!("{head}\n{}\n", rows.join("\n"))).unwrap();
-    let text = format!(
-        "prefix = \"kinefuse/test-logging-{pid}\"\nmode = \"lossless\"\n[imu]\nsource = \"replay\"\n\
-         file = \"{imu}\"\nwait-for-subscribers = 2\n[estimator]\nconfig = \"{est}\"\n[recorder]\nout = \"{out}\"\n",
-        pid = std::process::id(),
-        imu = dir.join("imu.csv").display(),
-        est = r.join("config/pipeline/pendulum-estimator.toml").display(),
-        out = dir.join("rec").display(),
-    );
-    let p = dir.join("pipeline.toml");
-    std::fs::write(&p, text).unwrap();
-    p
+    PipelineToml::lossless(&prefix("logging"))
+        .replay("imu", &dir.join("imu.csv"), 2)
+        .estimator(&pendulum_estimator())
+        .recorder(&dir.join("rec"))
+        .write(dir)
 }
 
 /// The pids the launcher reported: `kinefuse run: started <name> (pid <n>)`.

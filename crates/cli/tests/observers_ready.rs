@@ -9,19 +9,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Output, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{kinefuse, repo, temp_dir};
+use common::{PipelineToml, kinefuse, pendulum_estimator, pendulum_trial, prefix, temp_dir};
 
 /// An IMU replay (as fast as possible) that waits for `wait` subscribers, and `more` (TOML sections).
 fn pipeline(dir: &Path, tag: &str, mode: &str, wait: usize, more: &str) -> PathBuf {
-    let p = dir.join("pipeline.toml");
-    let text = format!(
-        "prefix = \"kinefuse/test-{tag}-{pid}\"\nmode = \"{mode}\"\n[imu]\nsource = \"replay\"\n\
-         file = \"{imu}\"\nwait-for-subscribers = {wait}\n{more}",
-        pid = std::process::id(),
-        imu = repo().join("data/tcma/trials/pendulum_T1/imu.csv").display(),
-    );
-    std::fs::write(&p, text).unwrap();
-    p
+    PipelineToml::new(&prefix(tag), mode).replay("imu", &pendulum_trial("imu.csv"), wait).raw(more).write(dir)
 }
 
 /// `kinefuse run` of the replay: it succeeds without the fallback warning, well within the READY timeout.
@@ -56,8 +48,7 @@ fn echo_announces_itself_to_a_waiting_producer() {
 fn view_with_imu_announces_itself_to_a_waiting_producer() {
     let dir = temp_dir("view-ready");
     // The viewer needs the estimator's model; the estimator announces itself, the viewer must too.
-    let est =
-        format!("[estimator]\nconfig = \"{}\"\n", repo().join("config/pipeline/pendulum-estimator.toml").display());
+    let est = format!("[estimator]\nconfig = \"{}\"\n", pendulum_estimator().display());
     let p = pipeline(&dir, "view-ready", "live", 2, &est);
     let mut view = kinefuse(&dir)
         .args(["view", "--imu", "--port", "0", "--pipeline"])

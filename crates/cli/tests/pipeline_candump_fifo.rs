@@ -7,7 +7,8 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{assert_tables_bitwise_equal, kinefuse, repo, temp_dir};
+use common::{PipelineToml, assert_tables_bitwise_equal, kinefuse, prefix, repo, temp_dir};
+use kinefuse_test_support::pipeline::pendulum_imu_only_estimator;
 
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -16,50 +17,22 @@ use std::time::{Duration, Instant};
 /// How much faster than the capture the FIFO writer plays it.
 const SPEED: f64 = 4.0;
 
-/// `config/pipeline/pendulum-estimator.toml` without its markers (the capture has IMUs only), paths absolute.
-fn imu_only_estimator(dir: &Path) -> PathBuf {
-    let text = std::fs::read_to_string(repo().join("config/pipeline/pendulum-estimator.toml")).unwrap();
-    let data = repo().join("data");
-    let mut out = String::new();
-    let mut in_markers = false;
-    for line in text.lines() {
-        if line.starts_with('[') {
-            in_markers = line.trim() == "[markers]";
-        }
-        if in_markers || line.starts_with("markers =") {
-            continue;
-        }
-        out.push_str(&line.replace("\"../../data/", &format!("\"{}/", data.display())));
-        out.push('\n');
-    }
-    let path = dir.join("pendulum-imu-only.toml");
-    std::fs::write(&path, out).unwrap();
-    path
-}
-
 /// A lossless pipeline whose `[imu]` is the candump `file` (a path or a FIFO).
 fn write_pipeline(dir: &Path, name: &str, file: &Path) -> PathBuf {
-    let text = format!(
-        r#"prefix = "kinefuse/test-can-{name}-{pid}"
-mode = "lossless"
-[imu]
-source = "candump"
-file = "{file}"
-nodes = [{{ imu = "imu_upper", id-base = 0x000 }}, {{ imu = "imu_middle", id-base = 0x100 }}, {{ imu = "imu_lower", id-base = 0x200 }}, {{ imu = "imu_static", id-base = 0x300 }}]
-wait-for-subscribers = 2
-[estimator]
-config = "{est}"
-[recorder]
-out = "{out}"
-"#,
-        pid = std::process::id(),
-        file = file.display(),
-        est = imu_only_estimator(dir).display(),
-        out = dir.join(name).display(),
-    );
-    let p = dir.join(format!("{name}.toml"));
-    std::fs::write(&p, text).unwrap();
-    p
+    let nodes = ["imu_upper", "imu_middle", "imu_lower", "imu_static"]
+        .iter()
+        .enumerate()
+        .map(|(k, imu)| format!("{{ imu = \"{imu}\", id-base = 0x{:03x} }}", k * 0x100))
+        .collect::<Vec<_>>();
+    PipelineToml::lossless(&prefix(&format!("can-{name}")))
+        .section("imu")
+        .key("source", "\"candump\"")
+        .path("file", file)
+        .key("nodes", format!("[{}]", nodes.join(", ")))
+        .key("wait-for-subscribers", 2)
+        .estimator(&pendulum_imu_only_estimator(dir))
+        .recorder(&dir.join(name))
+        .write_as(&dir.join(format!("{name}.toml")))
 }
 
 /// `kinefuse run` of `pipeline`; the recorded states.
@@ -134,7 +107,7 @@ fn can_fifo_stream_gives_the_estimates_of_the_candump_file_replay() {
     assert_tables_bitwise_equal(&fifo_states, &file_states);
 
     // Both within the CAN quantisation (2⁻⁹ rad/s, 2⁻⁸ m/s², 100 µs) of the estimates from the original file.
-    let est = imu_only_estimator(&dir);
+    let est = pendulum_imu_only_estimator(&dir);
     let opts = kinefuse_batch::run::EstimateOptions::default();
     let o = kinefuse_batch::run::estimate(&est, &opts, &mut |_, _| {}).unwrap();
     kinefuse_batch::output::write(&dir.join("offline"), &o).unwrap();

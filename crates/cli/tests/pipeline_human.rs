@@ -6,17 +6,16 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{assert_tables_bitwise_equal, kinefuse, repo, temp_dir};
+use common::{PipelineToml, absolute_data_paths, assert_tables_bitwise_equal, kinefuse, prefix, repo, temp_dir};
+use kinefuse_test_support::paths::toml_path;
 
 use std::path::{Path, PathBuf};
 
 /// config/human/human38-imu.toml with absolute data paths, filtering the first second.
 fn write_estimator_config(dir: &Path) -> PathBuf {
-    let r = repo();
-    let base = std::fs::read_to_string(r.join("config/human/human38-imu.toml")).unwrap();
-    let data = format!("{}/", r.join("data").display());
+    let base = std::fs::read_to_string(repo().join("config/human/human38-imu.toml")).unwrap();
     assert!(base.contains("\"../../data/") && base.contains("\n[filter]\n"), "the human config's layout changed");
-    let text = base.replace("\"../../data/", &format!("\"{data}")).replace("\n[filter]\n", "\n[filter]\nend-s = 1.0\n");
+    let text = absolute_data_paths(&base).replace("\n[filter]\n", "\n[filter]\nend-s = 1.0\n");
     let p = dir.join("human38-imu-1s.toml");
     std::fs::write(&p, text).unwrap();
     p
@@ -33,27 +32,12 @@ fn lossless_human_replay_equals_offline_estimate_for_all_38_coordinates() {
     let offline = kinefuse_io::read_csv_table(&offline_dir.join("states.csv")).unwrap();
     assert_eq!(offline.names.iter().filter(|c| c.starts_with("q_")).count(), 38);
 
-    let pipeline = dir.join("pipeline.toml");
-    let text = format!(
-        r#"prefix = "kinefuse/test-human38-{pid}"
-mode = "lossless"
-[imu]
-source = "replay"
-file = "{imu}"
-wait-for-subscribers = 2
-[estimator]
-config = "{est}"
-truth = ["{truth}"]
-[recorder]
-out = "{rec}"
-"#,
-        pid = std::process::id(),
-        imu = r.join("data/human_opensim/imu.csv").display(),
-        truth = r.join("data/human_opensim/truth.csv").display(),
-        est = est.display(),
-        rec = dir.join("rec").display(),
-    );
-    std::fs::write(&pipeline, text).unwrap();
+    let pipeline = PipelineToml::lossless(&prefix("human38"))
+        .replay("imu", &r.join("data/human_opensim/imu.csv"), 2)
+        .estimator(&est)
+        .key("truth", format!("[{}]", toml_path(&r.join("data/human_opensim/truth.csv"))))
+        .recorder(&dir.join("rec"))
+        .write(&dir);
     let rec = dir.join("rec");
     let status = kinefuse(&dir).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&rec).status().unwrap();
     assert!(status.success(), "kinefuse run failed: {status}");

@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{kinefuse, repo, temp_dir};
+use common::{PipelineToml, kinefuse, pendulum_estimator, prefix, repo, temp_dir};
 
 #[test]
 fn a_misspelt_imu_name_is_reported_by_the_live_estimator() {
@@ -13,16 +13,11 @@ fn a_misspelt_imu_name_is_reported_by_the_live_estimator() {
     let imu = std::fs::read_to_string(r.join("data/tcma/trials/pendulum_T1/imu.csv")).unwrap();
     let (head, rest) = imu.split_once('\n').unwrap();
     std::fs::write(dir.join("imu.csv"), format!("{}\n{rest}", head.replace("imu_upper_", "imu_uper_"))).unwrap();
-    let pipeline = dir.join("pipeline.toml");
-    let text = format!(
-        "prefix = \"kinefuse/test-imu-names-{pid}\"\nmode = \"lossless\"\n[imu]\nsource = \"replay\"\n\
-         file = \"{imu}\"\nwait-for-subscribers = 2\n[estimator]\nconfig = \"{est}\"\n[recorder]\nout = \"{out}\"\n",
-        pid = std::process::id(),
-        imu = dir.join("imu.csv").display(),
-        est = r.join("config/pipeline/pendulum-estimator.toml").display(),
-        out = dir.join("rec").display(),
-    );
-    std::fs::write(&pipeline, text).unwrap();
+    let pipeline = PipelineToml::lossless(&prefix("imu-names"))
+        .replay("imu", &dir.join("imu.csv"), 2)
+        .estimator(&pendulum_estimator())
+        .recorder(&dir.join("rec"))
+        .write(&dir);
     let out = kinefuse(&dir).args(["run"]).arg(&pipeline).arg("--out").arg(dir.join("rec")).output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");

@@ -5,38 +5,23 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{assert_tables_bitwise_equal, kinefuse, repo, temp_dir};
+use common::{PipelineToml, assert_tables_bitwise_equal, kinefuse, prefix, repo, temp_dir};
+use kinefuse_test_support::paths::toml_path;
 
 #[test]
 fn lossless_replay_with_encoders_equals_offline_estimate() {
     let dir = temp_dir("joints");
     let r = repo();
-    let prefix = format!("kinefuse/test-joints-{}", std::process::id());
+    let prefix = prefix("joints");
     let est = r.join("config/pipeline/kuka-encoders-estimator.toml");
-    let text = format!(
-        r#"prefix = "{prefix}"
-mode = "lossless"
-[imu]
-source = "replay"
-file = "{imu}"
-wait-for-subscribers = 2
-[joints]
-source = "replay"
-file = "{enc}"
-wait-for-subscribers = 2
-[estimator]
-config = "{est}"
-truth = ["{enc}"]
-[recorder]
-out = "{out}"
-"#,
-        imu = r.join("data/tcma/trials/kuka_T1/imu.csv").display(),
-        enc = r.join("data/tcma/trials/kuka_T1/encoders.csv").display(),
-        est = est.display(),
-        out = dir.join("rec").display(),
-    );
-    let pipeline = dir.join("pipeline.toml");
-    std::fs::write(&pipeline, text).unwrap();
+    let (imu, enc) = (r.join("data/tcma/trials/kuka_T1/imu.csv"), r.join("data/tcma/trials/kuka_T1/encoders.csv"));
+    let pipeline = PipelineToml::lossless(&prefix)
+        .replay("imu", &imu, 2)
+        .replay("joints", &enc, 2)
+        .estimator(&est)
+        .key("truth", format!("[{}]", toml_path(&enc)))
+        .recorder(&dir.join("rec"))
+        .write(&dir);
     let out = dir.join("rec");
     let run = kinefuse(&dir).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&out).output().unwrap();
     assert!(run.status.success(), "kinefuse run failed: {}", String::from_utf8_lossy(&run.stderr));

@@ -8,40 +8,24 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{assert_tables_bitwise_equal, kinefuse, repo, temp_dir};
+use common::{
+    PipelineToml, assert_tables_bitwise_equal, kinefuse, pendulum_estimator, pendulum_trial, prefix, repo, temp_dir,
+};
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use kinefuse_model::{Data, Mat3, Se3, Vec3, forward_kinematics, frame_placement};
+use kinefuse_test_support::rotation::quaternion_matrix;
 use serde_json::Value;
 
 fn write_pipeline(dir: &Path, prefix: &str, consumers: usize) -> PathBuf {
-    let r = repo();
-    let text = format!(
-        r#"prefix = "{prefix}"
-mode = "lossless"
-[imu]
-source = "replay"
-file = "{imu}"
-wait-for-subscribers = {consumers}
-[mocap]
-source = "replay"
-file = "{trc}"
-wait-for-subscribers = {consumers}
-[estimator]
-config = "{est}"
-[recorder]
-out = "{out}"
-"#,
-        imu = r.join("data/tcma/trials/pendulum_T1/imu.csv").display(),
-        trc = r.join("data/tcma/trials/pendulum_T1/markers.trc").display(),
-        est = r.join("config/pipeline/pendulum-estimator.toml").display(),
-        out = dir.join("rec").display(),
-    );
-    let p = dir.join("pipeline.toml");
-    std::fs::write(&p, text).unwrap();
-    p
+    PipelineToml::lossless(prefix)
+        .replay("imu", &pendulum_trial("imu.csv"), consumers)
+        .replay("mocap", &pendulum_trial("markers.trc"), consumers)
+        .estimator(&pendulum_estimator())
+        .recorder(&dir.join("rec"))
+        .write(dir)
 }
 
 fn offline_states(dir: &Path) -> kinefuse_io::Table {
@@ -55,7 +39,7 @@ fn offline_states(dir: &Path) -> kinefuse_io::Table {
 #[test]
 fn lossless_replay_equals_offline_estimate_and_loses_nothing() {
     let dir = temp_dir("replay");
-    let prefix = format!("kinefuse/test-e2e-{}", std::process::id());
+    let prefix = prefix("e2e");
     let pipeline = write_pipeline(&dir, &prefix, 2);
     let out = dir.join("rec");
     let status = kinefuse(&dir).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&out).status().unwrap();
@@ -85,17 +69,7 @@ fn lossless_replay_equals_offline_estimate_and_loses_nothing() {
 /// Rotation matrix of a unit quaternion `{x, y, z, w}`.
 fn rotation(q: &Value) -> Mat3 {
     let [x, y, z, w] = ["x", "y", "z", "w"].map(|k| q[k].as_f64().unwrap());
-    Mat3::new(
-        1.0 - 2.0 * (y * y + z * z),
-        2.0 * (x * y - z * w),
-        2.0 * (x * z + y * w),
-        2.0 * (x * y + z * w),
-        1.0 - 2.0 * (x * x + z * z),
-        2.0 * (y * z - x * w),
-        2.0 * (x * z - y * w),
-        2.0 * (y * z + x * w),
-        1.0 - 2.0 * (x * x + y * y),
-    )
+    Mat3::from_row_slice(&quaternion_matrix(x, y, z, w))
 }
 
 /// `world_M_child` per child frame of a `foxglove.FrameTransforms` message, chained up to `world`.
@@ -170,7 +144,7 @@ fn assert_foxglove_is_the_forward_kinematics(out: &Path, states: &kinefuse_io::T
 #[test]
 fn a_second_subscriber_attached_mid_run_changes_nothing() {
     let dir = temp_dir("echo");
-    let prefix = format!("kinefuse/test-echo-{}", std::process::id());
+    let prefix = prefix("echo");
     // Paced at 4x real time so the echo attaches while estimates are flowing.
     let pipeline = write_pipeline(&dir, &prefix, 2);
     let text = std::fs::read_to_string(&pipeline)

@@ -7,7 +7,8 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{repo, temp_dir};
+use common::{PipelineToml, pendulum_estimator, pendulum_trial, prefix, repo, temp_dir};
+use kinefuse_test_support::paths::toml_path;
 
 use std::collections::BTreeMap;
 use std::io::{BufRead, BufReader};
@@ -18,43 +19,22 @@ use std::time::{Duration, Instant};
 
 /// A pipeline at `speed` × real time in live mode; `restart` for every service when set.
 fn write_pipeline(dir: &Path, tag: &str, speed: f64, restart: bool) -> PathBuf {
-    let r = repo();
-    let mut text = format!(
-        r#"prefix = "kinefuse/test-{tag}-{pid}"
-mode = "live"
-[imu]
-source = "replay"
-file = "{imu}"
-timing = {{ speed = {speed} }}
-wait-for-subscribers = 2
-[mocap]
-source = "replay"
-file = "{trc}"
-timing = {{ speed = {speed} }}
-wait-for-subscribers = 2
-[estimator]
-config = "{est}"
-max-wait-s = 0.5
-[recorder]
-out = "{out}"
-flush-interval-s = 0.05
-"#,
-        pid = std::process::id(),
-        imu = r.join("data/tcma/trials/pendulum_T1/imu.csv").display(),
-        trc = r.join("data/tcma/trials/pendulum_T1/markers.trc").display(),
-        est = r.join("config/pipeline/pendulum-estimator.toml").display(),
-        out = dir.join("rec").display(),
-    );
+    let timing = format!("{{ speed = {speed} }}");
+    let mut p = PipelineToml::new(&prefix(tag), "live")
+        .replay_timed("imu", &pendulum_trial("imu.csv"), &timing, 2)
+        .replay_timed("mocap", &pendulum_trial("markers.trc"), &timing, 2)
+        .estimator(&pendulum_estimator())
+        .key("max-wait-s", 0.5)
+        .recorder(&dir.join("rec"))
+        .key("flush-interval-s", 0.05);
     if restart {
         for s in ["imu-acquisition", "mocap-ingest", "estimator", "recorder"] {
-            text.push_str(&format!(
+            p = p.raw(&format!(
                 "[services.{s}]\nrestart = \"on-failure\"\nmax-restarts = 2\nbackoff-s = 0.1\nstop-timeout-s = 10\n"
             ));
         }
     }
-    let p = dir.join("pipeline.toml");
-    std::fs::write(&p, text).unwrap();
-    p
+    p.write(dir)
 }
 
 /// A running `kinefuse run` whose stderr is collected line by line.
@@ -316,33 +296,15 @@ fn killed_estimator_resumes_from_its_checkpoint_on_the_kuka() {
     let r = repo();
     let dir = temp_dir("kuka-resume");
     let trial = r.join("data/tcma/trials/kuka_T2");
-    let pipeline = dir.join("pipeline.toml");
-    let text = format!(
-        r#"prefix = "kinefuse/test-kuka-resume-{pid}"
-mode = "live"
-[imu]
-source = "replay"
-file = "{imu}"
-timing = {{ speed = 1.0 }}
-wait-for-subscribers = 2
-[estimator]
-config = "{est}"
-truth = ["{enc}"]
-[recorder]
-out = "{out}"
-flush-interval-s = 0.05
-[services.estimator]
-restart = "on-failure"
-max-restarts = 1
-backoff-s = 0.05
-"#,
-        pid = std::process::id(),
-        imu = trial.join("imu.csv").display(),
-        enc = trial.join("encoders.csv").display(),
-        est = r.join("config/tcma/kuka-imu.toml").display(),
-        out = dir.join("rec").display(),
-    );
-    std::fs::write(&pipeline, text).unwrap();
+    let enc = trial.join("encoders.csv");
+    let pipeline = PipelineToml::new(&prefix("kuka-resume"), "live")
+        .replay_timed("imu", &trial.join("imu.csv"), "{ speed = 1.0 }", 2)
+        .estimator(&r.join("config/tcma/kuka-imu.toml"))
+        .key("truth", format!("[{}]", toml_path(&enc)))
+        .recorder(&dir.join("rec"))
+        .key("flush-interval-s", 0.05)
+        .raw("[services.estimator]\nrestart = \"on-failure\"\nmax-restarts = 1\nbackoff-s = 0.05\n")
+        .write(&dir);
     let run = Run::start(&dir, &pipeline);
     let states = dir.join("rec/states.csv");
     let end = Instant::now() + Duration::from_secs(60);

@@ -5,7 +5,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{repo, temp_dir};
+use common::{PipelineToml, pendulum_estimator, pendulum_trial, prefix, temp_dir};
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -16,29 +16,13 @@ use kinefuse_pipeline::bus::Bus;
 use kinefuse_pipeline::config::Mode;
 
 fn pipeline(dir: &Path, prefix: &str, mode: &str, timing: &str, wait: usize, buffer: usize) -> PathBuf {
-    let r = repo();
-    let text = format!(
-        r#"prefix = "{prefix}"
-mode = "{mode}"
-buffer = {buffer}
-[imu]
-source = "replay"
-file = "{imu}"
-timing = {timing}
-wait-for-subscribers = {wait}
-[estimator]
-config = "{est}"
-[recorder]
-topics = ["imu", "estimate", "events"]
-out = "{out}"
-"#,
-        imu = r.join("data/tcma/trials/pendulum_T1/imu.csv").display(),
-        est = r.join("config/pipeline/pendulum-estimator.toml").display(),
-        out = dir.join("rec").display(),
-    );
-    let p = dir.join("pipeline.toml");
-    std::fs::write(&p, text).unwrap();
-    p
+    PipelineToml::new(prefix, mode)
+        .key("buffer", buffer)
+        .replay_timed("imu", &pendulum_trial("imu.csv"), timing, wait)
+        .estimator(&pendulum_estimator())
+        .recorder(&dir.join("rec"))
+        .key("topics", r#"["imu", "estimate", "events"]"#)
+        .write(dir)
 }
 
 /// Subscribes to `<prefix>/imu` and takes one sample every `delay`; returns (received, sequence gaps
@@ -93,7 +77,7 @@ fn run_with_slow_subscriber(
 ) -> (u64, u64, f64, serde_json::Value) {
     let _one_at_a_time = SERIAL.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let dir = temp_dir(tag);
-    let prefix = format!("kinefuse/test-{tag}-{}", std::process::id());
+    let prefix = prefix(tag);
     let mode_s = if mode == Mode::Live { "live" } else { "lossless" };
     // Live: a buffer of 1024 samples (0.5 s at 4× speed) lets the recorder ride out scheduling stalls of a
     // loaded machine, while the slow subscriber (≈ 400 samples in the run) still overflows it.

@@ -8,7 +8,10 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{assert_tables_bitwise_equal, kinefuse, repo, temp_dir};
+use common::{
+    PipelineToml, absolute_data_paths, assert_tables_bitwise_equal, kinefuse, pendulum_estimator, pendulum_trial,
+    prefix, temp_dir,
+};
 
 use std::path::{Path, PathBuf};
 
@@ -17,48 +20,27 @@ const STATIC_AND_TILT: &str = "[initial.static]\ngyro-threshold-radps = 0.05\nmi
 
 /// config/pipeline/pendulum-estimator.toml with absolute data paths, plus `extra`.
 fn write_estimator_config(dir: &Path, extra: &str) -> PathBuf {
-    let r = repo();
-    let base = std::fs::read_to_string(r.join("config/pipeline/pendulum-estimator.toml")).unwrap();
-    let data = format!("{}/", r.join("data").display());
+    let base = std::fs::read_to_string(pendulum_estimator()).unwrap();
     assert!(base.contains("\"../../data/"), "the pipeline config's data paths changed");
-    let text = format!("{}\n{extra}", base.replace("\"../../data/", &format!("\"{data}")));
+    let text = format!("{}\n{extra}", absolute_data_paths(&base));
     let p = dir.join("pendulum-static-estimator.toml");
     std::fs::write(&p, text).unwrap();
     p
 }
 
 fn write_pipeline(dir: &Path, prefix: &str, est: &Path) -> PathBuf {
-    let r = repo();
-    let text = format!(
-        r#"prefix = "{prefix}"
-mode = "lossless"
-[imu]
-source = "replay"
-file = "{imu}"
-wait-for-subscribers = 2
-[mocap]
-source = "replay"
-file = "{trc}"
-wait-for-subscribers = 2
-[estimator]
-config = "{est}"
-[recorder]
-out = "{out}"
-"#,
-        imu = r.join("data/tcma/trials/pendulum_T1/imu.csv").display(),
-        trc = r.join("data/tcma/trials/pendulum_T1/markers.trc").display(),
-        est = est.display(),
-        out = dir.join("rec").display(),
-    );
-    let p = dir.join("pipeline.toml");
-    std::fs::write(&p, text).unwrap();
-    p
+    PipelineToml::lossless(prefix)
+        .replay("imu", &pendulum_trial("imu.csv"), 2)
+        .replay("mocap", &pendulum_trial("markers.trc"), 2)
+        .estimator(est)
+        .recorder(&dir.join("rec"))
+        .write(dir)
 }
 
 /// `kinefuse run` of the lossless pendulum pipeline with estimator config `est`: the recorded states and the
 /// recording folder.
 fn run_live(dir: &Path, tag: &str, est: &Path) -> (kinefuse_io::Table, PathBuf) {
-    let prefix = format!("kinefuse/test-{tag}-{}", std::process::id());
+    let prefix = prefix(tag);
     let pipeline = write_pipeline(dir, &prefix, est);
     let out = dir.join("rec");
     let status = kinefuse(dir).args(["run", "-q"]).arg(&pipeline).arg("--out").arg(&out).status().unwrap();

@@ -3,19 +3,10 @@
 //! kept, and clear errors for bad arguments.
 #![allow(clippy::unwrap_used)]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("kinefuse-report-cli-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use kinefuse_test_support::{repo_root as repo, temp_dir};
 
 fn kinefuse(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_kinefuse")).current_dir(repo()).args(args).output().unwrap()

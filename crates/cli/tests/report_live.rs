@@ -5,7 +5,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{kinefuse, repo, temp_dir};
+use common::{PipelineToml, kinefuse, pendulum_estimator, prefix, repo, temp_dir};
 
 #[test]
 fn report_of_a_live_run_folder_draws_the_reference() {
@@ -14,16 +14,11 @@ fn report_of_a_live_run_folder_draws_the_reference() {
     let imu = std::fs::read_to_string(r.join("data/tcma/trials/pendulum_T1/imu.csv")).unwrap();
     let rows: Vec<&str> = imu.lines().take(301).collect();
     std::fs::write(dir.join("imu.csv"), rows.join("\n") + "\n").unwrap();
-    let p = dir.join("pipeline.toml");
-    let text = format!(
-        "prefix = \"kinefuse/test-report-live-{pid}\"\nmode = \"lossless\"\n[imu]\nsource = \"replay\"\n\
-         file = \"{imu}\"\nwait-for-subscribers = 2\n[estimator]\nconfig = \"{est}\"\n[recorder]\nout = \"{out}\"\n",
-        pid = std::process::id(),
-        imu = dir.join("imu.csv").display(),
-        est = r.join("config/pipeline/pendulum-estimator.toml").display(),
-        out = dir.join("rec").display(),
-    );
-    std::fs::write(&p, text).unwrap();
+    let p = PipelineToml::lossless(&prefix("report-live"))
+        .replay("imu", &dir.join("imu.csv"), 2)
+        .estimator(&pendulum_estimator())
+        .recorder(&dir.join("rec"))
+        .write(&dir);
     assert!(kinefuse(&dir).args(["run", "-q"]).arg(&p).status().unwrap().success());
     let rec = dir.join("rec");
     assert!(!rec.join("summary.json").exists() && rec.join("recorder.json").exists());

@@ -8,7 +8,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
-use common::{kinefuse, repo, temp_dir};
+use common::{PipelineToml, kinefuse, pendulum_estimator, pendulum_trial, prefix, temp_dir};
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::net::{SocketAddr, TcpStream};
@@ -20,30 +20,13 @@ use kinefuse_viewer::{ViewOptions, Viewer};
 
 /// The bundled pendulum trial (IMU only) at `speed` × real time in live mode.
 fn pipeline(dir: &Path, tag: &str, speed: f64) -> PathBuf {
-    let r = repo();
-    let text = format!(
-        r#"prefix = "kinefuse/test-{tag}-{pid}"
-mode = "live"
-buffer = 1024
-[imu]
-source = "replay"
-file = "{imu}"
-timing = {{ speed = {speed} }}
-wait-for-subscribers = 2
-[estimator]
-config = "{est}"
-[recorder]
-topics = ["imu", "estimate", "events"]
-out = "{out}"
-"#,
-        pid = std::process::id(),
-        imu = r.join("data/tcma/trials/pendulum_T1/imu.csv").display(),
-        est = r.join("config/pipeline/pendulum-estimator.toml").display(),
-        out = dir.join("rec").display(),
-    );
-    let p = dir.join("pipeline.toml");
-    std::fs::write(&p, text).unwrap();
-    p
+    PipelineToml::new(&prefix(tag), "live")
+        .key("buffer", 1024)
+        .replay_timed("imu", &pendulum_trial("imu.csv"), &format!("{{ speed = {speed} }}"), 2)
+        .estimator(&pendulum_estimator())
+        .recorder(&dir.join("rec"))
+        .key("topics", r#"["imu", "estimate", "events"]"#)
+        .write(dir)
 }
 
 /// `GET path`: (status, body, how long it took).

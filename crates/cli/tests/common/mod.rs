@@ -1,12 +1,23 @@
-//! Helpers shared by the CLI's end-to-end tests.
-#![allow(dead_code, clippy::unwrap_used)]
+//! Helpers shared by the CLI's end-to-end tests (paths, temporary folders, prefixes and pipeline-config
+//! text come from kinefuse-test-support).
+#![allow(dead_code, unused_imports, clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// The repository root.
-pub fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
+pub use kinefuse_test_support::paths::absolute_data_paths;
+pub use kinefuse_test_support::pipeline::PipelineToml;
+pub use kinefuse_test_support::repo_root as repo;
+pub use kinefuse_test_support::{TempDir, prefix, temp_dir};
+
+/// A file of the bundled TCMA pendulum trial 1, `<repo>/data/tcma/trials/pendulum_T1/<name>`.
+pub fn pendulum_trial(name: &str) -> PathBuf {
+    repo().join("data/tcma/trials/pendulum_T1").join(name)
+}
+
+/// The pendulum's pipeline estimator config, `config/pipeline/pendulum-estimator.toml`.
+pub fn pendulum_estimator() -> PathBuf {
+    repo().join("config/pipeline/pendulum-estimator.toml")
 }
 
 /// The `kinefuse` binary cargo built for the test, starting services as `kinefuse service <name>`
@@ -17,42 +28,6 @@ pub fn kinefuse(dir: &Path) -> Command {
     std::fs::create_dir_all(&empty).unwrap();
     c.env("KINEFUSE_BIN_DIR", empty);
     c
-}
-
-/// A temporary folder that removes itself when the test passes and stays (its path printed) when the
-/// test panics, so a failure can be looked at and a green run leaves nothing behind in `/tmp`.
-#[derive(Debug)]
-pub struct TempDir(PathBuf);
-
-impl std::ops::Deref for TempDir {
-    type Target = Path;
-    fn deref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl AsRef<Path> for TempDir {
-    fn as_ref(&self) -> &Path {
-        &self.0
-    }
-}
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        if std::thread::panicking() || std::env::var_os("KINEFUSE_KEEP_TEST_DIRS").is_some() {
-            eprintln!("test folder kept: {}", self.0.display());
-        } else {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
-    }
-}
-
-/// A fresh temporary folder unique to this process and `tag`.
-pub fn temp_dir(tag: &str) -> TempDir {
-    let d = std::env::temp_dir().join(format!("kinefuse-e2e-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    TempDir(d)
 }
 
 /// Two states tables (live recorder vs offline `kinefuse estimate`) equal bit for bit (NaN = NaN).
