@@ -158,3 +158,23 @@ pub fn load_config(dir: &std::path::Path, text: &str) -> (std::path::PathBuf, Pi
     let cfg = PipelineConfig::load(&path).unwrap();
     (path, cfg)
 }
+
+/// What [`synthetic_replay`] returns: the scratch folder (keep it alive), the config's path, the config and
+/// the data as read back.
+pub type Synthetic<T> = (crate::TempDir, std::path::PathBuf, PipelineConfig, T);
+
+/// A synthetic replay in `dir`: `write` writes the file `name` there, `[section]` of a lossless config
+/// ([`replay_pipeline`], prefix `prefix`) replays it at `timing` for one subscriber, and `read` reads it
+/// back.
+pub fn synthetic_replay<T>(
+    dir: crate::TempDir,
+    (prefix, section, name, timing): (&str, &str, &str, &str),
+    write: impl FnOnce(&std::path::Path),
+    read: impl FnOnce(&std::path::Path) -> T,
+) -> Synthetic<T> {
+    let file = dir.join(name);
+    write(&file);
+    let (path, cfg) = replay_pipeline(&dir, prefix, section, &file, timing, 1);
+    let data = read(&file);
+    (dir, path, cfg, data)
+}
