@@ -13,9 +13,8 @@ use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::time::Duration;
 
-use kinefuse_imu_acquisition::{Options, run_with};
+use kinefuse_imu_acquisition::run_with;
 use kinefuse_io::read_imu_csv;
-use kinefuse_pipeline::config::PipelineConfig;
 
 /// The sample group left out of the log: node 1 (`imu_middle`), row 300.
 const DROPPED: (usize, usize) = (1, 300);
@@ -55,26 +54,16 @@ fn candump_log_of_the_bundled_trial_is_published_within_can_quantisation() {
     std::fs::write(dir.join("bus.log"), candump_log(&rec)).unwrap();
     let nodes: Vec<String> =
         names.iter().enumerate().map(|(k, n)| format!("{{ imu = \"{n}\", id-base = {} }}", 0x100 * k)).collect();
-    let cfg_path = dir.join("pipeline.toml");
-    std::fs::write(
-        &cfg_path,
-        format!(
-            "prefix = \"{}\"\nmode = \"lossless\"\n\n[imu]\nsource = \"candump\"\nfile = \"bus.log\"\nnodes = [{}]\n\
-             timing = {{ speed = 40.0 }}\nwait-for-subscribers = 1\n",
-            common::prefix("candump-run"),
-            nodes.join(", ")
-        ),
-    )
-    .unwrap();
-    let cfg = PipelineConfig::load(&cfg_path).unwrap();
+    let text = format!(
+        "prefix = \"{}\"\nmode = \"lossless\"\n\n[imu]\nsource = \"candump\"\nfile = \"bus.log\"\nnodes = [{}]\n\
+         timing = {{ speed = 40.0 }}\nwait-for-subscribers = 1\n",
+        common::prefix("candump-run"),
+        nodes.join(", ")
+    );
+    let (_, cfg) = common::load_config(&dir, &text);
     let probe = common::subscribe(&cfg);
     let run_cfg = cfg.clone();
-    let opts = Options {
-        subscriber_timeout: Duration::from_secs(10),
-        linger: Duration::from_secs(2),
-        connect_grace: Duration::from_millis(100),
-        ready_timeout: Duration::from_millis(500),
-    };
+    let opts = common::device_options(Duration::from_secs(10));
     let runner = std::thread::spawn(move || run_with(&run_cfg, &opts, &|| false));
     let r = probe.receive(|_| {}, || runner.is_finished());
     let stats = runner.join().unwrap().unwrap();

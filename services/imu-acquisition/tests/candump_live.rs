@@ -26,12 +26,7 @@ use kinefuse_pipeline::config::PipelineConfig;
 const SPEED: f64 = 4.0;
 
 fn opts() -> Options {
-    Options {
-        subscriber_timeout: Duration::from_secs(20),
-        linger: Duration::from_secs(2),
-        connect_grace: Duration::from_millis(100),
-        ready_timeout: Duration::from_millis(500),
-    }
+    common::device_options(Duration::from_secs(20))
 }
 
 /// The `nodes = [...]` of the shipped capture.

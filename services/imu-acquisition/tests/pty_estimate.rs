@@ -18,10 +18,10 @@ use std::time::Duration;
 
 use kinefuse_batch::inputs::Overrides;
 use kinefuse_batch::run::{EstimateOptions, Outcome, estimate};
-use kinefuse_imu_acquisition::{Options, run_with};
+use kinefuse_imu_acquisition::run_with;
 use kinefuse_io::read_imu_csv;
 use kinefuse_msgs::ImuSample;
-use kinefuse_pipeline::config::PipelineConfig;
+use kinefuse_test_support::pipeline::pendulum_imu_only_estimator;
 use serialport::{SerialPort, TTYPort};
 
 /// The IMUs of the pendulum estimator config.
@@ -76,29 +76,6 @@ fn write_wide_csv(path: &Path, samples: &[ImuSample]) -> usize {
     rows.len()
 }
 
-/// `config/pipeline/pendulum-estimator.toml` without its markers (IMU only), paths made absolute.
-fn imu_only_config(dir: &Path) -> std::path::PathBuf {
-    let repo = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let text = std::fs::read_to_string(repo.join("config/pipeline/pendulum-estimator.toml")).unwrap();
-    assert!(text.contains("[markers]"), "the shipped config uses markers: they are removed here");
-    let data = repo.join("data").canonicalize().unwrap();
-    let mut out = String::new();
-    let mut in_markers = false;
-    for line in text.lines() {
-        if line.starts_with('[') {
-            in_markers = line.trim() == "[markers]";
-        }
-        if in_markers || line.starts_with("markers =") {
-            continue;
-        }
-        out.push_str(&line.replace("\"../../data/", &format!("\"{}/", data.display())));
-        out.push('\n');
-    }
-    let path = dir.join("pendulum-imu-only.toml");
-    std::fs::write(&path, out).unwrap();
-    path
-}
-
 fn run_estimator(config: &Path, imu: &Path) -> Outcome {
     let opts = EstimateOptions {
         overrides: Overrides { imu: Some(imu.to_path_buf()), ..Overrides::default() },
@@ -122,26 +99,16 @@ fn estimates_from_three_xbus_ptys_match_the_file_replay() {
         ports.push(format!("{{ path = '{}', imu = \"{name}\" }}", slave.name().unwrap()));
         masters.push((master, frames, slave));
     }
-    let cfg_path = dir.join("pipeline.toml");
-    std::fs::write(
-        &cfg_path,
-        format!(
-            "prefix = \"{}\"\nmode = \"lossless\"\nbuffer = 8192\n\n[imu]\nsource = \"xbus\"\nports = [{}]\n\
-             wait-for-subscribers = 1\n",
-            common::prefix("pty-estimate"),
-            ports.join(", ")
-        ),
-    )
-    .unwrap();
-    let cfg = PipelineConfig::load(&cfg_path).unwrap();
+    let text = format!(
+        "prefix = \"{}\"\nmode = \"lossless\"\nbuffer = 8192\n\n[imu]\nsource = \"xbus\"\nports = [{}]\n\
+         wait-for-subscribers = 1\n",
+        common::prefix("pty-estimate"),
+        ports.join(", ")
+    );
+    let (_, cfg) = common::load_config(&dir, &text);
     let probe = common::subscribe(&cfg);
     let run_cfg = cfg.clone();
-    let opts = Options {
-        subscriber_timeout: Duration::from_secs(10),
-        linger: Duration::from_secs(2),
-        connect_grace: Duration::from_millis(100),
-        ready_timeout: Duration::from_millis(500),
-    };
+    let opts = common::device_options(Duration::from_secs(10));
     let runner = std::thread::spawn(move || run_with(&run_cfg, &opts, &|| false));
     let mut slaves = Vec::new();
     let writers: Vec<_> = masters
@@ -162,7 +129,7 @@ fn estimates_from_three_xbus_ptys_match_the_file_replay() {
 
     let wire_csv = dir.join("imu-from-pty.csv");
     assert_eq!(write_wide_csv(&wire_csv, &r.items), n);
-    let config = imu_only_config(&dir);
+    let config = pendulum_imu_only_estimator(&dir);
     let a = run_estimator(&config, &common::bundled("imu.csv"));
     let b = run_estimator(&config, &wire_csv);
     assert!(a.built.markers.is_empty() && a.inputs.markers.is_none(), "IMU only");

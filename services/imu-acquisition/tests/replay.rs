@@ -47,11 +47,7 @@ fn bundled_csv_is_published_completely_and_bit_for_bit() {
 #[test]
 fn nan_passes_through_with_invalid_bits() {
     let test = "nan";
-    let dir = scratch(test);
-    let file = dir.join("imu.csv");
-    write_csv(&file, 50, 100.0, Some(7));
-    let (_, cfg) = config(&dir, test, &file, "\"as-fast-as-possible\"", 1);
-    let rec = kinefuse_io::read_imu_csv(&file).unwrap();
+    let (_dir, _, cfg, rec) = synthetic(test, 50, Some(7), "\"as-fast-as-possible\"");
 
     let (r, stats) = replay(&cfg, None);
     assert_matches_recording(&r.items, &rec);
@@ -95,11 +91,7 @@ fn opensense_gyro_and_accel_pair_is_replayed() {
 #[test]
 fn realtime_replay_takes_at_least_the_recording_span() {
     let test = "realtime";
-    let dir = scratch(test);
-    let file = dir.join("imu.csv");
-    write_csv(&file, 20, 100.0, None); // t = 0 … 0.19 s
-    let (_, cfg) = config(&dir, test, &file, "\"realtime\"", 1);
-    let rec = kinefuse_io::read_imu_csv(&file).unwrap();
+    let (_dir, _, cfg, rec) = synthetic(test, 20, None, "\"realtime\""); // t = 0 … 0.19 s
 
     let (r, stats) = replay(&cfg, None);
     assert_matches_recording(&r.items, &rec);
@@ -113,11 +105,7 @@ fn realtime_replay_takes_at_least_the_recording_span() {
 #[test]
 fn speed_factor_paces_at_that_multiple_of_the_recording_rate() {
     let test = "speed";
-    let dir = scratch(test);
-    let file = dir.join("imu.csv");
-    write_csv(&file, 41, 100.0, None); // t = 0 … 0.4 s
-    let (_, cfg) = config(&dir, test, &file, "{ speed = 4.0 }", 1);
-    let rec = kinefuse_io::read_imu_csv(&file).unwrap();
+    let (_dir, _, cfg, rec) = synthetic(test, 41, None, "{ speed = 4.0 }"); // t = 0 … 0.4 s
 
     let (r, _) = replay(&cfg, None);
     assert_matches_recording(&r.items, &rec);
@@ -128,11 +116,7 @@ fn speed_factor_paces_at_that_multiple_of_the_recording_rate() {
 #[test]
 fn stop_request_ends_cleanly_with_end_of_stream() {
     let test = "stop";
-    let dir = scratch(test);
-    let file = dir.join("imu.csv");
-    write_csv(&file, 1000, 100.0, None); // 10 s in real time
-    let (_, cfg) = config(&dir, test, &file, "\"realtime\"", 1);
-    let rec = kinefuse_io::read_imu_csv(&file).unwrap();
+    let (_dir, _, cfg, rec) = synthetic(test, 1000, None, "\"realtime\""); // 10 s in real time
 
     let (r, stats) = replay(&cfg, Some(8));
     assert!(stats.stopped, "{stats}");
@@ -177,15 +161,7 @@ fn binary_replays_the_bundled_csv() {
         .spawn()
         .unwrap();
     let r = probe.receive(|_| {}, || child.try_wait().unwrap().is_some());
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > DEADLINE {
-            let _ = child.kill();
-            panic!("the binary did not exit after END_OF_STREAM");
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let out = child.wait_with_output().unwrap();
+    let out = wait_for_exit(child, DEADLINE);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     assert_matches_recording(&r.items, &rec);
@@ -218,15 +194,7 @@ fn binary_stops_cleanly_on_sigterm() {
         },
         || child.try_wait().unwrap().is_some(),
     );
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > DEADLINE {
-            let _ = child.kill();
-            panic!("the binary did not exit after SIGTERM");
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    let out = child.wait_with_output().unwrap();
+    let out = wait_for_exit(child, DEADLINE);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(signalled);
     assert!(out.status.success(), "{stderr}");

@@ -102,17 +102,10 @@ pub fn run_over_pty(
     for (name, text) in files {
         std::fs::write(dir.join(name), text).unwrap();
     }
-    let cfg_path = dir.join("pipeline.toml");
     let text = format!("prefix = \"{}\"\nmode = \"lossless\"\n\n[imu]\n{}", super::prefix(test), imu_section(&path));
-    std::fs::write(&cfg_path, text).unwrap();
-    let cfg = kinefuse_pipeline::config::PipelineConfig::load(&cfg_path).unwrap();
+    let (_, cfg) = super::load_config(&dir, &text);
     let probe = super::subscribe(&cfg);
-    let opts = kinefuse_imu_acquisition::Options {
-        subscriber_timeout: Duration::from_secs(10),
-        linger: Duration::from_secs(2),
-        connect_grace: Duration::from_millis(100),
-        ready_timeout: Duration::from_millis(500),
-    };
+    let opts = super::device_options(Duration::from_secs(10));
     let runner = std::thread::spawn(move || kinefuse_imu_acquisition::run_with(&cfg, &opts, &|| false));
     let writer = play(master, bytes, Duration::from_millis(500), Duration::from_millis(500));
     let r = probe.receive(|_| {}, || runner.is_finished());

@@ -6,13 +6,15 @@
 pub mod device;
 
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
-use kinefuse_io::ImuRecording;
+use kinefuse_io::{ImuRecording, read_imu_csv};
 use kinefuse_msgs::{ImuSample, SCHEMA_VERSION, imu_status, topic};
 use kinefuse_pipeline::config::PipelineConfig;
 use kinefuse_test_support::TempDir;
 pub use kinefuse_test_support::bits::same3;
-pub use kinefuse_test_support::probe::DEADLINE;
+pub use kinefuse_test_support::probe::{DEADLINE, load_config};
+pub use kinefuse_test_support::wait::wait_for_exit;
 use kinefuse_test_support::{pipeline, probe};
 
 /// What a probe received (`items`: the samples).
@@ -52,6 +54,17 @@ pub fn config_text(test: &str, file: &Path, timing: &str, wait_for: usize) -> St
     pipeline::replay_config(&prefix(test), "imu", file, timing, wait_for)
 }
 
+/// The options of a device test's run: `subscriber_timeout`, 2 s of linger, 100 ms of connect grace and a
+/// 500 ms READY timeout.
+pub fn device_options(subscriber_timeout: Duration) -> kinefuse_imu_acquisition::Options {
+    kinefuse_imu_acquisition::Options {
+        subscriber_timeout,
+        linger: Duration::from_secs(2),
+        connect_grace: Duration::from_millis(100),
+        ready_timeout: Duration::from_millis(500),
+    }
+}
+
 /// Writes the config to `<dir>/pipeline.toml` and loads it.
 pub fn config(dir: &Path, test: &str, file: &Path, timing: &str, wait_for: usize) -> (PathBuf, PipelineConfig) {
     probe::replay_pipeline(dir, &prefix(test), "imu", file, timing, wait_for)
@@ -77,6 +90,15 @@ pub fn write_csv(path: &Path, rows: usize, rate_hz: f64, nan_row: Option<usize>)
         s.push('\n');
     }
     std::fs::write(path, s).unwrap();
+}
+
+/// A synthetic recording for `test`: a scratch folder with `imu.csv` ([`write_csv`]: `rows` rows at
+/// 100 Hz, NaNs in row `nan_row`), its replay config (`timing`, one subscriber) and the recording as
+/// kinefuse-io reads it.
+pub fn synthetic(test: &str, rows: usize, nan_row: Option<usize>, timing: &str) -> probe::Synthetic<ImuRecording> {
+    let prefix = prefix(test);
+    let write = |f: &Path| write_csv(f, rows, 100.0, nan_row);
+    probe::synthetic_replay(scratch(test), (&prefix, "imu", "imu.csv", timing), write, |f| read_imu_csv(f).unwrap())
 }
 
 /// Every sample is the recording's, in row-major order, with consecutive sequence numbers.
