@@ -163,7 +163,6 @@ fn pipeline_with_a_natnet_source_publishes_the_stream() {
     let t = pendulum(Some(200));
     let server = MockNatnetServer::start(t.clone(), Behaviour::default()).unwrap();
     let dir = scratch(test);
-    let path = dir.join("pipeline.toml");
     let text = format!(
         "prefix = \"{}\"\nmode = \"lossless\"\n\n[mocap]\nsource = \"natnet\"\nhost = \"127.0.0.1\"\n\
          command-port = {}\nlocal-address = \"127.0.0.1\"\nnatnet-version = \"3.1\"\ntimeout-s = 2\n\
@@ -171,17 +170,11 @@ fn pipeline_with_a_natnet_source_publishes_the_stream() {
         prefix(test),
         server.addr().port()
     );
-    std::fs::write(&path, text).unwrap();
-    let cfg = PipelineConfig::load(&path).unwrap();
+    let (_, cfg) = load_config(&dir, &text);
     let probe = subscribe(&cfg);
-    let handle = {
-        let cfg = cfg.clone();
-        std::thread::spawn(move || {
-            run_with(&cfg, &Options { linger: Duration::from_millis(200), ..Options::default() }, &|| false)
-        })
-    };
-    let r = probe.receive(|_| {}, || handle.is_finished());
-    let stats = handle.join().unwrap().unwrap();
+    let lingering = Options { linger: Duration::from_millis(200), ..Options::default() };
+    let (r, stats) = probe.receive_from(None, move |_| run_with(&cfg, &lingering, &|| false));
+    let stats = stats.unwrap();
     assert_eq!(stats.frames, 200);
     assert_eq!(stats.occluded, 11);
     assert_eq!(r.items.len(), 200);

@@ -11,7 +11,6 @@ use kinefuse_io::MarkerTrial;
 use kinefuse_mocap_ingest::qtm::mock::{Behaviour, MockQtmServer};
 use kinefuse_mocap_ingest::qtm::{QtmClient, QtmOptions, encode_packet};
 use kinefuse_mocap_ingest::{Error, Frame, FrameSource, Next, Options, run_with};
-use kinefuse_pipeline::config::PipelineConfig;
 
 /// A synthetic 2-marker trial (B occluded in frame index 3), read back through the TRC reader.
 fn trial(test: &str, frames: usize) -> MarkerTrial {
@@ -171,23 +170,16 @@ fn pipeline_with_a_qtm_source_publishes_the_stream() {
         MockQtmServer::start(t.clone(), Behaviour { frame_interval: Duration::from_millis(2), ..Behaviour::default() })
             .unwrap();
     let dir = scratch(test);
-    let path = dir.join("pipeline.toml");
     let text = format!(
         "prefix = \"{}\"\nmode = \"lossless\"\n\n[mocap]\nsource = \"qtm\"\nhost = \"127.0.0.1\"\nport = {}\ntimeout-s = 2\n",
         prefix(test),
         server.addr().port()
     );
-    std::fs::write(&path, text).unwrap();
-    let cfg = PipelineConfig::load(&path).unwrap();
+    let (_, cfg) = load_config(&dir, &text);
     let probe = subscribe(&cfg);
-    let handle = {
-        let cfg = cfg.clone();
-        std::thread::spawn(move || {
-            run_with(&cfg, &Options { linger: Duration::from_millis(200), ..Options::default() }, &|| false)
-        })
-    };
-    let r = probe.receive(|_| {}, || handle.is_finished());
-    let stats = handle.join().unwrap().unwrap();
+    let lingering = Options { linger: Duration::from_millis(200), ..Options::default() };
+    let (r, stats) = probe.receive_from(None, move |_| run_with(&cfg, &lingering, &|| false));
+    let stats = stats.unwrap();
     assert_eq!(stats.frames, 30);
     assert_eq!(stats.source, format!("QTM 127.0.0.1:{}", server.addr().port()));
     assert_eq!(r.items.len(), 30);

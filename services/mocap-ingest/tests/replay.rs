@@ -6,7 +6,7 @@ mod common;
 
 use std::process::{Command, Stdio};
 use std::sync::atomic::Ordering;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use common::*;
 use kinefuse_mocap_ingest::{Options, RunStats, run_with};
@@ -60,11 +60,7 @@ fn bundled_trc_is_published_completely_and_bit_for_bit() {
 #[test]
 fn realtime_replay_takes_at_least_the_recording_span() {
     let test = "realtime";
-    let dir = scratch(test);
-    let file = dir.join("markers.trc");
-    write_trc(&file, 20, 100.0, Some(3)); // t = 0 … 0.19 s
-    let (_, cfg) = config(&dir, test, &file, "\"realtime\"", 1);
-    let trial = kinefuse_io::read_trc(&file).unwrap();
+    let (_dir, _, cfg, trial) = synthetic(test, 20, Some(3), "\"realtime\""); // t = 0 … 0.19 s
 
     let (r, stats) = replay(&cfg, None);
     assert_matches_trial(&r.items, &trial);
@@ -79,11 +75,7 @@ fn realtime_replay_takes_at_least_the_recording_span() {
 #[test]
 fn speed_factor_paces_at_that_multiple_of_the_recording_rate() {
     let test = "speed";
-    let dir = scratch(test);
-    let file = dir.join("markers.trc");
-    write_trc(&file, 41, 100.0, None); // t = 0 … 0.4 s
-    let (_, cfg) = config(&dir, test, &file, "{ speed = 4.0 }", 1);
-    let trial = kinefuse_io::read_trc(&file).unwrap();
+    let (_dir, _, cfg, trial) = synthetic(test, 41, None, "{ speed = 4.0 }"); // t = 0 … 0.4 s
 
     let (r, _) = replay(&cfg, None);
     assert_matches_trial(&r.items, &trial);
@@ -94,11 +86,7 @@ fn speed_factor_paces_at_that_multiple_of_the_recording_rate() {
 #[test]
 fn stop_request_ends_cleanly_with_end_of_stream() {
     let test = "stop";
-    let dir = scratch(test);
-    let file = dir.join("markers.trc");
-    write_trc(&file, 1000, 100.0, None); // 10 s in real time
-    let (_, cfg) = config(&dir, test, &file, "\"realtime\"", 1);
-    let trial = kinefuse_io::read_trc(&file).unwrap();
+    let (_dir, _, cfg, trial) = synthetic(test, 1000, None, "\"realtime\""); // 10 s in real time
 
     let (r, stats) = replay(&cfg, Some(5));
     assert!(stats.stopped && stats.frames >= 5 && stats.frames < 1000, "{stats}");
@@ -160,14 +148,6 @@ fn binary_replays_the_bundled_trc_and_stops_on_sigint() {
     assert_end_of_stream(&r, r.items.len() as u64);
 }
 
-fn wait_for_exit(mut child: std::process::Child) -> std::process::Output {
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > DEADLINE {
-            let _ = child.kill();
-            panic!("the binary did not exit");
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    child.wait_with_output().unwrap()
+fn wait_for_exit(child: std::process::Child) -> std::process::Output {
+    wait_for_exit_within(child, DEADLINE)
 }

@@ -5,7 +5,6 @@
 mod common;
 
 use std::process::{Command, Stdio};
-use std::time::{Duration, Instant};
 
 use common::*;
 use kinefuse_msgs::monotonic_ns;
@@ -14,11 +13,7 @@ use kinefuse_pipeline::driver::RESUME_FILE_ENV;
 #[test]
 fn restarted_realtime_replay_skips_the_overdue_frames() {
     let test = "resume";
-    let dir = scratch(test);
-    let file = dir.join("markers.trc");
-    write_trc(&file, 300, 100.0, None); // t = 0 … 2.99 s
-    let (path, cfg) = config(&dir, test, &file, "\"realtime\"", 1);
-    let trial = kinefuse_io::read_trc(&file).unwrap();
+    let (dir, path, cfg, trial) = synthetic(test, 300, None, "\"realtime\""); // t = 0 … 2.99 s
 
     // The "first run" started the recording (t = 0) one second ago.
     let origin_ns = monotonic_ns() - 1_000_000_000;
@@ -63,14 +58,6 @@ fn restarted_realtime_replay_skips_the_overdue_frames() {
     assert_end_of_stream(&r, n as u64);
 }
 
-fn wait_for_exit(mut child: std::process::Child) -> std::process::Output {
-    let start = Instant::now();
-    while child.try_wait().unwrap().is_none() {
-        if start.elapsed() > DEADLINE {
-            let _ = child.kill();
-            panic!("the binary did not exit");
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    child.wait_with_output().unwrap()
+fn wait_for_exit(child: std::process::Child) -> std::process::Output {
+    wait_for_exit_within(child, DEADLINE)
 }

@@ -5,12 +5,13 @@
 
 use std::path::{Path, PathBuf};
 
-use kinefuse_io::MarkerTrial;
+use kinefuse_io::{MarkerTrial, read_trc};
 use kinefuse_msgs::{Marker, MarkerFrameHeader, SCHEMA_VERSION, topic};
 use kinefuse_pipeline::config::PipelineConfig;
 use kinefuse_test_support::TempDir;
 pub use kinefuse_test_support::bits::same3;
-pub use kinefuse_test_support::probe::DEADLINE;
+pub use kinefuse_test_support::probe::{DEADLINE, load_config};
+pub use kinefuse_test_support::wait::wait_for_exit as wait_for_exit_within;
 use kinefuse_test_support::{pipeline, probe};
 
 /// What a probe received (`items`: the frames, header and markers).
@@ -74,6 +75,15 @@ pub fn write_trc(path: &Path, frames: usize, rate_hz: f64, occluded: Option<usiz
         }
     }
     std::fs::write(path, s).unwrap();
+}
+
+/// A synthetic trial for `test`: a scratch folder with `markers.trc` ([`write_trc`]: `frames` frames at
+/// 100 Hz, `B` occluded in frame index `occluded`), its replay config (`timing`, one subscriber) and the
+/// trial as kinefuse-io reads it.
+pub fn synthetic(test: &str, frames: usize, occluded: Option<usize>, timing: &str) -> probe::Synthetic<MarkerTrial> {
+    let prefix = prefix(test);
+    let write = |f: &Path| write_trc(f, frames, 100.0, occluded);
+    probe::synthetic_replay(scratch(test), (&prefix, "mocap", "markers.trc", timing), write, |f| read_trc(f).unwrap())
 }
 
 /// The first `n` frames of a trial.
