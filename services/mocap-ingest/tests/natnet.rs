@@ -12,7 +12,7 @@ use common::*;
 use kinefuse_io::MarkerTrial;
 use kinefuse_mocap_ingest::natnet::mock::{Behaviour, MockNatnetServer};
 use kinefuse_mocap_ingest::natnet::{NatnetClient, NatnetOptions, Version, encode_packet, msg};
-use kinefuse_mocap_ingest::{Frame, FrameSource, Next, Options, run_with};
+use kinefuse_mocap_ingest::{Frame, FrameSource, Next};
 use kinefuse_pipeline::config::PipelineConfig;
 
 /// The bundled pendulum trial with occlusions added (marker 3 in frames 10..20, marker 0 in frame 100).
@@ -171,10 +171,7 @@ fn pipeline_with_a_natnet_source_publishes_the_stream() {
         server.addr().port()
     );
     let (_, cfg) = load_config(&dir, &text);
-    let probe = subscribe(&cfg);
-    let lingering = Options { linger: Duration::from_millis(200), ..Options::default() };
-    let (r, stats) = probe.receive_from(None, move |_| run_with(&cfg, &lingering, &|| false));
-    let stats = stats.unwrap();
+    let (r, stats) = run_lingering(&cfg);
     assert_eq!(stats.frames, 200);
     assert_eq!(stats.occluded, 11);
     assert_eq!(r.items.len(), 200);

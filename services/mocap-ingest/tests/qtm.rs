@@ -10,7 +10,7 @@ use common::*;
 use kinefuse_io::MarkerTrial;
 use kinefuse_mocap_ingest::qtm::mock::{Behaviour, MockQtmServer};
 use kinefuse_mocap_ingest::qtm::{QtmClient, QtmOptions, encode_packet};
-use kinefuse_mocap_ingest::{Error, Frame, FrameSource, Next, Options, run_with};
+use kinefuse_mocap_ingest::{Error, Frame, FrameSource, Next};
 
 /// A synthetic 2-marker trial (B occluded in frame index 3), read back through the TRC reader.
 fn trial(test: &str, frames: usize) -> MarkerTrial {
@@ -176,10 +176,7 @@ fn pipeline_with_a_qtm_source_publishes_the_stream() {
         server.addr().port()
     );
     let (_, cfg) = load_config(&dir, &text);
-    let probe = subscribe(&cfg);
-    let lingering = Options { linger: Duration::from_millis(200), ..Options::default() };
-    let (r, stats) = probe.receive_from(None, move |_| run_with(&cfg, &lingering, &|| false));
-    let stats = stats.unwrap();
+    let (r, stats) = run_lingering(&cfg);
     assert_eq!(stats.frames, 30);
     assert_eq!(stats.source, format!("QTM 127.0.0.1:{}", server.addr().port()));
     assert_eq!(r.items.len(), 30);

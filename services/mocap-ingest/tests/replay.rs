@@ -4,7 +4,7 @@
 
 mod common;
 
-use std::process::{Command, Stdio};
+use std::process::Command;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
@@ -104,12 +104,7 @@ fn binary_replays_the_bundled_trc_and_stops_on_sigint() {
     // Complete replay.
     let (path, cfg) = config(&dir, test, &file, "\"as-fast-as-possible\"", 1);
     let probe = subscribe(&cfg);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_kinefuse-mocap-ingest"))
-        .arg("--pipeline")
-        .arg(&path)
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = binary(&path).spawn().unwrap();
     let r = probe.receive(|_| {}, || child.try_wait().unwrap().is_some());
     let out = wait_for_exit(child);
     let stderr = String::from_utf8_lossy(&out.stderr);
@@ -122,12 +117,7 @@ fn binary_replays_the_bundled_trc_and_stops_on_sigint() {
     let test = "binary_sigint";
     let (path, cfg) = config(&dir, test, &file, "\"realtime\"", 1);
     let probe = subscribe(&cfg);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_kinefuse-mocap-ingest"))
-        .arg("--pipeline")
-        .arg(&path)
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = binary(&path).spawn().unwrap();
     let pid = child.id().to_string();
     let mut signalled = false;
     let r = probe.receive(

@@ -4,8 +4,6 @@
 
 mod common;
 
-use std::process::{Command, Stdio};
-
 use common::*;
 use kinefuse_msgs::monotonic_ns;
 use kinefuse_pipeline::driver::RESUME_FILE_ENV;
@@ -21,13 +19,7 @@ fn restarted_realtime_replay_skips_the_overdue_frames() {
     std::fs::write(&resume, format!("{origin_ns} 0.0\n")).unwrap();
 
     let probe = subscribe(&cfg);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_kinefuse-mocap-ingest"))
-        .arg("--pipeline")
-        .arg(&path)
-        .env(RESUME_FILE_ENV, &resume)
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut child = binary(&path).env(RESUME_FILE_ENV, &resume).spawn().unwrap();
     let r = probe.receive(|_| {}, || child.try_wait().unwrap().is_some());
     let out = wait_for_exit(child);
     let stderr = String::from_utf8_lossy(&out.stderr);

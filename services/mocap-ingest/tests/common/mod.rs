@@ -4,6 +4,7 @@
 #![allow(clippy::unwrap_used, dead_code, unused_imports)]
 
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 
 use kinefuse_io::{MarkerTrial, read_trc};
 use kinefuse_msgs::{Marker, MarkerFrameHeader, SCHEMA_VERSION, topic};
@@ -75,6 +76,23 @@ pub fn write_trc(path: &Path, frames: usize, rate_hz: f64, occluded: Option<usiz
         }
     }
     std::fs::write(path, s).unwrap();
+}
+
+/// The service's binary on the pipeline config `path`, its stderr piped.
+pub fn binary(path: &Path) -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_kinefuse-mocap-ingest"));
+    c.arg("--pipeline").arg(path).stderr(std::process::Stdio::piped());
+    c
+}
+
+/// Runs the service's library on `cfg` on a thread (200 ms of linger, never stopped) and receives what it
+/// publishes.
+pub fn run_lingering(cfg: &PipelineConfig) -> (Received, kinefuse_mocap_ingest::RunStats) {
+    let cfg = cfg.clone();
+    let lingering = kinefuse_mocap_ingest::Options { linger: Duration::from_millis(200), ..Default::default() };
+    let (r, stats) =
+        subscribe(&cfg).receive_from(None, move |_| kinefuse_mocap_ingest::run_with(&cfg, &lingering, &|| false));
+    (r, stats.unwrap())
 }
 
 /// A synthetic trial for `test`: a scratch folder with `markers.trc` ([`write_trc`]: `frames` frames at
