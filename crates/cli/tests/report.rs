@@ -6,22 +6,12 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
+mod common;
+use common::{failed, ok};
 use kinefuse_test_support::{repo_root as repo, temp_dir};
 
 fn kinefuse(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_kinefuse")).current_dir(repo()).args(args).output().unwrap()
-}
-
-fn ok(out: &Output) -> String {
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    String::from_utf8_lossy(&out.stdout).into_owned()
-}
-
-fn failed(out: &Output) -> String {
-    assert_eq!(out.status.code(), Some(1));
-    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert!(!stderr.contains("panicked"), "{stderr}");
-    stderr
 }
 
 fn panels(html: &Path) -> usize {

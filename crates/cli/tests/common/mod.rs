@@ -30,6 +30,20 @@ pub fn kinefuse(dir: &Path) -> Command {
     c
 }
 
+/// The stdout of a command that succeeded (its stderr in the failure message).
+pub fn ok(out: &std::process::Output) -> String {
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+/// The stderr of a command that failed with exit status 1, without a panic.
+pub fn failed(out: &std::process::Output) -> String {
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    stderr
+}
+
 /// Two states tables (live recorder vs offline `kinefuse estimate`) equal bit for bit (NaN = NaN).
 pub fn assert_tables_bitwise_equal(a: &kinefuse_io::Table, b: &kinefuse_io::Table) {
     assert_eq!(a.names, b.names, "columns differ");
