@@ -471,7 +471,8 @@ pub mod mock {
         pub model_defs: bool,
         /// Raw datagrams sent before the frame of that index.
         pub inject: Vec<(usize, Vec<u8>)>,
-        /// Frames sent per second (a camera system streams at its frame rate; 0 = as fast as possible).
+        /// Frames sent per second (a camera system streams at its frame rate; 0 = as fast as possible; default
+        /// 1000).
         pub rate_hz: f64,
     }
 
@@ -482,7 +483,7 @@ pub mod mock {
                 set_name: "pendulum".into(),
                 model_defs: true,
                 inject: Vec::new(),
-                rate_hz: 2000.0,
+                rate_hz: 1000.0,
             }
         }
     }

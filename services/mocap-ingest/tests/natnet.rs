@@ -161,7 +161,9 @@ fn a_silent_server_is_an_error_naming_it() {
 fn pipeline_with_a_natnet_source_publishes_the_stream() {
     let test = "natnet_pipeline";
     let t = pendulum(Some(200));
-    let server = MockNatnetServer::start(t.clone(), Behaviour::default()).unwrap();
+    // At a camera rate: the service publishes each frame into the pipeline as it arrives, and a loaded
+    // machine must not make the kernel drop datagrams the test counts.
+    let server = MockNatnetServer::start(t.clone(), Behaviour { rate_hz: 400.0, ..Behaviour::default() }).unwrap();
     let dir = scratch(test);
     let text = format!(
         "prefix = \"{}\"\nmode = \"lossless\"\n\n[mocap]\nsource = \"natnet\"\nhost = \"127.0.0.1\"\n\
