@@ -260,7 +260,8 @@ EOF
     KINEFUSE_BIN_DIR="$dir/no-service-binaries" "$BIN" run -q "$dir/pipeline.toml" > "$dir/run.log" 2>&1 &
     local run_pid=$!
     # Until the viewer has an estimate (at most 30 s).
-    [[ -n $url ]] && python3 - "${url}state" << 'EOF' || true
+    # The URL carries the viewer's access token (`/?token=…`): the same token on /state.
+    [[ -n $url ]] && python3 - "${url%%\?*}state?token=${url##*token=}" << 'EOF' || true
 import json, sys, time, urllib.request
 end = time.time() + 30
 while time.time() < end:
