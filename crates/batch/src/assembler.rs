@@ -347,6 +347,12 @@ impl Assembler {
         Some(self.last_imu_t? - last)
     }
 
+    /// Whether stream `is_marker` is given up ([`Self::give_up_on`]) and not readmitted or ended since.
+    #[must_use]
+    pub fn given_up(&self, is_marker: bool) -> bool {
+        self.stream_index(is_marker).is_some_and(|si| self.streams[si].given_up)
+    }
+
     /// Whether stream `is_marker` exists, has not ended and is not given up: epochs wait for it.
     #[must_use]
     pub fn waits_for(&self, is_marker: bool) -> bool {

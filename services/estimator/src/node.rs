@@ -98,8 +98,6 @@ pub(crate) struct Node {
     seq: [SeqCheck; 3],
     /// END_OF_STREAM seen, or (live) given up as late.
     ended: [bool; 3],
-    /// Given up as late (live) and not ended: waited for again once it catches up.
-    given_up: [bool; 3],
     ends_seen: Vec<EndOf>,
     marker_names: Vec<(usize, String)>,
     joint_names: Vec<String>,
@@ -153,7 +151,6 @@ impl Node {
             stats: EstimatorStats::default(),
             seq: Default::default(),
             ended,
-            given_up: [false; 3],
             ends_seen: Vec::with_capacity(3),
             marker_names: Vec::new(),
             joint_names: Vec::new(),
@@ -287,11 +284,11 @@ impl Node {
                     }
                 }
                 EndOf::Mocap => {
-                    (self.ended[MOCAP], self.given_up[MOCAP]) = (true, false);
+                    self.ended[MOCAP] = true;
                     self.asm.end_markers();
                 }
                 EndOf::Joints => {
-                    (self.ended[JOINTS], self.given_up[JOINTS]) = (true, false);
+                    self.ended[JOINTS] = true;
                     self.asm.end_joints();
                 }
             }
@@ -339,7 +336,7 @@ impl Node {
                     self.set.max_wait.as_secs_f64()
                 );
                 self.asm.give_up_on(is_marker);
-                (self.ended[k], self.given_up[k]) = (true, true);
+                self.ended[k] = true;
                 self.stats.streams_given_up += 1;
             }
         }
@@ -352,10 +349,10 @@ impl Node {
     fn readmit_caught_up_streams(&mut self) {
         let bound_s = 0.5 * self.set.max_wait.as_secs_f64();
         for (k, is_marker) in [(MOCAP, true), (JOINTS, false)] {
-            if self.given_up[k] && self.asm.lag_s(is_marker).is_some_and(|lag| lag < bound_s) {
+            if self.asm.given_up(is_marker) && self.asm.lag_s(is_marker).is_some_and(|lag| lag < bound_s) {
                 self.asm.readmit(is_marker);
                 tracing::info!("the {} stream caught up: waited for again", STREAM_NAMES[k]);
-                (self.ended[k], self.given_up[k]) = (false, false);
+                self.ended[k] = false;
                 self.stats.streams_readmitted += 1;
             }
         }
@@ -763,17 +760,17 @@ mod tests {
         std::thread::sleep(Duration::from_millis(30));
         let late = node.release().unwrap();
         assert!(late.len() > 100, "{} epochs after giving up", late.len());
-        assert!(node.given_up[MOCAP] && node.gap_flag & estimate_status::LATE_STREAM != 0);
+        assert!(node.asm.given_up(true) && node.gap_flag & estimate_status::LATE_STREAM != 0);
         assert_eq!((node.stats.streams_given_up, node.stats.streams_readmitted), (1, 0));
         // Frames far behind the IMU stream: late, still given up.
         let t_imu = imu.time_s[299];
         push_markers(&mut node, trc, frame_at(0.5)..frame_at(0.6));
-        assert!(!node.release().unwrap().is_empty() || node.given_up[MOCAP]);
-        assert!(node.given_up[MOCAP]);
+        assert!(!node.release().unwrap().is_empty() || node.asm.given_up(true));
+        assert!(node.asm.given_up(true));
         // Frames close behind the IMU stream again: waited for again.
         push_markers(&mut node, trc, frame_at(t_imu - 0.005)..frame_at(t_imu));
         node.release().unwrap();
-        assert!(!node.given_up[MOCAP] && !node.ended[MOCAP]);
+        assert!(!node.asm.given_up(true) && !node.ended[MOCAP]);
         assert_eq!(node.stats.streams_readmitted, 1);
         push_imu(&mut node, 300..400);
         let waiting = node.release().unwrap();
