@@ -1,6 +1,6 @@
-//! Publishing plumbing shared by the producing services (imu-acquisition, mocap-ingest): stop requests,
-//! sleeping in slices, lossless start-up (waiting for subscribers), pacing, lingering after the end of
-//! stream.
+//! The pieces of the producer runtime ([`crate::producer::runtime`], the publish loop of imu-acquisition
+//! and mocap-ingest): stop requests, sleeping in slices, lossless start-up (waiting for subscribers, the
+//! READY handshake), pacing and resumption after a restart, lingering after the end of stream.
 
 use std::path::Path;
 use std::time::{Duration, Instant};
@@ -13,7 +13,7 @@ use crate::pace::Pacer;
 #[derive(Clone, Debug, PartialEq)]
 pub struct Options {
     /// Longest wait for `wait-for-subscribers` subscribers before giving up with
-    /// [`DriverError::NoSubscribers`] (default 30 s).
+    /// [`crate::producer::ProducerError::NoSubscribers`] (default 30 s).
     pub subscriber_timeout: Duration,
     /// Longest time the ports stay open after `END_OF_STREAM` while subscribers are still connected
     /// (default 2 s).
@@ -50,39 +50,7 @@ pub struct Plan {
     pub wait_for_subscribers: usize,
 }
 
-/// Failures of the shared producer plumbing (each service maps them into its own error type).
-#[derive(Debug, thiserror::Error)]
-pub enum DriverError {
-    /// A setting of the pipeline config is unusable.
-    #[error("{}: {message}", path.display())]
-    Config {
-        /// The pipeline config file.
-        path: std::path::PathBuf,
-        /// What is wrong.
-        message: String,
-    },
-    /// Lossless start-up: the subscribers did not come.
-    #[error(
-        "timed out after {:.1} s waiting for {wanted} subscriber(s) on `{service}` ({connected} connected); \
-         start the consumers first or lower `wait-for-subscribers`",
-        waited.as_secs_f64()
-    )]
-    NoSubscribers {
-        /// The service waited on.
-        service: String,
-        /// `wait-for-subscribers`.
-        wanted: usize,
-        /// Subscribers connected at the timeout.
-        connected: usize,
-        /// How long it waited.
-        waited: Duration,
-    },
-    /// An iceoryx2 call failed.
-    #[error(transparent)]
-    Pipeline(#[from] crate::PipelineError),
-}
-
-type Error = DriverError;
+type Error = crate::producer::ProducerError;
 
 /// Longest single sleep, so the caller's stop flag is seen promptly.
 const SLICE: Duration = Duration::from_millis(50);

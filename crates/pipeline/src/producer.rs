@@ -1,5 +1,11 @@
-//! What the producer services (`imu-acquisition`, `mocap-ingest`) share beyond the [`crate::driver`]
-//! plumbing: one error type, one set of command-line options and one `main`.
+//! What the producer services (`imu-acquisition`, `mocap-ingest`) share: one runtime ([`runtime`]: the
+//! [`Producer`] trait, a source and its message encoding, and the one publish loop, [`publish`], on top of
+//! the [`crate::driver`] pieces), one error type ([`ProducerError`]), one set of command-line options
+//! ([`ProducerArgs`]) and one `main` ([`main_with`]).
+
+pub mod runtime;
+
+pub use runtime::{Producer, Report, Step, Stream, Tally, publish};
 
 use std::fmt::Display;
 use std::path::PathBuf;
@@ -8,7 +14,7 @@ use std::time::Duration;
 
 use crate::PipelineError;
 use crate::config::PipelineConfig;
-use crate::driver::{DriverError, Options};
+use crate::driver::Options;
 
 /// The options of every producer service (`kinefuse-<name>` and `kinefuse service <name>`), flattened
 /// into each service's own `Args`.
@@ -145,16 +151,4 @@ pub enum ProducerError {
         /// What went wrong.
         message: String,
     },
-}
-
-impl From<DriverError> for ProducerError {
-    fn from(e: DriverError) -> Self {
-        match e {
-            DriverError::Config { path, message } => Self::Config { path, message },
-            DriverError::NoSubscribers { service, wanted, connected, waited } => {
-                Self::NoSubscribers { service, wanted, connected, waited }
-            }
-            DriverError::Pipeline(e) => Self::Pipeline(e),
-        }
-    }
 }

@@ -9,13 +9,17 @@
 //! FIFO) or on a SocketCAN interface ([`SocketCanSource`], `source = "socketcan"`, Linux). Every CAN source
 //! decodes through one [`can::CanDecoding`].
 //!
-//! A run ([`run`], [`run_with`], [`run_source`]):
+//! A run ([`run`], [`run_with`], [`run_source`]) is the pipeline's one producer runtime
+//! ([`kinefuse_pipeline::producer::publish`]) on this service's [`kinefuse_pipeline::producer::Producer`]
+//! (the source, merged with the `[joints]` replay, and the encoding of `ImuSample`s and `JointSample`s):
 //! 1. reads the recording (errors name the file and line) and opens the bus;
 //! 2. waits until `wait-for-subscribers` subscribers are connected to `<prefix>/imu` (bounded by
-//!    [`Options::subscriber_timeout`]), because samples sent before a subscriber attaches are lost;
+//!    [`Options::subscriber_timeout`]), because samples sent before a subscriber attaches are lost, then
+//!    for each to announce itself (READY, [`kinefuse_pipeline::ready`]);
 //! 3. publishes epoch after epoch, paced by `timing` (`as-fast-as-possible`, `realtime`,
 //!    `{ speed = f }`; sleeping, never spinning), `sequence` consecutive from 0 across all samples; in
-//!    `lossless` mode the bus back-pressures, so nothing is lost and the output is deterministic;
+//!    `lossless` mode the bus back-pressures, so nothing is lost and the output is deterministic; dead
+//!    nodes (a killed consumer) are cleaned up at most once a second;
 //! 4. publishes [`kinefuse_msgs::StreamEvent`] `END_OF_STREAM` (`stream = "imu"`) on `<prefix>/events`,
 //!    notifies, and keeps its ports open until the `imu` subscribers have gone (at most
 //!    [`Options::linger`]) so that no subscriber loses the tail of the stream.
@@ -31,18 +35,17 @@
 pub mod can;
 mod candump;
 mod front;
+mod publish;
 mod replay;
 pub mod serial;
 #[cfg(target_os = "linux")]
 pub mod socketcan;
 mod source;
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use iceoryx2::port::publisher::Publisher;
-use kinefuse_msgs::{ImuSample, JointSample, MAX_JOINTS, Name, SCHEMA_VERSION, StreamEvent, monotonic_ns, topic};
-use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::{PipelineConfig, SourceSection, Timing};
+use kinefuse_pipeline::producer;
 
 pub use can::{CanNodeSpec, LiveEvent};
 pub use candump::{CandumpInput, CandumpSource};
@@ -53,7 +56,7 @@ pub use serial::{PortSpec, SerialProtocol, SerialSource, TimeBase, XbusSerialSou
 pub use socketcan::SocketCanSource;
 pub use source::{Epoch, Next, Reading, Source, seconds_to_ns};
 
-use kinefuse_pipeline::driver::{Control, Pace, check_timing};
+use kinefuse_pipeline::driver::check_timing;
 
 /// The iceoryx2 node name of the service.
 pub const NODE_NAME: &str = "kinefuse-imu-acquisition";
@@ -379,193 +382,26 @@ pub fn run_sources(
     opts: &Options,
     stop: &dyn Fn() -> bool,
 ) -> Result<RunStats, Error> {
-    let bus = Bus::open(NODE_NAME, &cfg.prefix, cfg.mode, cfg.buffer)?;
-    let mut ctl = Control::new(&bus, stop);
-    let publisher = bus.publisher::<ImuSample>(topic::IMU)?;
-    let events = bus.publisher::<StreamEvent>(topic::EVENTS)?;
-    let (mut joints, joint_wait) = match joints {
-        Some((j, w)) => {
-            (Some(JointOut { replay: j, publisher: bus.publisher::<JointSample>(topic::JOINTS)?, sequence: 0 }), *w)
-        }
+    let sensors = source.sensor_count();
+    let (joints, joint_wait) = match joints {
+        Some((j, w)) => (Some(j), *w),
         None => (None, 0),
     };
-    let publishers_created_ns = kinefuse_pipeline::ready::now_ns();
-    let service = topic::service_name(&cfg.prefix, topic::IMU);
-    let joint_service = topic::service_name(&cfg.prefix, topic::JOINTS);
-    let imu_count = || bus.subscriber_count::<ImuSample>(topic::IMU);
-    let joint_count = || bus.subscriber_count::<JointSample>(topic::JOINTS);
-    let has_joints = joints.is_some();
-    let count = || imu_count() + if has_joints { joint_count() } else { 0 };
-    // Consumers waiting on `<prefix>/notify` wake up and, draining their subscribers, connect to the new
-    // publisher.
-    bus.notify();
-
-    let mut stats = RunStats { source: source.describe(), sensors: source.sensor_count(), ..RunStats::default() };
-    if plan.wait_for_subscribers > 0 {
-        tracing::info!("waiting for {} subscriber(s) on {service}", plan.wait_for_subscribers);
-    }
-    let wait_start = Instant::now();
-    let mut ready =
-        ctl.wait_for_subscribers(&service, plan.wait_for_subscribers, opts.subscriber_timeout, &imu_count)?;
-    if ready && joints.is_some() {
-        ready = ctl.wait_for_subscribers(&joint_service, joint_wait, opts.subscriber_timeout, &joint_count)?;
-    }
-    if ready {
-        let streams =
-            [(topic::IMU, plan.wait_for_subscribers), (topic::JOINTS, if has_joints { joint_wait } else { 0 })];
-        ready = ctl.handshake(&streams, publishers_created_ns, opts)?;
-    }
-    stats.waited = wait_start.elapsed();
-    stats.subscribers = imu_count();
-    if ready {
-        tracing::info!("publishing {} on {service} ({} subscriber(s))", stats.source, stats.subscribers);
-    }
-
-    let start = Instant::now();
-    stats.stopped = !ready;
-    let mut sequence = 0u64;
-    let published = if ready {
-        let mut pace = Pace::new(if source.is_replay() { plan.timing } else { Timing::AsFastAsPossible });
-        let out = Out { publisher: &publisher, bus: &bus, service: &service, joint_service: &joint_service };
-        publish_epochs(source, joints.as_mut(), &out, &mut ctl, &mut pace, &mut sequence, &mut stats)
-    } else {
-        Ok(())
-    };
-    stats.samples = sequence;
-    stats.source_report = source.summary();
-    if let Some(j) = &joints {
-        let end = StreamEvent::end_of_stream(topic::JOINTS, j.sequence);
-        events.send_copy(end).map_err(|e| Error::Ipc(format!("send END_OF_STREAM (joints): {e:?}")))?;
-    }
-
-    // END_OF_STREAM also after a stop request or a failing source, so consumers do not wait forever.
-    let end = StreamEvent::end_of_stream(topic::IMU, sequence);
-    let sent = events.send_copy(end);
-    bus.notify();
-    stats.duration = start.elapsed();
-    published?;
-    sent.map_err(|e| {
-        Error::Ipc(format!("send END_OF_STREAM on {}: {e:?}", topic::service_name(&cfg.prefix, topic::EVENTS)))
-    })?;
-    ctl.linger(opts.linger, &count);
-    Ok(stats)
-}
-
-/// The joint stream being published.
-struct JointOut<'a> {
-    replay: &'a mut JointReplay,
-    publisher: Publisher<Ipc, JointSample, ()>,
-    sequence: u64,
-}
-
-/// Where epochs go.
-struct Out<'a> {
-    publisher: &'a Publisher<Ipc, ImuSample, ()>,
-    bus: &'a Bus,
-    service: &'a str,
-    joint_service: &'a str,
-}
-
-/// Publishes epochs (and joint rows, merged by time) until the source ends (`Ok`, `stats.stopped` set on a
-/// stop request).
-fn publish_epochs(
-    source: &mut dyn Source,
-    mut joints: Option<&mut JointOut<'_>>,
-    out: &Out<'_>,
-    ctl: &mut Control<'_>,
-    pace: &mut Pace,
-    sequence: &mut u64,
-    stats: &mut RunStats,
-) -> Result<(), Error> {
-    let mut epoch = Epoch::default();
-    let mut have_epoch = false;
-    let mut imu_done = false;
-    let mut values = [f64::NAN; MAX_JOINTS];
-    loop {
-        if ctl.stop_requested() {
-            stats.stopped = true;
-            return Ok(());
-        }
-        if !have_epoch && !imu_done {
-            match source.next_epoch(&mut epoch)? {
-                Next::End => imu_done = true,
-                Next::Pending => continue,
-                Next::Epoch => have_epoch = true,
-            }
-        }
-        // A joint row goes first unless the pending epoch is earlier (NaN times go at once).
-        let joint_t = joints.as_ref().and_then(|j| j.replay.peek_time());
-        if let (Some(tj), Some(j)) = (joint_t, joints.as_mut())
-            && (!have_epoch || !(tj > epoch.time_s))
-        {
-            j.replay.next_row(&mut values);
-            if pace.overdue(tj) {
-                stats.skipped_on_resume += 1;
-                continue;
-            }
-            let delay = pace.delay(tj);
-            if !delay.is_zero() && !ctl.sleep(delay) {
-                stats.stopped = true;
-                return Ok(());
-            }
-            let names = j.replay.names();
-            let mut m = JointSample {
-                schema_version: SCHEMA_VERSION,
-                n: names.len() as u32,
-                sequence: j.sequence,
-                time_s: tj,
-                host_receive_ns: monotonic_ns(),
-                names: [Name::EMPTY; MAX_JOINTS],
-                values,
-            };
-            m.names[..names.len()].copy_from_slice(names);
-            j.publisher.send_copy(m).map_err(|e| Error::Ipc(format!("send on {}: {e:?}", out.joint_service)))?;
-            out.bus.notify();
-            j.sequence += 1;
-            stats.joint_rows += 1;
-            continue;
-        }
-        if !have_epoch {
-            return Ok(());
-        }
-        have_epoch = false;
-        let pace_t = epoch.replay_time_s.unwrap_or(epoch.time_s);
-        if pace.overdue(pace_t) {
-            stats.skipped_on_resume += 1;
-            continue;
-        }
-        let delay = pace.delay(pace_t);
-        if !delay.is_zero() && !ctl.sleep(delay) {
-            stats.stopped = true;
-            return Ok(());
-        }
-        for r in &epoch.readings {
-            let sample = ImuSample {
-                schema_version: SCHEMA_VERSION,
-                status: r.status,
-                sequence: *sequence,
-                epoch: epoch.index,
-                time_s: epoch.time_s,
-                device_time_ns: epoch.device_time_ns,
-                host_receive_ns: epoch.host_receive_ns.unwrap_or_else(monotonic_ns),
-                sensor: r.sensor,
-                gyro_radps: r.gyro_radps,
-                specific_force_mps2: r.specific_force_mps2,
-            };
-            let service = out.service;
-            let loaned = out.publisher.loan_uninit().map_err(|e| Error::Ipc(format!("loan on {service}: {e:?}")))?;
-            let reached =
-                loaned.write_payload(sample).send().map_err(|e| Error::Ipc(format!("send on {service}: {e:?}")))?;
-            if reached < stats.subscribers {
-                if stats.short_deliveries == 0 {
-                    tracing::warn!("sample {} reached {reached} of {} subscriber(s)", *sequence, stats.subscribers);
-                }
-                stats.short_deliveries += 1;
-            }
-            *sequence += 1;
-        }
-        out.bus.notify();
-        out.bus.cleanup_dead_nodes_every(Duration::from_secs(1));
-        stats.rows += 1;
-    }
+    let mut imu = publish::Imu::new(source, joints, plan.wait_for_subscribers, joint_wait);
+    let r = producer::publish(NODE_NAME, cfg, &mut imu, plan.timing, opts, stop)?;
+    let (epochs, joint_rows) = (&r.streams[0], r.streams.get(1));
+    Ok(RunStats {
+        source: r.source,
+        rows: epochs.items,
+        samples: epochs.messages,
+        sensors,
+        subscribers: r.subscribers,
+        waited: r.waited,
+        duration: r.duration,
+        stopped: r.stopped,
+        short_deliveries: epochs.short_deliveries,
+        joint_rows: joint_rows.map_or(0, |j| j.items),
+        skipped_on_resume: r.skipped_on_resume,
+        source_report: r.summary,
+    })
 }

@@ -7,14 +7,16 @@
 //! ([`qtm::QtmClient`], `[mocap] source = "qtm"`) or a live OptiTrack NatNet server
 //! ([`natnet::NatnetClient`], `[mocap] source = "natnet"`).
 //!
-//! A run ([`run`], [`run_with`], [`run_source`]) works like imu-acquisition's:
+//! A run ([`run`], [`run_with`], [`run_source`]) is, as imu-acquisition's, the pipeline's one producer
+//! runtime ([`kinefuse_pipeline::producer::publish`]) on this service's
+//! [`kinefuse_pipeline::producer::Producer`] (the frame source and the encoding of the frames):
 //! 1. reads the TRC (errors name the file and line), opens the bus and the publishers, notifies;
 //! 2. waits until `wait-for-subscribers` subscribers are connected to `<prefix>/mocap` (bounded by
 //!    [`Options::subscriber_timeout`]), then waits for each to announce itself (the READY handshake,
 //!    [`kinefuse_pipeline::ready`]; [`Options::connect_grace`] when one does not);
 //! 3. publishes frame after frame paced by `timing` (sleeping, never spinning); `sequence` consecutive
 //!    from 0, `frame_number` = the TRC `Frame#`, `time_s` = the TRC `Time` bit for bit, positions in m,
-//!    NaN with `valid = 0` for occluded markers;
+//!    NaN with `valid = 0` for occluded markers; dead nodes are cleaned up at most once a second;
 //! 4. publishes `END_OF_STREAM` (`stream = "mocap"`) on `<prefix>/events`, notifies, and keeps its ports
 //!    open until the `mocap` subscribers have gone (at most [`Options::linger`]).
 //!
@@ -23,20 +25,19 @@
 
 mod front;
 pub mod natnet;
+mod publish;
 pub mod qtm;
 mod source;
 
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
-use iceoryx2::port::publisher::Publisher;
-use kinefuse_msgs::{Marker, MarkerFrameHeader, SCHEMA_VERSION, StreamEvent, monotonic_ns, topic};
-use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::{MocapSection, PipelineConfig, Timing};
+use kinefuse_pipeline::producer;
 
 pub use front::{Args, main_with};
 pub use source::{Frame, FrameSource, Next, TrcReplay, marker};
 
-use kinefuse_pipeline::driver::{Control, Pace, check_timing};
+use kinefuse_pipeline::driver::check_timing;
 
 /// The iceoryx2 node name of the service.
 pub const NODE_NAME: &str = "kinefuse-mocap-ingest";
@@ -208,109 +209,19 @@ pub fn run_source(
     opts: &Options,
     stop: &dyn Fn() -> bool,
 ) -> Result<RunStats, Error> {
-    let bus = Bus::open(NODE_NAME, &cfg.prefix, cfg.mode, cfg.buffer)?;
-    let mut ctl = Control::new(&bus, stop);
-    let publisher = bus.slice_publisher::<Marker, MarkerFrameHeader>(topic::MOCAP, source.max_markers())?;
-    let events = bus.publisher::<StreamEvent>(topic::EVENTS)?;
-    let publishers_created_ns = kinefuse_pipeline::ready::now_ns();
-    let service = topic::service_name(&cfg.prefix, topic::MOCAP);
-    let count = || bus.slice_subscriber_count::<Marker, MarkerFrameHeader>(topic::MOCAP);
-    // Consumers waiting on `<prefix>/notify` wake up and, draining their subscribers, connect.
-    bus.notify();
-
-    let mut stats = RunStats { source: source.describe(), markers: source.max_markers(), ..RunStats::default() };
-    if plan.wait_for_subscribers > 0 {
-        tracing::info!("waiting for {} subscriber(s) on {service}", plan.wait_for_subscribers);
-    }
-    let wait_start = Instant::now();
-    let mut ready = ctl.wait_for_subscribers(&service, plan.wait_for_subscribers, opts.subscriber_timeout, &count)?;
-    if ready {
-        ready = ctl.handshake(&[(topic::MOCAP, plan.wait_for_subscribers)], publishers_created_ns, opts)?;
-    }
-    stats.waited = wait_start.elapsed();
-    stats.subscribers = count();
-    if ready {
-        tracing::info!("publishing {} on {service} ({} subscriber(s))", stats.source, stats.subscribers);
-    }
-
-    let start = Instant::now();
-    stats.stopped = !ready;
-    let published = if ready {
-        let mut pace = Pace::new(if source.is_replay() { plan.timing } else { Timing::AsFastAsPossible });
-        publish_frames(source, &publisher, &bus, &mut ctl, &mut pace, &service, &mut stats)
-    } else {
-        Ok(())
-    };
-
-    // END_OF_STREAM also after a stop request or a failing source, so consumers do not wait forever.
-    let end = StreamEvent::end_of_stream(topic::MOCAP, stats.frames);
-    let sent = events.send_copy(end);
-    bus.notify();
-    stats.duration = start.elapsed();
-    published?;
-    sent.map_err(|e| {
-        Error::Ipc(format!("send END_OF_STREAM on {}: {e:?}", topic::service_name(&cfg.prefix, topic::EVENTS)))
-    })?;
-    ctl.linger(opts.linger, &count);
-    Ok(stats)
-}
-
-/// Publishes frames until the source ends (`Ok`, `stats.stopped` set on a stop request).
-fn publish_frames(
-    source: &mut dyn FrameSource,
-    publisher: &Publisher<Ipc, [Marker], MarkerFrameHeader>,
-    bus: &Bus,
-    ctl: &mut Control<'_>,
-    pace: &mut Pace,
-    service: &str,
-    stats: &mut RunStats,
-) -> Result<(), Error> {
-    let mut frame = Frame::default();
-    loop {
-        if ctl.stop_requested() {
-            stats.stopped = true;
-            return Ok(());
-        }
-        match source.next_frame(&mut frame)? {
-            Next::End => return Ok(()),
-            Next::Pending => continue,
-            Next::Frame => {}
-        }
-        // A restarted paced replay resumes at the wall clock: what was due while it was down is skipped.
-        if pace.overdue(frame.time_s) {
-            stats.skipped_on_resume += 1;
-            continue;
-        }
-        let delay = pace.delay(frame.time_s);
-        if !delay.is_zero() && !ctl.sleep(delay) {
-            stats.stopped = true;
-            return Ok(());
-        }
-        let header = MarkerFrameHeader {
-            schema_version: SCHEMA_VERSION,
-            n_markers: u32::try_from(frame.markers.len()).unwrap_or(u32::MAX),
-            sequence: stats.frames,
-            frame_number: frame.frame_number,
-            time_s: frame.time_s,
-            host_receive_ns: frame.host_receive_ns.unwrap_or_else(monotonic_ns),
-        };
-        let mut loaned = publisher
-            .loan_slice_uninit(frame.markers.len())
-            .map_err(|e| Error::Ipc(format!("loan on {service}: {e:?}")))?;
-        *loaned.user_header_mut() = header;
-        let reached = loaned
-            .write_from_slice(&frame.markers)
-            .send()
-            .map_err(|e| Error::Ipc(format!("send on {service}: {e:?}")))?;
-        if reached < stats.subscribers {
-            if stats.short_deliveries == 0 {
-                tracing::warn!("frame {} reached {reached} of {} subscriber(s)", stats.frames, stats.subscribers);
-            }
-            stats.short_deliveries += 1;
-        }
-        stats.frames += 1;
-        stats.markers = stats.markers.max(frame.markers.len());
-        stats.occluded += frame.markers.iter().filter(|m| m.valid == 0).count() as u64;
-        bus.notify();
-    }
+    let mut mocap = publish::Mocap::new(source, plan.wait_for_subscribers);
+    let r = producer::publish(NODE_NAME, cfg, &mut mocap, plan.timing, opts, stop)?;
+    let frames = &r.streams[0];
+    Ok(RunStats {
+        source: r.source,
+        frames: frames.messages,
+        markers: mocap.markers,
+        occluded: mocap.occluded,
+        subscribers: r.subscribers,
+        waited: r.waited,
+        duration: r.duration,
+        stopped: r.stopped,
+        short_deliveries: frames.short_deliveries,
+        skipped_on_resume: r.skipped_on_resume,
+    })
 }
