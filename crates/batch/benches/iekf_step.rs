@@ -15,8 +15,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use kinefuse_batch::epochs::{Epoch, Window};
 use kinefuse_batch::inputs::{Overrides, load};
+use kinefuse_epochs::{Epoch, Window};
 use kinefuse_estimator::{CovarianceUpdate, FilterSetup, Iekf};
 
 struct Case {

@@ -16,8 +16,8 @@ use kinefuse_model::{Mat3, Vec3};
 use serde::Serialize;
 
 use crate::BatchError;
-use crate::epochs::Window;
 use crate::inputs::Inputs;
+use kinefuse_epochs::Window;
 
 /// What the excitation check found for one IMU's rotation block (in `summary.json`).
 #[derive(Clone, Debug, Serialize)]

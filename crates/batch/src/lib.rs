@@ -2,17 +2,16 @@
 //!
 //! Runs the estimator offline on recorded files, with exactly the code the live pipeline runs:
 //! [`inputs`] reads the data a config names (or command-line overrides), [`epochs`] merges the streams
-//! into time-ordered measurement epochs, [`run`] steps a [`kinefuse_estimator::Iekf`] through them,
+//! into time-ordered measurement epochs (the association rule of [`kinefuse_epochs`], which the live
+//! estimator's assembler runs too), [`run`] starts the filter (from the truth, or with [`kinefuse_init`]
+//! from a static window or from motion) and steps a [`kinefuse_estimator::Iekf`] through the epochs,
 //! [`reference`] compares against ground truth (RMSD) and [`output`] writes `states.csv`, `states.mot`,
 //! `tau.sto` and `summary.json`.
 
-pub mod assembler;
 pub mod calibrate;
 pub mod epochs;
 pub mod excitation;
-pub mod init;
 pub mod inputs;
-pub mod motion_init;
 pub mod output;
 pub mod reference;
 pub mod run;
@@ -48,4 +47,16 @@ pub enum BatchError {
         /// Why.
         message: String,
     },
+}
+
+impl From<kinefuse_init::InitError> for BatchError {
+    /// The same variant (and message) as before the initialisation had a crate of its own.
+    fn from(e: kinefuse_init::InitError) -> Self {
+        match e {
+            kinefuse_init::InitError::Estimator(e) => BatchError::Estimator(e),
+            kinefuse_init::InitError::NotAtRest(m) => BatchError::NotAtRest(m),
+            kinefuse_init::InitError::Data(m) => BatchError::Data(m),
+            other => BatchError::Data(other.to_string()),
+        }
+    }
 }

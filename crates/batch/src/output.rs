@@ -66,16 +66,16 @@ pub struct Summary {
     /// Steps with each status flag.
     pub flags: FlagCounts,
     /// Input bookkeeping.
-    pub inputs: crate::epochs::EpochStats,
+    pub inputs: kinefuse_epochs::EpochStats,
     /// Tightened zero-torque prior from this time, s.
     pub zero_torque_tightened_from_s: Option<f64>,
     /// Initial state used.
     pub x0: Vec<f64>,
     /// q0 from a static window (`[initial.static]`), when used.
-    pub static_init: Option<crate::init::StaticInitReport>,
+    pub static_init: Option<kinefuse_init::StaticInitReport>,
     /// The moving-start initialisation (`[initial.motion]`), when q0 came from it.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub motion_init: Option<crate::motion_init::MotionInitReport>,
+    pub motion_init: Option<kinefuse_init::MotionInitReport>,
     /// Gyroscope excitation per estimated IMU rotation, and the directions held (`hold-unexcited-ratio`).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub registration_excitation: Vec<crate::excitation::Excitation>,

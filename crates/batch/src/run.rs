@@ -4,11 +4,11 @@ use std::path::Path;
 use std::sync::Arc;
 use std::time::Instant;
 
+use kinefuse_epochs::{Epoch, EpochStats, Window};
 use kinefuse_estimator::{BlockInnovation, FilterSetup, Iekf, StepReport};
 use nalgebra::{DMatrix, DVector};
 
 use crate::BatchError;
-use crate::epochs::{Epoch, EpochStats, Window};
 use crate::inputs::{Inputs, Overrides};
 use crate::reference::{Reference, Rmsd};
 
@@ -180,9 +180,9 @@ pub struct Outcome {
     /// Initial state used.
     pub x0: Vec<f64>,
     /// The static initialisation, when q0 came from it.
-    pub static_init: Option<crate::init::StaticInitReport>,
+    pub static_init: Option<kinefuse_init::StaticInitReport>,
     /// The moving-start initialisation, when q0 came from it.
-    pub motion_init: Option<crate::motion_init::MotionInitReport>,
+    pub motion_init: Option<kinefuse_init::MotionInitReport>,
     /// The gyroscope excitation of each estimated IMU rotation (`[registration] hold-unexcited-ratio`).
     pub excitation: Vec<crate::excitation::Excitation>,
     /// Zero-torque tightening time used, if any.
@@ -292,8 +292,8 @@ pub fn estimate_config(
 struct Start {
     x0: DVector<f64>,
     p0: DMatrix<f64>,
-    static_init: Option<crate::init::StaticInitReport>,
-    motion_init: Option<crate::motion_init::MotionInitReport>,
+    static_init: Option<kinefuse_init::StaticInitReport>,
+    motion_init: Option<kinefuse_init::MotionInitReport>,
     warnings: Vec<String>,
 }
 
@@ -325,7 +325,10 @@ fn initial_state(
         }
         return Ok(start);
     }
-    match crate::init::apply_static_init(built, inputs, window, &mut x0, &mut p0) {
+    let source = inputs.imu_path.display().to_string();
+    match kinefuse_init::apply_static_init_recording(built, &inputs.imu, &source, window, &mut x0, &mut p0)
+        .map_err(BatchError::from)
+    {
         Ok(Some((report, w))) => {
             start.warnings.extend(w);
             start.static_init = Some(report);
@@ -339,7 +342,7 @@ fn initial_state(
         Err(e) => return Err(e),
     }
     let (mut x0, mut p0) = (start.x0.clone(), start.p0.clone());
-    if let Some((report, w)) = crate::motion_init::apply_motion_init(built, epochs, t0, &mut x0, &mut p0)? {
+    if let Some((report, w)) = kinefuse_init::apply_motion_init(built, epochs, t0, &mut x0, &mut p0)? {
         start.warnings.extend(w);
         start.motion_init = Some(report);
         (start.x0, start.p0) = (x0, p0);

@@ -17,8 +17,8 @@ use kinefuse_estimator::so3::log_so3;
 use kinefuse_model::{Data, FrameIndex, Mat3, ReferenceFrame, Vec3, forward_kinematics_vel, frame_velocity};
 
 use crate::BatchError;
-use crate::epochs::Window;
 use crate::inputs::Inputs;
+use kinefuse_epochs::Window;
 
 /// Search settings.
 #[derive(Clone, Copy, Debug)]

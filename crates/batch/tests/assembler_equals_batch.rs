@@ -4,9 +4,9 @@
 
 use std::path::PathBuf;
 
-use kinefuse_batch::assembler::Assembler;
-use kinefuse_batch::epochs::{Epoch, Window, build};
+use kinefuse_batch::epochs::build;
 use kinefuse_batch::inputs::{Overrides, load};
+use kinefuse_epochs::{Assembler, Epoch, Window};
 
 fn setup() -> (kinefuse_config::Built, kinefuse_batch::inputs::Inputs, Window, f64) {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");

@@ -9,8 +9,8 @@
 mod common;
 
 use common::repo;
-use kinefuse_batch::epochs::Window;
 use kinefuse_batch::run::{EstimateOptions, estimate};
+use kinefuse_epochs::Window;
 use kinefuse_estimator::StepStatus;
 
 const SECONDS: f64 = 2.0;

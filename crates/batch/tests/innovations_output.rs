@@ -7,8 +7,8 @@
 mod common;
 
 use common::{TempDir, repo};
-use kinefuse_batch::epochs::Window;
 use kinefuse_batch::run::{EstimateOptions, estimate};
+use kinefuse_epochs::Window;
 
 #[test]
 fn innovations_csv_has_every_sensor_and_states_are_unchanged() {

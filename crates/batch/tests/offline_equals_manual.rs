@@ -7,8 +7,9 @@ mod common;
 use std::sync::Arc;
 
 use common::{repo, same_bits};
-use kinefuse_batch::epochs::{self, Window};
+use kinefuse_batch::epochs;
 use kinefuse_batch::run::{EstimateOptions, RunResult, estimate, run};
+use kinefuse_epochs::{Epoch, Window};
 use kinefuse_estimator::{FilterSetup, Iekf, StepReport};
 use nalgebra::{DMatrix, DVector};
 
@@ -18,7 +19,7 @@ fn by_hand(
     x0: &[f64],
     p0: &DMatrix<f64>,
     t0: f64,
-    epochs: &[epochs::Epoch],
+    epochs: &[Epoch],
 ) -> (Vec<Vec<f64>>, Vec<Vec<f64>>, Vec<StepReport>) {
     let mut f = Iekf::new(setup, x0, p0, t0).unwrap();
     let (mut xs, mut sds, mut reps) = (Vec::new(), Vec::new(), Vec::new());
@@ -30,7 +31,7 @@ fn by_hand(
     (xs, sds, reps)
 }
 
-fn assert_same(r: &RunResult, epochs: &[epochs::Epoch], hand: &(Vec<Vec<f64>>, Vec<Vec<f64>>, Vec<StepReport>)) {
+fn assert_same(r: &RunResult, epochs: &[Epoch], hand: &(Vec<Vec<f64>>, Vec<Vec<f64>>, Vec<StepReport>)) {
     let (xs, sds, reps) = hand;
     assert_eq!(r.t_s.len(), epochs.len());
     for k in 0..epochs.len() {

@@ -19,8 +19,8 @@
 mod common;
 
 use common::{data, repo};
-use kinefuse_batch::epochs::Window;
 use kinefuse_batch::run::{EstimateOptions, Outcome, estimate};
+use kinefuse_epochs::Window;
 use kinefuse_estimator::StepStatus;
 
 fn run(config: &str, opts: &EstimateOptions) -> Outcome {

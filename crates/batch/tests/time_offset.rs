@@ -9,10 +9,10 @@ mod common;
 
 use common::{TempDir, data, repo, same_bits, toml_path};
 use kinefuse_batch::calibrate::{CalibrateOptions, calibrate};
-use kinefuse_batch::epochs::Window;
 use kinefuse_batch::inputs::{Overrides, load};
 use kinefuse_batch::run::{EstimateOptions, estimate};
 use kinefuse_batch::timing::{LagSearch, joint_offset, marker_offset};
+use kinefuse_epochs::Window;
 use kinefuse_model::{Vec3, load_urdf};
 use kinefuse_sim::{ImuSpec, MarkerSpec, SimConfig, TorqueProfile, simulate};
 

@@ -13,9 +13,9 @@ mod report;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand};
-use kinefuse_batch::epochs::Window;
 use kinefuse_batch::inputs::Overrides;
 use kinefuse_batch::run::EstimateOptions;
+use kinefuse_epochs::Window;
 use kinefuse_pipeline::config::ServiceKind;
 use kinefuse_pipeline::log::LogArgs;
 

@@ -1,5 +1,5 @@
 //! The live estimator process: subscribes to `<prefix>/imu`, `<prefix>/mocap` and `<prefix>/events`,
-//! assembles epochs exactly as the offline run does ([`kinefuse_batch::assembler`]), steps the same
+//! assembles epochs exactly as the offline run does ([`kinefuse_epochs::assembler`]), steps the same
 //! [`kinefuse_estimator::Iekf`] and publishes a [`kinefuse_msgs::StateEstimate`] per epoch on `<prefix>/estimate`.
 //! It wakes on the pipeline's notify event and never busy-spins. When every producer has sent
 //! END_OF_STREAM and everything is processed, it sends its own END_OF_STREAM and returns.
@@ -9,7 +9,7 @@
 //! others.
 //!
 //! Faults never stop the run: duplicated, out-of-order, late or NaN-stamped samples are dropped and
-//! counted ([`kinefuse_batch::assembler::StreamFaults`]), non-finite values are missing data, and the next
+//! counted ([`kinefuse_epochs::StreamFaults`]), non-finite values are missing data, and the next
 //! estimate carries [`estimate_status::INPUT_FAULT`]; a time gap longer than [`BRIDGE_AFTER_STEPS`] filter periods
 //! (a dropout, a restarted producer, a clock jump) is bridged by prediction-only steps at the filter
 //! period and flagged [`estimate_status::BRIDGED`]; a filter step that fails (non-finite prediction) is counted and
@@ -28,9 +28,9 @@
 //! `[initial.static]` (without q-from-truth): q0 comes from the first static window of the IMU stream, as
 //! offline. The service buffers the IMU rows inside the filter window ([`StaticBuffer`]) and the epochs the
 //! assembler releases, and publishes nothing until the window is decided
-//! ([`kinefuse_batch::init::static_window_state`]: at the first sample breaking the rule after a window
+//! ([`kinefuse_init::static_window_state`]: at the first sample breaking the rule after a window
 //! qualified, at the end of the IMU stream or of the filter window); then it solves q0/P0 with
-//! [`kinefuse_batch::init::apply_static_init_recording`] on the buffered rows (the offline function, on the
+//! [`kinefuse_init::apply_static_init_recording`] on the buffered rows (the offline function, on the
 //! same samples: the same bits), starts the filter at the first epoch − `dt-s` as offline and runs through
 //! the buffered epochs before going on live. No window starting before `latest-start-s`, or more than
 //! [`MAX_STATIC_BUFFER_S`] of data without a decision, is an error (the service exits with it). A restarted
@@ -41,8 +41,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use anyhow::{Context, Result, bail};
-use kinefuse_batch::assembler::Assembler;
-use kinefuse_batch::epochs::Window;
+use kinefuse_epochs::{Assembler, Window};
 use kinefuse_msgs::{MAX_JOINTS, estimate_status, topic};
 use kinefuse_pipeline::bus::Bus;
 use kinefuse_pipeline::config::{CHECKPOINT_FILE_ENV, EstimatorSection, PipelineConfig};
@@ -91,7 +90,7 @@ pub struct EstimatorStats {
     /// Sequence gaps seen on the input topics.
     pub input_gaps: u64,
     /// Stream faults the epoch assembly detected.
-    pub faults: kinefuse_batch::assembler::StreamFaults,
+    pub faults: kinefuse_epochs::StreamFaults,
     /// Gaps bridged by prediction, and the prediction steps they took.
     pub bridged_gaps: u64,
     /// Prediction-only steps inserted to bridge gaps (not published).
@@ -168,7 +167,7 @@ pub fn run(pcfg: &PipelineConfig, stop: &dyn Fn() -> bool) -> Result<EstimatorSt
     }
     let dt_s = cfg.filter.dt_s;
     let asm = Assembler::new(&built, window, assoc, pcfg.mocap.is_some(), use_joints)
-        .with_clock_jump_s(kinefuse_batch::assembler::DEFAULT_CLOCK_JUMP_S.max(BRIDGE_AFTER_STEPS * dt_s));
+        .with_clock_jump_s(kinefuse_epochs::DEFAULT_CLOCK_JUMP_S.max(BRIDGE_AFTER_STEPS * dt_s));
     let restarted = kinefuse_pipeline::driver::restart_count() > 0;
     let hash = checkpoint::config_hash(
         &std::fs::read(&cfg_path).with_context(|| format!("reading {}", cfg_path.display()))?,
@@ -326,7 +325,7 @@ fn start_of(
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
-    use kinefuse_batch::init::{StaticWindowState, apply_static_init_recording, static_window_state};
+    use kinefuse_init::{StaticWindowState, apply_static_init_recording, static_window_state};
     use kinefuse_io::ImuRecording;
     use std::path::PathBuf;
 

@@ -9,13 +9,12 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use kinefuse_batch::BatchError;
-use kinefuse_batch::assembler::Assembler;
-use kinefuse_batch::epochs::{Epoch, Window};
-use kinefuse_batch::init::{StaticWindowState, apply_static_init_recording, static_window_state};
-use kinefuse_batch::motion_init::apply_motion_init;
 use kinefuse_batch::reference::Reference;
+use kinefuse_epochs::{Assembler, Epoch, Window};
 use kinefuse_estimator::{FilterSetup, Iekf};
+use kinefuse_init::{
+    InitError, StaticWindowState, apply_motion_init, apply_static_init_recording, static_window_state,
+};
 use kinefuse_msgs::{
     ImuSample, JointSample, MAX_JOINTS, Marker, MarkerFrameHeader, StateEstimate, StreamEvent, estimate_status,
     monotonic_ns, stream_event, topic,
@@ -367,7 +366,7 @@ impl Node {
         let ended = self.ended[IMU] || b.past_end();
         if ended || b.check_due() {
             let state = static_window_state(built, b.recording(), source, window, ended);
-            if let Err(BatchError::NotAtRest(why)) = &state
+            if let Err(InitError::NotAtRest(why)) = &state
                 && built.initial.motion.is_some()
             {
                 self.fall_back_to_motion(why.clone(), ready);
@@ -376,7 +375,7 @@ impl Node {
             if state? == StaticWindowState::Decided {
                 let (mut x0, mut p0) = (built.initial.x0.clone(), built.initial.p0.clone());
                 let solved = apply_static_init_recording(built, b.recording(), source, window, &mut x0, &mut p0);
-                if let Err(BatchError::NotAtRest(why)) = &solved
+                if let Err(InitError::NotAtRest(why)) = &solved
                     && built.initial.motion.is_some()
                 {
                     self.fall_back_to_motion(why.clone(), ready);

@@ -1,6 +1,6 @@
 //! The IMU rows held back while the static window of `[initial.static]` is being decided.
 
-use kinefuse_batch::epochs::Window;
+use kinefuse_epochs::Window;
 use kinefuse_io::{ImuChannels, ImuRecording};
 
 /// A row being received: (row id, time, per configured IMU: (gyro, accel) once it arrived).
@@ -8,7 +8,7 @@ type PendingRow = (u64, f64, Vec<Option<([f64; 3], [f64; 3])>>);
 
 /// The IMU rows the live estimator buffers until the static window of `[initial.static]` is decided: an
 /// [`ImuRecording`] with the configured IMUs (in config order) and the rows inside the filter window.
-/// Rows are grouped by their row id like [`kinefuse_batch::assembler::Assembler::push_imu`] does (a missing reading is NaN); samples
+/// Rows are grouped by their row id like [`kinefuse_epochs::Assembler::push_imu`] does (a missing reading is NaN); samples
 /// with a non-finite time, of an older row or not later than the last row are ignored.
 #[derive(Debug)]
 pub struct StaticBuffer {
@@ -48,7 +48,7 @@ impl StaticBuffer {
         })
     }
 
-    /// One IMU reading (as given to [`kinefuse_batch::assembler::Assembler::push_imu`]).
+    /// One IMU reading (as given to [`kinefuse_epochs::Assembler::push_imu`]).
     pub fn push(&mut self, row: u64, t_s: f64, sensor: &str, gyro: [f64; 3], accel: [f64; 3]) {
         let Some(i) = self.rec.imus.iter().position(|c| c.name == sensor) else { return };
         if !t_s.is_finite() || self.last_row.is_some_and(|(r, _)| row <= r) {

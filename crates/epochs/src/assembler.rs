@@ -1,6 +1,6 @@
 //! Online epoch assembly for the live estimator: samples arrive one by one (IMU rows, marker frames,
 //! joint rows), and epochs are released as soon as no later sample can change them. The association is
-//! [`crate::epochs::associate`] itself, run on the buffered samples, so a lossless live run produces
+//! [`crate::associate`] itself, run on the buffered samples, so a lossless live run produces
 //! exactly the epochs — and therefore exactly the estimates — of `kinefuse estimate` on the same files.
 //!
 //! An epoch at time `t` is final when (a) every IMU epoch up to `t + 2w` is complete and known (`w` =
@@ -14,7 +14,7 @@ use std::collections::HashMap;
 use kinefuse_config::Built;
 use kinefuse_estimator::Observation;
 
-use crate::epochs::{Epoch, EpochStats, Fate, Sample, Window, associate};
+use crate::{Epoch, EpochStats, Fate, Sample, Window, associate};
 
 /// Faults of the input streams the assembler detected (counted since creation). None of them stops the
 /// assembly: the offending sample is dropped (or, for non-finite values, passed on as missing data, which

@@ -26,8 +26,9 @@ use kinefuse_model::Vec3;
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
-use crate::BatchError;
-use crate::epochs::Epoch;
+use kinefuse_epochs::Epoch;
+
+use crate::InitError;
 
 /// Fewest filter steps a window must hold.
 const MIN_STEPS: usize = 10;
@@ -61,9 +62,9 @@ pub fn apply_motion_init(
     t0_s: f64,
     x0: &mut DVector<f64>,
     p0: &mut DMatrix<f64>,
-) -> Result<Option<(MotionInitReport, Vec<String>)>, BatchError> {
+) -> Result<Option<(MotionInitReport, Vec<String>)>, InitError> {
     let Some((rule, prior_sd)) = &built.initial.motion else { return Ok(None) };
-    let err = |m: String| BatchError::Data(format!("[initial.motion]: {m}"));
+    let err = |m: String| InitError::Data(format!("[initial.motion]: {m}"));
     let steps = epochs.iter().take_while(|e| e.t_s <= t0_s + rule.window_s).count();
     if steps < MIN_STEPS {
         return Err(err(format!(
@@ -74,7 +75,7 @@ pub fn apply_motion_init(
     let window = &epochs[..steps];
     let setup = Arc::new(init_setup(built, rule));
     let nv = built.setup.model.nv;
-    let gauge = crate::init::yaw_gauge_joints(built);
+    let gauge = crate::static_window::yaw_gauge_joints(built);
     let wide = wide_prior(p0, prior_sd, &gauge);
     let mut x = x0.clone();
     let mut notes = Vec::new();
@@ -184,14 +185,14 @@ fn forward_backward(
     p: &DMatrix<f64>,
     t0_s: f64,
     window: &[Epoch],
-) -> Result<(DVector<f64>, DMatrix<f64>), BatchError> {
+) -> Result<(DVector<f64>, DMatrix<f64>), InitError> {
     let mut f = Iekf::new(Arc::clone(setup), x.as_slice(), p, t0_s)?;
     f.record_history();
     for (i, e) in window.iter().enumerate() {
-        f.step(e.t_s, &e.obs).map_err(|err| BatchError::Data(format!("step {i} (t = {} s): {err}", e.t_s)))?;
+        f.step(e.t_s, &e.obs).map_err(|err| InitError::Data(format!("step {i} (t = {} s): {err}", e.t_s)))?;
     }
-    let history = f.take_history().ok_or_else(|| BatchError::Data("no history recorded".into()))?;
-    kinefuse_estimator::smoother::smooth_to_start(setup, &history).map_err(|e| BatchError::Data(e.to_string()))
+    let history = f.take_history().ok_or_else(|| InitError::Data("no history recorded".into()))?;
+    kinefuse_estimator::smoother::smooth_to_start(setup, &history).map_err(|e| InitError::Data(e.to_string()))
 }
 
 /// The run's P0: the (q, q̇, τ) block (`n_dyn` states) from the smoothed covariance times `inflation`,

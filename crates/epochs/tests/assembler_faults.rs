@@ -7,8 +7,7 @@
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use kinefuse_batch::assembler::Assembler;
-use kinefuse_batch::epochs::{Epoch, Window};
+use kinefuse_epochs::{Assembler, Epoch, Window};
 
 fn built() -> (kinefuse_config::Built, f64) {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");

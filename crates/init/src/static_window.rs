@@ -10,9 +10,9 @@ use kinefuse_model::{FrameIndex, Vec3};
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 
-use crate::BatchError;
-use crate::epochs::Window;
-use crate::inputs::Inputs;
+use kinefuse_epochs::Window;
+
+use crate::InitError;
 
 /// A first joint within this angle of vertical is the yaw gauge of `[base-tilt]` (see
 /// [`kinefuse_estimator::BaseTilt::yaw_gauge_joints`]).
@@ -33,18 +33,6 @@ pub struct StaticInitReport {
     pub observable_by_gravity: Vec<bool>,
     /// Per IMU: angle between measured and predicted gravity at q0, degrees (a registration check).
     pub tilt_residual_deg: Vec<(String, f64)>,
-}
-
-/// Replaces `x0[..nv]` (and the gyro-bias states, when estimated) from the first static window, and the
-/// q block of `p0` by the static solution's variances. Returns the report and the solver's warnings.
-pub fn apply_static_init(
-    built: &Built,
-    inputs: &Inputs,
-    window: Window,
-    x0: &mut DVector<f64>,
-    p0: &mut DMatrix<f64>,
-) -> Result<Option<(StaticInitReport, Vec<String>)>, BatchError> {
-    apply_static_init_recording(built, &inputs.imu, &inputs.imu_path.display().to_string(), window, x0, p0)
 }
 
 /// The static solution assumed the model's gravity, but the base tilt θ (prior Σθ, in `p0`) is unknown: q0
@@ -113,8 +101,8 @@ fn static_series<'a>(
     built: &Built,
     rec: &'a ImuRecording,
     window: Window,
-    err: &dyn Fn(String) -> BatchError,
-) -> Result<StaticSeries<'a>, BatchError> {
+    err: &dyn Fn(String) -> InitError,
+) -> Result<StaticSeries<'a>, InitError> {
     // Samples inside the filter window (and starting before latest-start-s).
     let rows = window_rows(rec, window);
     let (first, last) = (rows.start, rows.end);
@@ -183,7 +171,7 @@ pub fn static_window_state(
     source: &str,
     window: Window,
     ended: bool,
-) -> Result<StaticWindowState, BatchError> {
+) -> Result<StaticWindowState, InitError> {
     let Some((rule, _)) = &built.initial.static_window else { return Ok(StaticWindowState::Decided) };
     if ended {
         return Ok(StaticWindowState::Decided);
@@ -191,7 +179,7 @@ pub fn static_window_state(
     if window_rows(rec, window).is_empty() {
         return Ok(StaticWindowState::Pending);
     }
-    let err = |m: String| BatchError::Data(format!("[initial.static] on {source}: {m}"));
+    let err = |m: String| InitError::Data(format!("[initial.static] on {source}: {m}"));
     // Input errors are the whole recording's too: let `apply_static_init_recording` report them.
     let Ok(s) = static_series(built, rec, window, &err) else { return Ok(StaticWindowState::Decided) };
     match detect_static_window_with_band(
@@ -208,7 +196,7 @@ pub fn static_window_state(
         Err(StaticInitError::NoStaticWindow { .. }) => {
             let newest = s.times[s.times.len() - 1];
             match rule.latest_start_s {
-                Some(l) if newest - l >= rule.min_duration_s => Err(BatchError::NotAtRest(format!(
+                Some(l) if newest - l >= rule.min_duration_s => Err(InitError::NotAtRest(format!(
                     "[initial.static] on {source}: no static window (every gyro norm < {} rad/s, accelerometer norms \
                      within {} m/s^2, at least {} s long) starts before latest-start-s = {l} s (samples up to {newest} s)",
                     rule.gyro_threshold_radps, rule.accel_band_mps2, rule.min_duration_s
@@ -220,8 +208,10 @@ pub fn static_window_state(
     }
 }
 
-/// [`apply_static_init`] on an IMU recording in memory (the live estimator's buffer); `source` names it in
-/// the errors. With the same samples, the same bits as the offline run.
+/// Replaces `x0[..nv]` (and the gyro-bias states, when estimated) from the first static window of the IMU
+/// recording `rec` (the offline run's file, or the live estimator's buffer: with the same samples, the same
+/// bits), and the q block of `p0` by the static solution's variances; `source` names the recording in the
+/// errors. Returns the report and the solver's warnings.
 pub fn apply_static_init_recording(
     built: &Built,
     rec: &ImuRecording,
@@ -229,11 +219,11 @@ pub fn apply_static_init_recording(
     window: Window,
     x0: &mut DVector<f64>,
     p0: &mut DMatrix<f64>,
-) -> Result<Option<(StaticInitReport, Vec<String>)>, BatchError> {
+) -> Result<Option<(StaticInitReport, Vec<String>)>, InitError> {
     let Some((rule, prior_sd)) = &built.initial.static_window else { return Ok(None) };
     let model = &built.setup.model;
     let n = model.nv;
-    let err = |m: String| BatchError::Data(format!("[initial.static] on {source}: {m}"));
+    let err = |m: String| InitError::Data(format!("[initial.static] on {source}: {m}"));
     let StaticSeries { times, names, frames, gyro, accel } = static_series(built, rec, window, &err)?;
     let (range, mut warnings) = static_range(rule, source, times, &gyro, &accel, &err)?;
     let mut imus = Vec::new();
@@ -293,15 +283,15 @@ pub fn apply_static_init_recording(
 }
 
 /// The static window's sample range, checked against `latest-start-s` (a later start is
-/// [`BatchError::NotAtRest`]), and a warning when it starts more than a second after the first sample.
+/// [`InitError::NotAtRest`]), and a warning when it starts more than a second after the first sample.
 fn static_range(
     rule: &kinefuse_config::StaticWindowSection,
     source: &str,
     times: &[f64],
     gyro: &[Vec<Vec3>],
     accel: &[Vec<Vec3>],
-    err: &dyn Fn(String) -> BatchError,
-) -> Result<(std::ops::Range<usize>, Vec<String>), BatchError> {
+    err: &dyn Fn(String) -> InitError,
+) -> Result<(std::ops::Range<usize>, Vec<String>), InitError> {
     let range = detect_static_window_with_band(
         times,
         gyro,
@@ -311,13 +301,13 @@ fn static_range(
         rule.accel_band_mps2,
     )
     .map_err(|e| match e {
-        StaticInitError::NoStaticWindow { .. } => BatchError::NotAtRest(format!("[initial.static] on {source}: {e}")),
+        StaticInitError::NoStaticWindow { .. } => InitError::NotAtRest(format!("[initial.static] on {source}: {e}")),
         _ => err(e.to_string()),
     })?;
     if let Some(latest) = rule.latest_start_s
         && times[range.start] > latest
     {
-        return Err(BatchError::NotAtRest(format!(
+        return Err(InitError::NotAtRest(format!(
             "[initial.static] on {source}: {}",
             format_args!(
                 "the first static window starts at {} s, after latest-start-s = {latest} s",
