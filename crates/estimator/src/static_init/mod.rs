@@ -24,7 +24,8 @@
 //! specific forces in m/s², times in s.
 //!
 //! The module's parts: [`window`] (finding the static window), [`solve`] (the solver, its starts and
-//! minima, and the diagnostics it reports: residuals, gyro biases, ambiguity); unit tests in `tests.rs`.
+//! minima, and the diagnostics it reports: residuals, gyro biases, ambiguity). Tests: on the public API in
+//! `crates/estimator/tests/static_init.rs`; the gradient check of the private problem in `tests.rs`.
 
 use kinefuse_model::ModelError;
 
