@@ -7,14 +7,16 @@
 //! a crate's types) stay in that crate's `tests/common/`.
 //!
 //! - [`paths`]: the repository root and the bundled data under `data/` (`KINEFUSE_DATA_DIR`);
-//! - [`temp`]: temporary folders that remove themselves when the test passes and stay when it panics;
+//! - [`temp`]: temporary folders that remove themselves when the test passes and stay when it panics, and
+//!   files cut in the middle of a line;
 //! - [`prefix`]: iceoryx2 pipeline prefixes unique to a process and test;
 //! - [`pipeline`]: the text of pipeline configs (`pipeline.toml`);
 //! - [`models`]: small URDF models written inline by the tests;
 //! - [`bits`]: bitwise float comparisons (NaN = NaN where said);
-//! - [`wait`]: polling a condition with a timeout; [`rotation`]: textbook rotation formulas;
+//! - [`wait`]: polling a condition with a timeout, a child's exit, a binary's failure on bad input;
+//!   [`rotation`]: textbook rotation formulas;
 //! - `probe` (feature `probe`): subscribers that answer the start-up handshake and collect one producer's
-//!   stream until END_OF_STREAM.
+//!   stream until END_OF_STREAM, from a producer's `run_with` run on a thread.
 #![allow(clippy::unwrap_used)]
 
 pub mod bits;

@@ -11,10 +11,30 @@ use iceoryx2::port::subscriber::Subscriber;
 use kinefuse_msgs::{SCHEMA_VERSION, StreamEvent, stream_event, topic};
 use kinefuse_pipeline::bus::{Bus, Ipc};
 use kinefuse_pipeline::config::PipelineConfig;
+use kinefuse_pipeline::driver::Options;
+use kinefuse_pipeline::producer::ProducerError;
 use kinefuse_pipeline::ready::{Announcer, now_ns};
 
 /// Longest a probe waits for END_OF_STREAM.
 pub const DEADLINE: Duration = Duration::from_secs(10);
+
+/// A producer service's `run_with` (`kinefuse_imu_acquisition::run_with`, `kinefuse_mocap_ingest::run_with`).
+pub type RunWith<S> = fn(&PipelineConfig, &Options, &dyn Fn() -> bool) -> Result<S, ProducerError>;
+
+/// The options of a test's run: 10 s for the subscribers to come, the rest the defaults.
+pub fn quick() -> Options {
+    Options { subscriber_timeout: Duration::from_secs(10), ..Options::default() }
+}
+
+/// The error of a start-up without its subscribers: [`ProducerError::NoSubscribers`] wanting `wanted`,
+/// none connected, the message naming the service (`<prefix>/<stream>`) and the count.
+#[track_caller]
+pub fn assert_no_subscribers(err: &ProducerError, cfg: &PipelineConfig, stream: &str, wanted: usize) {
+    assert!(matches!(err, ProducerError::NoSubscribers { wanted: w, connected: 0, .. } if *w == wanted), "{err:?}");
+    let msg = err.to_string();
+    assert!(msg.contains(&format!("{}/{stream}", cfg.prefix)), "{msg}");
+    assert!(msg.contains(&format!("{wanted} subscriber(s)")), "{msg}");
+}
 
 /// Moves what a stream's subscriber holds into the vector (a closure owning the subscriber).
 pub type Drain<T> = Box<dyn FnMut(&mut Vec<T>)>;
@@ -135,6 +155,21 @@ impl<T> Probe<T> {
             || handle.is_finished(),
         );
         (received, handle.join().unwrap())
+    }
+
+    /// [`receive_from`](Self::receive_from) a producer service's `run_with` on `cfg` with `opts`; panics
+    /// when the run fails.
+    pub fn run<S: Send + 'static>(
+        self,
+        cfg: &PipelineConfig,
+        opts: Options,
+        stop_after: Option<usize>,
+        run_with: RunWith<S>,
+    ) -> (Received<T>, S) {
+        let cfg = cfg.clone();
+        let (received, result) =
+            self.receive_from(stop_after, move |stop| run_with(&cfg, &opts, &|| stop.load(Ordering::SeqCst)));
+        (received, result.unwrap_or_else(|e| panic!("the producer failed: {e}")))
     }
 }
 

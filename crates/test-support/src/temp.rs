@@ -58,3 +58,15 @@ impl Drop for TempDir {
         }
     }
 }
+
+/// Writes `src` to `dst` cut in the middle of its line `line` (1-based: the lines before it whole, then
+/// the first half of that line, no line break), as a file whose writer stopped mid-row; returns `dst`.
+pub fn cut_in_line(src: &Path, dst: &Path, line: usize) -> PathBuf {
+    let text = std::fs::read_to_string(src).unwrap();
+    let lines: Vec<&str> = text.lines().take(line).collect();
+    assert_eq!(lines.len(), line, "{} has fewer than {line} lines", src.display());
+    let last = lines[line - 1];
+    let cut = format!("{}\n{}", lines[..line - 1].join("\n"), &last[..last.len() / 2]);
+    std::fs::write(dst, cut).unwrap();
+    dst.to_path_buf()
+}

@@ -27,3 +27,14 @@ pub fn wait_for_exit(mut child: std::process::Child, timeout: Duration) -> std::
     }
     child.wait_with_output().unwrap()
 }
+
+/// A binary's run that failed as bad input should make it fail: exit code 1, `needle` in its stderr, no
+/// panic. Returns the stderr.
+#[track_caller]
+pub fn assert_failed(out: &std::process::Output, needle: &str) -> String {
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains(needle), "expected `{needle}` in: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    stderr
+}

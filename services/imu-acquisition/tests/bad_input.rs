@@ -11,12 +11,7 @@ use kinefuse_pipeline::config::PipelineConfig;
 
 /// The bundled CSV cut in the middle of its 5th line (header + 3 rows + half a row, no newline).
 fn truncated_csv(dir: &std::path::Path) -> std::path::PathBuf {
-    let text = std::fs::read_to_string(bundled("imu.csv")).unwrap();
-    let lines: Vec<&str> = text.lines().take(5).collect();
-    let cut = format!("{}\n{}", lines[..4].join("\n"), &lines[4][..lines[4].len() / 2]);
-    let path = dir.join("imu.csv");
-    std::fs::write(&path, cut).unwrap();
-    path
+    cut_in_line(&bundled("imu.csv"), &dir.join("imu.csv"), 5)
 }
 
 #[test]
@@ -40,10 +35,7 @@ fn binary_reports_a_truncated_csv_and_exits_non_zero() {
     let (path, _) = config(&dir, test, &file, "\"as-fast-as-possible\"", 0);
     let out =
         Command::new(env!("CARGO_BIN_EXE_kinefuse-imu-acquisition")).arg("--pipeline").arg(&path).output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains(&format!("{}:5: ", file.display())), "{stderr}");
-    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_failed(&out, &format!("{}:5: ", file.display()));
 }
 
 #[test]
@@ -57,9 +49,8 @@ fn binary_reports_a_broken_pipeline_config() {
     .unwrap();
     let out =
         Command::new(env!("CARGO_BIN_EXE_kinefuse-imu-acquisition")).arg("--pipeline").arg(&path).output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains(&path.display().to_string()) && stderr.contains("line 2"), "{stderr}");
+    let stderr = assert_failed(&out, &path.display().to_string());
+    assert!(stderr.contains("line 2"), "{stderr}");
     assert!(stderr.contains("timming"), "{stderr}");
 }
 

@@ -5,24 +5,16 @@
 mod common;
 
 use std::process::{Command, Stdio};
-use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
 use common::*;
-use kinefuse_imu_acquisition::{Error, Options, RunStats, run_with};
+use kinefuse_imu_acquisition::{Options, RunStats, run_with};
 use kinefuse_pipeline::config::PipelineConfig;
-
-fn quick() -> Options {
-    Options { subscriber_timeout: Duration::from_secs(10), ..Options::default() }
-}
 
 /// Subscribes, runs the library on a thread (the bus is created inside it: ports are `!Send`), collects.
 /// `stop_after`: raise the stop flag once that many samples have arrived.
 fn replay(cfg: &PipelineConfig, stop_after: Option<usize>) -> (Received, RunStats) {
-    let cfg = cfg.clone();
-    let (received, stats) =
-        subscribe(&cfg).receive_from(stop_after, move |stop| run_with(&cfg, &quick(), &|| stop.load(Ordering::SeqCst)));
-    (received, stats.unwrap())
+    subscribe(cfg).run(cfg, quick(), stop_after, run_with)
 }
 
 #[test]
@@ -139,9 +131,7 @@ fn without_subscribers_the_start_times_out_with_a_clear_error() {
     let t0 = Instant::now();
     let err = run_with(&cfg, &opts, &|| false).unwrap_err();
     assert!(t0.elapsed() >= Duration::from_millis(300));
-    assert!(matches!(err, Error::NoSubscribers { wanted: 2, connected: 0, .. }), "{err:?}");
-    let msg = err.to_string();
-    assert!(msg.contains(&format!("{}/imu", cfg.prefix)) && msg.contains("2 subscriber(s)"), "{msg}");
+    assert_no_subscribers(&err, &cfg, "imu", 2);
 }
 
 #[test]

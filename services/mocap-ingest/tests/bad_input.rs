@@ -12,12 +12,7 @@ use kinefuse_pipeline::config::PipelineConfig;
 
 /// The bundled TRC cut in the middle of its 10th line (6 header lines, 3 frames, half a frame).
 fn truncated_trc(dir: &std::path::Path) -> std::path::PathBuf {
-    let text = std::fs::read_to_string(bundled("markers.trc")).unwrap();
-    let lines: Vec<&str> = text.lines().take(10).collect();
-    let cut = format!("{}\n{}", lines[..9].join("\n"), &lines[9][..lines[9].len() / 2]);
-    let path = dir.join("markers.trc");
-    std::fs::write(&path, cut).unwrap();
-    path
+    cut_in_line(&bundled("markers.trc"), &dir.join("markers.trc"), 10)
 }
 
 #[test]
@@ -39,10 +34,7 @@ fn binary_reports_a_truncated_trc_and_exits_non_zero() {
     let file = truncated_trc(&dir);
     let (path, _) = config(&dir, test, &file, "\"as-fast-as-possible\"", 0);
     let out = Command::new(env!("CARGO_BIN_EXE_kinefuse-mocap-ingest")).arg("--pipeline").arg(&path).output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains(&format!("{}:10: ", file.display())), "{stderr}");
-    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_failed(&out, &format!("{}:10: ", file.display()));
 }
 
 #[test]
@@ -72,8 +64,7 @@ fn without_subscribers_the_start_times_out_with_a_clear_error() {
     let (_, cfg) = config(&dir, test, &file, "\"as-fast-as-possible\"", 1);
     let opts = Options { subscriber_timeout: Duration::from_millis(200), ..Options::default() };
     let err = run_with(&cfg, &opts, &|| false).unwrap_err();
-    assert!(matches!(err, Error::NoSubscribers { wanted: 1, connected: 0, .. }), "{err:?}");
-    assert!(err.to_string().contains(&format!("{}/mocap", cfg.prefix)), "{err}");
+    assert_no_subscribers(&err, &cfg, "mocap", 1);
 }
 
 #[test]

@@ -5,23 +5,15 @@
 mod common;
 
 use std::process::Command;
-use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 use common::*;
-use kinefuse_mocap_ingest::{Options, RunStats, run_with};
+use kinefuse_mocap_ingest::{RunStats, run_with};
 use kinefuse_pipeline::config::PipelineConfig;
-
-fn quick() -> Options {
-    Options { subscriber_timeout: Duration::from_secs(10), ..Options::default() }
-}
 
 /// Subscribes, runs the library on a thread (bus created inside it: ports are `!Send`), collects.
 fn replay(cfg: &PipelineConfig, stop_after: Option<usize>) -> (Received, RunStats) {
-    let cfg = cfg.clone();
-    let (received, stats) =
-        subscribe(&cfg).receive_from(stop_after, move |stop| run_with(&cfg, &quick(), &|| stop.load(Ordering::SeqCst)));
-    (received, stats.unwrap())
+    subscribe(cfg).run(cfg, quick(), stop_after, run_with)
 }
 
 #[test]

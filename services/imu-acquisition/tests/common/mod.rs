@@ -13,7 +13,9 @@ use kinefuse_msgs::{ImuSample, SCHEMA_VERSION, imu_status, topic};
 use kinefuse_pipeline::config::PipelineConfig;
 use kinefuse_test_support::TempDir;
 pub use kinefuse_test_support::bits::same3;
-pub use kinefuse_test_support::probe::{DEADLINE, load_config};
+pub use kinefuse_test_support::probe::{DEADLINE, assert_no_subscribers, load_config, quick};
+pub use kinefuse_test_support::temp::cut_in_line;
+pub use kinefuse_test_support::wait::assert_failed;
 pub use kinefuse_test_support::wait::wait_for_exit;
 use kinefuse_test_support::{pipeline, probe};
 

@@ -11,7 +11,9 @@ use kinefuse_msgs::{Marker, MarkerFrameHeader, SCHEMA_VERSION, topic};
 use kinefuse_pipeline::config::PipelineConfig;
 use kinefuse_test_support::TempDir;
 pub use kinefuse_test_support::bits::same3;
-pub use kinefuse_test_support::probe::{DEADLINE, load_config};
+pub use kinefuse_test_support::probe::{DEADLINE, assert_no_subscribers, load_config, quick};
+pub use kinefuse_test_support::temp::cut_in_line;
+pub use kinefuse_test_support::wait::assert_failed;
 pub use kinefuse_test_support::wait::wait_for_exit as wait_for_exit_within;
 use kinefuse_test_support::{pipeline, probe};
 
@@ -88,11 +90,8 @@ pub fn binary(path: &Path) -> std::process::Command {
 /// Runs the service's library on `cfg` on a thread (200 ms of linger, never stopped) and receives what it
 /// publishes.
 pub fn run_lingering(cfg: &PipelineConfig) -> (Received, kinefuse_mocap_ingest::RunStats) {
-    let cfg = cfg.clone();
     let lingering = kinefuse_mocap_ingest::Options { linger: Duration::from_millis(200), ..Default::default() };
-    let (r, stats) =
-        subscribe(&cfg).receive_from(None, move |_| kinefuse_mocap_ingest::run_with(&cfg, &lingering, &|| false));
-    (r, stats.unwrap())
+    subscribe(cfg).run(cfg, lingering, None, kinefuse_mocap_ingest::run_with)
 }
 
 /// A synthetic trial for `test`: a scratch folder with `markers.trc` ([`write_trc`]: `frames` frames at
