@@ -14,13 +14,12 @@ mod exact;
 mod iekf;
 pub mod integrity;
 mod jacobian;
-mod linalg;
+pub mod linalg;
 pub mod process;
 mod sensor;
 mod setup;
 pub mod smoother;
 pub mod so3;
-pub mod static_init;
 
 pub use error::EstimatorError;
 pub use iekf::BlockInnovation;

@@ -1,6 +1,11 @@
 //! The estimator's dense linear algebra on faer: the one Cholesky factorisation of the workspace
 //! (`faer::linalg::cholesky::llt`), faer views of nalgebra storage (column-major, so no copies), and a
 //! preallocated scratch stack for faer's kernels.
+//!
+//! Public is only the nalgebra-facing [`Cholesky`] (factorise with [`Cholesky::of`], `None` when not
+//! positive definite; then [`Cholesky::solve`], [`Cholesky::solve_vec`], [`Cholesky::inverse`]), for code
+//! off the filter's hot path in other crates (the static initialisation of `kinefuse-init`), so that the
+//! workspace keeps one Cholesky. The in-place faer kernels of the filter stay private to this crate.
 
 use faer::dyn_stack::{MemBuffer, MemStack, StackReq};
 use faer::linalg::cholesky::llt;
@@ -79,10 +84,12 @@ pub(crate) fn mirror_lower(mut a: MatMut<'_, f64>) {
     }
 }
 
-/// An owned Cholesky factorisation for code off the filter's hot path (setup checks, static
-/// initialisation, the smoother): allocates its factor.
+/// An owned Cholesky factorisation `A = L Lᵀ` of a symmetric positive-definite matrix, for code off the
+/// filter's hot path (setup checks, the smoother, the static initialisation of `kinefuse-init`): allocates
+/// its factor. Only the lower triangle of `A` is read. A pivot ≤ 0, a NaN or a non-finite factor make
+/// the factorisation fail (`None`), so a successful one is also the positive-definiteness test.
 #[derive(Debug)]
-pub(crate) struct Cholesky {
+pub struct Cholesky {
     l: Mat<f64>,
 }
 
@@ -96,29 +103,30 @@ impl Cholesky {
         cholesky_in_place(l.as_mut(), Par::Seq, MemStack::new(&mut mem)).then_some(Self { l })
     }
 
-    /// Factorises an nalgebra matrix.
-    pub(crate) fn of(a: &DMatrix<f64>) -> Option<Self> {
+    /// Factorises the symmetric square nalgebra matrix `a` (lower triangle read); `None` when it is not
+    /// positive definite (or not finite).
+    pub fn of(a: &DMatrix<f64>) -> Option<Self> {
         Self::new(view(a, a.nrows(), a.ncols()))
     }
 
-    /// `A⁻¹ B`.
-    pub(crate) fn solve(&self, b: &DMatrix<f64>) -> DMatrix<f64> {
+    /// `A⁻¹ B` (`B` with as many rows as `A`).
+    pub fn solve(&self, b: &DMatrix<f64>) -> DMatrix<f64> {
         let mut x = b.clone();
         let (r, c) = x.shape();
         cholesky_solve_in_place(self.l.as_ref(), view_mut(&mut x, r, c), Par::Seq);
         x
     }
 
-    /// `A⁻¹ b`.
-    pub(crate) fn solve_vec(&self, b: &DVector<f64>) -> DVector<f64> {
+    /// `A⁻¹ b` (`b` as long as `A` is square).
+    pub fn solve_vec(&self, b: &DVector<f64>) -> DVector<f64> {
         let mut x = b.clone();
         let n = x.len();
         cholesky_solve_in_place(self.l.as_ref(), col_mut(&mut x, n), Par::Seq);
         x
     }
 
-    /// `A⁻¹` (symmetric), as `L⁻ᵀ L⁻¹`.
-    pub(crate) fn inverse(&self) -> DMatrix<f64> {
+    /// `A⁻¹`, as `L⁻ᵀ L⁻¹` (exactly symmetric: the lower triangle is mirrored onto the upper one).
+    pub fn inverse(&self) -> DMatrix<f64> {
         let n = self.l.nrows();
         let mut out = DMatrix::zeros(n, n);
         let mut mem = MemBuffer::new(llt::inverse::inverse_scratch::<f64>(n, Par::Seq));

@@ -1,12 +1,14 @@
 //! # kinefuse-init
 //!
 //! The filter's initial state (x₀, P₀) without ground truth, computed the same way by offline runs and by
-//! the live estimator: [`static_window`] (`[initial.static]`: q0 from the first static window of the IMU
-//! data, with the solver of [`kinefuse_estimator::static_init`]; and, for a recording that is still
-//! growing, whether that window is decided yet) and [`motion`] (`[initial.motion]`: q0 from the first
-//! seconds of motion, filtered and smoothed back to the start).
+//! the live estimator: [`static_init`] (the static solver, split into window detection, the
+//! Levenberg–Marquardt solver and its diagnostics), [`static_window`] (`[initial.static]`: q0 from the
+//! first static window of the IMU data, with that solver; and, for a recording that is still growing,
+//! whether that window is decided yet) and [`motion`] (`[initial.motion]`: q0 from the first seconds of
+//! motion, filtered and smoothed back to the start).
 
 pub mod motion;
+pub mod static_init;
 pub mod static_window;
 
 pub use motion::{MotionInitReport, apply_motion_init};

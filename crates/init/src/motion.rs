@@ -18,9 +18,9 @@
 
 use std::sync::Arc;
 
+use crate::static_init::{JointPrior, StaticImu, StaticInitOptions, solve_static_init};
 use kinefuse_config::Built;
 use kinefuse_config::MotionInitSection;
-use kinefuse_estimator::static_init::{JointPrior, StaticImu, StaticInitOptions, solve_static_init};
 use kinefuse_estimator::{Iekf, SensorKind};
 use kinefuse_model::Vec3;
 use nalgebra::{DMatrix, DVector};

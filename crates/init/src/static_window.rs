@@ -1,10 +1,10 @@
 //! q0 from a static window of the IMU data (`[initial.static]`), without any reference.
 
-use kinefuse_config::{AugmentKind, Built};
-use kinefuse_estimator::SensorKind;
-use kinefuse_estimator::static_init::{
+use crate::static_init::{
     JointPrior, StaticImu, StaticInitError, StaticInitOptions, detect_static_window_with_band, solve_static_init,
 };
+use kinefuse_config::{AugmentKind, Built};
+use kinefuse_estimator::SensorKind;
 use kinefuse_io::ImuRecording;
 use kinefuse_model::{FrameIndex, Vec3};
 use nalgebra::{DMatrix, DVector};
@@ -46,7 +46,7 @@ fn tilt_sensitivity(
     prior: &JointPrior,
     opts: &StaticInitOptions,
     p0: &mut DMatrix<f64>,
-) -> Result<(), kinefuse_estimator::static_init::StaticInitError> {
+) -> Result<(), crate::static_init::StaticInitError> {
     const H: f64 = 1e-3;
     let n = model.nv;
     let mut jac = DMatrix::zeros(n, 2);
@@ -347,12 +347,7 @@ fn hold_gauges(p0: &mut DMatrix<f64>, gauge: &[usize], var: &[f64]) {
 }
 
 /// The gyroscope biases of the static window as the initial values of the augmented bias states.
-fn set_gyro_biases(
-    built: &Built,
-    names: &[String],
-    sol: &kinefuse_estimator::static_init::StaticInit,
-    x0: &mut DVector<f64>,
-) {
+fn set_gyro_biases(built: &Built, names: &[String], sol: &crate::static_init::StaticInit, x0: &mut DVector<f64>) {
     for a in built.augmented.iter().filter(|a| a.kind == AugmentKind::GyroBias) {
         if let Some(k) = names.iter().position(|n| *n == a.imu)
             && let Some(b) = &sol.gyro_biases[k]

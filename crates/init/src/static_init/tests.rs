@@ -1,7 +1,7 @@
 //! Unit tests of the static initialisation that need the solver's internals: the Gauss–Newton problem's
 //! gradient against finite differences of its cost (`Problem`, `Prepared` and `Problem::evaluate` are
 //! private). The tests on the public API (window detection, solver, diagnostics, real trials) are in
-//! `crates/estimator/tests/static_init.rs`.
+//! `crates/init/tests/static_init.rs`.
 #![allow(clippy::unwrap_used)]
 use std::path::{Path, PathBuf};
 

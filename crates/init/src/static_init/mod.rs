@@ -23,17 +23,21 @@
 //! the IMU frame's axes (a model frame, usually a fixed child link); angles in rad, angular rates in rad/s,
 //! specific forces in m/s², times in s.
 //!
-//! The module's parts: [`window`] (finding the static window), [`solve`] (the solver, its starts and
-//! minima, and the diagnostics it reports: residuals, gyro biases, ambiguity). Tests: on the public API in
-//! `crates/estimator/tests/static_init.rs`; the gradient check of the private problem in `tests.rs`.
+//! The module's parts: [`window`] (window detection), [`solve`] (the solver: inputs, settings, its starts
+//! and minima, covariance and observability) and [`diagnostics`] (the result types and what the solver
+//! reports besides q0: residuals, gyro biases, ambiguity, warnings). The Cholesky factorisation is the
+//! estimator's ([`kinefuse_estimator::linalg::Cholesky`], faer). Tests: on the public API in
+//! `crates/init/tests/static_init.rs`; the gradient check of the private problem in `tests.rs`.
 
 use kinefuse_model::ModelError;
 
+mod diagnostics;
 mod solve;
 #[cfg(test)]
 mod tests;
 mod window;
 
+pub use diagnostics::*;
 pub use solve::*;
 use window::describe_candidate;
 pub use window::{WindowCandidate, detect_static_window, detect_static_window_with_band};

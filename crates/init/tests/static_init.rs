@@ -1,4 +1,4 @@
-//! The static initialisation through its public API (`kinefuse_estimator::static_init`): window
+//! The static initialisation through its public API (`kinefuse_init::static_init`): window
 //! detection, the solver and its diagnostics (observability, gyro biases, ambiguous minima, input
 //! checks), on exact and noisy synthetic data and on the TCMA trials. The gradient check of the solver's
 //! internal problem stays a unit test (`src/static_init/tests.rs`).
@@ -6,7 +6,7 @@
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
-use kinefuse_estimator::static_init::{
+use kinefuse_init::static_init::{
     JointPrior, StaticImu, StaticInit, StaticInitError, StaticInitOptions, StaticMinimum, detect_static_window,
     solve_static_init,
 };
