@@ -2,14 +2,11 @@
 //! offline run reads; [`detect_release`] finds the release of a pendulum trial in them.
 
 use kinefuse_config::{Built, ReleaseDetect};
-use kinefuse_epochs::{Epoch, EpochStats, Sample, associate};
+use kinefuse_epochs::{Epoch, EpochStats, Sample, Window, associate};
 use kinefuse_estimator::Observation;
 
 use crate::BatchError;
 use crate::inputs::Inputs;
-
-/// Re-exported for `kinefuse-check`, which still names it here; new code uses [`kinefuse_epochs::Window`].
-pub use kinefuse_epochs::Window;
 
 /// `t` increases strictly, else an error naming `what` and the sample.
 pub(crate) fn check_increasing(what: &str, t: &[f64]) -> Result<(), BatchError> {

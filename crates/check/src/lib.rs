@@ -29,8 +29,8 @@ use std::path::{Path, PathBuf};
 pub use kinefuse_batch::inputs::Overrides;
 pub use report::{Finding, Report, Severity, display_path};
 
-use kinefuse_batch::epochs::Window;
 use kinefuse_config::{Built, Config};
+use kinefuse_epochs::Window;
 use kinefuse_model::Model;
 
 use inputs::{Loaded, Skip};

@@ -980,7 +980,7 @@ fn augment(
 /// A revolute joint on the world body with a horizontal axis `a` (within 5°): gravity in every link frame
 /// depends on its angle minus the tilt about `a`, so with IMUs alone the two trade off exactly. The tilt
 /// about `a` is held (a vertical such joint is the yaw gauge instead, held through its angle at the
-/// static start, see `kinefuse_batch::init`). Only the first such joint is used. Markers (absolute
+/// static start, see `kinefuse_init::static_window`). Only the first such joint is used. Markers (absolute
 /// positions) or an encoder on the joint observe the angle itself; then nothing is held.
 fn lock_tilt_about_horizontal_root_joints(model: &Model, sensors: &[SensorSpec], augmented: &mut [AugmentedState]) {
     let Some(tilt) = augmented.iter_mut().find(|a| a.kind == AugmentKind::BaseTilt) else { return };
