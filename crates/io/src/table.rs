@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use crate::IoError;
-use crate::text::{BlankLines, check_name, lines, parse_number, push_f64, read_text, write_text};
+use crate::text::{BlankLines, Line, check_name, lines, parse_number, push_f64, read_text, write_text};
 
 /// Names of the time column, in order of preference (see [`Table::time`]).
 pub const TIME_COLUMN_NAMES: [&str; 3] = ["time_s", "time", "t"];
@@ -99,9 +99,9 @@ impl Table {
 
 /// Reads a comma-separated table with a header row of column names.
 ///
-/// * Fields are split by the `csv` crate (a field in double quotes may hold commas) and trimmed; an empty
-///   field is a missing value (`NaN`); `nan`/`NaN`/`inf` are accepted. One record per line (a quoted
-///   field cannot span lines).
+/// * Fields are split as the `csv` crate splits them (by its parser `csv_core`: a field in double quotes
+///   may hold commas) and trimmed; an empty field is a missing value (`NaN`); `nan`/`NaN`/`inf` are
+///   accepted. One record per line (a quoted field cannot span lines).
 /// * Every row must have exactly as many fields as the header, otherwise the error names the
 ///   1-based line; a field that is not a number names the line and the column.
 /// * A last line without newline that is shorter than the header is reported as a truncated file.
@@ -113,17 +113,22 @@ pub fn read_csv_table(path: &Path) -> Result<Table, IoError> {
 }
 
 pub(crate) fn parse_csv_table(text: &str, path: &Path) -> Result<Table, IoError> {
-    let mut records = csv_records(text);
-    let Some((_, header)) = records.next() else {
+    let mut record = LineRecord::new();
+    let mut rows = lines(text);
+    if !rows.by_ref().any(|l| record.read(&l)) {
         return Err(IoError::format(path, None, "empty file: expected a header row of comma-separated column names"));
-    };
-    let names: Vec<String> = header.iter().map(str::to_string).collect();
+    }
+    let names: Vec<String> = record.fields().map(str::to_string).collect();
     let n = names.len();
     let last_line = lines(text).last().map(|l| (l.no, l.terminated));
     let mut columns: Vec<Vec<f64>> = vec![Vec::new(); n];
     let mut blanks = BlankLines::default();
-    for (no, record) in records {
-        if record.len() == 1 && record[0].is_empty() {
+    for l in rows {
+        if !record.read(&l) {
+            continue;
+        }
+        let no = l.no;
+        if record.is_one_empty_field() {
             blanks.push(no);
             continue;
         }
@@ -142,7 +147,7 @@ pub(crate) fn parse_csv_table(text: &str, path: &Path) -> Result<Table, IoError>
             let terminated = last_line.is_none_or(|(last, t)| last != no || t);
             return Err(field_count_error(path, no, terminated, n, record.len(), &names));
         }
-        for ((field, col), name) in record.iter().zip(columns.iter_mut()).zip(&names) {
+        for ((field, col), name) in record.fields().zip(columns.iter_mut()).zip(&names) {
             let v = parse_number(field).ok_or_else(|| IoError::value(path, Some(no), name, "a number", field))?;
             col.push(v);
         }
@@ -150,24 +155,79 @@ pub(crate) fn parse_csv_table(text: &str, path: &Path) -> Result<Table, IoError>
     Ok(Table { names, columns, source: path.to_path_buf() })
 }
 
-/// The records of `text` with their 1-based line numbers, split by the `csv` crate (RFC 4180 quoting:
-/// a quoted field may hold commas; fields trimmed). Lines that are empty or only blanks come out as one
-/// empty field, so that the caller sees them (the crate itself skips empty lines).
-fn csv_records(text: &str) -> impl Iterator<Item = (usize, csv::StringRecord)> + '_ {
-    lines(text).filter_map(|l| {
-        if l.is_blank() {
-            return Some((l.no, csv::StringRecord::from(vec![""])));
+/// The record of one line, split as the `csv` crate splits it (its parser `csv_core` with the `csv`
+/// crate's defaults: `,`, RFC 4180 quoting, a quoted field may hold commas; fields trimmed of Unicode
+/// white space like `csv::Trim::All`; only the line's first record, any number of fields). One
+/// `csv_core` reader for the whole file, reset before each line: building one (its DFA) per line was
+/// most of the time of reading a file. A line that is empty or only blanks is one empty field, so that
+/// the caller sees it (the `csv` crate itself skips empty lines).
+struct LineRecord {
+    reader: csv_core::Reader,
+    /// The unescaped field bytes of the line, back to back.
+    bytes: Vec<u8>,
+    /// End offset in `bytes` of each field (the first `len`).
+    ends: Vec<usize>,
+    len: usize,
+    blank: bool,
+}
+
+impl LineRecord {
+    fn new() -> Self {
+        Self { reader: csv_core::Reader::new(), bytes: vec![0; 1024], ends: vec![0; 64], len: 0, blank: false }
+    }
+
+    /// Splits line `l`; false when it holds no record (as the `csv` crate yields none: nothing but record
+    /// terminators, or a field that is not UTF-8, which a line of a `&str` cannot have).
+    fn read(&mut self, l: &Line<'_>) -> bool {
+        self.blank = l.is_blank();
+        if self.blank {
+            return true;
         }
-        let mut reader = csv::ReaderBuilder::new()
-            .has_headers(false)
-            .flexible(true)
-            .trim(csv::Trim::All)
-            .buffer_capacity(l.text.len() + 1)
-            .from_reader(l.text.as_bytes());
-        // A line of text always yields one record (a reader error on an in-memory &str cannot happen;
-        // a malformed quote is read leniently, as the crate does).
-        reader.records().next().and_then(Result::ok).map(|r| (l.no, r))
-    })
+        self.reader.reset();
+        let mut input = l.text.as_bytes();
+        let (mut out, mut end) = (0, 0);
+        loop {
+            let (result, n_in, n_out, n_end) =
+                self.reader.read_record(input, &mut self.bytes[out..], &mut self.ends[end..]);
+            input = &input[n_in..];
+            out += n_out;
+            end += n_end;
+            match result {
+                // The line is used up: the next call, with empty input, ends the record.
+                csv_core::ReadRecordResult::InputEmpty => {}
+                csv_core::ReadRecordResult::OutputFull => self.bytes.resize(2 * self.bytes.len(), 0),
+                csv_core::ReadRecordResult::OutputEndsFull => self.ends.resize(2 * self.ends.len(), 0),
+                csv_core::ReadRecordResult::Record => {
+                    self.len = end;
+                    return self.raw_fields().all(|f| std::str::from_utf8(f).is_ok());
+                }
+                csv_core::ReadRecordResult::End => return false,
+            }
+        }
+    }
+
+    fn raw_fields(&self) -> impl Iterator<Item = &[u8]> + '_ {
+        let ends = &self.ends[..self.len];
+        ends.iter().enumerate().map(|(i, &e)| &self.bytes[if i == 0 { 0 } else { ends[i - 1] }..e])
+    }
+
+    /// Number of fields of the line read last.
+    fn len(&self) -> usize {
+        if self.blank { 1 } else { self.len }
+    }
+
+    /// The trimmed fields of the line read last (valid UTF-8: checked by [`LineRecord::read`]).
+    fn fields(&self) -> impl Iterator<Item = &str> + '_ {
+        let blank = self.blank.then_some("");
+        let split =
+            self.raw_fields().filter(|_| !self.blank).map(|f| std::str::from_utf8(f).unwrap_or_default().trim());
+        blank.into_iter().chain(split)
+    }
+
+    /// Whether the line read last is one empty field (blank, or e.g. `""`).
+    fn is_one_empty_field(&self) -> bool {
+        self.len() == 1 && self.fields().next() == Some("")
+    }
 }
 
 fn field_count_error(path: &Path, no: usize, terminated: bool, n: usize, count: usize, names: &[String]) -> IoError {
@@ -242,6 +302,75 @@ mod tests {
         assert!(e.contains("x.csv:2:") && e.contains("expected 2 fields, found 3"), "{e}");
         let e = parse("time_s,a\n0,\"x,y\"\n").unwrap_err().to_string();
         assert!(e.contains("x.csv:2") && e.contains("x,y"), "{e}");
+    }
+
+    /// The one reused `csv_core` reader splits every line as a fresh `csv` reader per line did (the
+    /// reader of before): quotes, escaped quotes, an unterminated quote, a `\r` inside a line (only the
+    /// first record counts), Unicode blanks, long lines and many fields (the buffers grow).
+    #[test]
+    fn line_record_splits_as_a_csv_reader_per_line() {
+        fn reference(line: &str) -> Option<Vec<String>> {
+            let mut reader = csv::ReaderBuilder::new()
+                .has_headers(false)
+                .flexible(true)
+                .trim(csv::Trim::All)
+                .from_reader(line.as_bytes());
+            reader.records().next().and_then(Result::ok).map(|r| r.iter().map(str::to_string).collect())
+        }
+        let long_field = "x".repeat(5000);
+        let many_fields = vec!["1"; 300].join(",");
+        let cases = [
+            "a,b,c",
+            " a , b ,c ",
+            "\"q1, deg\",\"tau\"",
+            "\"a\"\"b\",c",
+            "\"unterminated, x",
+            " \"x\" ,y",
+            "a,\rb,c",
+            "\ra,b",
+            "a\rb,c",
+            "\u{a0}1\u{a0},\t2\u{2003}",
+            "\"\"",
+            ",,",
+            "a,",
+            "µ,é,日本",
+            long_field.as_str(),
+            many_fields.as_str(),
+        ];
+        let mut record = LineRecord::new();
+        for (k, case) in cases.iter().enumerate() {
+            let line = Line { no: k + 1, text: case, terminated: true };
+            let got = record.read(&line).then(|| record.fields().map(str::to_string).collect::<Vec<_>>());
+            if let Some(fields) = &got {
+                assert_eq!(record.len(), fields.len(), "line {case:?}");
+            }
+            assert_eq!(got, reference(case), "line {case:?}");
+        }
+        // A blank line is one empty field (the csv crate would skip it).
+        assert!(record.read(&Line { no: 1, text: " \t", terminated: true }) && record.is_one_empty_field());
+    }
+
+    /// A quoted field and blank lines: a blank (or white-space only) line between rows is an error on its
+    /// own line number, one at the end is ignored, and a quoted empty field alone on a line counts as blank.
+    #[test]
+    fn quoted_fields_and_blank_lines() {
+        let t = parse("time_s,\"a, b\"\n0,\"1,5\"\n").unwrap_err().to_string();
+        assert!(t.contains("x.csv:2:") && t.contains("1,5"), "{t}");
+        let t = parse("time_s,\"a, b\"\n0,\" 1.5 \"\n1,2\n \t\n\n").unwrap();
+        assert_eq!(t.column("a, b").unwrap(), [1.5, 2.0]);
+        let e = parse("time_s,\"a, b\"\n0,1\n  \n1,2\n").unwrap_err();
+        assert_eq!(e.line(), Some(3));
+        assert!(e.to_string().contains("found a blank line"), "{e}");
+        let e = parse("time_s,a\n0,1\n\"\"\n1,2\n").unwrap_err();
+        assert_eq!(e.line(), Some(3));
+        // Single column: the blank line inside is a missing value.
+        let t = parse("\"a\"\n1\n \n\"2\"\n").unwrap();
+        assert_eq!(t.n_rows(), 3);
+        assert!(t.columns[0][1].is_nan());
+        // Truncated last line, with a quoted field.
+        let e = parse("time_s,a,b\n0,\"1\",2\n1,\"2\"").unwrap_err();
+        assert_eq!(e.line(), Some(3));
+        assert!(e.to_string().contains("truncated"), "{e}");
     }
 
     #[test]
