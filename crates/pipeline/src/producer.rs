@@ -5,7 +5,10 @@
 
 pub mod runtime;
 
-pub use runtime::{Producer, Report, Step, Stream, Tally, publish};
+pub use runtime::{
+    Producer, Report, Step, Stream, Tally, outcome, publish, rate, write_last_sequence, write_resumed,
+    write_short_deliveries,
+};
 
 use std::fmt::Display;
 use std::path::PathBuf;

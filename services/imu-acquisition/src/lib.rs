@@ -100,19 +100,14 @@ impl RunStats {
     /// Samples per second of publication (0 when nothing was published).
     #[must_use]
     pub fn sample_rate_hz(&self) -> f64 {
-        rate(self.samples, self.duration)
+        producer::rate(self.samples, self.duration)
     }
 
     /// Epochs per second of publication.
     #[must_use]
     pub fn row_rate_hz(&self) -> f64 {
-        rate(self.rows, self.duration)
+        producer::rate(self.rows, self.duration)
     }
-}
-
-fn rate(n: u64, d: Duration) -> f64 {
-    let s = d.as_secs_f64();
-    if n == 0 || s <= 0.0 { 0.0 } else { n as f64 / s }
 }
 
 impl std::fmt::Display for RunStats {
@@ -122,7 +117,7 @@ impl std::fmt::Display for RunStats {
             f,
             "{} {} samples ({} rows{per}) from {} in {:.3} s ({:.0} samples/s, {:.1} rows/s); \
              waited {:.3} s for {} subscriber(s); END_OF_STREAM sent",
-            if self.stopped { "stopped on request after" } else { "published" },
+            producer::outcome(self.stopped),
             self.samples,
             self.rows,
             self.source,
@@ -132,26 +127,15 @@ impl std::fmt::Display for RunStats {
             self.waited.as_secs_f64(),
             self.subscribers,
         )?;
-        if self.samples > 0 {
-            write!(f, " (last sequence {})", self.samples - 1)?;
-        }
+        producer::write_last_sequence(f, self.samples)?;
         if self.joint_rows > 0 {
             write!(f, "; {} joint rows on joints", self.joint_rows)?;
         }
-        if self.skipped_on_resume > 0 {
-            write!(f, "; resumed after a restart, {} rows skipped", self.skipped_on_resume)?;
-        }
+        producer::write_resumed(f, self.skipped_on_resume, "rows")?;
         if let Some(r) = &self.source_report {
             write!(f, "; {r}")?;
         }
-        if self.short_deliveries > 0 {
-            write!(
-                f,
-                "; WARNING: {} samples reached fewer than the {} subscriber(s) present at the start",
-                self.short_deliveries, self.subscribers
-            )?;
-        }
-        Ok(())
+        producer::write_short_deliveries(f, self.short_deliveries, "samples", self.subscribers)
     }
 }
 

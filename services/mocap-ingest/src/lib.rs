@@ -76,8 +76,7 @@ impl RunStats {
     /// Frames per second of publication.
     #[must_use]
     pub fn frame_rate_hz(&self) -> f64 {
-        let s = self.duration.as_secs_f64();
-        if self.frames == 0 || s <= 0.0 { 0.0 } else { self.frames as f64 / s }
+        producer::rate(self.frames, self.duration)
     }
 }
 
@@ -87,7 +86,7 @@ impl std::fmt::Display for RunStats {
             f,
             "{} {} frames ({} markers, {} occluded marker observations) from {} in {:.3} s \
              ({:.1} frames/s); waited {:.3} s for {} subscriber(s); END_OF_STREAM sent",
-            if self.stopped { "stopped on request after" } else { "published" },
+            producer::outcome(self.stopped),
             self.frames,
             self.markers,
             self.occluded,
@@ -97,20 +96,9 @@ impl std::fmt::Display for RunStats {
             self.waited.as_secs_f64(),
             self.subscribers,
         )?;
-        if self.frames > 0 {
-            write!(f, " (last sequence {})", self.frames - 1)?;
-        }
-        if self.skipped_on_resume > 0 {
-            write!(f, "; resumed after a restart, {} frames skipped", self.skipped_on_resume)?;
-        }
-        if self.short_deliveries > 0 {
-            write!(
-                f,
-                "; WARNING: {} frames reached fewer than the {} subscriber(s) present at the start",
-                self.short_deliveries, self.subscribers
-            )?;
-        }
-        Ok(())
+        producer::write_last_sequence(f, self.frames)?;
+        producer::write_resumed(f, self.skipped_on_resume, "frames")?;
+        producer::write_short_deliveries(f, self.short_deliveries, "frames", self.subscribers)
     }
 }
 

@@ -160,6 +160,53 @@ pub struct Report {
     pub summary: Option<String>,
 }
 
+/// Per second over `d` (0 when `n` is 0 or no time passed): a statistics line's rates.
+#[must_use]
+pub fn rate(n: u64, d: Duration) -> f64 {
+    let s = d.as_secs_f64();
+    if n == 0 || s <= 0.0 { 0.0 } else { n as f64 / s }
+}
+
+/// The first words of a producer's statistics line: `published`, or `stopped on request after`.
+#[must_use]
+pub fn outcome(stopped: bool) -> &'static str {
+    if stopped { "stopped on request after" } else { "published" }
+}
+
+/// The notes every producer's statistics line may carry: ` (last sequence …)` after `messages` messages
+/// (none when 0).
+pub fn write_last_sequence(f: &mut std::fmt::Formatter<'_>, messages: u64) -> std::fmt::Result {
+    if messages > 0 {
+        write!(f, " (last sequence {})", messages - 1)?;
+    }
+    Ok(())
+}
+
+/// `; resumed after a restart, <skipped> <items> skipped` (none when 0).
+pub fn write_resumed(f: &mut std::fmt::Formatter<'_>, skipped: u64, items: &str) -> std::fmt::Result {
+    if skipped > 0 {
+        write!(f, "; resumed after a restart, {skipped} {items} skipped")?;
+    }
+    Ok(())
+}
+
+/// `; WARNING: <short> <messages> reached fewer than the <subscribers> subscriber(s) present at the start`
+/// (none when 0).
+pub fn write_short_deliveries(
+    f: &mut std::fmt::Formatter<'_>,
+    short: u64,
+    messages: &str,
+    subscribers: usize,
+) -> std::fmt::Result {
+    if short > 0 {
+        write!(
+            f,
+            "; WARNING: {short} {messages} reached fewer than the {subscribers} subscriber(s) present at the start"
+        )?;
+    }
+    Ok(())
+}
+
 /// Publishes `producer` on the pipeline of `cfg` (prefix, mode, buffer) as node `node`, paced by
 /// `timing` (replays only), until its source ends, a stop request or an error (see the module docs).
 pub fn publish<P: Producer>(
@@ -319,5 +366,29 @@ mod tests {
         let mut other = Tally::new(0, "joint row");
         other.sent(0);
         assert_eq!((other.sequence(), other.short_deliveries), (1, 0));
+    }
+
+    #[test]
+    fn the_shared_notes_of_a_statistics_line() {
+        struct Line(u64, u64, u64, usize);
+        impl std::fmt::Display for Line {
+            fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                write!(f, "{}", outcome(false))?;
+                write_last_sequence(f, self.0)?;
+                write_resumed(f, self.1, "rows")?;
+                write_short_deliveries(f, self.2, "samples", self.3)
+            }
+        }
+        assert_eq!(Line(0, 0, 0, 1).to_string(), "published");
+        assert_eq!(
+            Line(10, 2, 3, 1).to_string(),
+            "published (last sequence 9); resumed after a restart, 2 rows skipped; WARNING: 3 samples reached \
+             fewer than the 1 subscriber(s) present at the start"
+        );
+        assert_eq!(outcome(true), "stopped on request after");
+        assert_eq!(
+            (rate(0, Duration::from_secs(1)), rate(10, Duration::ZERO), rate(10, Duration::from_secs(2))),
+            (0.0, 0.0, 5.0)
+        );
     }
 }
