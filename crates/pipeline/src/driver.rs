@@ -87,7 +87,7 @@ impl<'a> Control<'a> {
     }
 
     /// True when a stop was requested. Cheap enough to call between samples: the flag every time, the
-    /// signal state at most every [`SIGNAL_CHECK`].
+    /// signal state at most every `SIGNAL_CHECK` (2 ms).
     pub fn stop_requested(&mut self) -> bool {
         if (self.stop)() {
             return true;
