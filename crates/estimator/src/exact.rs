@@ -22,6 +22,8 @@ use crate::so3::{exp_so3, skew};
 #[derive(Clone, Debug)]
 pub(crate) struct ExactScratch {
     fd: FrameDerivatives,
+    /// The frame `fd` holds, within one [`measurement_jacobian`] call.
+    fd_frame: Option<usize>,
     /// The RK4 stage points of the exact prediction ([`propagate_with`]).
     rk: Rk4Scratch,
     /// The process Jacobian's sensitivities through the stages.
@@ -33,6 +35,9 @@ pub(crate) struct ExactScratch {
     pv3: Matrix3xX<f64>,
     a3: Matrix3xX<f64>,
     out3: Matrix3xX<f64>,
+    /// The velocity columns of the joints supporting the current sensor's frame (the only non-zero
+    /// columns of its frame Jacobian), capacity nv.
+    cols: Vec<usize>,
     tau_eff: Vec<f64>,
     zero: Vec<f64>,
 }
@@ -61,6 +66,7 @@ impl ExactScratch {
         let z = || DMatrix::zeros(n, 3 * n);
         Self {
             fd: FrameDerivatives::new(&setup.model),
+            fd_frame: None,
             rk: Rk4Scratch::new(n),
             sens: Sensitivity {
                 phi_q: z(),
@@ -78,6 +84,7 @@ impl ExactScratch {
             pv3: Matrix3xX::zeros(n),
             a3: Matrix3xX::zeros(n),
             out3: Matrix3xX::zeros(n),
+            cols: Vec::with_capacity(n),
             tau_eff: vec![0.0; n],
             zero: vec![0.0; n],
         }
@@ -243,12 +250,13 @@ pub(crate) fn measurement_jacobian(
         return false;
     }
     damped_av(data, setup.damping(), &mut s.av);
+    s.fd_frame = None;
     h.view_mut((0, 0), (m, 3 * n)).fill(0.0);
     for r in rows {
         let spec = &setup.sensors[r.sensor];
         match &spec.kind {
             SensorKind::Gyroscope { frame } => {
-                if s.fd.compute(model, data, *frame).is_err() {
+                if !frame_derivatives(model, data, s, *frame) {
                     return false;
                 }
                 let fd = &s.fd;
@@ -258,18 +266,20 @@ pub(crate) fn measurement_jacobian(
                 write_rotated(spec.rotation_state, x, &s.out3, h, r.offset, n);
             }
             SensorKind::Accelerometer { frame } => {
-                if s.fd.compute(model, data, *frame).is_err() {
+                if !frame_derivatives(model, data, s, *frame) {
                     return false;
                 }
                 accelerometer_rows(spec.lever_state, x, s);
+                support_columns(model, *frame, &mut s.cols);
                 // ∂f/∂q = P_q + A ∂q̈/∂q, ∂f/∂q̇ = P_q̇ + A ∂q̈/∂q̇, ∂f/∂τ = A M⁻¹.
                 s.out3.copy_from(&s.pq3);
-                s.out3.gemm(1.0, &s.a3, &data.ddq_dq, 1.0);
+                add_support_product(&mut s.out3, &s.a3, &s.cols, &data.ddq_dq);
                 write_rotated(spec.rotation_state, x, &s.out3, h, r.offset, 0);
                 s.out3.copy_from(&s.pv3);
-                s.out3.gemm(1.0, &s.a3, &s.av, 1.0);
+                add_support_product(&mut s.out3, &s.a3, &s.cols, &s.av);
                 write_rotated(spec.rotation_state, x, &s.out3, h, r.offset, n);
-                s.out3.gemm(1.0, &s.a3, &data.minv, 0.0);
+                s.out3.fill(0.0);
+                add_support_product(&mut s.out3, &s.a3, &s.cols, &data.minv);
                 write_rotated(spec.rotation_state, x, &s.out3, h, r.offset, 2 * n);
             }
             SensorKind::Marker { frame, camera_m_world } => {
@@ -281,6 +291,40 @@ pub(crate) fn measurement_jacobian(
         }
     }
     true
+}
+
+/// The frame derivatives of `frame` from this derivative pass into `s.fd`, computed once for the
+/// consecutive rows of one IMU (its gyroscope and accelerometer share the frame). `false` on an unknown frame.
+fn frame_derivatives(model: &Model, data: &Data, s: &mut ExactScratch, frame: usize) -> bool {
+    if s.fd_frame == Some(frame) {
+        return true;
+    }
+    s.fd_frame = s.fd.compute(model, data, frame).is_ok().then_some(frame);
+    s.fd_frame.is_some()
+}
+
+/// The velocity columns of the joints supporting `frame` into `cols` (no allocation: capacity nv).
+fn support_columns(model: &Model, frame: usize, cols: &mut Vec<usize>) {
+    cols.clear();
+    cols.extend(model.supports[model.frames[frame].parent_joint].iter().map(|&l| model.idx_v[l]));
+}
+
+/// `out += A B` where the 3 × nv `A` is zero outside the columns `cols` (a frame Jacobian's supporting
+/// joints): `3 |cols| nv` multiply-adds instead of `3 nv²` (the human's hand IMU: 17 of 38 columns).
+fn add_support_product(out: &mut Matrix3xX<f64>, a: &Matrix3xX<f64>, cols: &[usize], b: &DMatrix<f64>) {
+    for j in 0..b.ncols() {
+        let bj = b.column(j);
+        let mut acc = [out[(0, j)], out[(1, j)], out[(2, j)]];
+        for &c in cols {
+            let w = bj[c];
+            for (r, acc_r) in acc.iter_mut().enumerate() {
+                *acc_r += a[(r, c)] * w;
+            }
+        }
+        for (r, acc_r) in acc.into_iter().enumerate() {
+            out[(r, j)] = acc_r;
+        }
+    }
 }
 
 /// The derivative pass the present rows need: ABA derivatives with accelerometers (q̈ from the state's τ),

@@ -70,5 +70,32 @@ fn bench(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench);
+/// The 38-DoF OpenSim human (issue #13), where the `nv³` parts of the derivatives (`M⁻¹`, the two
+/// products) outweigh the recursions; the iiwa's ABA is the anchor.
+fn human(c: &mut Criterion) {
+    let urdf = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../data/human_opensim/human38.urdf");
+    let model = load_urdf(&urdf).unwrap();
+    let mut data = Data::new(&model);
+    let n = model.nv;
+    let (q, v, tau) = (inputs(n, 1), inputs(n, 2), inputs(n, 4));
+    let mut g = c.benchmark_group("human38");
+    g.bench_function("aba", |b| {
+        b.iter(|| {
+            aba(&model, &mut data, black_box(&q), black_box(&v), black_box(&tau)).unwrap();
+        })
+    });
+    g.bench_function("rnea_derivatives", |b| {
+        b.iter(|| {
+            rnea_derivatives(&model, &mut data, black_box(&q), black_box(&v), black_box(&tau)).unwrap();
+        })
+    });
+    g.bench_function("aba_derivatives", |b| {
+        b.iter(|| {
+            aba_derivatives(&model, &mut data, black_box(&q), black_box(&v), black_box(&tau)).unwrap();
+        })
+    });
+    g.finish();
+}
+
+criterion_group!(benches, bench, human);
 criterion_main!(benches);

@@ -213,11 +213,21 @@ pub fn aba_derivatives(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], ta
     Ok(())
 }
 
-/// `data.minv = data.mass_matrix⁻¹` through the Cholesky factor (written to `data.mass_chol`): for each
-/// column `j`, `L z = e_j` then `Lᵀ x = z`, both down contiguous columns of the column-major `L`.
+/// Above this `nv`, `M⁻¹` and the `−M⁻¹ ∂τ/∂x` products take faer's blocked kernels; at or below it plain
+/// loops, which beat a packed GEMM at the iiwa's 7 and the pendulum's 3.
+const BLOCKED_ABOVE_NV: usize = 16;
+
+/// `data.minv = data.mass_matrix⁻¹` through the Cholesky factor (written to `data.mass_chol`). Small `nv`:
+/// for each column `j`, `L z = e_j` then `Lᵀ x = z`, both down contiguous columns of the column-major `L`.
+/// Larger: `L⁻¹` by faer's triangular inversion (into `data.ddq_dq`, overwritten later), then
+/// `M⁻¹ = L⁻ᵀ L⁻¹` as one triangular product (lower triangle, mirrored).
 fn minv_from_mass_matrix(data: &mut Data) -> Result<(), ModelError> {
     crate::aba::cholesky_in_place(&data.mass_matrix, &mut data.mass_chol)?;
     let n = data.minv.nrows();
+    if n > BLOCKED_ABOVE_NV {
+        minv_blocked(data);
+        return Ok(());
+    }
     let l = data.mass_chol.as_slice();
     for (j, x) in data.minv.as_mut_slice().chunks_exact_mut(n).enumerate() {
         x.fill(0.0);
@@ -241,13 +251,41 @@ fn minv_from_mass_matrix(data: &mut Data) -> Result<(), ModelError> {
     Ok(())
 }
 
-/// `out = −a b` for square column-major matrices of size `n` (small `n`: plain loops beat a packed GEMM).
+/// `M⁻¹ = L⁻ᵀ L⁻¹` with faer (see [`minv_from_mass_matrix`]).
+fn minv_blocked(data: &mut Data) {
+    use faer::linalg::matmul::triangular::{BlockStructure, matmul};
+    use faer::linalg::triangular_inverse::invert_lower_triangular;
+    use faer::reborrow::Reborrow;
+    let n = data.minv.nrows();
+    let l = faer::MatRef::from_column_major_slice(data.mass_chol.as_slice(), n, n);
+    let mut l_inv = faer::MatMut::from_column_major_slice_mut(data.ddq_dq.as_mut_slice(), n, n);
+    invert_lower_triangular(l_inv.as_mut(), l, faer::Par::Seq);
+    let l_inv = l_inv.rb();
+    let mut minv = faer::MatMut::from_column_major_slice_mut(data.minv.as_mut_slice(), n, n);
+    matmul(
+        minv.as_mut(),
+        BlockStructure::TriangularLower,
+        faer::Accum::Replace,
+        l_inv.transpose(),
+        BlockStructure::TriangularUpper,
+        l_inv,
+        BlockStructure::TriangularLower,
+        1.0,
+        faer::Par::Seq,
+    );
+    for j in 0..n {
+        for i in 0..j {
+            minv[(i, j)] = minv[(j, i)];
+        }
+    }
+}
+
+/// `out = −a b` for square column-major matrices of size `n`, skipping the zero entries of `b` (`∂τ/∂x`
+/// of a branched tree is about half zeros: only joints on one path from the root couple). Measured inside
+/// the IEKF step on the 38-DoF human these loops beat both nalgebra's and faer's GEMM (whose packing
+/// buffers are cold there), though not in a hot-cache benchmark of the products alone.
 fn neg_product(a: &nalgebra::DMatrix<f64>, b: &nalgebra::DMatrix<f64>, out: &mut nalgebra::DMatrix<f64>) {
     let n = a.nrows();
-    if n > 16 {
-        out.gemm(-1.0, a, b, 0.0);
-        return;
-    }
     let (a, b) = (a.as_slice(), b.as_slice());
     for (j, oc) in out.as_mut_slice().chunks_exact_mut(n).enumerate() {
         oc.fill(0.0);

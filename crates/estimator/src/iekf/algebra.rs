@@ -98,13 +98,31 @@ impl KalmanAlgebra {
 
     /// `P̌ = G P̂ Gᵀ` (exactly symmetric: lower triangle computed, then mirrored) into `p_pred`; the
     /// process noise is added by the caller.
+    ///
+    /// The rows of `G` from [`unit_rows_from`] on are unit rows `eᵢ` (the τ random walk, the augmented
+    /// states): with `G = [A; E]`, `A` its first `k` rows, `P̌ = [[A P̂ Aᵀ, (A P̂)₂], [(A P̂)₂ᵀ, P̂₂₂]]`,
+    /// where `(A P̂)₂` are the columns `k..` of `A P̂` and `P̂₂₂` the block `k.., k..` of `P̂`: `k n² + k² n / 2`
+    /// multiply-adds instead of `1.5 n³` (the human: `k = 76` of `n = 114`, 40 % fewer).
     pub(super) fn propagate(&mut self, g: &DMatrix<f64>, p: &DMatrix<f64>, p_pred: &mut DMatrix<f64>) {
         let n = p.nrows();
+        let k = unit_rows_from(g);
         let par = self.par;
-        let mut gp = self.nn.as_mut();
-        matmul(gp.rb_mut(), Accum::Replace, view(g, n, n), view(p, n, n), 1.0, par);
+        let gv = view(g, n, n);
+        let pv = view(p, n, n);
+        let mut ap = self.nn.as_mut().submatrix_mut(0, 0, k, n);
+        matmul(ap.rb_mut(), Accum::Replace, gv.submatrix(0, 0, k, n), pv, 1.0, par);
         let mut out = view_mut(p_pred, n, n);
-        lower_product(out.rb_mut(), Accum::Replace, gp.rb(), view(g, n, n).transpose(), 1.0, par);
+        let ap = ap.rb();
+        lower_product(
+            out.rb_mut().submatrix_mut(0, 0, k, k),
+            Accum::Replace,
+            ap,
+            gv.submatrix(0, 0, k, n).transpose(),
+            1.0,
+            par,
+        );
+        out.rb_mut().submatrix_mut(k, 0, n - k, k).copy_from(ap.submatrix(0, k, k, n - k).transpose());
+        out.rb_mut().submatrix_mut(k, k, n - k, n - k).copy_from_triangular_lower(pv.submatrix(k, k, n - k, n - k));
         mirror_lower(out);
     }
 
@@ -393,6 +411,14 @@ impl KalmanAlgebra {
     }
 }
 
+/// The first row `k` of the square `g` from which every row `i ≥ k` is exactly the unit row `eᵢ`
+/// (`g.nrows()` when the last row is not one).
+pub(super) fn unit_rows_from(g: &DMatrix<f64>) -> usize {
+    let n = g.nrows();
+    let is_unit = |i: usize| (0..n).all(|j| g[(i, j)] == if i == j { 1.0 } else { 0.0 });
+    (0..n).rev().take_while(|&i| is_unit(i)).last().unwrap_or(n)
+}
+
 fn squared_norm(v: MatRef<'_, f64>) -> f64 {
     (0..v.nrows()).map(|i| v[(i, 0)] * v[(i, 0)]).sum()
 }
@@ -413,5 +439,55 @@ fn symmetrise(mut a: MatMut<'_, f64>) {
             a[(i, j)] = v;
             a[(j, i)] = v;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A `G` with dense first `k` rows and unit rows below (`k = n`: dense), and a random SPD `P`.
+    fn case(n: usize, k: usize, seed: u64) -> (DMatrix<f64>, DMatrix<f64>) {
+        let mut s = seed;
+        let mut rnd = || {
+            s = s.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((s >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        };
+        let g = DMatrix::from_fn(n, n, |i, j| {
+            if i < k {
+                rnd()
+            } else if i == j {
+                1.0
+            } else {
+                0.0
+            }
+        });
+        let a = DMatrix::from_fn(n, n, |_, _| rnd());
+        let p = &a * a.transpose() + DMatrix::identity(n, n);
+        (g, p)
+    }
+
+    #[test]
+    fn structured_propagation_equals_the_dense_product() {
+        for (n, k) in [(9, 6), (18, 12), (36, 12), (114, 76), (10, 10), (7, 0)] {
+            let (g, p) = case(n, k, n as u64 * 31 + k as u64);
+            assert_eq!(unit_rows_from(&g), k, "n {n}, k {k}");
+            let mut alg = KalmanAlgebra::new(n, 4, Par::Seq);
+            let mut out = DMatrix::zeros(n, n);
+            alg.propagate(&g, &p, &mut out);
+            let dense = &g * &p * g.transpose();
+            let scale = dense.amax();
+            assert!((&out - &dense).amax() <= 1e-13 * scale, "n {n}, k {k}");
+            assert_eq!(out, out.transpose(), "exactly symmetric, n {n}, k {k}");
+        }
+    }
+
+    #[test]
+    fn a_row_that_is_almost_a_unit_row_is_dense() {
+        let (mut g, _) = case(12, 8, 3);
+        g[(10, 10)] = 1.0 + f64::EPSILON;
+        assert_eq!(unit_rows_from(&g), 11);
+        g[(11, 3)] = 1e-300;
+        assert_eq!(unit_rows_from(&g), 12);
     }
 }
