@@ -148,7 +148,7 @@ enum ServiceName {
     /// kinefuse-viewer, the same as `kinefuse view` (`kinefuse service viewer --help`: its arguments).
     #[command(disable_help_flag = true, disable_version_flag = true)]
     Viewer(Forwarded),
-    /// kinefuse-tunnel, which has no binary of its own (`kinefuse service tunnel --help`: its arguments).
+    /// kinefuse-tunnel (`kinefuse service tunnel --help`: its arguments).
     #[command(disable_help_flag = true, disable_version_flag = true)]
     Tunnel(Forwarded),
 }
@@ -159,21 +159,6 @@ struct Forwarded {
     /// The arguments of the service binary.
     #[arg(trailing_var_arg = true, allow_hyphen_values = true, value_name = "ARGS")]
     args: Vec<String>,
-}
-
-/// The Zenoh tunnel of a pipeline split across hosts (run as `kinefuse service tunnel`, which is how
-/// `kinefuse run --host` starts it).
-#[derive(Debug, Parser)]
-#[command(name = "kinefuse-tunnel", version)]
-struct TunnelArgs {
-    /// Pipeline config (TOML).
-    #[arg(long)]
-    pipeline: PathBuf,
-    /// The tunnel's host (`[hosts.<name>]`).
-    #[arg(long)]
-    host: Option<String>,
-    #[command(flatten)]
-    log: LogArgs,
 }
 
 #[derive(Args)]
@@ -409,35 +394,7 @@ fn service(a: &ServiceArgs, log: LogArgs) -> ExitCode {
         }
         ServiceName::Recorder(f) => kinefuse_recorder::main_with(parse(ServiceKind::Recorder.binary(), f, log)),
         ServiceName::Viewer(f) => kinefuse_viewer::main_with(parse("kinefuse-viewer", f, log)),
-        ServiceName::Tunnel(f) => tunnel(parse(ServiceKind::Tunnel.binary(), f, log)),
-    }
-}
-
-/// `kinefuse service tunnel` (`kinefuse-tunnel[<pid>]: …`); kinefuse-tunnel has no `main_with` of its own.
-fn tunnel(a: TunnelArgs) -> ExitCode {
-    kinefuse_pipeline::log::init_service(ServiceKind::Tunnel.binary(), a.log);
-    let run = || -> Result<()> {
-        let cfg = kinefuse_pipeline::config::PipelineConfig::load(&a.pipeline)?;
-        let Some(host) = a.host.as_deref() else {
-            anyhow::bail!("kinefuse service tunnel needs --host <name> (one of the pipeline's [hosts.<name>])");
-        };
-        let s = kinefuse_tunnel::run(&cfg, host, &|| false)?;
-        for (peer, c) in &s.peers {
-            tracing::info!(
-                "[{host}] stopped; clock of '{peer}' {:+.3} ms (round trip {:.3} ms, {} probes)",
-                c.offset_ns as f64 * 1e-6,
-                c.rtt_ns as f64 * 1e-6,
-                c.answered
-            );
-        }
-        Ok(())
-    };
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            ExitCode::FAILURE
-        }
+        ServiceName::Tunnel(f) => kinefuse_tunnel::main_with(parse(ServiceKind::Tunnel.binary(), f, log)),
     }
 }
 

@@ -12,7 +12,8 @@
 //! * the recorder records an IMU replay (`kinefuse service imu-acquisition -q`, waiting for it);
 //! * the estimator runs on an IMU and a marker replay (both `kinefuse service … -q`, waiting for it);
 //! * the viewer serves until stopped, so only its `--help` is compared (as for every service above too),
-//!   and the error of a missing `--pipeline`.
+//!   and the error of a missing `--pipeline`;
+//! * the tunnel needs a second host: its `--help`, and its error without `--host`.
 //!
 //! The service binaries are not kinefuse-cli's: they are looked up beside the `kinefuse` binary (where
 //! `cargo test --workspace` or `cargo build` puts them); a test whose binary is missing says so and passes.
@@ -216,6 +217,22 @@ fn estimator_prints_the_same_stats_from_both_front_ends() {
 #[test]
 fn viewer_help_is_the_same_from_both_front_ends() {
     assert_same_help("viewer");
+}
+
+/// The tunnel joins hosts, which a test on one machine cannot stand for here (`scripts/two_hosts.sh` does,
+/// in network namespaces): its help and its refusal without `--host` are compared.
+#[test]
+fn tunnel_help_and_its_missing_host_error_are_the_same_from_both_front_ends() {
+    assert_same_help("tunnel");
+    let p = repo().join("config/pipeline/kuka-two-hosts.toml");
+    let Some([mut bin, mut inproc]) = front_ends("tunnel") else { return };
+    let [a, b] = [&mut bin, &mut inproc].map(|c| plain(c).arg("--pipeline").arg(&p).output().unwrap());
+    assert_eq!(a.status.code(), Some(1), "no --host: a failure exit");
+    assert_eq!(a.status.code(), b.status.code(), "exit statuses differ");
+    let (ea, eb) = (mask_pid(&String::from_utf8_lossy(&a.stderr)), mask_pid(&String::from_utf8_lossy(&b.stderr)));
+    assert_eq!(ea, eb, "stderr differs");
+    assert!(ea.contains("needs --host <name>"), "{ea}");
+    assert_eq!(a.stdout, b.stdout, "stdout differs");
 }
 
 #[test]

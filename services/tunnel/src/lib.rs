@@ -1,6 +1,6 @@
 //! # kinefuse-tunnel
 //!
-//! `kinefuse service tunnel --pipeline <p.toml> --host <name>`: joins this host's part of a pipeline split
+//! `kinefuse-tunnel` / `kinefuse service tunnel --pipeline <p.toml> --host <name>` (one front-end, [`main_with`]): joins this host's part of a pipeline split
 //! across hosts (`[hosts.<name>]`) to the other hosts' over Zenoh, with iceoryx2's own link tunnel
 //! (`iceoryx2-link-tunnel`, driven here as a library, over this crate's Zenoh carrier [`carrier`], TCP
 //! only). `kinefuse run --host <name>` starts it as one more supervised service; the other services do not
@@ -14,6 +14,7 @@
 
 pub mod carrier;
 pub mod clock;
+mod front;
 pub mod link;
 pub mod session;
 
@@ -26,6 +27,7 @@ use iceoryx2_bb_posix::signal::SignalHandler;
 use kinefuse_pipeline::config::PipelineConfig;
 
 pub use clock::PeerClock;
+pub use front::{Args, main_with};
 
 /// Errors of the tunnel; each message names what to fix.
 #[derive(Debug, thiserror::Error)]
