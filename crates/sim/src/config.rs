@@ -152,7 +152,8 @@ fn non_negative(what: impl FnOnce() -> String, v: f64) -> Result<(), SimError> {
     }
 }
 
-fn state_vec(what: &str, v: &[f64], n: usize, names: &[String]) -> Result<(), SimError> {
+/// `v` has `n` values (one per joint; `names` are the joint names used in messages), all finite.
+pub(crate) fn state_vec(what: &str, v: &[f64], n: usize, names: &[String]) -> Result<(), SimError> {
     if v.len() != n {
         return Err(SimError::Length {
             what: what.to_string(),

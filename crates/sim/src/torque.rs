@@ -1,5 +1,6 @@
 //! Joint torque inputs `τ(t)`.
 
+use crate::config::state_vec;
 use crate::error::SimError;
 
 /// Generalized forces applied at the joints as a function of time (N m for revolute joints, N for
@@ -30,24 +31,6 @@ pub enum TorqueProfile {
     },
 }
 
-fn check_vec(what: &str, v: &[f64], nv: usize, names: &[String]) -> Result<(), SimError> {
-    if v.len() != nv {
-        return Err(SimError::Length {
-            what: what.to_string(),
-            expected: nv,
-            found: v.len(),
-            detail: format!("one per joint: {}", names.join(", ")),
-        });
-    }
-    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-        return Err(SimError::Invalid {
-            what: format!("{what}[{i}] (joint {})", names.get(i).map_or("?", String::as_str)),
-            message: format!("must be finite, got {}", v[i]),
-        });
-    }
-    Ok(())
-}
-
 impl TorqueProfile {
     /// Checks lengths (one value per joint; `names` are the joint names used in messages) and that every
     /// number is finite and sample times increase.
@@ -55,11 +38,11 @@ impl TorqueProfile {
         let nv = names.len();
         match self {
             TorqueProfile::Zero => Ok(()),
-            TorqueProfile::Constant(c) => check_vec("torque Constant", c, nv, names),
+            TorqueProfile::Constant(c) => state_vec("torque Constant", c, nv, names),
             TorqueProfile::Sines { amplitude, omega_radps, phase_rad } => {
-                check_vec("torque Sines.amplitude", amplitude, nv, names)?;
-                check_vec("torque Sines.omega_radps", omega_radps, nv, names)?;
-                check_vec("torque Sines.phase_rad", phase_rad, nv, names)
+                state_vec("torque Sines.amplitude", amplitude, nv, names)?;
+                state_vec("torque Sines.omega_radps", omega_radps, nv, names)?;
+                state_vec("torque Sines.phase_rad", phase_rad, nv, names)
             }
             TorqueProfile::Samples { time_s, tau } => {
                 if time_s.is_empty() {
@@ -76,7 +59,7 @@ impl TorqueProfile {
                         detail: "one torque vector per entry of time_s".into(),
                     });
                 }
-                check_vec("torque Samples.time_s", time_s, time_s.len(), &[])?; // finite, so `<=` below is total
+                state_vec("torque Samples.time_s", time_s, time_s.len(), &[])?; // finite, so `<=` below is total
                 if let Some(k) = time_s.windows(2).position(|w| w[1] <= w[0]) {
                     return Err(SimError::Invalid {
                         what: format!("torque Samples.time_s[{}]", k + 1),
@@ -84,7 +67,7 @@ impl TorqueProfile {
                     });
                 }
                 for (k, row) in tau.iter().enumerate() {
-                    check_vec(&format!("torque Samples.tau[{k}]"), row, nv, names)?;
+                    state_vec(&format!("torque Samples.tau[{k}]"), row, nv, names)?;
                 }
                 Ok(())
             }
