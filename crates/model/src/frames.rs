@@ -57,11 +57,23 @@ fn express(m_local: Motion, o_m_f: &Se3, rf: ReferenceFrame) -> Motion {
     }
 }
 
+/// A joint-frame motion of the frame's parent joint (`per_joint` = `data.v` or `data.a`) moved to the frame
+/// and expressed in `rf`.
+fn frame_motion(
+    model: &Model,
+    data: &Data,
+    per_joint: &[Motion],
+    id: FrameIndex,
+    rf: ReferenceFrame,
+) -> Result<Motion, ModelError> {
+    let f = frame(model, id)?;
+    let local = f.placement.act_inv_motion(&per_joint[f.parent_joint]);
+    Ok(express(local, &data.o_m_i[f.parent_joint].compose(&f.placement), rf))
+}
+
 /// Spatial velocity of a frame. Needs velocities.
 pub fn frame_velocity(model: &Model, data: &Data, id: FrameIndex, rf: ReferenceFrame) -> Result<Motion, ModelError> {
-    let f = frame(model, id)?;
-    let local = f.placement.act_inv_motion(&data.v[f.parent_joint]);
-    Ok(express(local, &data.o_m_i[f.parent_joint].compose(&f.placement), rf))
+    frame_motion(model, data, &data.v, id, rf)
 }
 
 /// Spatial (Featherstone) acceleration of a frame, without gravity. Needs accelerations.
@@ -71,9 +83,7 @@ pub fn frame_acceleration(
     id: FrameIndex,
     rf: ReferenceFrame,
 ) -> Result<Motion, ModelError> {
-    let f = frame(model, id)?;
-    let local = f.placement.act_inv_motion(&data.a[f.parent_joint]);
-    Ok(express(local, &data.o_m_i[f.parent_joint].compose(&f.placement), rf))
+    frame_motion(model, data, &data.a, id, rf)
 }
 
 /// Classical acceleration of a frame: angular = ω̇, linear = d²/dt² of the frame origin (no gravity), in
