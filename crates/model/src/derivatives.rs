@@ -85,9 +85,22 @@ fn apply_b(aa: &Mat3, la: &Mat3, m: &Motion) -> Force {
     Force { angular: aa * m.angular, linear: la * m.angular }
 }
 
-/// Forward pass in world coordinates: placements, `S`, `Ṡ`, `ψ`, `v`, `a`, and with `dynamics` the body
+/// Forward pass in world coordinates: placements (or those of the ABA just run), `S`, `Ṡ`, `ψ`, `v`, `a`, and beyond [`Pass::Kinematics`] the body
 /// inertias, forces and Coriolis blocks the backward pass sums (frame derivatives need only the kinematics).
-fn forward_pass(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], qdd: &[f64], dynamics: bool) {
+/// What [`forward_pass`] computes.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Pass {
+    /// Placements, motions and their derivatives (no inertias): [`kinematics_derivatives`].
+    Kinematics,
+    /// Also the world inertias, forces and Coriolis blocks: [`rnea_derivatives`].
+    Dynamics,
+    /// As `Dynamics`, reusing the placements an [`crate::aba`] at the same `q` has just left in `data`
+    /// (the same values bit for bit, without the joint transforms' trigonometry).
+    AfterAba,
+}
+
+fn forward_pass(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], qdd: &[f64], pass: Pass) {
+    let dynamics = pass != Pass::Kinematics;
     let d = &mut data.deriv;
     d.o_v[0] = Motion::ZERO;
     d.o_a[0] = Motion::new(Vec3::zeros(), -data.gravity);
@@ -95,10 +108,15 @@ fn forward_pass(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], qdd: &[f6
         let p = model.parents[i];
         let joint = &model.joints[i];
         let iv = model.idx_v[i];
-        let li = joint.placed_transform(&model.joint_placements[i], q[model.idx_q[i]]);
-        let o = data.o_m_i[p].compose(&li);
-        data.o_m_i[i] = o;
-        data.li_m_i[i] = li;
+        let o = if pass == Pass::AfterAba {
+            data.o_m_i[i]
+        } else {
+            let li = joint.placed_transform(&model.joint_placements[i], q[model.idx_q[i]]);
+            let o = data.o_m_i[p].compose(&li);
+            data.o_m_i[i] = o;
+            data.li_m_i[i] = li;
+            o
+        };
         let s = o.act_motion(&joint.motion(1.0));
         let (vp, ap) = (d.o_v[p], d.o_a[p]);
         let v = vp + s.scale(qd[iv]);
@@ -174,7 +192,7 @@ pub fn kinematics_derivatives(
     check_len("q", q, model.nq)?;
     check_len("v", qd, model.nv)?;
     check_len("a", qdd, model.nv)?;
-    forward_pass(model, data, q, qd, qdd, false);
+    forward_pass(model, data, q, qd, qdd, Pass::Kinematics);
     Ok(())
 }
 
@@ -185,7 +203,7 @@ pub fn rnea_derivatives(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], q
     check_len("q", q, model.nq)?;
     check_len("v", qd, model.nv)?;
     check_len("a", qdd, model.nv)?;
-    forward_pass(model, data, q, qd, qdd, true);
+    forward_pass(model, data, q, qd, qdd, Pass::Dynamics);
     // Entries between joints on different branches are structural zeros: never written, zero since Data::new.
     backward_pass(model, data);
     Ok(())
@@ -203,7 +221,7 @@ pub fn aba_derivatives(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], ta
     // q̈ through a buffer of its own (`take` of a Vec moves it, no allocation).
     let mut qdd = std::mem::take(&mut data.deriv.qdd);
     qdd.copy_from_slice(data.ddq.as_slice());
-    forward_pass(model, data, q, qd, &qdd, true);
+    forward_pass(model, data, q, qd, &qdd, Pass::AfterAba);
     data.deriv.qdd = qdd;
     backward_pass(model, data);
     minv_from_mass_matrix(data)?;
