@@ -400,19 +400,25 @@ impl Assembler {
         &self.stats
     }
 
+    /// The IMU bound of [`Assembler::pop_ready`]: +∞ once the IMU stream has ended, else the time of the IMU
+    /// epoch being filled, else that of the last buffered one (−∞ when there is none).
+    fn imu_bound(&self) -> f64 {
+        if self.imu_ended {
+            f64::INFINITY
+        } else if let Some((_, t, _)) = &self.current {
+            *t
+        } else {
+            self.imu_epochs.last().map_or(f64::NEG_INFINITY, |e| e.t_s)
+        }
+    }
+
     /// True when the oldest buffered IMU epoch is final on the IMU side and only a secondary stream (markers,
     /// joints) that has not ended holds it back — the situation a live run's wait bound is for. False when
     /// the IMU stream itself is what is missing (a silent IMU must not make the other streams "late").
     #[must_use]
     pub fn blocked_by_secondary(&self) -> bool {
         let Some(first) = self.imu_epochs.first() else { return false };
-        let imu_bound = if self.imu_ended {
-            f64::INFINITY
-        } else if let Some((_, t, _)) = &self.current {
-            *t
-        } else {
-            self.imu_epochs.last().map_or(f64::NEG_INFINITY, |e| e.t_s)
-        };
+        let imu_bound = self.imu_bound();
         let w = self.w.max(0.0);
         first.t_s + 2.0 * w < imu_bound
             && self.streams.iter().any(|s| !s.ended && !s.last_t.is_some_and(|l| first.t_s + w < l))
@@ -422,13 +428,7 @@ impl Assembler {
     pub fn pop_ready(&mut self) -> Vec<Epoch> {
         // (a) IMU bound: the first IMU epoch that is not (completely) known. Every epoch before it is in
         // `imu_epochs` (or was released).
-        let imu_bound = if self.imu_ended {
-            f64::INFINITY
-        } else if let Some((_, t, _)) = &self.current {
-            *t
-        } else {
-            self.imu_epochs.last().map_or(f64::NEG_INFINITY, |e| e.t_s)
-        };
+        let imu_bound = self.imu_bound();
         let w = self.w.max(0.0);
         let is_final = |t: f64, streams: &[Stream]| {
             t + 2.0 * w < imu_bound && streams.iter().all(|s| s.ended || s.last_t.is_some_and(|l| t + w < l))
