@@ -116,37 +116,18 @@ fn bytes_protocol<W: Write>(
     bytes: &[u8],
     csv: &mut Csv<W>,
 ) -> Result<(DecodeStats, Option<String>)> {
-    const CHUNK: usize = 4096;
     match p {
         Protocol::Xbus | Protocol::Vectornav if a.config.is_some() => {
             bail!("--config only applies to --protocol text or candump")
         }
         Protocol::Xbus => {
             let mut d = XbusDecoder::new(0);
-            for c in bytes.chunks(CHUNK) {
-                d.push(c);
-                while let Some(f) = d.next_frame() {
-                    csv.row(&f, None)?;
-                }
-            }
-            d.finish();
-            while let Some(f) = d.next_frame() {
-                csv.row(&f, None)?;
-            }
+            feed(&mut d, bytes, XbusDecoder::push, XbusDecoder::finish, csv)?;
             Ok((d.stats(), None))
         }
         Protocol::Vectornav => {
             let mut d = VnDecoder::new(0);
-            for c in bytes.chunks(CHUNK) {
-                d.push(c);
-                for f in d.by_ref() {
-                    csv.row(&f, None)?;
-                }
-            }
-            d.finish();
-            for f in d.by_ref() {
-                csv.row(&f, None)?;
-            }
+            feed(&mut d, bytes, VnDecoder::push, VnDecoder::finish, csv)?;
             Ok((d.stats(), None))
         }
         Protocol::Text => {
@@ -156,20 +137,34 @@ fn bytes_protocol<W: Write>(
                 None => TextConfig::default(),
             };
             let mut d = TextDecoder::new(cfg);
-            for c in bytes.chunks(CHUNK) {
-                d.push(c);
-                for f in d.by_ref() {
-                    csv.row(&f, None)?;
-                }
-            }
-            d.finish();
-            for f in d.by_ref() {
-                csv.row(&f, None)?;
-            }
+            feed(&mut d, bytes, TextDecoder::push, TextDecoder::finish, csv)?;
             Ok((d.stats(), d.last_error().map(ToString::to_string)))
         }
         Protocol::Candump => unreachable!("handled by candump()"),
     }
+}
+
+/// Feeds `bytes` to a byte-stream decoder in 4 KiB pieces, as a stream would arrive, writing each frame as
+/// soon as it is decoded, then finishes the decoder and writes the frames that completes.
+fn feed<D: Iterator<Item = ImuFrame>, W: Write>(
+    d: &mut D,
+    bytes: &[u8],
+    push: fn(&mut D, &[u8]),
+    finish: fn(&mut D),
+    csv: &mut Csv<W>,
+) -> Result<()> {
+    const CHUNK: usize = 4096;
+    for c in bytes.chunks(CHUNK) {
+        push(d, c);
+        for f in d.by_ref() {
+            csv.row(&f, None)?;
+        }
+    }
+    finish(d);
+    for f in d.by_ref() {
+        csv.row(&f, None)?;
+    }
+    Ok(())
 }
 
 fn candump<W: Write>(a: &DecodeArgs, csv: &mut Csv<W>) -> Result<(DecodeStats, Option<String>)> {
