@@ -507,6 +507,17 @@ mod tests {
         assert!(d < 1e-12, "{what}: {d:e}");
     }
 
+    /// After `p.update(q)`, every link's chained transform is the model's placement of its frame.
+    fn assert_chained_are_placements(p: &mut LinkPoses, model: &Model, q: &[f64]) {
+        p.update(q).unwrap();
+        let mut data = Data::new(model);
+        forward_kinematics(model, &mut data, q).unwrap();
+        for (link, m) in p.links().iter().zip(chained(p)) {
+            let want = frame_placement(model, &data, model.frame_id(&link.name).unwrap()).unwrap();
+            assert_close(&m, &want, &link.name);
+        }
+    }
+
     #[test]
     fn chained_transforms_are_the_frame_placements() {
         let model = parse_urdf(URDF).unwrap();
@@ -514,13 +525,7 @@ mod tests {
         let names: Vec<(&str, &str)> = p.links().iter().map(|l| (l.name.as_str(), l.parent.as_str())).collect();
         assert_eq!(names, [("base", "world"), ("a", "base"), ("b", "a"), ("tool", "b")]);
         let q = [0.7, -0.3];
-        p.update(&q).unwrap();
-        let mut data = Data::new(&model);
-        forward_kinematics(&model, &mut data, &q).unwrap();
-        for (link, m) in p.links().iter().zip(chained(&p)) {
-            let want = frame_placement(&model, &data, model.frame_id(&link.name).unwrap()).unwrap();
-            assert_close(&m, &want, &link.name);
-        }
+        assert_chained_are_placements(&mut p, &model, &q);
         assert!(matches!(p.update(&[0.1]), Err(PoseError::Length { got: 1, nq: 2 })));
         let e = p.update(&[0.1, f64::NAN]).unwrap_err().to_string();
         assert!(e.contains("joint 's'"), "{e}");
@@ -609,13 +614,7 @@ mod tests {
             assert!(p.links().iter().any(|l| l.name == name), "{name}");
         }
         let q: Vec<f64> = (0..model.nq).map(|k| 0.05 * (k as f64 + 1.0).sin()).collect();
-        p.update(&q).unwrap();
-        let mut data = Data::new(&model);
-        forward_kinematics(&model, &mut data, &q).unwrap();
-        for (link, m) in p.links().iter().zip(chained(&p)) {
-            let want = frame_placement(&model, &data, model.frame_id(&link.name).unwrap()).unwrap();
-            assert_close(&m, &want, &link.name);
-        }
+        assert_chained_are_placements(&mut p, &model, &q);
         let text = serde_json::to_string(&p.transforms(0.5)).unwrap();
         assert!(!text.contains("null"), "non-finite pose in {}", &text[..200]);
     }
