@@ -11,8 +11,8 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use kinefuse_epochs::Window;
 use kinefuse_batch::inputs::{Overrides, load};
+use kinefuse_epochs::Window;
 use kinefuse_estimator::Iekf;
 
 fn main() {
