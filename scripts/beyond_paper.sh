@@ -39,6 +39,7 @@ for t in 1 2 3; do
   a=(--imu "$d/imu.csv" --truth "$d/ik.mot" --truth "$d/id.sto")
   run pendulum-imu config/tcma/pendulum-imu.toml "T$t" "${a[@]}"
   run pendulum-imu+smooth config/tcma/pendulum-imu.toml "T$t" "${a[@]}" --smooth
+  run pendulum-imu-selfcal+smooth config/tcma/pendulum-imu-selfcal.toml "T$t" "${a[@]}" --smooth
   run pendulum-imu+adaptive "$OUT/configs/pendulum-imu-adaptive.toml" "T$t" "${a[@]}"
   run pendulum-imu+registration "$OUT/configs/pendulum-imu-registration.toml" "T$t" "${a[@]}"
   run pendulum-imu+registration+smooth "$OUT/configs/pendulum-imu-registration.toml" "T$t" "${a[@]}" --smooth
