@@ -10,21 +10,19 @@
 //! largest sizes.
 #![allow(clippy::unwrap_used, missing_docs)]
 
+#[path = "common/prepared.rs"]
+mod prepared;
+
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use kinefuse_batch::inputs::{Overrides, load};
-use kinefuse_epochs::{Epoch, Window};
-use kinefuse_estimator::{CovarianceUpdate, FilterSetup, Iekf};
+use kinefuse_estimator::{CovarianceUpdate, Iekf};
+use prepared::{Prepared, prepare};
 
 struct Case {
-    setup: Arc<FilterSetup>,
-    x0: Vec<f64>,
-    p0: nalgebra::DMatrix<f64>,
-    epochs: Vec<Epoch>,
-    t0: f64,
+    run: Prepared,
     /// Threads of the Kalman algebra ([`Iekf::set_algebra_threads`]).
     algebra_threads: usize,
 }
@@ -42,39 +40,28 @@ enum JacobianPath {
 
 fn case(config: &str, threads: usize, path: JacobianPath) -> Case {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let cfg = kinefuse_config::load(root.join(config)).unwrap();
-    let inputs = load(&cfg, &Overrides::default()).unwrap();
-    let names = inputs.markers.as_ref().map(|m| m.marker_names.clone());
-    let mut built = kinefuse_config::build(&cfg, names.as_deref()).unwrap();
-    built.setup.options.threads = threads;
     use kinefuse_estimator::{MeasurementJacobian as M, ProcessJacobian as P};
     let (p, m) = match path {
         JacobianPath::Reference => (P::Flow, M::Numeric),
         JacobianPath::Fast => (P::Linearised, M::ExactTorque),
         JacobianPath::Exact => (P::Exact, M::Exact),
     };
-    built.setup.options.process_jacobian = p;
-    built.setup.options.measurement_jacobian = m;
-    let w = Window { start_s: cfg.filter.start_s, end_s: cfg.filter.end_s };
-    let (epochs, _) = kinefuse_batch::epochs::build(&built, &inputs, w, 0.5 * cfg.filter.dt_s).unwrap();
-    let reference = kinefuse_batch::reference::build(&cfg, &built, &inputs.truth).unwrap();
-    let t0 = epochs[0].t_s - cfg.filter.dt_s;
-    let mut x0 = built.initial.x0.as_slice().to_vec();
-    if built.initial.q_from_truth {
-        for (j, s) in reference.q.iter().enumerate() {
-            x0[j] = s.as_ref().unwrap().at_clamped(t0);
-        }
-    }
-    Case { setup: Arc::new(built.setup), x0, p0: built.initial.p0, epochs, t0, algebra_threads: 1 }
+    let run = prepare(&root.join(config), |setup| {
+        setup.options.threads = threads;
+        setup.options.process_jacobian = p;
+        setup.options.measurement_jacobian = m;
+    });
+    Case { run, algebra_threads: 1 }
 }
 
-fn time_steps(c: &Case, iters: u64) -> Duration {
+fn time_steps(case: &Case, iters: u64) -> Duration {
     const START: usize = 200;
+    let c = &case.run;
     let mut total = Duration::ZERO;
     let mut left = iters as usize;
     while left > 0 {
         let mut f = Iekf::new(Arc::clone(&c.setup), &c.x0, &c.p0, c.t0).unwrap();
-        f.set_algebra_threads(c.algebra_threads);
+        f.set_algebra_threads(case.algebra_threads);
         for e in &c.epochs[..START] {
             f.step(e.t_s, &e.obs).unwrap();
         }
@@ -142,7 +129,7 @@ fn algebra(cr: &mut Criterion) {
     ] {
         for (form, update) in forms {
             let mut c = case(config, 1, JacobianPath::Exact);
-            Arc::get_mut(&mut c.setup).unwrap().options.covariance_update = update;
+            Arc::get_mut(&mut c.run.setup).unwrap().options.covariance_update = update;
             g.bench_function(format!("{name}/exact/{form}/algebra_threads_1"), |b| {
                 b.iter_custom(|iters| time_steps(&c, iters))
             });

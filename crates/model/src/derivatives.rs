@@ -85,8 +85,6 @@ fn apply_b(aa: &Mat3, la: &Mat3, m: &Motion) -> Force {
     Force { angular: aa * m.angular, linear: la * m.angular }
 }
 
-/// Forward pass in world coordinates: placements (or those of the ABA just run), `S`, `Ṡ`, `ψ`, `v`, `a`, and beyond [`Pass::Kinematics`] the body
-/// inertias, forces and Coriolis blocks the backward pass sums (frame derivatives need only the kinematics).
 /// What [`forward_pass`] computes.
 #[derive(Clone, Copy, PartialEq, Eq)]
 enum Pass {
@@ -99,6 +97,9 @@ enum Pass {
     AfterAba,
 }
 
+/// Forward pass in world coordinates: placements (or those of the ABA just run), `S`, `Ṡ`, `ψ`, `v`, `a`,
+/// and beyond [`Pass::Kinematics`] the body inertias, forces and Coriolis blocks the backward pass sums
+/// (frame derivatives need only the kinematics).
 fn forward_pass(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], qdd: &[f64], pass: Pass) {
     let dynamics = pass != Pass::Kinematics;
     let d = &mut data.deriv;
@@ -231,8 +232,9 @@ pub fn aba_derivatives(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], ta
     Ok(())
 }
 
-/// Above this `nv`, `M⁻¹` and the `−M⁻¹ ∂τ/∂x` products take faer's blocked kernels; at or below it plain
-/// loops, which beat a packed GEMM at the iiwa's 7 and the pendulum's 3.
+/// Above this `nv` (the human's 38), `M⁻¹` takes faer's blocked triangular kernels; at or below it the
+/// substitution loops as before, so the iiwa's and the pendulum's results stay bit for bit (the blocked
+/// form was not timed at their sizes).
 const BLOCKED_ABOVE_NV: usize = 16;
 
 /// `data.minv = data.mass_matrix⁻¹` through the Cholesky factor (written to `data.mass_chol`). Small `nv`:
