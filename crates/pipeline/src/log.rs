@@ -88,6 +88,24 @@ pub fn init_service(name: &str, args: LogArgs) {
     install(format!("{name}[{}]", std::process::id()), args);
 }
 
+/// The `main` of a service (`kinefuse-<name>` and `kinefuse service <name>`): [`init_service`], then `run`;
+/// an error is one `error:` line in its alternate form (`{e:#}`: an `anyhow::Error` with its chain of
+/// causes) and a failure exit.
+pub fn service_main<E: fmt::Display>(
+    name: &str,
+    args: LogArgs,
+    run: impl FnOnce() -> Result<(), E>,
+) -> std::process::ExitCode {
+    init_service(name, args);
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!("{e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 fn install(prefix: String, args: LogArgs) {
     if CURRENT.set(args).is_err() {
         return;

@@ -67,21 +67,13 @@ pub fn main_with<S: Display>(
     args: ProducerArgs,
     run: impl FnOnce(&PipelineConfig, &Options) -> Result<S, ProducerError>,
 ) -> ExitCode {
-    crate::log::init_service(name, args.log);
-    let go = || -> Result<(), String> {
+    crate::log::service_main(name, args.log, || -> Result<(), String> {
         let opts = args.options()?;
         let cfg = PipelineConfig::load(&args.pipeline).map_err(|e| chain(&e).to_string())?;
         let stats = run(&cfg, &opts).map_err(|e| chain(&e).to_string())?;
         tracing::info!("{stats}");
         Ok(())
-    };
-    match go() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e}");
-            ExitCode::FAILURE
-        }
-    }
+    })
 }
 
 /// `e` and its sources, `: `-separated (as anyhow's `{:#}` prints them).

@@ -52,12 +52,5 @@ fn run_args(args: &Args) -> anyhow::Result<()> {
 /// `kinefuse-estimator` and `kinefuse service estimator`: logging (`kinefuse-estimator[<pid>]: …`), the
 /// run, its summary line ([`EstimatorStats`]'s `Display`); errors as one `error:` line and a failure exit.
 pub fn main_with(args: Args) -> ExitCode {
-    kinefuse_pipeline::log::init_service("kinefuse-estimator", args.log);
-    match run_args(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    kinefuse_pipeline::log::service_main("kinefuse-estimator", args.log, || run_args(&args))
 }

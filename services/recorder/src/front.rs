@@ -61,12 +61,5 @@ fn run_args(args: &Args) -> anyhow::Result<()> {
 /// recording, a line per recorded topic, the warnings, the summary line ([`RecorderStats`]'s `Display`);
 /// errors as one `error:` line and a failure exit.
 pub fn main_with(args: Args) -> ExitCode {
-    kinefuse_pipeline::log::init_service("kinefuse-recorder", args.log);
-    match run_args(&args) {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    kinefuse_pipeline::log::service_main("kinefuse-recorder", args.log, || run_args(&args))
 }

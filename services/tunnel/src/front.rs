@@ -27,57 +27,37 @@ pub struct Args {
 /// dropped by full receive buffers when there were any.
 impl fmt::Display for TunnelSummary {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let mut first = true;
+        let mut sep = "";
         for (peer, c) in &self.peers {
-            if !first {
-                writeln!(f)?;
-            }
-            first = false;
-            write!(
-                f,
-                "clock of '{peer}' {:+.3} ms (round trip {:.3} ms, {} probes)",
-                c.offset_ns as f64 * 1e-6,
-                c.rtt_ns as f64 * 1e-6,
-                c.answered
-            )?;
+            let (offset_ms, rtt_ms) = (c.offset_ns as f64 * 1e-6, c.rtt_ns as f64 * 1e-6);
+            write!(f, "{sep}clock of '{peer}' {offset_ms:+.3} ms (round trip {rtt_ms:.3} ms, {} probes)", c.answered)?;
+            sep = "\n";
         }
         if self.dropped_frames > 0 {
-            if !first {
-                writeln!(f)?;
-            }
-            write!(f, "{} frames dropped by full receive buffers", self.dropped_frames)?;
+            write!(f, "{sep}{} frames dropped by full receive buffers", self.dropped_frames)?;
         }
         Ok(())
     }
 }
 
-fn run_args(args: &Args) -> Result<(String, TunnelSummary), String> {
-    let cfg = PipelineConfig::load(&args.pipeline).map_err(|e| format!("{e:#}"))?;
+/// The run, then `[<host>] stopped; <summary>` per line of the summary (`[<host>] stopped` without one).
+fn run_args(args: &Args) -> anyhow::Result<()> {
+    let cfg = PipelineConfig::load(&args.pipeline)?;
     let Some(host) = args.host.as_deref() else {
-        return Err("kinefuse service tunnel needs --host <name> (one of the pipeline's [hosts.<name>])".into());
+        anyhow::bail!("kinefuse service tunnel needs --host <name> (one of the pipeline's [hosts.<name>])");
     };
-    let summary = crate::run(&cfg, host, &|| false).map_err(|e| e.to_string())?;
-    Ok((host.to_string(), summary))
+    let text = crate::run(&cfg, host, &|| false)?.to_string();
+    if text.is_empty() {
+        tracing::info!("[{host}] stopped");
+    }
+    for line in text.lines() {
+        tracing::info!("[{host}] stopped; {line}");
+    }
+    Ok(())
 }
 
 /// The `main` of `kinefuse-tunnel` and `kinefuse service tunnel`: logging (`kinefuse-tunnel[<pid>]: …`),
-/// the run, `[<host>] stopped; <summary>` per line; an error as one `error:` line and a failure exit.
+/// [`run_args`]; an error (with its causes) as one `error:` line and a failure exit.
 pub fn main_with(args: Args) -> ExitCode {
-    kinefuse_pipeline::log::init_service("kinefuse-tunnel", args.log);
-    match run_args(&args) {
-        Ok((host, summary)) => {
-            let text = summary.to_string();
-            if text.is_empty() {
-                tracing::info!("[{host}] stopped");
-            }
-            for line in text.lines() {
-                tracing::info!("[{host}] stopped; {line}");
-            }
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            tracing::error!("{e}");
-            ExitCode::FAILURE
-        }
-    }
+    kinefuse_pipeline::log::service_main("kinefuse-tunnel", args.log, || run_args(&args))
 }

@@ -265,12 +265,5 @@ pub struct Args {
 /// `kinefuse-viewer` and `kinefuse service viewer`: logging (`kinefuse-viewer[<pid>]: …`), then [`serve`];
 /// errors as one `error:` line and a failure exit.
 pub fn main_with(args: Args) -> std::process::ExitCode {
-    kinefuse_pipeline::log::init_service("kinefuse-viewer", args.log);
-    match serve(&args.args) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            tracing::error!("{e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    kinefuse_pipeline::log::service_main("kinefuse-viewer", args.log, || serve(&args.args))
 }
