@@ -177,7 +177,8 @@ impl LineRecord {
     }
 
     /// Splits line `l`; false when it holds no record (as the `csv` crate yields none: nothing but record
-    /// terminators, or a field that is not UTF-8, which a line of a `&str` cannot have).
+    /// terminators). The fields are valid UTF-8: the parser only splits at and drops ASCII bytes (`,`,
+    /// `"`) of a line that is a `&str`.
     fn read(&mut self, l: &Line<'_>) -> bool {
         self.blank = l.is_blank();
         if self.blank {
@@ -199,7 +200,7 @@ impl LineRecord {
                 csv_core::ReadRecordResult::OutputEndsFull => self.ends.resize(2 * self.ends.len(), 0),
                 csv_core::ReadRecordResult::Record => {
                     self.len = end;
-                    return self.raw_fields().all(|f| std::str::from_utf8(f).is_ok());
+                    return true;
                 }
                 csv_core::ReadRecordResult::End => return false,
             }
@@ -216,7 +217,7 @@ impl LineRecord {
         if self.blank { 1 } else { self.len }
     }
 
-    /// The trimmed fields of the line read last (valid UTF-8: checked by [`LineRecord::read`]).
+    /// The trimmed fields of the line read last (valid UTF-8, see [`LineRecord::read`]).
     fn fields(&self) -> impl Iterator<Item = &str> + '_ {
         let blank = self.blank.then_some("");
         let split =
