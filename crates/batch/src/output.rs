@@ -89,6 +89,9 @@ pub struct Summary {
     pub augmented: Vec<AugmentedSummary>,
     /// Final factors on the configured τ random-walk variance per joint, when it adapts.
     pub torque_noise_scale: Option<Vec<f64>>,
+    /// Final factors on the configured q̇ process-noise variance per joint, when it adapts.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub velocity_noise_scale: Option<Vec<f64>>,
     /// Largest angle RMSD, degrees.
     pub max_q_rmsd_deg: Option<f64>,
     /// Largest torque RMSD, N m.
@@ -265,6 +268,7 @@ pub fn summary(o: &Outcome) -> Summary {
         filter_rmsd: o.filter_rmsd.as_ref().map(table),
         augmented,
         torque_noise_scale: r.torque_noise_scale.clone(),
+        velocity_noise_scale: r.velocity_noise_scale.clone(),
         kinefuse_version: env!("CARGO_PKG_VERSION"),
         truth: o
             .inputs

@@ -29,6 +29,8 @@ pub struct RunResult {
     pub filtered: Option<Filtered>,
     /// Final adaptive factors on the τ random-walk variance per joint (`[adaptive-noise] torque`).
     pub torque_noise_scale: Option<Vec<f64>>,
+    /// Final adaptive factors on the q̇ process-noise variance per joint (`[adaptive-noise] velocity`).
+    pub velocity_noise_scale: Option<Vec<f64>>,
     /// Per step, the measurement blocks' prior innovations and NIS (filter pass; with
     /// [`RunOptions::innovations`]).
     pub innovations: Option<Vec<Vec<BlockInnovation>>>,
@@ -115,6 +117,9 @@ pub fn run_with(
     out.innovations = innovations;
     if setup.options.adaptive_noise.as_ref().is_some_and(|a| a.torque) {
         out.torque_noise_scale = Some(f.torque_noise_scale());
+    }
+    if setup.options.adaptive_noise.as_ref().is_some_and(|a| a.velocity) {
+        out.velocity_noise_scale = Some(f.velocity_noise_scale());
     }
     if let Some(history) = f.take_history() {
         let smoothed = kinefuse_estimator::smoother::rts_smooth(&setup, &history)

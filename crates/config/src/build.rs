@@ -574,6 +574,24 @@ fn adaptive_noise(cfg: &Config) -> Result<Option<kinefuse_estimator::AdaptiveNoi
     if !(a.window_steps >= 1.0 && a.max_ratio >= 1.0) {
         return Err(ConfigError::new(src, "[adaptive-noise]: window-steps and max-ratio must be >= 1"));
     }
+    let all_zero = |p: &PerJoint| match p {
+        PerJoint::All(v) => *v == 0.0,
+        PerJoint::Each(v) => v.iter().all(|x| *x == 0.0),
+    };
+    for (on, key, noise) in
+        [(a.torque, "torque", &cfg.process_noise.tau), (a.velocity, "velocity", &cfg.process_noise.qd)]
+    {
+        if on && all_zero(noise) {
+            let state = if key == "torque" { "tau" } else { "qd" };
+            return Err(ConfigError::new(
+                src,
+                format!(
+                    "[adaptive-noise] {key} = true scales [process-noise] {state}, which is 0 for every joint: give it a \
+                     starting value (a joint left at 0 keeps 0)"
+                ),
+            ));
+        }
+    }
     Ok(Some(kinefuse_estimator::AdaptiveNoise {
         window_steps: a.window_steps,
         max_ratio: a.max_ratio,
@@ -582,6 +600,7 @@ fn adaptive_noise(cfg: &Config) -> Result<Option<kinefuse_estimator::AdaptiveNoi
         accelerometers: kinds.iter().any(|k| k == "accel"),
         markers: kinds.iter().any(|k| k == "marker"),
         torque: a.torque,
+        velocity: a.velocity,
     }))
 }
 

@@ -649,6 +649,10 @@ pub struct AdaptiveNoiseSection {
     /// false).
     #[serde(default)]
     pub torque: bool,
+    /// Also adapt the q̇ process noise `[process-noise] qd` from the velocity corrections (default false;
+    /// joints with `qd = 0` keep 0).
+    #[serde(default)]
+    pub velocity: bool,
 }
 
 fn two_f() -> f64 {

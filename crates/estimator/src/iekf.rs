@@ -549,7 +549,7 @@ impl Iekf {
         self.steps += 1;
         if let Some(h) = &mut self.history {
             let transition = predicted.then(|| (self.ws.g.clone(), dt / self.setup.options.dt_nominal_s));
-            let adapting = self.setup.options.adaptive_noise.as_ref().is_some_and(|a| a.torque);
+            let adapting = self.setup.options.adaptive_noise.as_ref().is_some_and(AdaptiveNoise::adapts_process);
             h.steps.push(HistoryStep {
                 t_s,
                 x_prior: self.ws.x_pred.clone(),
@@ -673,7 +673,7 @@ impl Iekf {
         }
         ws.alg.propagate(&ws.g, &self.p, &mut ws.p_pred);
         let scale = dt / setup.options.dt_nominal_s;
-        if setup.options.adaptive_noise.as_ref().is_some_and(|a| a.torque) {
+        if setup.options.adaptive_noise.as_ref().is_some_and(AdaptiveNoise::adapts_process) {
             ws.q_scale_used.copy_from(&self.noise.q_scale);
             for i in 0..n {
                 ws.p_pred[(i, i)] += setup.options.process_noise[i] * scale * self.noise.q_scale[i];
@@ -753,9 +753,9 @@ impl Iekf {
         }
         ws.alg.diag_hph(&ws.h, &self.p, m, &mut ws.z);
         self.noise.adapt_measurement(setup, a, &ws.rows, ws.nu.as_slice(), ws.z.as_slice(), t_s);
-        if a.torque && dt > 0.0 {
+        if a.adapts_process() && dt > 0.0 {
             let prior = (&ws.x_pred, &ws.p_pred);
-            self.noise.adapt_torque(setup, a, dt, (&self.x, &self.p), prior, &ws.q_scale_used);
+            self.noise.adapt_process(setup, a, dt, (&self.x, &self.p), prior, &ws.q_scale_used);
         }
     }
 
@@ -787,6 +787,13 @@ impl Iekf {
     pub fn torque_noise_scale(&self) -> Vec<f64> {
         let nv = self.setup.nv();
         self.noise.q_scale.as_slice()[2 * nv..3 * nv].to_vec()
+    }
+
+    /// The adaptive factors on the q̇ process-noise variance per joint (1 without adaptation).
+    #[must_use]
+    pub fn velocity_noise_scale(&self) -> Vec<f64> {
+        let nv = self.setup.nv();
+        self.noise.q_scale.as_slice()[nv..2 * nv].to_vec()
     }
 
     /// The adaptive-noise scale factors of a sensor's axes (1 without adaptation).

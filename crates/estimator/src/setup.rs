@@ -188,6 +188,11 @@ impl BaseTilt {
 /// `E[Δτ Δτᵀ] = P̌_ττ − P̂_ττ = Q_ττ` with `Δτ = τ̂ − τ̌` (covariance matching of the process noise).
 /// Per joint `s_j ← (1 − λ) s_j + λ Δτ_j² / Q₀,jj` (Q₀ for the step's `dt`), bounded as above; joints
 /// configured with zero τ noise keep it.
+///
+/// With `velocity`, the q̇ process noise adapts by the same covariance matching from the q̇ corrections,
+/// `Q̂ = Δq̇² + P̂ − (P̌ − Q_used)` (q̇'s rows of `Φ` are not the identity, but `P̌ − Q_used` is what `Φ`
+/// carried over whatever it is). It absorbs what a τ held constant over each sample misses of the
+/// within-sample torque change; joints configured with zero q̇ noise keep it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct AdaptiveNoise {
     /// Memory in steps (λ ≥ 1/window).
@@ -204,9 +209,17 @@ pub struct AdaptiveNoise {
     pub markers: bool,
     /// Adapt the τ random-walk intensity (process noise of the torque states).
     pub torque: bool,
+    /// Adapt the process noise of the joint velocities.
+    pub velocity: bool,
 }
 
 impl AdaptiveNoise {
+    /// Whether any process noise adapts (τ or q̇).
+    #[must_use]
+    pub fn adapts_process(&self) -> bool {
+        self.torque || self.velocity
+    }
+
     /// Whether sensors of this kind adapt.
     #[must_use]
     pub fn applies_to(&self, kind: &SensorKind) -> bool {

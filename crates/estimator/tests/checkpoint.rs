@@ -52,6 +52,7 @@ fn filter(model: Model, sensors: Vec<SensorSpec>, dt: f64) -> Iekf {
         accelerometers: true,
         markers: false,
         torque: true,
+        velocity: false,
     });
     opts.integrity = Integrity {
         nis_reset: Some(NisReset { window_steps: 15, max_mean_nis_per_row: 30.0 }),

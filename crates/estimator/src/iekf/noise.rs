@@ -89,11 +89,12 @@ impl NoiseAdaptation {
         }
     }
 
-    /// Covariance matching of the τ random walk from this update's corrections `Δτ = τ̂ − τ̌`:
-    /// `Q̂ = Δτ² + P̂ − (P̌ − Q_used)`, unbiased without a steady state (Myers–Tapley). `q_scale_used` are
-    /// the factors the prediction applied.
+    /// Covariance matching of the τ random walk (with `torque`) and of the q̇ process noise (with
+    /// `velocity`) from this update's corrections, e.g. `Δτ = τ̂ − τ̌`: `Q̂ = Δτ² + P̂ − (P̌ − Q_used)`,
+    /// unbiased without a steady state (Myers–Tapley). `q_scale_used` are the factors the prediction
+    /// applied.
     #[allow(clippy::too_many_arguments)]
-    pub(super) fn adapt_torque(
+    pub(super) fn adapt_process(
         &mut self,
         setup: &FilterSetup,
         a: &AdaptiveNoise,
@@ -109,7 +110,9 @@ impl NoiseAdaptation {
         let lambda = (1.0 / (self.q_updates - a.warmup_steps) as f64).max(1.0 / a.window_steps);
         let nv = setup.nv();
         let scale = dt / setup.options.dt_nominal_s;
-        for i in 2 * nv..3 * nv {
+        let velocities = if a.velocity { nv..2 * nv } else { 0..0 };
+        let torques = if a.torque { 2 * nv..3 * nv } else { 0..0 };
+        for i in velocities.chain(torques) {
             let q0 = setup.options.process_noise[i] * scale;
             if q0 > 0.0 {
                 let d = x[i] - x_pred[i];
