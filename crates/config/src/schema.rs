@@ -789,6 +789,14 @@ pub struct StaticWindowSection {
     /// Also start the gyroscope biases (when estimated) at the mean gyro reading of the window.
     #[serde(default = "yes")]
     pub gyro_bias: bool,
+    /// Hold the joints gravity observes only weakly (information ratio below 100 in a first solution with
+    /// every joint free) at `q-rad` and solve for the others (default true: on a serial chain a joint whose
+    /// axis is a few degrees from vertical would follow registration errors amplified by 1/sin(tilt)).
+    /// `false` solves for every joint with the prior alone anchoring the weak directions: right for a
+    /// branched body such as a human, where a segment's tilt is shared by many joints and holding some of
+    /// them at a wrong prior spreads the misfit over every IMU (docs/config.md).
+    #[serde(default = "yes")]
+    pub hold_unobservable: bool,
 }
 
 /// `[initial.motion]`: q0 (and the prior means of the augmented states) from the first seconds of motion.
@@ -803,9 +811,13 @@ pub struct MotionInitSection {
     pub prior_sd_rad: PerJoint,
     /// The first guess of q0: joint angles fitted to the mean accelerometer readings of the first
     /// `quasi-static-s` seconds as if the body were at rest (gravity dominating; a slow start), s (default
-    /// 0.2; 0 = start from `q-rad`). Fixed-base chains of 1-DoF joints only; otherwise `q-rad`.
+    /// 0.2; 0 = start from `q-rad`). Models of 1-DoF joints only (a floating root as six of them included);
+    /// otherwise `q-rad`.
     #[serde(default = "motion_quasi_static")]
     pub quasi_static_s: f64,
+    /// `[initial.static] hold-unobservable` for the quasi-static first guess (default true).
+    #[serde(default = "yes")]
+    pub hold_unobservable: bool,
     /// Forward–backward passes over the window, each starting from the previous one's smoothed state
     /// (default 3).
     #[serde(default = "motion_passes")]

@@ -156,7 +156,8 @@ fn quasi_static_guess(
         return Err(format!("no accelerometer sample in the first {} s", rule.quasi_static_s));
     }
     let prior = JointPrior { q_rad: x0[..model.nv].to_vec(), std_rad: prior_sd.to_vec() };
-    let sol = solve_static_init(model, &imus, &prior, &StaticInitOptions::default()).map_err(|e| e.to_string())?;
+    let opts = StaticInitOptions { fix_unobservable_to_prior: rule.hold_unobservable, ..StaticInitOptions::default() };
+    let sol = solve_static_init(model, &imus, &prior, &opts).map_err(|e| e.to_string())?;
     Ok(Some(sol.q0_rad))
 }
 

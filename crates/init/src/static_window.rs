@@ -234,7 +234,11 @@ pub fn apply_static_init_recording(
         );
     }
     let prior = JointPrior { q_rad: x0.as_slice()[..n].to_vec(), std_rad: prior_sd.clone() };
-    let opts = StaticInitOptions { force_floor_std_mps2: rule.force_floor_mps2, ..StaticInitOptions::default() };
+    let opts = StaticInitOptions {
+        force_floor_std_mps2: rule.force_floor_mps2,
+        fix_unobservable_to_prior: rule.hold_unobservable,
+        ..StaticInitOptions::default()
+    };
     let sol = solve_static_init(model, &imus, &prior, &opts).map_err(|e| err(e.to_string()))?;
     // With the base tilt estimated, a vertical first joint is the yaw gauge: it is held (below), or its
     // angle and the tilt azimuth would drift together.
