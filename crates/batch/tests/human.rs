@@ -49,3 +49,69 @@ fn human38_imu_only_meets_the_accuracy_bounds_over_the_first_seconds() {
     }
     assert!(failures.is_empty(), "human38 IMU-only over {SECONDS} s:\n{}", failures.join("\n"));
 }
+
+/// `config/human/human38-imu.toml` with absolute data paths and `edit` applied, written into `dir`.
+fn human_config(dir: &common::TempDir, name: &str, edit: impl Fn(String) -> String) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(repo("config/human/human38-imu.toml")).unwrap();
+    let data = format!("\"{}/", common::data_dir().display());
+    dir.write(name, &edit(text.replace("\"../../data/", &data)))
+}
+
+fn first_seconds(seconds: f64) -> EstimateOptions {
+    EstimateOptions { window: Window { start_s: None, end_s: Some(seconds) }, ..EstimateOptions::default() }
+}
+
+/// From the neutral pose with a wide prior (the trial starts 36–68° away in several joints) the first
+/// Gauss–Newton steps overshoot and the prediction overflows within three steps; with `[filter]
+/// line-search` the first steps are shortened and the filter runs on (docs/results.md, human section).
+#[test]
+fn step_control_keeps_a_wide_prior_start_finite() {
+    let dir = common::TempDir::new("human_line_search");
+    let neutral = |ls: bool| {
+        move |t: String| {
+            let zeros = format!("[{}]", vec!["0.0"; 38].join(", "));
+            let mut out = String::new();
+            for line in t.lines() {
+                let line = if line == "q-from-truth = true" {
+                    format!("q-rad = {zeros}")
+                } else if line.starts_with("qd-radps = ") {
+                    format!("qd-radps = {zeros}")
+                } else if line.starts_with("p0 = { q = 1e-6, qd = 1e-4") {
+                    line.replace("q = 1e-6, qd = 1e-4", "q = 0.01, qd = 0.01")
+                } else if line.starts_with("iterations = ") {
+                    format!("{line}\nline-search = {ls}")
+                } else {
+                    line.to_string()
+                };
+                out.push_str(&line);
+                out.push('\n');
+            }
+            out
+        }
+    };
+    let plain = estimate(&human_config(&dir, "plain.toml", neutral(false)), &first_seconds(0.2), &mut |_, _| {});
+    let Err(e) = plain else { panic!("the plain filter should fail from this start") };
+    let e = e.to_string();
+    assert!(e.contains("non-finite"), "{e}");
+    let o = estimate(&human_config(&dir, "ls.toml", neutral(true)), &first_seconds(0.2), &mut |_, _| {}).unwrap();
+    assert_eq!(o.result.t_s.len(), 21);
+    assert!(o.result.x.iter().flatten().all(|v| v.is_finite()));
+    let shortened = o.result.reports.iter().filter(|r| r.status.has(StepStatus::STEP_SHORTENED)).count();
+    assert!(shortened >= 1, "no step was shortened");
+}
+
+/// Near the solution the full Gauss–Newton step always lowers the cost: with step control on, the shipped
+/// config's estimates are the same bits.
+#[test]
+fn step_control_changes_nothing_near_the_solution() {
+    let dir = common::TempDir::new("human_line_search_same");
+    let on =
+        human_config(&dir, "on.toml", |t| t.replace("\niterations = 2\n", "\niterations = 2\nline-search = true\n"));
+    let a = estimate(&on, &first_seconds(0.5), &mut |_, _| {}).unwrap();
+    let b = estimate(&repo("config/human/human38-imu.toml"), &first_seconds(0.5), &mut |_, _| {}).unwrap();
+    assert!(a.built.setup.options.line_search && !b.built.setup.options.line_search);
+    assert_eq!(a.result.x.len(), b.result.x.len());
+    for (x, y) in a.result.x.iter().zip(&b.result.x) {
+        assert!(common::same_bits(x, y));
+    }
+}

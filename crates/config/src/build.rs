@@ -525,6 +525,7 @@ fn filter_options(cfg: &Config, n: usize) -> Result<FilterOptions, ConfigError> 
     let mut opts = FilterOptions::new(n, f.dt_s);
     opts.max_iterations = f.iterations;
     opts.tolerance = f.tolerance;
+    opts.line_search = f.line_search;
     opts.substeps = f.substeps;
     opts.threads = f.threads;
     opts.joint_damping = f.joint_damping;

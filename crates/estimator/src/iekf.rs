@@ -32,12 +32,14 @@ mod algebra;
 mod checkpoint;
 mod coast;
 mod innovations;
+mod line_search;
 mod monitor;
 mod noise;
 
 use algebra::KalmanAlgebra;
 pub use checkpoint::Checkpoint;
 pub use innovations::BlockInnovation;
+use line_search::{LineSearch, Searched};
 use monitor::IntegrityMonitor;
 use noise::NoiseAdaptation;
 
@@ -85,6 +87,9 @@ impl StepStatus {
     pub const LIMIT_CLAMPED: u32 = 64;
     /// Persistently large innovations: the joint-state covariance was reset to the initial one.
     pub const RESET: u32 = 128;
+    /// Step control ([`crate::FilterOptions::line_search`]) shortened a Gauss–Newton step, or stopped the
+    /// iterations because no point along the step lowered the MAP cost.
+    pub const STEP_SHORTENED: u32 = 256;
     /// Whether a flag is set.
     #[must_use]
     pub fn has(self, flag: u32) -> bool {
@@ -134,6 +139,8 @@ struct Workspace {
     z: DVector<f64>,
     rows: Vec<Row>,
     kept: Vec<Row>,
+    /// Step control of the iterations, when configured.
+    ls: Option<LineSearch>,
 }
 
 impl Workspace {
@@ -161,6 +168,7 @@ impl Workspace {
             z: DVector::zeros(cap),
             rows: Vec::with_capacity(cap),
             kept: Vec::with_capacity(cap),
+            ls: setup.options.line_search.then(|| LineSearch::new(n)),
         }
     }
     fn capacity(&self) -> usize {
@@ -379,7 +387,7 @@ impl Workspace {
     ) -> usize {
         let n = setup.state_dim();
         let (alg, r, y, hx) = (&self.alg, &self.r, &self.y, &self.hx);
-        let block_nis = |o: usize, d: usize| block_mahalanobis(&alg.block(r, o, d), o, d, y, hx);
+        let block_nis = |o: usize, d: usize| block_mahalanobis(&alg.block(r, o, d), o, d, y.as_slice(), hx.as_slice());
         monitor.gate(gate, setup, &self.rows, block_nis, &mut self.kept);
         let rejected = self.rows.len() - self.kept.len();
         if rejected == 0 {
@@ -713,11 +721,32 @@ impl Iekf {
                     return Iterated::AllGated;
                 }
             }
+            if it == 0
+                && let Some(ls) = &mut ws.ls
+            {
+                ls.begin(setup, &ws.p_pred, (&ws.rows, &ws.r), &ws.y, &ws.hx.as_slice()[..m]);
+            }
             // At a later iteration H is already the new iterate's while K is the previous one's: that pair
             // cannot form a consistent covariance, so a failure skips the whole update.
-            let Some(step) = ws.gauss_newton_step(setup, m, it == 0, report) else { return Iterated::Skipped };
+            let Some(mut step) = ws.gauss_newton_step(setup, m, it == 0, report) else { return Iterated::Skipped };
             report.iterations = it + 1;
             updated = true;
+            if let Some(ls) = ws.ls.as_mut().filter(|l| l.ready()) {
+                // x_it holds the Gauss–Newton iterate, x_new the previous one.
+                let data = (&ws.r, &ws.y);
+                match ls.search(setup, &mut ws.workers[0], (&ws.rows, level), data, &ws.x_pred, &ws.x_new, &mut ws.x_it)
+                {
+                    Searched::Accepted(0) => {}
+                    Searched::Accepted(_) => {
+                        report.status.0 |= StepStatus::STEP_SHORTENED;
+                        step = ws.x_it.metric_distance(&ws.x_new) / ws.x_it.norm().max(1.0);
+                    }
+                    Searched::Rejected => {
+                        report.status.0 |= StepStatus::STEP_SHORTENED;
+                        break;
+                    }
+                }
+            }
             if setup.options.tolerance > 0.0 && step < setup.options.tolerance {
                 if it + 1 < setup.options.max_iterations {
                     report.status.0 |= StepStatus::CONVERGED_EARLY;
@@ -851,7 +880,7 @@ fn fill_r(setup: &FilterSetup, rows: &[Row], m: usize, t_s: f64, noise_scale: &[
 
 /// `ν_bᵀ S_bb⁻¹ ν_b` of one block (`d` ≤ 3 rows from `offset`, `S_bb` given by its lower triangle),
 /// `ν = y − hx`; ∞ when `S_bb` is not positive definite.
-fn block_mahalanobis(s_bb: &[[f64; 3]; 3], offset: usize, d: usize, y: &DVector<f64>, hx: &DVector<f64>) -> f64 {
+fn block_mahalanobis(s_bb: &[[f64; 3]; 3], offset: usize, d: usize, y: &[f64], hx: &[f64]) -> f64 {
     let mut a = [0.0; 9];
     let mut v = [0.0; 3];
     for i in 0..d {

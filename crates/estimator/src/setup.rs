@@ -69,6 +69,10 @@ pub struct FilterOptions {
     pub max_iterations: usize,
     /// Stop iterating when `‖x⁽ⁱ⁺¹⁾ − x⁽ⁱ⁾‖ / max(‖x⁽ⁱ⁾‖, 1)` is below this (0: always run all).
     pub tolerance: f64,
+    /// Step control of the iterations: accept a Gauss–Newton iterate only when the step's MAP cost
+    /// `‖y − h(x)‖²_R⁻¹ + ‖x − x̌‖²_P̌⁻¹` does not rise, else halve the step (backtracking line search).
+    /// For starts far from the solution; off by default (the plain IEKF, bit for bit).
+    pub line_search: bool,
     /// RK4 sub-steps per prediction.
     pub substeps: usize,
     /// Diagonal of Q per nominal step: `[q (rad²); q̇ (rad²/s²); τ (N² m²)]`, length 3·nv.
@@ -243,6 +247,7 @@ impl FilterOptions {
             dt_nominal_s,
             max_iterations: 2,
             tolerance: 0.0,
+            line_search: false,
             substeps: 1,
             process_noise: q,
             jacobian_step: 6e-6,

@@ -176,6 +176,8 @@ pub mod estimate_status {
     pub const LIMIT_CLAMPED: u32 = 64;
     /// Persistently large innovations reset the joint-state covariance (`[integrity.nis-reset]`).
     pub const RESET: u32 = 128;
+    /// Step control (`[filter] line-search`) shortened a Gauss–Newton step or stopped the iterations.
+    pub const STEP_SHORTENED: u32 = 256;
     /// An input stream had a sequence gap before this step.
     pub const INPUT_GAP: u32 = 1 << 16;
     /// A stream was given up on (its samples did not arrive within the wait bound).
@@ -191,7 +193,7 @@ pub mod estimate_status {
     pub const STEP_FAILED: u32 = 1 << 21;
 
     /// Every bit above, with its name (for printing status words).
-    pub const ALL: [(u32, &str); 14] = [
+    pub const ALL: [(u32, &str); 15] = [
         (PREDICT_ONLY, "PREDICT_ONLY"),
         (DROPPED_NON_FINITE, "DROPPED_NON_FINITE"),
         (UPDATE_SKIPPED, "UPDATE_SKIPPED"),
@@ -200,6 +202,7 @@ pub mod estimate_status {
         (COVARIANCE_REPAIRED, "COVARIANCE_REPAIRED"),
         (LIMIT_CLAMPED, "LIMIT_CLAMPED"),
         (RESET, "RESET"),
+        (STEP_SHORTENED, "STEP_SHORTENED"),
         (INPUT_GAP, "INPUT_GAP"),
         (LATE_STREAM, "LATE_STREAM"),
         (INPUT_FAULT, "INPUT_FAULT"),

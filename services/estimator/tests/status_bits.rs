@@ -14,6 +14,7 @@ fn step_status_bits_equal_the_message_bits() {
         (StepStatus::COVARIANCE_REPAIRED, e::COVARIANCE_REPAIRED),
         (StepStatus::LIMIT_CLAMPED, e::LIMIT_CLAMPED),
         (StepStatus::RESET, e::RESET),
+        (StepStatus::STEP_SHORTENED, e::STEP_SHORTENED),
     ] {
         assert_eq!(step, msg);
         // Filter bits stay below the pipeline's (16 and up).

@@ -40,7 +40,7 @@ impl Workspace {
                 b.nu[i] = self.y[r.offset + i] - self.hx[r.offset + i];
                 b.sd[i] = s_bb[i][i].max(0.0).sqrt();
             }
-            b.nis = block_mahalanobis(&s_bb, r.offset, d, &self.y, &self.hx);
+            b.nis = block_mahalanobis(&s_bb, r.offset, d, self.y.as_slice(), self.hx.as_slice());
             out.push(b);
         }
     }
