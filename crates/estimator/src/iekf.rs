@@ -773,15 +773,18 @@ impl Iekf {
     fn adapt_noise(&mut self, a: &AdaptiveNoise, m: usize, level: KinLevel, t_s: f64, dt: f64) {
         let setup = &*self.setup;
         let ws = &mut self.ws;
-        // ε into nu, diag(H P̂ Hᵀ) into z.
-        let w = &mut ws.workers[0];
-        let target = Target::Measure { rows: &ws.rows, level };
-        evaluate(setup, &mut w.data, &mut w.rk, &mut w.tau, target, self.x.as_slice(), &mut w.plus);
-        for i in 0..m {
-            ws.nu[i] = ws.y[i] - w.plus[i];
+        // ε into nu, diag(H P̂ Hᵀ) into z: only when a sensor of this step adapts (`sensors = []` adapts
+        // the process noise alone, and the m·n² of diag(H P̂ Hᵀ) would be spent for nothing).
+        if ws.rows.iter().any(|r| a.applies_to(&setup.sensors[r.sensor].kind)) {
+            let w = &mut ws.workers[0];
+            let target = Target::Measure { rows: &ws.rows, level };
+            evaluate(setup, &mut w.data, &mut w.rk, &mut w.tau, target, self.x.as_slice(), &mut w.plus);
+            for i in 0..m {
+                ws.nu[i] = ws.y[i] - w.plus[i];
+            }
+            ws.alg.diag_hph(&ws.h, &self.p, m, &mut ws.z);
+            self.noise.adapt_measurement(setup, a, &ws.rows, ws.nu.as_slice(), ws.z.as_slice(), t_s);
         }
-        ws.alg.diag_hph(&ws.h, &self.p, m, &mut ws.z);
-        self.noise.adapt_measurement(setup, a, &ws.rows, ws.nu.as_slice(), ws.z.as_slice(), t_s);
         if a.adapts_process() && dt > 0.0 {
             let prior = (&ws.x_pred, &ws.p_pred);
             self.noise.adapt_process(setup, a, dt, (&self.x, &self.p), prior, &ws.q_scale_used);
