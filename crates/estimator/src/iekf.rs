@@ -404,6 +404,32 @@ impl Workspace {
         m
     }
 
+    /// Step control ([`crate::FilterOptions::line_search`]) of the Gauss–Newton iterate just computed
+    /// (`x_it`; the previous iterate is in `x_new`): accepted, shortened or rolled back. Returns the relative
+    /// step for the tolerance test, `None` when no point along the step lowered the cost and the iterations
+    /// stop at the previous iterate. Without step control, `step` as given.
+    fn controlled_step(
+        &mut self,
+        setup: &FilterSetup,
+        level: KinLevel,
+        step: f64,
+        report: &mut StepReport,
+    ) -> Option<f64> {
+        let Some(ls) = self.ls.as_mut().filter(|l| l.ready()) else { return Some(step) };
+        let w = &mut self.workers[0];
+        match ls.search(setup, w, (&self.rows, level), (&self.r, &self.y), &self.x_pred, &self.x_new, &mut self.x_it) {
+            Searched::Accepted(0) => Some(step),
+            Searched::Accepted(_) => {
+                report.status.0 |= StepStatus::STEP_SHORTENED;
+                Some(self.x_it.metric_distance(&self.x_new) / self.x_it.norm().max(1.0))
+            }
+            Searched::Rejected => {
+                report.status.0 |= StepStatus::STEP_SHORTENED;
+                None
+            }
+        }
+    }
+
     /// One Gauss–Newton step from `x_it` with this iteration's linearisation: the linearised innovation
     /// `ν = y − h(x⁽ⁱ⁾) − H (x̌ − x⁽ⁱ⁾)`, then `x⁽ⁱ⁺¹⁾ = x̌ + K ν` into `x_it` ([`KalmanAlgebra::gauss_newton`]);
     /// the prior NIS on the `first` iteration. Returns the relative step, `None` when the innovation
@@ -728,25 +754,10 @@ impl Iekf {
             }
             // At a later iteration H is already the new iterate's while K is the previous one's: that pair
             // cannot form a consistent covariance, so a failure skips the whole update.
-            let Some(mut step) = ws.gauss_newton_step(setup, m, it == 0, report) else { return Iterated::Skipped };
+            let Some(step) = ws.gauss_newton_step(setup, m, it == 0, report) else { return Iterated::Skipped };
             report.iterations = it + 1;
             updated = true;
-            if let Some(ls) = ws.ls.as_mut().filter(|l| l.ready()) {
-                // x_it holds the Gauss–Newton iterate, x_new the previous one.
-                let data = (&ws.r, &ws.y);
-                match ls.search(setup, &mut ws.workers[0], (&ws.rows, level), data, &ws.x_pred, &ws.x_new, &mut ws.x_it)
-                {
-                    Searched::Accepted(0) => {}
-                    Searched::Accepted(_) => {
-                        report.status.0 |= StepStatus::STEP_SHORTENED;
-                        step = ws.x_it.metric_distance(&ws.x_new) / ws.x_it.norm().max(1.0);
-                    }
-                    Searched::Rejected => {
-                        report.status.0 |= StepStatus::STEP_SHORTENED;
-                        break;
-                    }
-                }
-            }
+            let Some(step) = ws.controlled_step(setup, level, step, report) else { break };
             if setup.options.tolerance > 0.0 && step < setup.options.tolerance {
                 if it + 1 < setup.options.max_iterations {
                     report.status.0 |= StepStatus::CONVERGED_EARLY;
