@@ -53,8 +53,7 @@ fn human38_imu_only_meets_the_accuracy_bounds_over_the_first_seconds() {
 /// `config/human/human38-imu.toml` with absolute data paths and `edit` applied, written into `dir`.
 fn human_config(dir: &common::TempDir, name: &str, edit: impl Fn(String) -> String) -> std::path::PathBuf {
     let text = std::fs::read_to_string(repo("config/human/human38-imu.toml")).unwrap();
-    let data = format!("\"{}/", common::data_dir().display());
-    dir.write(name, &edit(text.replace("\"../../data/", &data)))
+    dir.write(name, &edit(kinefuse_test_support::paths::absolute_data_paths(&text)))
 }
 
 fn first_seconds(seconds: f64) -> EstimateOptions {

@@ -7,13 +7,9 @@ use kinefuse_test_support as common;
 use std::path::Path;
 
 fn cfg(process_noise: &str, adaptive: &str) -> String {
-    let urdf = common::data("tcma/models/pendulum.urdf");
-    let urdf = urdf.display();
+    let model = common::models::pendulum_model_section("");
     format!(
-        r#"[model]
-urdf = "{urdf}"
-gravity-mps2 = [0.0, -9.81, 0.0]
-[filter]
+        r#"{model}[filter]
 dt-s = 0.01
 [initial]
 q-rad = [0.0, 0.0, 0.0]

@@ -19,16 +19,7 @@ fn rts_equals_batch_least_squares_on_a_linear_system() {
 /// the history), and then it still equals batch least squares with the per-step Q.
 #[test]
 fn rts_with_adapted_q_equals_batch_least_squares_with_the_q_of_each_step() {
-    let adaptive = AdaptiveNoise {
-        window_steps: 10.0,
-        max_ratio: 100.0,
-        warmup_steps: 5,
-        gyroscopes: false,
-        accelerometers: false,
-        markers: false,
-        torque: true,
-        velocity: false,
-    };
+    let adaptive = adaptive(true, false);
     let history = rts_vs_batch_least_squares(Some(adaptive));
     // The adaptation really moved Q, and smoothing with the configured Q instead gives other estimates.
     let scales: Vec<f64> = history.steps.iter().filter_map(|s| s.process_noise_scale.as_ref().map(|f| f[2])).collect();
@@ -39,21 +30,26 @@ fn rts_with_adapted_q_equals_batch_least_squares_with_the_q_of_each_step() {
 /// factor stays 1, and the smoother with the per-step Q still equals batch least squares.
 #[test]
 fn rts_with_adapted_velocity_noise_equals_batch_least_squares_with_the_q_of_each_step() {
-    let adaptive = AdaptiveNoise {
+    let adaptive = adaptive(false, true);
+    let history = rts_vs_batch_least_squares(Some(adaptive));
+    let factors: Vec<&DVector<f64>> = history.steps.iter().filter_map(|s| s.process_noise_scale.as_ref()).collect();
+    assert_eq!(factors.len(), history.steps.len());
+    assert!(factors.iter().any(|f| (f[1] - 1.0).abs() > 0.5), "q̇ factors never moved");
+    assert!(factors.iter().all(|f| f[0] == 1.0 && f[2] == 1.0), "q and τ factors must stay 1");
+}
+
+/// Process-noise adaptation only (τ and/or q̇), short memory.
+fn adaptive(torque: bool, velocity: bool) -> AdaptiveNoise {
+    AdaptiveNoise {
         window_steps: 10.0,
         max_ratio: 100.0,
         warmup_steps: 5,
         gyroscopes: false,
         accelerometers: false,
         markers: false,
-        torque: false,
-        velocity: true,
-    };
-    let history = rts_vs_batch_least_squares(Some(adaptive));
-    let factors: Vec<&DVector<f64>> = history.steps.iter().filter_map(|s| s.process_noise_scale.as_ref()).collect();
-    assert_eq!(factors.len(), history.steps.len());
-    assert!(factors.iter().any(|f| (f[1] - 1.0).abs() > 0.5), "q̇ factors never moved");
-    assert!(factors.iter().all(|f| f[0] == 1.0 && f[2] == 1.0), "q and τ factors must stay 1");
+        torque,
+        velocity,
+    }
 }
 
 /// Filters 60 encoder readings of the slider (optionally with `adaptive` noise), smooths, and compares every
