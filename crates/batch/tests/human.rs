@@ -109,6 +109,10 @@ fn step_control_changes_nothing_near_the_solution() {
     let a = estimate(&on, &first_seconds(0.5), &mut |_, _| {}).unwrap();
     let b = estimate(&repo("config/human/human38-imu.toml"), &first_seconds(0.5), &mut |_, _| {}).unwrap();
     assert!(a.built.setup.options.line_search && !b.built.setup.options.line_search);
+    // The search ran on every step (the neutral-start test above shows it shortening steps of this
+    // model); here it never had to.
+    assert!(a.result.reports.iter().all(|r| !r.status.has(StepStatus::STEP_SHORTENED)));
+    assert!(!a.result.x.is_empty());
     assert_eq!(a.result.x.len(), b.result.x.len());
     for (x, y) in a.result.x.iter().zip(&b.result.x) {
         assert!(common::same_bits(x, y));

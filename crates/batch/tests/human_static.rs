@@ -99,7 +99,12 @@ fn a_still_calibration_pose_gives_the_tilts_and_keeps_the_prior_elsewhere() {
         if s.observable_by_gravity[j] && err.abs() > 1.0 {
             failures.push(format!("{name}: observable by gravity but {err:.2}° off"));
         }
-        if !YAW_LIKE.contains(&name.as_str()) {
+        if YAW_LIKE.contains(&name.as_str()) {
+            // Gravity does not see a turn about the vertical: it stays near the prior (observed ≤ 1.3°).
+            if moved.abs() > 2.0 {
+                failures.push(format!("{name}: a turn about the vertical moved {moved:.2}° from the prior"));
+            }
+        } else {
             err_tilt += err.abs();
             n_tilt += 1;
         }

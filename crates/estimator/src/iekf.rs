@@ -121,7 +121,7 @@ struct Workspace {
     exact: crate::exact::ExactScratch,
     g: DMatrix<f64>,
     h: DMatrix<f64>,
-    /// The Q factors used by the last prediction (adaptive τ random walk).
+    /// The Q factors used by the last prediction (adaptive τ random walk and q̇ process noise).
     q_scale_used: DVector<f64>,
     p_pred: DMatrix<f64>,
     tmp_nn: DMatrix<f64>,
@@ -407,7 +407,8 @@ impl Workspace {
     /// Step control ([`crate::FilterOptions::line_search`]) of the Gauss–Newton iterate just computed
     /// (`x_it`; the previous iterate is in `x_new`): accepted, shortened or rolled back. Returns the relative
     /// step for the tolerance test, `None` when no point along the step lowered the cost and the iterations
-    /// stop at the previous iterate. Without step control, `step` as given.
+    /// stop at the previous iterate (at the first iteration: the update is skipped). Without step control,
+    /// `step` as given.
     fn controlled_step(
         &mut self,
         setup: &FilterSetup,
@@ -469,7 +470,7 @@ pub struct Iekf {
     pool: Option<rayon::ThreadPool>,
     steps: u64,
     history: Option<History>,
-    /// Adaptive measurement noise and τ random walk.
+    /// Adaptive measurement noise and process noise (τ, q̇).
     noise: NoiseAdaptation,
     /// Innovation gate, covariance checks and the NIS reset.
     monitor: IntegrityMonitor,
@@ -502,14 +503,14 @@ pub struct HistoryStep {
     /// Transition Jacobian `G` from the previous step, with the process-noise scale `dt/dt_nominal` of
     /// `Q`; `None` when nothing was predicted (`dt = 0`: `G = I`, `Q = 0`).
     pub transition: Option<(DMatrix<f64>, f64)>,
-    /// Per-state factors on `Q` of this prediction when the τ random walk adapts
-    /// ([`crate::AdaptiveNoise::torque`]); `None`: `Q` as configured.
+    /// Per-state factors on `Q` of this prediction when a process noise adapts
+    /// ([`crate::AdaptiveNoise::torque`], [`crate::AdaptiveNoise::velocity`]); `None`: `Q` as configured.
     pub process_noise_scale: Option<DVector<f64>>,
 }
 
 /// The filter's stored linearisations: the initial `(x₀, P₀)` and one [`HistoryStep`] per step. Memory:
 /// `2·N²+2·N` doubles per step for a state of dimension `N` (KUKA, N = 18: 5.5 kB per step), `N` more with an
-/// adaptive τ random walk.
+/// adaptive process noise (τ or q̇).
 #[derive(Clone, Debug)]
 pub struct History {
     /// Initial time, s.
@@ -757,7 +758,13 @@ impl Iekf {
             let Some(step) = ws.gauss_newton_step(setup, m, it == 0, report) else { return Iterated::Skipped };
             report.iterations = it + 1;
             updated = true;
-            let Some(step) = ws.controlled_step(setup, level, step, report) else { break };
+            let Some(step) = ws.controlled_step(setup, level, step, report) else {
+                // No point along the first step lowered the cost: the update did not happen (P stays P̌).
+                if it == 0 {
+                    return Iterated::Skipped;
+                }
+                break;
+            };
             if setup.options.tolerance > 0.0 && step < setup.options.tolerance {
                 if it + 1 < setup.options.max_iterations {
                     report.status.0 |= StepStatus::CONVERGED_EARLY;
@@ -780,7 +787,8 @@ impl Iekf {
     }
 
     /// Adaptive noise after an update: `R` scales from the posterior residual `ε = y − h(x̂)` and
-    /// `diag(H P̂ Hᵀ)` (`H` of the last iterate), and the τ random walk from the τ corrections.
+    /// `diag(H P̂ Hᵀ)` (`H` of the last iterate), and the τ random walk and q̇ process noise from their
+    /// corrections.
     fn adapt_noise(&mut self, a: &AdaptiveNoise, m: usize, level: KinLevel, t_s: f64, dt: f64) {
         let setup = &*self.setup;
         let ws = &mut self.ws;

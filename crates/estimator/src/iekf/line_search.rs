@@ -7,7 +7,10 @@
 //! a state no measurement supports. With step control an iterate is accepted only when `V` does not rise:
 //! otherwise the step from the previous iterate is halved, up to [`MAX_HALVINGS`] times (backtracking line
 //! search; cf. Skoglund, Hendeby and Axehill, "Extended Kalman filter modifications based on an
-//! optimization view point", FUSION 2015). Near the solution the full step lowers `V` and nothing changes.
+//! optimization view point", FUSION 2015). Near the solution the full step lowers `V` (a rise within
+//! rounding, [`COST_SLACK`], counts as none) and nothing changes. When no point along the *first* step lowers
+//! `V`, the update is skipped (`UPDATE_SKIPPED`): the covariance must not count information the mean did
+//! not use.
 //!
 //! Cost: one Cholesky factorisation of `P̌` per step and one evaluation of `h` per trial point; all
 //! buffers are allocated once.
@@ -20,6 +23,9 @@ use crate::setup::FilterSetup;
 
 /// Halvings of a step before the iterations stop at the previous iterate.
 pub(super) const MAX_HALVINGS: usize = 8;
+
+/// Relative rise of the cost still taken as no rise (rounding of the two evaluations).
+const COST_SLACK: f64 = 1e-12;
 
 /// The factor of `P̌` and the buffers of the cost evaluations.
 #[derive(Debug)]
@@ -110,7 +116,8 @@ impl LineSearch {
                 let target = Target::Measure { rows, level };
                 evaluate(setup, &mut w.data, &mut w.rk, &mut w.tau, target, x.as_slice(), &mut w.plus);
                 let v = measurement_cost(setup, r, rows, y, &w.plus) + self.prior_cost(x, x_pred);
-                if v <= self.cost {
+                // A rise at rounding level is no rise: near the solution the full step is kept, bit for bit.
+                if v <= self.cost + COST_SLACK * self.cost.abs().max(1.0) {
                     self.cost = v;
                     return Searched::Accepted(halvings);
                 }
