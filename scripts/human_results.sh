@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Runs both shipped human configs (config/human/*.toml on data/human_opensim) with --smooth and prints the
 # per-coordinate RMSD table of docs/results.md's human section (filter and smoother, IMU only and IMU +
-# markers), then each config's largest values against issue #13's bounds.
+# markers), then each run's largest rotation, joint torque and residual force (the quantities issue #13
+# bounds).
 # Usage: scripts/human_results.sh [OUT_DIR]   (default out/human; about 30 s on a lab PC)
 set -euo pipefail
 cd "$(dirname "$0")/.."

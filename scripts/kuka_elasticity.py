@@ -13,10 +13,10 @@ and its link: the IMUs see the link, so a slope that is the same on both recordi
 deflection (stiffness k = 1/slope), not filter error. Standard library only.
 """
 
+import argparse
 import bisect
 import csv
 import math
-import sys
 from pathlib import Path
 
 SKIP_S = 2.0
@@ -37,15 +37,20 @@ def interpolator(times, values):
     return at
 
 
-def pairs(run_dir, encoders, joint):
-    """(τ, error in degrees) of `joint` (1-based) after SKIP_S."""
+def load_trial(run_dir, encoders):
+    """The run's states and the encoder file's columns as interpolators, each file read once."""
     head, rows = read_csv(Path(run_dir) / "states.csv")
     ehead, erows = read_csv(encoders)
     times = [r[0] for r in erows]
-    q_ref = interpolator(times, [r[ehead.index(f"q{joint}")] for r in erows])
-    tau = interpolator(times, [r[ehead.index(f"tau{joint}")] for r in erows])
-    col = [c for c in head if c.startswith("q_") and not c.startswith("qd_")][joint - 1]
-    j = head.index(col)
+    column = {name: interpolator(times, [r[k] for r in erows]) for k, name in enumerate(ehead)}
+    q_cols = [k for k, c in enumerate(head) if c.startswith("q_")]
+    return rows, q_cols, column
+
+
+def pairs(trial, joint):
+    """(τ, error in degrees) of `joint` (1-based) after SKIP_S."""
+    rows, q_cols, column = trial
+    j, q_ref, tau = q_cols[joint - 1], column[f"q{joint}"], column[f"tau{joint}"]
     return [(tau(r[0]), math.degrees(r[j] - q_ref(r[0]))) for r in rows if r[0] >= SKIP_S]
 
 
@@ -63,20 +68,21 @@ def rms(v):
     return math.sqrt(sum(x * x for x in v) / len(v))
 
 
-def main(argv):
-    args = [a for a in argv if not a.startswith("--")]
-    data = Path(argv[argv.index("--data") + 1]) if "--data" in argv else Path("data/tcma")
-    if "--data" in argv:
-        args.remove(str(data))
-    if len(args) != 2:
-        sys.exit(__doc__)
-    runs = {"T2": args[0], "T3": args[1]}
-    enc = {t: data / "trials" / f"kuka_{t}" / "encoders.csv" for t in runs}
+def main():
+    ap = argparse.ArgumentParser(description="Joint elasticity in the KUKA's encoder reference (issue #18).")
+    ap.add_argument("run_t2", help="kinefuse estimate --out folder of KUKA trial 2")
+    ap.add_argument("run_t3", help="kinefuse estimate --out folder of KUKA trial 3")
+    ap.add_argument("--data", default="data/tcma", help="the TCMA dataset (default data/tcma)")
+    a = ap.parse_args()
+    trials = {
+        t: load_trial(run, Path(a.data) / "trials" / f"kuka_{t}" / "encoders.csv")
+        for t, run in (("T2", a.run_t2), ("T3", a.run_t3))
+    }
     print("| joint | trial | RMSD | slope (mdeg/N m) | R² | stiffness 1/slope (N m/rad) | RMSD − τ·slope of the other trial |")
     print("|---|---|---|---|---|---|---|")
     for joint in range(1, 7):
-        xy = {t: pairs(runs[t], enc[t], joint) for t in runs}
-        slope = {t: fit(xy[t]) for t in runs}
+        xy = {t: pairs(trial, joint) for t, trial in trials.items()}
+        slope = {t: fit(v) for t, v in xy.items()}
         for t, other in (("T2", "T3"), ("T3", "T2")):
             s, r2 = slope[t]
             left = rms([y - slope[other][0] * x for x, y in xy[t]])
@@ -85,4 +91,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    main(sys.argv[1:])
+    main()

@@ -15,25 +15,6 @@ use kinefuse_batch::run::{EstimateOptions, estimate};
 use kinefuse_model::{Data, load_osim, rnea};
 use kinefuse_sim::{ImuSpec, SimConfig, TorqueProfile, simulate};
 
-const SEGMENTS: [&str; 17] = [
-    "pelvis",
-    "femur_r",
-    "tibia_r",
-    "foot_r",
-    "femur_l",
-    "tibia_l",
-    "foot_l",
-    "torso",
-    "head",
-    "clavicle_r",
-    "humerus_r",
-    "forearm_r",
-    "hand_r",
-    "clavicle_l",
-    "humerus_l",
-    "forearm_l",
-    "hand_l",
-];
 const OFF_DEG: f64 = 5.0;
 
 /// The dataset's first pose in model order.
@@ -50,15 +31,18 @@ fn a_still_calibration_pose_gives_the_tilts_and_keeps_the_prior_elsewhere() {
     let q0 = first_pose(&names);
     let mut d = Data::new(&model);
     let hold_tau = rnea(&model, &mut d, &q0, &vec![0.0; 38], &vec![0.0; 38]).unwrap().as_slice().to_vec();
-    let imu = |s: &str| ImuSpec {
+    // The model's IMU frames (the .osim's IMU components), one per segment.
+    let imu_frames: Vec<&str> = model.frames.iter().map(|f| f.name.as_str()).filter(|n| n.ends_with("_imu")).collect();
+    assert_eq!(imu_frames.len(), 17, "{imu_frames:?}");
+    let imu = |name: &str| ImuSpec {
         gyro_noise_sd_radps: 0.005,
         accel_noise_sd_mps2: 0.05,
-        ..ImuSpec::ideal(&format!("{s}_imu"), &format!("{s}_imu"), 100.0)
+        ..ImuSpec::ideal(name, name, 100.0)
     };
     let cfg = SimConfig {
         integration_dt_s: 1e-3,
         torque: TorqueProfile::Constant(hold_tau.clone()),
-        imus: SEGMENTS.iter().map(|s| imu(s)).collect(),
+        imus: imu_frames.iter().map(|name| imu(name)).collect(),
         seed: 38_017,
         ..SimConfig::new(1.0, q0.clone(), vec![0.0; 38])
     };
@@ -68,9 +52,9 @@ fn a_still_calibration_pose_gives_the_tilts_and_keeps_the_prior_elsewhere() {
         q0.iter().enumerate().map(|(j, q)| if j < 3 { *q } else { q + OFF_DEG.to_radians() }).collect();
     let config = |name: &str, hold: bool| {
         let list = |v: &[f64]| v.iter().map(|x| format!("{x:.12}")).collect::<Vec<_>>().join(", ");
-        let imus: String = SEGMENTS
+        let imus: String = imu_frames
             .iter()
-            .map(|s| format!("[[imu]]\nname = \"{s}_imu\"\ngyro-covariance = 2.5e-5\naccel-covariance = 2.5e-3\n"))
+            .map(|s| format!("[[imu]]\nname = \"{s}\"\ngyro-covariance = 2.5e-5\naccel-covariance = 2.5e-3\n"))
             .collect();
         let text = format!(
             "[model]\nosim = {osim}\n{data}iterations = 2\njacobian = \"exact\"\n[initial]\nq-rad = [{prior}]\n\

@@ -579,11 +579,10 @@ fn adaptive_noise(cfg: &Config) -> Result<Option<kinefuse_estimator::AdaptiveNoi
         PerJoint::All(v) => *v == 0.0,
         PerJoint::Each(v) => v.iter().all(|x| *x == 0.0),
     };
-    for (on, key, noise) in
-        [(a.torque, "torque", &cfg.process_noise.tau), (a.velocity, "velocity", &cfg.process_noise.qd)]
+    for (on, key, state, noise) in
+        [(a.torque, "torque", "tau", &cfg.process_noise.tau), (a.velocity, "velocity", "qd", &cfg.process_noise.qd)]
     {
         if on && all_zero(noise) {
-            let state = if key == "torque" { "tau" } else { "qd" };
             return Err(ConfigError::new(
                 src,
                 format!(

@@ -18,6 +18,6 @@ pub fn slider_urdf(mass_kg: f64, lower_m: f64, upper_m: f64) -> String {
 /// The `[model]` section of an estimator config for the bundled TCMA pendulum (`tcma/models/pendulum.urdf`,
 /// gravity along −y as in its recordings), followed by `extra` keys of that section.
 pub fn pendulum_model_section(extra: &str) -> String {
-    let urdf = crate::data("tcma/models/pendulum.urdf");
-    format!("[model]\nurdf = \"{}\"\ngravity-mps2 = [0.0, -9.81, 0.0]\n{extra}\n", urdf.display())
+    let urdf = crate::paths::toml_path(&crate::data("tcma/models/pendulum.urdf"));
+    format!("[model]\nurdf = {urdf}\ngravity-mps2 = [0.0, -9.81, 0.0]\n{extra}\n")
 }

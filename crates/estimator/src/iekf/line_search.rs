@@ -22,7 +22,7 @@ use crate::linalg::{Scratch, cholesky_in_place, col_mut, view, view_mut};
 use crate::setup::FilterSetup;
 
 /// Halvings of a step before the iterations stop at the previous iterate.
-pub(super) const MAX_HALVINGS: usize = 8;
+const MAX_HALVINGS: usize = 8;
 
 /// Relative rise of the cost still taken as no rise (rounding of the two evaluations).
 const COST_SLACK: f64 = 1e-12;
@@ -37,7 +37,7 @@ pub(super) struct LineSearch {
     /// `P̌` factored: without it (not positive definite) there is no step control this step.
     ready: bool,
     /// `V` at the current iterate.
-    pub(super) cost: f64,
+    cost: f64,
 }
 
 /// What the search did with one Gauss–Newton step.
