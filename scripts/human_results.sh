@@ -24,6 +24,8 @@ def q(r):
     u = r["q_unit"]
     if u == "m":
         v = r["q_deg"]
+        if v < 0.001:
+            return f"{v * 1000:.2f} mm"
         return f"{v * 1000:.1f} mm" if v < 0.1 else f"{v:.2f} m"
     return f"{r['q_deg']:.2f}°"
 def tau(r):

@@ -1,5 +1,6 @@
 //! Config → validated estimator setup, initial state and the maps from data names to sensors.
 
+use kinefuse_estimator::process_noise::TauWalk;
 use kinefuse_estimator::so3::exp_so3;
 use kinefuse_estimator::{
     CovarianceUpdate, FilterOptions, FilterSetup, MeasurementJacobian, ProcessJacobian, SensorKind, SensorSpec,
@@ -10,7 +11,7 @@ use nalgebra::{DMatrix, DVector};
 use crate::ConfigError;
 use crate::schema::{
     Config, Cov3, CovarianceUpdateName, JacobianName, MeasurementJacobianName, ModelFormat, PerJoint,
-    ProcessJacobianName, RegistrationFile, TimeOffsetEntry,
+    ProcessJacobianName, RegistrationFile, TauWalkName, TimeOffsetEntry,
 };
 
 /// Initial state `(q, q̇, τ)` and covariance.
@@ -529,6 +530,10 @@ fn filter_options(cfg: &Config, n: usize) -> Result<FilterOptions, ConfigError> 
     opts.substeps = f.substeps;
     opts.threads = f.threads;
     opts.joint_damping = f.joint_damping;
+    opts.tau_walk = match f.tau_walk {
+        TauWalkName::Step => TauWalk::Step,
+        TauWalkName::Continuous => TauWalk::Continuous,
+    };
     opts.jacobian_step = f.jacobian_step;
     opts.covariance_update = match f.covariance_update {
         CovarianceUpdateName::Auto => CovarianceUpdate::Auto,

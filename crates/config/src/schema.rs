@@ -198,6 +198,11 @@ pub struct FilterSection {
     /// Apply URDF `<dynamics damping>` in the process model.
     #[serde(default)]
     pub joint_damping: bool,
+    /// The τ random walk within a sample: `step` (held between samples, a jump at each: the paper's
+    /// model; default) or `continuous` (a Wiener process inside the sample too, so the process noise
+    /// correlates q, q̇ and τ through the dynamics).
+    #[serde(default)]
+    pub tau_walk: TauWalkName,
     /// Relative central-difference step.
     #[serde(default = "default_jac_step")]
     pub jacobian_step: f64,
@@ -214,6 +219,17 @@ fn one() -> usize {
 }
 fn default_jac_step() -> f64 {
     6e-6
+}
+
+/// `[filter] tau-walk`.
+#[derive(Clone, Copy, Debug, Default, Deserialize, PartialEq, Eq)]
+#[serde(rename_all = "kebab-case")]
+pub enum TauWalkName {
+    /// τ held within the sample.
+    #[default]
+    Step,
+    /// τ a Wiener process within the sample.
+    Continuous,
 }
 
 /// Covariance update form.

@@ -25,6 +25,7 @@ use crate::jacobian::{
     KinLevel, Row, Target, Worker, augmented_columns, base_tilt_columns, evaluate, jacobian, lever_columns,
     torque_columns,
 };
+use crate::process_noise::{NoiseScratch, add_process_noise};
 use crate::sensor::SensorKind;
 use crate::setup::{AdaptiveNoise, FilterSetup, MeasurementJacobian, ProcessJacobian};
 
@@ -123,6 +124,8 @@ struct Workspace {
     h: DMatrix<f64>,
     /// The Q factors used by the last prediction (adaptive τ random walk and q̇ process noise).
     q_scale_used: DVector<f64>,
+    /// Scratch of the correlated process noise ([`crate::process_noise::TauWalk::Continuous`]).
+    noise_scratch: NoiseScratch,
     p_pred: DMatrix<f64>,
     tmp_nn: DMatrix<f64>,
     a: DMatrix<f64>,
@@ -153,6 +156,7 @@ impl Workspace {
             g: DMatrix::zeros(n, n),
             h: DMatrix::zeros(cap, n),
             q_scale_used: DVector::from_element(n, 1.0),
+            noise_scratch: NoiseScratch::new(setup.nv()),
             p_pred: DMatrix::zeros(n, n),
             tmp_nn: DMatrix::zeros(n, n),
             a: DMatrix::zeros(n, n),
@@ -708,16 +712,12 @@ impl Iekf {
         }
         ws.alg.propagate(&ws.g, &self.p, &mut ws.p_pred);
         let scale = dt / setup.options.dt_nominal_s;
-        if setup.options.adaptive_noise.as_ref().is_some_and(AdaptiveNoise::adapts_process) {
+        let adapting = setup.options.adaptive_noise.as_ref().is_some_and(AdaptiveNoise::adapts_process);
+        if adapting {
             ws.q_scale_used.copy_from(&self.noise.q_scale);
-            for i in 0..n {
-                ws.p_pred[(i, i)] += setup.options.process_noise[i] * scale * self.noise.q_scale[i];
-            }
-        } else {
-            for i in 0..n {
-                ws.p_pred[(i, i)] += setup.options.process_noise[i] * scale;
-            }
         }
+        let q_scale = adapting.then_some(ws.q_scale_used.as_slice());
+        add_process_noise(setup, &ws.g, scale, q_scale, &mut ws.noise_scratch, &mut ws.p_pred);
         Ok(())
     }
 

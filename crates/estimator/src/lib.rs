@@ -16,6 +16,7 @@ pub mod integrity;
 mod jacobian;
 pub mod linalg;
 pub mod process;
+pub mod process_noise;
 mod sensor;
 mod setup;
 pub mod smoother;

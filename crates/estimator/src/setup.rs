@@ -77,6 +77,8 @@ pub struct FilterOptions {
     pub substeps: usize,
     /// Diagonal of Q per nominal step: `[q (rad²); q̇ (rad²/s²); τ (N² m²)]`, length 3·nv.
     pub process_noise: DVector<f64>,
+    /// How the τ random walk enters `Q` (held within the sample, or a Wiener process correlated with q, q̇).
+    pub tau_walk: crate::process_noise::TauWalk,
     /// Relative central-difference step: `h_j = step · max(|x_j|, 1)`.
     pub jacobian_step: f64,
     /// Worker threads for Jacobian columns (1 = sequential in the caller's thread).
@@ -250,6 +252,7 @@ impl FilterOptions {
             line_search: false,
             substeps: 1,
             process_noise: q,
+            tau_walk: crate::process_noise::TauWalk::Step,
             jacobian_step: 6e-6,
             threads: 1,
             joint_damping: false,

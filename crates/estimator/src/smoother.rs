@@ -15,6 +15,7 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::error::EstimatorError;
 use crate::iekf::{History, HistoryStep};
+use crate::process_noise::{NoiseScratch, add_process_noise};
 use crate::setup::FilterSetup;
 
 /// A Gaussian estimate: mean and full covariance.
@@ -51,7 +52,7 @@ pub fn smooth_to_start(setup: &FilterSetup, history: &History) -> Result<Gaussia
     backward(setup, history, &mut |_, x, p| at_first = Some((x.clone(), p.clone())))?;
     let (xs, ps) = at_first.unwrap_or_else(|| (first.x_post.clone(), first.p_post.clone()));
     let start = Linearisation { t_s: history.t0_s, x_post: &history.x0, p_post: &history.p0 };
-    let mut work = Work::new(xs.len());
+    let mut work = Work::new(xs.len(), setup.nv());
     match rts_step(setup, &start, first, &xs, &ps, &mut work, 0)? {
         Some(r) => Ok(r),
         None => Ok((xs, ps)),
@@ -69,11 +70,12 @@ struct Linearisation<'a> {
 struct Work {
     p_pred: DMatrix<f64>,
     tmp: DMatrix<f64>,
+    noise: NoiseScratch,
 }
 
 impl Work {
-    fn new(n: usize) -> Self {
-        Self { p_pred: DMatrix::zeros(n, n), tmp: DMatrix::zeros(n, n) }
+    fn new(n: usize, nv: usize) -> Self {
+        Self { p_pred: DMatrix::zeros(n, n), tmp: DMatrix::zeros(n, n), noise: NoiseScratch::new(nv) }
     }
 }
 
@@ -84,7 +86,7 @@ fn backward(setup: &FilterSetup, history: &History, visit: &mut Visit<'_>) -> Re
     let mut xs = last.x_post.clone();
     let mut ps = last.p_post.clone();
     visit(last.t_s, &xs, &ps);
-    let mut work = Work::new(xs.len());
+    let mut work = Work::new(xs.len(), setup.nv());
     for k in (0..history.steps.len() - 1).rev() {
         let cur = &history.steps[k];
         let at = Linearisation { t_s: cur.t_s, x_post: &cur.x_post, p_post: &cur.p_post };
@@ -111,15 +113,12 @@ fn rts_step(
     k_next: usize,
 ) -> Result<Option<Gaussian>, EstimatorError> {
     let Some((g, scale)) = &next.transition else { return Ok(None) };
-    let n = xs.len();
-    let Work { p_pred, tmp } = work;
+    let Work { p_pred, tmp, noise } = work;
     // P̌ = G P̂ Gᵀ + Q, formed exactly as the filter did.
     tmp.gemm(1.0, g, cur.p_post, 0.0);
     p_pred.gemm(1.0, tmp, &g.transpose(), 0.0);
-    for i in 0..n {
-        let f = next.process_noise_scale.as_ref().map_or(1.0, |f| f[i]);
-        p_pred[(i, i)] += setup.options.process_noise[i] * scale * f;
-    }
+    let q_scale = next.process_noise_scale.as_ref().map(DVector::as_slice);
+    add_process_noise(setup, g, *scale, q_scale, noise, p_pred);
     // Cᵀ = P̌⁻¹ G P̂ (P̌ and P̂ symmetric); tmp holds G P̂.
     let chol = crate::linalg::Cholesky::of(p_pred).ok_or_else(|| {
         EstimatorError::Smoother(format!(

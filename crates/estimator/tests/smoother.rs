@@ -4,6 +4,7 @@
 
 use std::sync::Arc;
 
+use kinefuse_estimator::process_noise::TauWalk;
 use kinefuse_estimator::smoother::rts_smooth;
 use kinefuse_estimator::*;
 use kinefuse_model::{Vec3, parse_urdf};
@@ -12,7 +13,16 @@ use nalgebra::{DMatrix, DVector};
 
 #[test]
 fn rts_equals_batch_least_squares_on_a_linear_system() {
-    rts_vs_batch_least_squares(None);
+    rts_vs_batch_least_squares(None, TauWalk::Step);
+}
+
+/// With τ a Wiener process within the sample, Q correlates q, q̇ and τ: the smoother forms the same Q as
+/// the filter and still equals batch least squares with that full Q.
+#[test]
+fn rts_with_the_continuous_tau_walk_equals_batch_least_squares_with_the_correlated_q() {
+    let adaptive = adaptive(true, false);
+    rts_vs_batch_least_squares(Some(adaptive), TauWalk::Continuous);
+    rts_vs_batch_least_squares(None, TauWalk::Continuous);
 }
 
 /// With the τ random walk adapting, every prediction has its own Q: the smoother must use those (stored in
@@ -20,7 +30,7 @@ fn rts_equals_batch_least_squares_on_a_linear_system() {
 #[test]
 fn rts_with_adapted_q_equals_batch_least_squares_with_the_q_of_each_step() {
     let adaptive = adaptive(true, false);
-    let history = rts_vs_batch_least_squares(Some(adaptive));
+    let history = rts_vs_batch_least_squares(Some(adaptive), TauWalk::Step);
     // The adaptation really moved Q, and smoothing with the configured Q instead gives other estimates.
     let scales: Vec<f64> = history.steps.iter().filter_map(|s| s.process_noise_scale.as_ref().map(|f| f[2])).collect();
     assert!(scales.iter().any(|v| (v - 1.0).abs() > 0.5), "τ scales {scales:?}");
@@ -31,7 +41,7 @@ fn rts_with_adapted_q_equals_batch_least_squares_with_the_q_of_each_step() {
 #[test]
 fn rts_with_adapted_velocity_noise_equals_batch_least_squares_with_the_q_of_each_step() {
     let adaptive = adaptive(false, true);
-    let history = rts_vs_batch_least_squares(Some(adaptive));
+    let history = rts_vs_batch_least_squares(Some(adaptive), TauWalk::Step);
     let factors: Vec<&DVector<f64>> = history.steps.iter().filter_map(|s| s.process_noise_scale.as_ref()).collect();
     assert_eq!(factors.len(), history.steps.len());
     assert!(factors.iter().any(|f| (f[1] - 1.0).abs() > 0.5), "q̇ factors never moved");
@@ -55,7 +65,7 @@ fn adaptive(torque: bool, velocity: bool) -> AdaptiveNoise {
 /// Filters 60 encoder readings of the slider (optionally with `adaptive` noise), smooths, and compares every
 /// smoothed mean and variance with batch weighted least squares that uses, per step, the Q the filter
 /// used. Returns the history.
-fn rts_vs_batch_least_squares(adaptive: Option<AdaptiveNoise>) -> History {
+fn rts_vs_batch_least_squares(adaptive: Option<AdaptiveNoise>, walk: TauWalk) -> History {
     let model = parse_urdf(&slider_urdf(2.0, -10.0, 10.0)).unwrap().with_gravity(Vec3::new(0.0, 0.0, -9.81));
     let r_enc = 1e-4;
     let sensors = vec![SensorSpec::new("enc", SensorKind::Encoder { joint: 0 }, DMatrix::from_element(1, 1, r_enc))];
@@ -64,6 +74,7 @@ fn rts_vs_batch_least_squares(adaptive: Option<AdaptiveNoise>) -> History {
     opts.process_noise = DVector::from_vec(vec![1e-8, 1e-5, 0.04]);
     opts.max_iterations = 1;
     opts.adaptive_noise = adaptive.clone();
+    opts.tau_walk = walk;
     let setup = Arc::new(FilterSetup::new(model, sensors, opts).unwrap());
     let x0 = [0.1, -0.2, 0.5];
     let p0 = DMatrix::from_diagonal(&DVector::from_vec(vec![0.01, 0.1, 1.0]));
@@ -101,7 +112,21 @@ fn rts_vs_batch_least_squares(adaptive: Option<AdaptiveNoise>) -> History {
             Some(f) => setup.options.process_noise.component_mul(f),
             None => setup.options.process_noise.clone(),
         };
-        let qi = DMatrix::from_diagonal(&q.map(|v| 1.0 / v));
+        let mut qm = DMatrix::from_diagonal(&q);
+        if walk == TauWalk::Continuous {
+            // The white-noise-jerk terms with B_q = dt²/2m, B_v = dt/m (the τ column of F).
+            let (bq, bv, s) = (fm[(0, 2)], fm[(1, 2)], q[2]);
+            let c = [[bq * bq / 5.0, bq * bv / 4.0, bq / 3.0], [bq * bv / 4.0, bv * bv / 3.0, bv / 2.0]];
+            for (r, row) in c.iter().enumerate() {
+                for (col, v) in row.iter().enumerate() {
+                    qm[(r, col)] += s * v;
+                    if col == 2 {
+                        qm[(2, r)] += s * v;
+                    }
+                }
+            }
+        }
+        let qi = qm.try_inverse().unwrap();
         // Residual x_i − F x_{i−1}: blocks [−F, I].
         let mut d = DMatrix::zeros(3, dim);
         d.view_mut((0, 3 * (i - 1)), (3, 3)).copy_from(&(-&fm));
