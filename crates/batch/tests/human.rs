@@ -118,3 +118,25 @@ fn step_control_changes_nothing_near_the_solution() {
         assert!(common::same_bits(x, y));
     }
 }
+
+/// With markers and the continuous τ walk (`config/human/human38-imu-markers.toml`), the RTS smoother
+/// lowers every joint torque and pelvis residual force of the filter over the first seconds, and the
+/// largest angle error. With the held τ walk the smoother was pulled half a sample late and raised 26 of
+/// the 38 torque RMSDs over the same 2 s (docs/results.md, human section).
+#[test]
+fn human38_with_markers_the_smoother_lowers_every_torque() {
+    let opts = EstimateOptions { smooth: true, ..first_seconds(SECONDS) };
+    let o = estimate(&repo("config/human/human38-imu-markers.toml"), &opts, &mut |_, _| {}).unwrap();
+    let (smoothed, filter) = (o.rmsd.as_ref().unwrap(), o.filter_rmsd.as_ref().unwrap());
+    let names = o.built.setup.model.velocity_names();
+    let higher: Vec<String> = (0..names.len())
+        .filter_map(|k| {
+            let (s, f) = (smoothed.tau_nm[k].unwrap(), filter.tau_nm[k].unwrap());
+            (s > f).then(|| format!("{}: smoothed {s:.3} > filter {f:.3}", names[k]))
+        })
+        .collect();
+    assert!(higher.is_empty(), "torques the smoother raised:\n{}", higher.join("\n"));
+    let worst = |r: &kinefuse_batch::reference::Rmsd| (3..names.len()).map(|k| r.q_deg[k].unwrap()).fold(0.0, f64::max);
+    assert!(worst(smoothed) < worst(filter), "largest angle: smoothed {} vs filter {}", worst(smoothed), worst(filter));
+    assert!(worst(filter) <= 0.3, "filter's largest angle {}° over the first {SECONDS} s", worst(filter));
+}
