@@ -523,9 +523,13 @@ fn filter_options(cfg: &Config, n: usize) -> Result<FilterOptions, ConfigError> 
     if !(f.tolerance >= 0.0) {
         return bad("tolerance", "must be >= 0");
     }
+    if !(f.tolerance_sigma >= 0.0 && f.tolerance_sigma.is_finite()) {
+        return bad("tolerance-sigma", "must be a number >= 0");
+    }
     let mut opts = FilterOptions::new(n, f.dt_s);
     opts.max_iterations = f.iterations;
     opts.tolerance = f.tolerance;
+    opts.tolerance_sigma = f.tolerance_sigma;
     opts.line_search = f.line_search;
     opts.substeps = f.substeps;
     opts.threads = f.threads;

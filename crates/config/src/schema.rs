@@ -169,6 +169,9 @@ pub struct FilterSection {
     /// Relative step below which iterating stops (0: always run `iterations`).
     #[serde(default)]
     pub tolerance: f64,
+    /// Step in prior standard deviations (largest component) below which iterating stops (0: off).
+    #[serde(default)]
+    pub tolerance_sigma: f64,
     /// Step control of the Gauss–Newton iterations (backtracking on the step's MAP cost; default false).
     #[serde(default)]
     pub line_search: bool,

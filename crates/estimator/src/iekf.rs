@@ -435,6 +435,27 @@ impl Workspace {
         }
     }
 
+    /// Whether the iterations may stop after the step just taken (`x_it` the new iterate, `x_new` the
+    /// previous one): its relative size `step` below `tolerance`, or its largest component in prior standard
+    /// deviations, `max_i |Δx_i| / √P̌_ii`, below `tolerance_sigma` (states with no prior variance left out).
+    fn converged(&self, setup: &FilterSetup, step: f64) -> bool {
+        let o = &setup.options;
+        if o.tolerance > 0.0 && step < o.tolerance {
+            return true;
+        }
+        if !(o.tolerance_sigma > 0.0) {
+            return false;
+        }
+        let mut worst = 0.0_f64;
+        for i in 0..self.x_it.len() {
+            let var = self.p_pred[(i, i)];
+            if var > 0.0 {
+                worst = worst.max((self.x_it[i] - self.x_new[i]).abs() / var.sqrt());
+            }
+        }
+        worst < o.tolerance_sigma
+    }
+
     /// One Gauss–Newton step from `x_it` with this iteration's linearisation: the linearised innovation
     /// `ν = y − h(x⁽ⁱ⁾) − H (x̌ − x⁽ⁱ⁾)`, then `x⁽ⁱ⁺¹⁾ = x̌ + K ν` into `x_it` ([`KalmanAlgebra::gauss_newton`]);
     /// the prior NIS on the `first` iteration. Returns the relative step, `None` when the innovation
@@ -765,7 +786,7 @@ impl Iekf {
                 }
                 break;
             };
-            if setup.options.tolerance > 0.0 && step < setup.options.tolerance {
+            if ws.converged(setup, step) {
                 if it + 1 < setup.options.max_iterations {
                     report.status.0 |= StepStatus::CONVERGED_EARLY;
                 }

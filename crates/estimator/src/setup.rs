@@ -69,6 +69,9 @@ pub struct FilterOptions {
     pub max_iterations: usize,
     /// Stop iterating when `‖x⁽ⁱ⁺¹⁾ − x⁽ⁱ⁾‖ / max(‖x⁽ⁱ⁾‖, 1)` is below this (0: always run all).
     pub tolerance: f64,
+    /// Stop iterating when the step's largest component, in prior standard deviations (`|Δx_i| / √P̌_ii`),
+    /// falls below this (0: off). Scale-free, unlike `tolerance`, which mixes the state's units.
+    pub tolerance_sigma: f64,
     /// Step control of the iterations: accept a Gauss–Newton iterate only when the step's MAP cost
     /// `‖y − h(x)‖²_R⁻¹ + ‖x − x̌‖²_P̌⁻¹` does not rise, else halve the step (backtracking line search).
     /// For starts far from the solution; off by default (the plain IEKF, bit for bit).
@@ -249,6 +252,7 @@ impl FilterOptions {
             dt_nominal_s,
             max_iterations: 2,
             tolerance: 0.0,
+            tolerance_sigma: 0.0,
             line_search: false,
             substeps: 1,
             process_noise: q,

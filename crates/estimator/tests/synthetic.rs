@@ -89,3 +89,43 @@ fn noise_free_imu_trial_recovers_q_and_tau() {
     assert!(max_q < 0.01, "q error {max_q} deg");
     assert!(max_tau < 1e-3, "tau error {max_tau} N m");
 }
+
+/// `tolerance_sigma`: the iterations stop once the step's largest component is below that many prior
+/// standard deviations. Huge: every update stops after one iteration (the same bits as `max_iterations =
+/// 1`); small: Gauss–Newton's fast convergence stops most updates before the maximum, within a hair of the
+/// estimate that always runs it.
+#[test]
+fn tolerance_sigma_stops_the_iterations_once_the_step_is_small() {
+    let model = common::pendulum();
+    let sensors = common::imu_sensors(&model, &common::PENDULUM_IMUS, 1e-3f64.powi(2), 1e-2f64.powi(2));
+    let dt = 0.01;
+    let truth = simulate(&model, &sensors, dt, 150);
+    let run = |iterations: usize, tolerance_sigma: f64| {
+        let mut opts = FilterOptions::new(3, dt);
+        opts.process_noise = DVector::from_vec(vec![0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.05, 0.05, 0.05]);
+        opts.max_iterations = iterations;
+        opts.tolerance_sigma = tolerance_sigma;
+        let setup = Arc::new(FilterSetup::new(model.clone(), sensors.clone(), opts).unwrap());
+        let mut x0 = truth.x[0].clone();
+        x0[6..9].fill(0.0);
+        let p0 = DMatrix::from_diagonal(&DVector::from_vec(vec![1e-3, 1e-3, 1e-3, 1e-2, 1e-2, 1e-2, 10.0, 10.0, 10.0]));
+        let mut f = Iekf::new(setup, &x0, &p0, 0.0).unwrap();
+        let mut iterations_run = vec![];
+        for k in 1..truth.t.len() {
+            let r = f.step(truth.t[k], &truth.obs[k]).unwrap();
+            assert_eq!(r.status.has(StepStatus::CONVERGED_EARLY), r.iterations < iterations);
+            iterations_run.push(r.iterations);
+        }
+        (f.state().clone(), iterations_run)
+    };
+    let (one, _) = run(1, 0.0);
+    let (huge, its) = run(4, 1e9);
+    assert_eq!(huge, one);
+    assert!(its.iter().all(|&i| i == 1));
+    let (full, _) = run(4, 0.0);
+    let (small, its) = run(4, 1e-3);
+    let early = its.iter().filter(|&&i| i < 4).count();
+    assert!(early * 10 >= its.len() * 9, "{early} of {} updates stopped early", its.len());
+    let diff = (&small - &full).amax();
+    assert!(diff < 1e-6, "stopping early moved the estimate by {diff}");
+}
