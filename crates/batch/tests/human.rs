@@ -122,7 +122,7 @@ fn step_control_changes_nothing_near_the_solution() {
 /// With markers and the continuous τ walk (`config/human/human38-imu-markers.toml`), the RTS smoother
 /// lowers every joint torque and pelvis residual force of the filter over the first seconds, and the
 /// largest angle error. With the held τ walk the smoother was pulled half a sample late and raised 26 of
-/// the 38 torque RMSDs over the same 2 s (docs/results.md, human section).
+/// the 38 torque RMSDs over the same 2 s (28 over the whole trial: docs/results.md, human section).
 #[test]
 fn human38_with_markers_the_smoother_lowers_every_torque() {
     let opts = EstimateOptions { smooth: true, ..first_seconds(SECONDS) };

@@ -1,5 +1,5 @@
-//! `[filter] tau-walk`: `step` by default (the paper's held τ), `continuous` passed on to the filter, and an
-//! unknown value is an error naming the key.
+//! `[filter] tau-walk` (`step` by default, the paper's held τ; `continuous` passed on to the filter; an
+//! unknown value an error naming the key) and `[filter] tolerance-sigma`.
 #![allow(clippy::unwrap_used)]
 
 use kinefuse_estimator::process_noise::TauWalk;
@@ -43,4 +43,17 @@ fn the_held_walk_is_the_default_and_continuous_is_passed_on() {
 fn an_unknown_walk_is_an_error_naming_the_key() {
     let e = walk("tau-walk = \"wiener\"").unwrap_err();
     assert!(e.contains("tau-walk") && e.contains("wiener"), "{e}");
+}
+
+/// `[filter] tolerance-sigma` (same section): 0 by default, passed on, a negative value an error naming it.
+#[test]
+fn tolerance_sigma_is_passed_on_and_checked() {
+    let build = |extra: &str| -> Result<f64, String> {
+        let c = kinefuse_config::parse(&cfg(extra), Path::new("x.toml")).map_err(|e| e.to_string())?;
+        Ok(kinefuse_config::build(&c, None).map_err(|e| e.to_string())?.setup.options.tolerance_sigma)
+    };
+    assert_eq!(build("").unwrap(), 0.0);
+    assert_eq!(build("tolerance-sigma = 3.0").unwrap(), 3.0);
+    let e = build("tolerance-sigma = -1.0").unwrap_err();
+    assert!(e.contains("[filter] tolerance-sigma"), "{e}");
 }

@@ -78,7 +78,7 @@ impl StepStatus {
     pub const DROPPED_NON_FINITE: u32 = 2;
     /// The innovation covariance was not positive definite: the update was skipped.
     pub const UPDATE_SKIPPED: u32 = 4;
-    /// The iteration stopped on the tolerance before `max_iterations`.
+    /// The iterations stopped before `max_iterations`: a whole step below `tolerance` or `tolerance_sigma`.
     pub const CONVERGED_EARLY: u32 = 8;
     /// Some measurement blocks failed the innovation gate and were left out ([`StepReport::rejected`]).
     pub const GATED: u32 = 16;
@@ -409,24 +409,18 @@ impl Workspace {
     }
 
     /// Step control ([`crate::FilterOptions::line_search`]) of the Gauss–Newton iterate just computed
-    /// (`x_it`; the previous iterate is in `x_new`): accepted, shortened or rolled back. Returns the relative
-    /// step for the tolerance test, `None` when no point along the step lowered the cost and the iterations
-    /// stop at the previous iterate (at the first iteration: the update is skipped). Without step control,
-    /// `step` as given.
-    fn controlled_step(
-        &mut self,
-        setup: &FilterSetup,
-        level: KinLevel,
-        step: f64,
-        report: &mut StepReport,
-    ) -> Option<f64> {
-        let Some(ls) = self.ls.as_mut().filter(|l| l.ready()) else { return Some(step) };
+    /// (`x_it`; the previous iterate is in `x_new`): accepted, shortened or rolled back. Returns whether
+    /// the step was taken whole (a shortened one says nothing about convergence: the tolerance tests skip
+    /// it), `None` when no point along the step lowered the cost and the iterations stop at the previous
+    /// iterate (at the first iteration: the update is skipped). Without step control, `Some(true)`.
+    fn controlled_step(&mut self, setup: &FilterSetup, level: KinLevel, report: &mut StepReport) -> Option<bool> {
+        let Some(ls) = self.ls.as_mut().filter(|l| l.ready()) else { return Some(true) };
         let w = &mut self.workers[0];
         match ls.search(setup, w, (&self.rows, level), (&self.r, &self.y), &self.x_pred, &self.x_new, &mut self.x_it) {
-            Searched::Accepted(0) => Some(step),
+            Searched::Accepted(0) => Some(true),
             Searched::Accepted(_) => {
                 report.status.0 |= StepStatus::STEP_SHORTENED;
-                Some(self.x_it.metric_distance(&self.x_new) / self.x_it.norm().max(1.0))
+                Some(false)
             }
             Searched::Rejected => {
                 report.status.0 |= StepStatus::STEP_SHORTENED;
@@ -438,7 +432,7 @@ impl Workspace {
     /// Whether the iterations may stop after the step just taken (`x_it` the new iterate, `x_new` the
     /// previous one): its relative size `step` below `tolerance`, or its largest component in prior standard
     /// deviations, `max_i |Δx_i| / √P̌_ii`, below `tolerance_sigma` (states with no prior variance left out).
-    fn converged(&self, setup: &FilterSetup, step: f64) -> bool {
+    fn may_stop(&self, setup: &FilterSetup, step: f64) -> bool {
         let o = &setup.options;
         if o.tolerance > 0.0 && step < o.tolerance {
             return true;
@@ -710,8 +704,9 @@ impl Iekf {
         Ok(())
     }
 
-    /// Prediction over `dt > 0`: `x̌ = Φ(x̂)`, `G`, and `P̌ = G P̂ Gᵀ + Q·dt/dt_nominal` (with the adaptive τ
-    /// factors). A non-finite `x̌` is an error that leaves the filter at its previous state.
+    /// Prediction over `dt > 0`: `x̌ = Φ(x̂)`, `G`, and `P̌ = G P̂ Gᵀ + Q` (`Q` per nominal step scaled by
+    /// `dt/dt_nominal` and the adaptive factors; with the continuous τ walk its correlated blocks from `G`,
+    /// [`add_process_noise`]). A non-finite `x̌` is an error that leaves the filter at its previous state.
     fn predict(&mut self, t_s: f64, dt: f64) -> Result<(), EstimatorError> {
         let setup = &*self.setup;
         let n = setup.state_dim();
@@ -779,14 +774,14 @@ impl Iekf {
             let Some(step) = ws.gauss_newton_step(setup, m, it == 0, report) else { return Iterated::Skipped };
             report.iterations = it + 1;
             updated = true;
-            let Some(step) = ws.controlled_step(setup, level, step, report) else {
+            let Some(whole) = ws.controlled_step(setup, level, report) else {
                 // No point along the first step lowered the cost: the update did not happen (P stays P̌).
                 if it == 0 {
                     return Iterated::Skipped;
                 }
                 break;
             };
-            if ws.converged(setup, step) {
+            if whole && ws.may_stop(setup, step) {
                 if it + 1 < setup.options.max_iterations {
                     report.status.0 |= StepStatus::CONVERGED_EARLY;
                 }

@@ -26,6 +26,7 @@ pub use error::EstimatorError;
 pub use iekf::BlockInnovation;
 pub use iekf::{Checkpoint, History, HistoryStep, Iekf, Observation, StepReport, StepStatus};
 pub use jacobian::Row;
+pub use process_noise::TauWalk;
 pub use sensor::{SensorKind, SensorSpec};
 pub use setup::{
     AdaptiveNoise, BaseTilt, CovarianceUpdate, FilterOptions, FilterSetup, MeasurementJacobian, ProcessJacobian,

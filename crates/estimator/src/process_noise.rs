@@ -36,7 +36,7 @@ pub enum TauWalk {
 
 /// Scratch for the correlated terms (allocated once per filter).
 #[derive(Clone, Debug)]
-pub struct NoiseScratch {
+pub(crate) struct NoiseScratch {
     /// `B_q Q_ττ` and `B_v Q_ττ`.
     bs: [DMatrix<f64>; 2],
     /// One `nv × nv` product.
@@ -45,8 +45,7 @@ pub struct NoiseScratch {
 
 impl NoiseScratch {
     /// For a model with `nv` velocities.
-    #[must_use]
-    pub fn new(nv: usize) -> Self {
+    pub(crate) fn new(nv: usize) -> Self {
         let z = || DMatrix::zeros(nv, nv);
         Self { bs: [z(), z()], prod: z() }
     }
@@ -54,7 +53,7 @@ impl NoiseScratch {
 
 /// Adds `Q` for a step of `scale = dt / dt_nominal` to `p_pred`, whose prediction had Jacobian `g`.
 /// `q_scale` are the adaptive factors per state (`None`: all 1).
-pub fn add_process_noise(
+pub(crate) fn add_process_noise(
     setup: &FilterSetup,
     g: &DMatrix<f64>,
     scale: f64,
@@ -113,6 +112,7 @@ fn add_block(p: &mut DMatrix<f64>, r: usize, c: usize, m: &DMatrix<f64>, f: f64)
 #[cfg(test)]
 mod tests {
     use super::*;
+    use nalgebra::DVector;
 
     /// The linear system `q̇ = v, v̇ = A τ, τ̇ = w` (`w` white, intensity `S`): its one-step noise by
     /// quadrature, `∫₀^dt Φ(t) L S Lᵀ Φ(t)ᵀ dt` with `Φ(t) L = [A t²/2; A t; I]`.
@@ -120,6 +120,7 @@ mod tests {
         let nv = a.nrows();
         let mut q = DMatrix::zeros(3 * nv, 3 * nv);
         let steps = 2000;
+        let sd = DMatrix::from_diagonal(&DVector::from_column_slice(s));
         for k in 0..=steps {
             let t = dt * k as f64 / steps as f64;
             let w = if k == 0 || k == steps {
@@ -133,16 +134,26 @@ mod tests {
             phi_l.view_mut((0, 0), (nv, nv)).copy_from(&(a * (t * t / 2.0)));
             phi_l.view_mut((nv, 0), (nv, nv)).copy_from(&(a * t));
             phi_l.view_mut((2 * nv, 0), (nv, nv)).fill_with_identity();
-            let sd = DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(s));
-            q += &phi_l * sd * phi_l.transpose() * (w * dt / (3.0 * steps as f64));
+            q += &phi_l * &sd * phi_l.transpose() * (w * dt / (3.0 * steps as f64));
         }
         q
+    }
+
+    fn assert_close(got: &DMatrix<f64>, want: &DMatrix<f64>, rel: f64) {
+        for r in 0..want.nrows() {
+            for c in 0..want.ncols() {
+                let scale = (want[(r, r)] * want[(c, c)]).sqrt().max(f64::MIN_POSITIVE);
+                let (g, w) = (got[(r, c)], want[(r, c)]);
+                assert!((g - w).abs() <= rel * scale, "({r}, {c}): {g} vs {w}");
+            }
+        }
     }
 
     #[test]
     fn continuous_walk_is_the_exact_discretisation_of_the_linear_system() {
         let (nv, dt) = (3, 0.01);
-        let a = DMatrix::from_row_slice(nv, nv, &[2.0, -0.5, 0.1, -0.5, 3.0, 0.7, 0.1, 0.7, 1.5]);
+        // Not symmetric: a transposed q/q̇ block would show.
+        let a = DMatrix::from_row_slice(nv, nv, &[2.0, -0.5, 0.1, 0.9, 3.0, 0.7, -0.4, 0.2, 1.5]);
         let s_rate = [4.0, 1.0, 0.25]; // intensity per second
         let s_step: Vec<f64> = s_rate.iter().map(|v| v * dt).collect();
         // G of the step: B_q = A dt²/2, B_v = A dt (exact for this system).
@@ -154,29 +165,40 @@ mod tests {
             p[(2 * nv + j, 2 * nv + j)] = s_step[j];
         }
         add_correlated(&g, nv, &|j| s_step[j], &mut NoiseScratch::new(nv), &mut p);
-        let expected = quadrature(&a, &s_rate, dt);
-        for r in 0..3 * nv {
-            for c in 0..3 * nv {
-                let scale = (expected[(r, r)] * expected[(c, c)]).sqrt();
-                assert!(
-                    (p[(r, c)] - expected[(r, c)]).abs() <= 1e-9 * scale,
-                    "({r}, {c}): {} vs {}",
-                    p[(r, c)],
-                    expected[(r, c)]
-                );
-            }
-        }
-        // Symmetric to the bit and positive definite.
+        assert_close(&p, &quadrature(&a, &s_rate, dt), 1e-9);
         assert_eq!(p, p.transpose());
         assert!(p.clone().cholesky().is_some());
     }
 
+    /// For any G (B_q and B_v not proportional) the added Q is `Σ_j s_j V_j H V_jᵀ`, `V_j = [b_qj; b_vj;
+    /// e_j]` (the τ_j columns), `H` the Gram matrix of 1, s, s²; augmented states stay untouched.
     #[test]
-    fn diagonal_blocks_stay_symmetric_for_a_general_jacobian() {
-        let nv = 4;
-        let g = DMatrix::from_fn(3 * nv, 3 * nv, |r, c| ((r * 7 + c * 13) % 11) as f64 * 0.01 - 0.05);
-        let mut p = DMatrix::identity(3 * nv, 3 * nv) * 1e-3;
-        add_correlated(&g, nv, &|j| 0.1 * (j + 1) as f64, &mut NoiseScratch::new(nv), &mut p);
-        assert_eq!(p, p.transpose());
+    fn correlated_blocks_match_the_gram_form_for_a_general_jacobian() {
+        let (nv, extra) = (4, 2);
+        let n = 3 * nv + extra;
+        let g = DMatrix::from_fn(n, n, |r, c| ((r * 7 + c * 13) % 11) as f64 * 0.01 - 0.05);
+        let s = |j: usize| 0.1 * (j + 1) as f64;
+        let hilbert = DMatrix::from_row_slice(3, 3, &[0.2, 0.25, 1.0 / 3.0, 0.25, 1.0 / 3.0, 0.5, 1.0 / 3.0, 0.5, 1.0]);
+        let mut want = DMatrix::zeros(n, n);
+        for j in 0..nv {
+            let mut v = DMatrix::zeros(n, 3);
+            for a in 0..nv {
+                v[(a, 0)] = g[(a, 2 * nv + j)];
+                v[(nv + a, 1)] = g[(nv + a, 2 * nv + j)];
+            }
+            v[(2 * nv + j, 2)] = 1.0;
+            want += &v * &hilbert * v.transpose() * s(j);
+        }
+        for j in 0..nv {
+            want[(2 * nv + j, 2 * nv + j)] -= s(j); // add_correlated leaves Q_ττ to the diagonal pass
+        }
+        let mut p = DMatrix::zeros(n, n);
+        add_correlated(&g, nv, &s, &mut NoiseScratch::new(nv), &mut p);
+        for r in 0..n {
+            for c in 0..n {
+                assert!((p[(r, c)] - want[(r, c)]).abs() <= 1e-15, "({r}, {c}): {} vs {}", p[(r, c)], want[(r, c)]);
+            }
+        }
+        assert!(p.rows(3 * nv, extra).iter().all(|v| *v == 0.0));
     }
 }

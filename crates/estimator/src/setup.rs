@@ -78,7 +78,9 @@ pub struct FilterOptions {
     pub line_search: bool,
     /// RK4 sub-steps per prediction.
     pub substeps: usize,
-    /// Diagonal of Q per nominal step: `[q (rad²); q̇ (rad²/s²); τ (N² m²)]`, length 3·nv.
+    /// Variances of the process noise per nominal step, one per state: `[q (rad²); q̇ (rad²/s²); τ (N² m²);
+    /// augmented states]`. With [`TauWalk::Continuous`](crate::TauWalk) `Q` also gets correlated q/q̇/τ
+    /// blocks from the τ variances ([`crate::process_noise`]).
     pub process_noise: DVector<f64>,
     /// How the τ random walk enters `Q` (held within the sample, or a Wiener process correlated with q, q̇).
     pub tau_walk: crate::process_noise::TauWalk,

@@ -71,7 +71,12 @@ fn rts_vs_batch_least_squares(adaptive: Option<AdaptiveNoise>, walk: TauWalk) ->
     let sensors = vec![SensorSpec::new("enc", SensorKind::Encoder { joint: 0 }, DMatrix::from_element(1, 1, r_enc))];
     let dt = 0.01;
     let mut opts = FilterOptions::new(1, dt);
-    opts.process_noise = DVector::from_vec(vec![1e-8, 1e-5, 0.04]);
+    // With the continuous walk q and q̇ noise of their own well below its correlated terms (Q_qq ≈ 5e-12,
+    // Q_q̇q̇ ≈ 3e-7 here), so that every coefficient down to the dt⁴/20 of Q_qq shows.
+    opts.process_noise = match walk {
+        TauWalk::Step => DVector::from_vec(vec![1e-8, 1e-5, 0.04]),
+        TauWalk::Continuous => DVector::from_vec(vec![1e-12, 1e-9, 0.04]),
+    };
     opts.max_iterations = 1;
     opts.adaptive_noise = adaptive.clone();
     opts.tau_walk = walk;
@@ -112,21 +117,7 @@ fn rts_vs_batch_least_squares(adaptive: Option<AdaptiveNoise>, walk: TauWalk) ->
             Some(f) => setup.options.process_noise.component_mul(f),
             None => setup.options.process_noise.clone(),
         };
-        let mut qm = DMatrix::from_diagonal(&q);
-        if walk == TauWalk::Continuous {
-            // The white-noise-jerk terms with B_q = dt²/2m, B_v = dt/m (the τ column of F).
-            let (bq, bv, s) = (fm[(0, 2)], fm[(1, 2)], q[2]);
-            let c = [[bq * bq / 5.0, bq * bv / 4.0, bq / 3.0], [bq * bv / 4.0, bv * bv / 3.0, bv / 2.0]];
-            for (r, row) in c.iter().enumerate() {
-                for (col, v) in row.iter().enumerate() {
-                    qm[(r, col)] += s * v;
-                    if col == 2 {
-                        qm[(2, r)] += s * v;
-                    }
-                }
-            }
-        }
-        let qi = qm.try_inverse().unwrap();
+        let qi = slider_q(&q, &fm, walk).try_inverse().unwrap();
         // Residual x_i − F x_{i−1}: blocks [−F, I].
         let mut d = DMatrix::zeros(3, dim);
         d.view_mut((0, 3 * (i - 1)), (3, 3)).copy_from(&(-&fm));
@@ -149,6 +140,25 @@ fn rts_vs_batch_least_squares(adaptive: Option<AdaptiveNoise>, walk: TauWalk) ->
         }
     }
     history
+}
+
+/// The slider's Q of one step: the variances `q`, plus with the continuous walk the white-noise-jerk terms
+/// with `B_q = dt²/2m`, `B_v = dt/m` (the τ column of `fm`).
+fn slider_q(q: &DVector<f64>, fm: &DMatrix<f64>, walk: TauWalk) -> DMatrix<f64> {
+    let mut qm = DMatrix::from_diagonal(q);
+    if walk == TauWalk::Continuous {
+        let (bq, bv, s) = (fm[(0, 2)], fm[(1, 2)], q[2]);
+        let c = [[bq * bq / 5.0, bq * bv / 4.0, bq / 3.0], [bq * bv / 4.0, bv * bv / 3.0, bv / 2.0]];
+        for (r, row) in c.iter().enumerate() {
+            for (col, v) in row.iter().enumerate() {
+                qm[(r, col)] += s * v;
+                if col == 2 {
+                    qm[(2, r)] += s * v;
+                }
+            }
+        }
+    }
+    qm
 }
 
 #[test]

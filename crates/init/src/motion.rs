@@ -161,10 +161,14 @@ fn quasi_static_guess(
     Ok(Some(sol.q0_rad))
 }
 
-/// The filter setup of the passes: the run's, with at least `iterations` Gauss–Newton iterations.
+/// The filter setup of the passes: the run's, with at least `iterations` Gauss–Newton iterations and no
+/// `tolerance-sigma`.
 fn init_setup(built: &Built, rule: &MotionInitSection) -> kinefuse_estimator::FilterSetup {
     let mut setup = built.setup.clone();
     setup.options.max_iterations = rule.iterations.unwrap_or(setup.options.max_iterations.max(5));
+    // Far from the solution every pass needs its iterations: the run's `tolerance-sigma` (a relinearisation
+    // test sized for a filter that tracks) would stop nearly all of them after one.
+    setup.options.tolerance_sigma = 0.0;
     setup
 }
 

@@ -2,6 +2,8 @@
 //! held), the covariance propagated with that map, `P ← F P Fᵀ + Q·Δt/dt`, `F = [I Δt·I 0; 0 I 0; 0 0 I]`.
 //! The fallback when the dynamics cannot be integrated across a gap (a long dropout of a model without
 //! contacts, such as a floating human body, diverges to non-finite values within a fraction of a second).
+//! Q stays diagonal whatever `[filter] tau-walk` says: this map has no τ → q̇ coupling (`B = 0`), so the
+//! correlated terms of the continuous walk are zero for it.
 
 use super::Iekf;
 use crate::error::EstimatorError;

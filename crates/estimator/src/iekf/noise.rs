@@ -92,7 +92,9 @@ impl NoiseAdaptation {
     /// Covariance matching of the τ random walk (with `torque`) and of the q̇ process noise (with
     /// `velocity`) from this update's corrections, e.g. `Δτ = τ̂ − τ̌`: `Q̂ = Δτ² + P̂ − (P̌ − Q_used)`,
     /// unbiased without a steady state (Myers–Tapley). `q_scale_used` are the factors the prediction
-    /// applied.
+    /// applied. With the continuous τ walk P̌'s q̇ diagonal also holds that walk's share
+    /// `diag(B_v Q_ττ B_vᵀ)/3`; `Δq̇² + P̂ − (P̌ − Q_used)` is then the total the step needed minus that share,
+    /// which is what the q̇ noise itself should be, so the formula stands as it is.
     #[allow(clippy::too_many_arguments)]
     pub(super) fn adapt_process(
         &mut self,
