@@ -5,7 +5,7 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-mod common;
+use crate::common;
 use common::{failed, ok};
 use kinefuse_test_support::{repo_root as repo, temp_dir};
 

@@ -19,7 +19,7 @@
 //! `cargo test --workspace` or `cargo build` puts them); a test whose binary is missing says so and passes.
 #![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 use common::{repo, temp_dir};
 
 use std::path::{Path, PathBuf};
