@@ -2,7 +2,7 @@
 //! unknown value an error naming the key) and `[filter] tolerance-sigma`.
 #![allow(clippy::unwrap_used)]
 
-use kinefuse_estimator::process_noise::TauWalk;
+use kinefuse_estimator::{FilterOptions, TauWalk};
 use kinefuse_test_support as common;
 
 use std::path::Path;
@@ -26,10 +26,14 @@ accel-covariance = 1e-2
     )
 }
 
-fn walk(filter_extra: &str) -> Result<TauWalk, String> {
+/// The filter options built from the config with `filter_extra` in `[filter]`, or the error's text.
+fn options(filter_extra: &str) -> Result<FilterOptions, String> {
     let c = kinefuse_config::parse(&cfg(filter_extra), Path::new("x.toml")).map_err(|e| e.to_string())?;
-    let b = kinefuse_config::build(&c, None).map_err(|e| e.to_string())?;
-    Ok(b.setup.options.tau_walk)
+    Ok(kinefuse_config::build(&c, None).map_err(|e| e.to_string())?.setup.options)
+}
+
+fn walk(filter_extra: &str) -> Result<TauWalk, String> {
+    options(filter_extra).map(|o| o.tau_walk)
 }
 
 #[test]
@@ -48,10 +52,7 @@ fn an_unknown_walk_is_an_error_naming_the_key() {
 /// `[filter] tolerance-sigma` (same section): 0 by default, passed on, a negative value an error naming it.
 #[test]
 fn tolerance_sigma_is_passed_on_and_checked() {
-    let build = |extra: &str| -> Result<f64, String> {
-        let c = kinefuse_config::parse(&cfg(extra), Path::new("x.toml")).map_err(|e| e.to_string())?;
-        Ok(kinefuse_config::build(&c, None).map_err(|e| e.to_string())?.setup.options.tolerance_sigma)
-    };
+    let build = |extra: &str| options(extra).map(|o| o.tolerance_sigma);
     assert_eq!(build("").unwrap(), 0.0);
     assert_eq!(build("tolerance-sigma = 3.0").unwrap(), 3.0);
     let e = build("tolerance-sigma = -1.0").unwrap_err();

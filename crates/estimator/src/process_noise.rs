@@ -82,7 +82,7 @@ fn add_correlated(g: &DMatrix<f64>, nv: usize, s: &dyn Fn(usize) -> f64, w: &mut
         }
     }
     let [bs_q, bs_v] = &w.bs;
-    // With τ: Q_qτ = B_q S / 3, Q_vτ = B_v S / 2 (S diagonal, so B S is the block itself).
+    // With τ: Q_qτ = B_q S / 3, Q_vτ = B_v S / 2 (`bs` holds B S).
     add_block(p, q_rows, tau, bs_q, 1.0 / 3.0);
     add_block(p, v_rows, tau, bs_v, 0.5);
     // Among q and q̇: (B S) Bᵀ with the Gram coefficients.
