@@ -583,7 +583,8 @@ mod tests {
                 let mut data = Data::new(&setup.model);
                 assert!(process_jacobian(&setup, &mut data, &mut scratch, &x, dt, &mut x_exact, &mut exact));
                 assert_close_matrix(&format!("{name} substeps {substeps} G"), &exact, &numeric, n3, n3);
-                // The prior is the one of the numeric path's propagation, bit for bit.
+                // The prior is the one of the numeric path's propagation to rounding (q̈ from `M⁻¹` in the
+                // derivative pass, from the articulated-body pass in the numeric one).
                 let w = &mut workers[0];
                 let mut x_ref = vec![0.0; ns];
                 crate::jacobian::evaluate(
@@ -595,7 +596,9 @@ mod tests {
                     &x,
                     &mut x_ref,
                 );
-                assert_eq!(&x_exact[..n3], &x_ref[..n3], "{name}: prior");
+                for (i, (a, b)) in x_exact[..n3].iter().zip(&x_ref[..n3]).enumerate() {
+                    assert!((a - b).abs() <= 1e-12 * b.abs().max(1.0), "{name}: prior[{i}] {a:e} vs {b:e}");
+                }
             }
         }
     }

@@ -225,7 +225,7 @@ impl Workspace {
     }
 
     /// The exact path's prediction: the prior `x̌ = Φ(x)` into `x_pred` and `G` in one pass through the RK4
-    /// stages (the same prior as [`evaluate`]'s, bit for bit). `false` when `M(q)` is not positive definite at
+    /// stages (the same prior as [`evaluate`]'s to rounding: q̈ from `M⁻¹` instead of the articulated-body pass). `false` when `M(q)` is not positive definite at
     /// a stage: nothing usable was written and the caller takes the separate passes.
     fn exact_prediction(&mut self, setup: &FilterSetup, x: &[f64], dt: f64) -> bool {
         let n = setup.state_dim();
@@ -332,8 +332,8 @@ impl Workspace {
     }
 
     /// The exact path: H's joint-state columns at `x⁽ⁱ⁾` and, with accelerometer rows, `h(x⁽ⁱ⁾)` from the
-    /// same ABA-derivative pass (its ABA leaves the velocities and accelerations the sensors read: the
-    /// readings are those of [`evaluate`], bit for bit). `false` when `M(q)` is not positive definite.
+    /// same ABA-derivative pass (it leaves the velocities and accelerations the sensors read: the readings
+    /// are those of [`evaluate`] to rounding). `false` when `M(q)` is not positive definite.
     fn exact_measurement(&mut self, setup: &FilterSetup, level: KinLevel, m: usize) -> bool {
         let x = self.x_it.as_slice();
         let w = &mut self.workers[0];

@@ -42,6 +42,9 @@ pub struct DerivativeData {
     /// Body spatial acceleration with the gravity offset (`a₀ = (0, −g)`), world coordinates.
     pub o_a: Vec<Motion>,
     pub(crate) o_yc: Vec<crate::spatial::Inertia>,
+    /// The body's own world inertia (`o_yc` before the subtree sums) and momentum `Y v`.
+    pub(crate) o_y: Vec<crate::spatial::Inertia>,
+    pub(crate) o_h: Vec<Force>,
     pub(crate) o_baa: Vec<Mat3>,
     pub(crate) o_bla: Vec<Mat3>,
     pub(crate) o_fc: Vec<Force>,
@@ -58,6 +61,8 @@ impl DerivativeData {
             o_v: m.clone(),
             o_a: m,
             o_yc: vec![crate::spatial::Inertia::ZERO; njoints],
+            o_y: vec![crate::spatial::Inertia::ZERO; njoints],
+            o_h: vec![Force::ZERO; njoints],
             o_baa: vec![Mat3::zeros(); njoints],
             o_bla: vec![Mat3::zeros(); njoints],
             o_fc: vec![Force::ZERO; njoints],
@@ -85,23 +90,10 @@ fn apply_b(aa: &Mat3, la: &Mat3, m: &Motion) -> Force {
     Force { angular: aa * m.angular, linear: la * m.angular }
 }
 
-/// What [`forward_pass`] computes.
-#[derive(Clone, Copy, PartialEq, Eq)]
-enum Pass {
-    /// Placements, motions and their derivatives (no inertias): [`kinematics_derivatives`].
-    Kinematics,
-    /// Also the world inertias, forces and Coriolis blocks: [`rnea_derivatives`].
-    Dynamics,
-    /// As `Dynamics`, reusing the placements an [`crate::aba`] at the same `q` has just left in `data`
-    /// (the same values bit for bit, without the joint transforms' trigonometry).
-    AfterAba,
-}
-
-/// Forward pass in world coordinates: placements (or those of the ABA just run), `S`, `Ṡ`, `ψ`, `v`, `a`,
-/// and beyond [`Pass::Kinematics`] the body inertias, forces and Coriolis blocks the backward pass sums
-/// (frame derivatives need only the kinematics).
-fn forward_pass(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], qdd: &[f64], pass: Pass) {
-    let dynamics = pass != Pass::Kinematics;
+/// Forward pass in world coordinates: placements, `S`, `Ṡ`, `ψ`, `v`, `a`, and with `dynamics` the body
+/// inertias, forces and Coriolis blocks the backward passes sum (frame derivatives need only the
+/// kinematics).
+fn forward_pass(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], qdd: &[f64], dynamics: bool) {
     let d = &mut data.deriv;
     d.o_v[0] = Motion::ZERO;
     d.o_a[0] = Motion::new(Vec3::zeros(), -data.gravity);
@@ -109,15 +101,10 @@ fn forward_pass(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], qdd: &[f6
         let p = model.parents[i];
         let joint = &model.joints[i];
         let iv = model.idx_v[i];
-        let o = if pass == Pass::AfterAba {
-            data.o_m_i[i]
-        } else {
-            let li = joint.placed_transform(&model.joint_placements[i], q[model.idx_q[i]]);
-            let o = data.o_m_i[p].compose(&li);
-            data.o_m_i[i] = o;
-            data.li_m_i[i] = li;
-            o
-        };
+        let li = joint.placed_transform(&model.joint_placements[i], q[model.idx_q[i]]);
+        let o = data.o_m_i[p].compose(&li);
+        data.o_m_i[i] = o;
+        data.li_m_i[i] = li;
         let s = o.act_motion(&joint.motion(1.0));
         let (vp, ap) = (d.o_v[p], d.o_a[p]);
         let v = vp + s.scale(qd[iv]);
@@ -132,6 +119,8 @@ fn forward_pass(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], qdd: &[f6
             d.o_baa[i] = baa;
             d.o_bla[i] = bla;
             d.o_yc[i] = y;
+            d.o_y[i] = y;
+            d.o_h[i] = momentum;
         }
         d.o_s[i] = s;
         d.o_sdot[i] = sdot;
@@ -140,8 +129,57 @@ fn forward_pass(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], qdd: &[f6
     }
 }
 
-/// Backward pass: subtree sums and the columns of `∂τ/∂q`, `∂τ/∂q̇`, `M` for each joint and its supports.
-fn backward_pass(model: &Model, data: &mut Data) {
+/// Composite pass, leaves to root: sums the subtree inertias, Coriolis blocks and forces into each joint's
+/// `o_yc`, `o_baa`, `o_bla`, `o_fc` and writes `M` (`data.mass_matrix`, full symmetric) and
+/// `τ_k = S_k · F_k` (`data.tau`) at the accelerations of the forward pass.
+fn composite_pass(model: &Model, data: &mut Data) {
+    let d = &mut data.deriv;
+    for k in (1..model.njoints()).rev() {
+        let kv = model.idx_v[k];
+        let ys = d.o_yc[k].apply(&d.o_s[k]);
+        data.tau[kv] = d.o_fc[k].dot(&d.o_s[k]);
+        for &l in &model.supports[k] {
+            let m = ys.dot(&d.o_s[l]);
+            let lv = model.idx_v[l];
+            data.mass_matrix[(kv, lv)] = m;
+            data.mass_matrix[(lv, kv)] = m;
+        }
+        let p = model.parents[k];
+        if p > 0 {
+            let (y, baa, bla, f) = (d.o_yc[k], d.o_baa[k], d.o_bla[k], d.o_fc[k]);
+            d.o_yc[p] += y;
+            d.o_baa[p] += baa;
+            d.o_bla[p] += bla;
+            d.o_fc[p] += f;
+        }
+    }
+}
+
+/// After [`composite_pass`] at `q̈ = 0` and `q̈` solved: the accelerations, `ψ` and the body forces at
+/// `q̈`, and their subtree sums (the inertias and Coriolis blocks do not depend on `q̈`: already summed).
+fn acceleration_pass(model: &Model, data: &mut Data, qd: &[f64], qdd: &[f64]) {
+    let d = &mut data.deriv;
+    for i in 1..model.njoints() {
+        let p = model.parents[i];
+        let iv = model.idx_v[i];
+        let (s, sdot, vp, ap) = (d.o_s[i], d.o_sdot[i], d.o_v[p], d.o_a[p]);
+        let a = ap + s.scale(qdd[iv]) + sdot.scale(qd[iv]);
+        d.o_psi[i] = ap.cross_motion(&s) + vp.cross_motion(&sdot);
+        d.o_a[i] = a;
+        d.o_fc[i] = d.o_y[i].apply(&a) + d.o_v[i].cross_force(&d.o_h[i]);
+    }
+    for k in (1..model.njoints()).rev() {
+        let p = model.parents[k];
+        if p > 0 {
+            let f = d.o_fc[k];
+            d.o_fc[p] += f;
+        }
+    }
+}
+
+/// Torque-derivative pass, leaves to root, on the subtree sums already formed: the columns of `∂τ/∂q`
+/// and `∂τ/∂q̇` for each joint and its supports.
+fn torque_derivative_pass(model: &Model, data: &mut Data) {
     let d = &mut data.deriv;
     for k in (1..model.njoints()).rev() {
         let kv = model.idx_v[k];
@@ -151,14 +189,12 @@ fn backward_pass(model: &Model, data: &mut Data) {
         let ys = y.apply(&s);
         // Bᵀ S = (B_aaᵀ s_ω + B_laᵀ s_v, 0): only the angular columns of B are non-zero.
         let bs = baa.tr_mul(&s.angular) + bla.tr_mul(&s.linear);
-        data.tau[kv] = f.dot(&s);
         // Row k: l ⪯ k.
         for &l in &model.supports[k] {
             let lv = model.idx_v[l];
-            let (sl, sdl) = (&d.o_s[l], &d.o_sdot[l]);
+            let sdl = &d.o_sdot[l];
             data.dtau_dq[(kv, lv)] = ys.dot(&d.o_psi[l]) + bs.dot(&sdl.angular);
-            data.dtau_dv[(kv, lv)] = bs.dot(&sl.angular) + 2.0 * ys.dot(sdl);
-            data.mass_matrix[(kv, lv)] = ys.dot(sl);
+            data.dtau_dv[(kv, lv)] = bs.dot(&d.o_s[l].angular) + 2.0 * ys.dot(sdl);
         }
         // Column k: ancestors l ≺ k see the subtree of k move with q_k.
         let phi = s.cross_force(&f) + y.apply(&psi) + apply_b(&baa, &bla, &sdot);
@@ -168,15 +204,21 @@ fn backward_pass(model: &Model, data: &mut Data) {
             let sl = &d.o_s[l];
             data.dtau_dq[(lv, kv)] = phi.dot(sl);
             data.dtau_dv[(lv, kv)] = pv.dot(sl);
-            data.mass_matrix[(lv, kv)] = ys.dot(sl);
         }
-        let p = model.parents[k];
-        if p > 0 {
-            d.o_yc[p] += y;
-            d.o_baa[p] += baa;
-            d.o_bla[p] += bla;
-            d.o_fc[p] += f;
-        }
+    }
+}
+
+/// Body velocities and kinematic accelerations in the body frames (`data.v`, `data.a`, as [`aba`] leaves
+/// them) from the world-frame ones, for the IMU readings.
+///
+/// [`aba`]: crate::aba
+fn local_motions(model: &Model, data: &mut Data) {
+    let d = &data.deriv;
+    for i in 1..model.njoints() {
+        let o = &data.o_m_i[i];
+        let a = o.act_inv_motion(&d.o_a[i]);
+        data.v[i] = o.act_inv_motion(&d.o_v[i]);
+        data.a[i] = Motion::new(a.angular, a.linear + o.rotation.tr_mul(&data.gravity));
     }
 }
 
@@ -193,7 +235,7 @@ pub fn kinematics_derivatives(
     check_len("q", q, model.nq)?;
     check_len("v", qd, model.nv)?;
     check_len("a", qdd, model.nv)?;
-    forward_pass(model, data, q, qd, qdd, Pass::Kinematics);
+    forward_pass(model, data, q, qd, qdd, false);
     Ok(())
 }
 
@@ -204,28 +246,53 @@ pub fn rnea_derivatives(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], q
     check_len("q", q, model.nq)?;
     check_len("v", qd, model.nv)?;
     check_len("a", qdd, model.nv)?;
-    forward_pass(model, data, q, qd, qdd, Pass::Dynamics);
+    forward_pass(model, data, q, qd, qdd, true);
     // Entries between joints on different branches are structural zeros: never written, zero since Data::new.
-    backward_pass(model, data);
+    composite_pass(model, data);
+    torque_derivative_pass(model, data);
     Ok(())
 }
 
 /// Derivatives of forward dynamics `q̈ = ABA(q, q̇, τ)`: writes `data.ddq` (`q̈`), `data.ddq_dq`
 /// (`∂q̈/∂q`), `data.ddq_dv` (`∂q̈/∂q̇`) and `data.minv` (`∂q̈/∂τ = M⁻¹`), plus everything
-/// [`rnea_derivatives`] writes at `(q, q̇, q̈)` and the body velocities and accelerations of [`aba`]
-/// (`data.v`, `data.a`), so IMU readings can be read afterwards. Fails when `M(q)` is not positive
+/// [`rnea_derivatives`] writes at `(q, q̇, q̈)`, the nonlinear effects `data.nle` and the body velocities
+/// and accelerations [`aba`] leaves (`data.v`, `data.a`), so IMU readings can be read afterwards. Fails when `M(q)` is not positive
 /// definite. Allocates nothing.
+///
+/// One placement pass serves everything: the forward pass at `q̈ = 0` gives `M` and the bias
+/// `b = τ(q̈ = 0)` from the composite sums, `q̈ = M⁻¹ (τ − b)` from the `M⁻¹` the derivatives need
+/// anyway, then the accelerations and forces are brought to `q̈` (no articulated-body pass: `q̈` equals
+/// [`aba`]'s to rounding).
 ///
 /// [`aba`]: crate::aba
 pub fn aba_derivatives(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], tau: &[f64]) -> Result<(), ModelError> {
-    crate::aba::aba(model, data, q, qd, tau)?;
+    check_len("q", q, model.nq)?;
+    check_len("v", qd, model.nv)?;
+    check_len("tau", tau, model.nv)?;
     // q̈ through a buffer of its own (`take` of a Vec moves it, no allocation).
     let mut qdd = std::mem::take(&mut data.deriv.qdd);
-    qdd.copy_from_slice(data.ddq.as_slice());
-    forward_pass(model, data, q, qd, &qdd, Pass::AfterAba);
+    qdd.fill(0.0);
+    forward_pass(model, data, q, qd, &qdd, true);
+    composite_pass(model, data);
+    if let Err(e) = minv_from_mass_matrix(data) {
+        data.deriv.qdd = qdd;
+        return Err(e);
+    }
+    // q̈ = M⁻¹ (τ − b), the bias b = C(q, q̇) q̇ + g(q) left in data.tau by the composite pass.
+    let n = model.nv;
+    data.nle.copy_from(&data.tau);
+    qdd.fill(0.0);
+    for (j, col) in data.minv.as_slice().chunks_exact(n).enumerate() {
+        let rj = tau[j] - data.nle[j];
+        for (x, m) in qdd.iter_mut().zip(col) {
+            *x += m * rj;
+        }
+    }
+    data.ddq.as_mut_slice().copy_from_slice(&qdd);
+    acceleration_pass(model, data, qd, &qdd);
     data.deriv.qdd = qdd;
-    backward_pass(model, data);
-    minv_from_mass_matrix(data)?;
+    torque_derivative_pass(model, data);
+    local_motions(model, data);
     // ∂q̈/∂x = −M⁻¹ ∂τ/∂x (M⁻¹ symmetric).
     neg_product(&data.minv, &data.dtau_dq, &mut data.ddq_dq);
     neg_product(&data.minv, &data.dtau_dv, &mut data.ddq_dv);

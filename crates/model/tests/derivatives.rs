@@ -232,3 +232,37 @@ fn kinematics_derivatives_give_the_frame_derivatives_of_the_full_pass() {
         }
     }
 }
+
+/// `aba_derivatives` has no articulated-body pass of its own: its `q̈`, body velocities and accelerations
+/// (what the IMU readings read), placements and nonlinear effects must be those [`aba`] and RNEA at
+/// `q̈ = 0` give, to rounding, on a serial chain and on the branched human with a floating base.
+#[test]
+fn aba_derivatives_leave_what_aba_leaves() {
+    let mut rng = Rng(11);
+    for (name, m) in models() {
+        let n = m.nv;
+        let (mut exact, mut plain) = (Data::new(&m), Data::new(&m));
+        for case in 0..3 {
+            let (q, qd, tau) = (rng.vec(n, -1.2, 1.2), rng.vec(n, -2.0, 2.0), rng.vec(n, -5.0, 5.0));
+            aba_derivatives(&m, &mut exact, &q, &qd, &tau).unwrap();
+            let qdd = aba(&m, &mut plain, &q, &qd, &tau).unwrap().clone();
+            let what = format!("{name} case {case}");
+            let scale = qdd.amax().max(1.0);
+            assert!((&exact.ddq - &qdd).amax() <= 1e-10 * scale, "{what}: q̈ {} vs {qdd}", exact.ddq);
+            for i in 1..m.njoints() {
+                for (x, y, which) in [(&exact.v[i], &plain.v[i], "v"), (&exact.a[i], &plain.a[i], "a")] {
+                    let err = (x.angular - y.angular).amax().max((x.linear - y.linear).amax());
+                    assert!(err <= 1e-9 * scale, "{what}: body {i} {which} differs by {err:e}");
+                }
+                assert_eq!(exact.o_m_i[i].translation, plain.o_m_i[i].translation, "{what}: placement {i}");
+            }
+            for id in 1..m.frames.len() {
+                let (x, y) = (imu_reading(&m, &exact, id).unwrap(), imu_reading(&m, &plain, id).unwrap());
+                let err = (x.specific_force_mps2 - y.specific_force_mps2).amax();
+                assert!(err <= 1e-9 * scale, "{what}: frame {id} specific force differs by {err:e}");
+            }
+            let nle = nonlinear_effects(&m, &mut plain, &q, &qd).unwrap().clone();
+            assert!((&exact.nle - &nle).amax() <= 1e-10 * nle.amax().max(1.0), "{what}: nle");
+        }
+    }
+}
