@@ -316,13 +316,19 @@ fn minv_from_mass_matrix(data: &mut Data) -> Result<(), ModelError> {
         return Ok(());
     }
     let l = data.mass_chol.as_slice();
+    // Reciprocals of the diagonal once: a division per entry would put its latency on every column's
+    // dependency chain.
+    let mut inv_diag = [0.0; BLOCKED_ABOVE_NV];
+    for (k, d) in inv_diag[..n].iter_mut().enumerate() {
+        *d = 1.0 / l[k * n + k];
+    }
     for (j, x) in data.minv.as_mut_slice().chunks_exact_mut(n).enumerate() {
         x.fill(0.0);
         x[j] = 1.0;
         // Forward: z_k /= L_kk, then z_i -= L_ik z_k below it (z is zero above j).
         for k in j..n {
             let col = &l[k * n..(k + 1) * n];
-            let zk = x[k] / col[k];
+            let zk = x[k] * inv_diag[k];
             x[k] = zk;
             for (xi, lik) in x[k + 1..].iter_mut().zip(&col[k + 1..]) {
                 *xi -= lik * zk;
@@ -332,7 +338,7 @@ fn minv_from_mass_matrix(data: &mut Data) -> Result<(), ModelError> {
         for i in (0..n).rev() {
             let col = &l[i * n..(i + 1) * n];
             let dot: f64 = col[i + 1..].iter().zip(&x[i + 1..]).map(|(a, b)| a * b).sum();
-            x[i] = (x[i] - dot) / col[i];
+            x[i] = (x[i] - dot) * inv_diag[i];
         }
     }
     Ok(())
