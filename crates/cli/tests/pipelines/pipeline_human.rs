@@ -3,9 +3,8 @@
 //! the recorded estimates of all 38 coordinates equal `kinefuse estimate` on the same config bit for bit.
 //! The first second of the trial keeps it short (`[filter] end-s`); the real-time runs and their timing are
 //! in docs/performance.md (`config/pipeline/human38-replay.toml`, `human38-markers-replay.toml`).
-#![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 use common::{PipelineToml, absolute_data_paths, assert_tables_bitwise_equal, kinefuse, prefix, repo, temp_dir};
 use kinefuse_test_support::paths::toml_path;
 

@@ -1,9 +1,8 @@
 //! `kinefuse echo` on a producer's topic and `kinefuse view --imu` announce READY (the start-up handshake),
 //! so a producer that waits for them as subscribers starts at once instead of after its READY timeout with
 //! a warning (found by the tutorial).
-#![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Output, Stdio};

@@ -1,9 +1,8 @@
 //! Diagnostics through `tracing`: `-q` keeps errors only, `-v` adds debug lines, `RUST_LOG` sets levels,
 //! and in `kinefuse run` every service line starts with the service's name and pid (the pid the launcher
 //! reports for it), also with the flags forwarded to the services.
-#![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::Output;

@@ -2,9 +2,8 @@
 //! the estimator config comes from the pipeline config recorder.json names, so `--truth` maps its columns
 //! and, without it, the config's own references are drawn (found by the tutorial: `--truth` failed for
 //! want of a summary.json). A folder with neither file gets an error that says what is needed.
-#![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 use common::{PipelineToml, kinefuse, pendulum_estimator, prefix, repo, temp_dir};
 
 #[test]

@@ -4,9 +4,8 @@
 //! read as a live `candump -L` stream gives the same estimates, bit for bit, as the candump file replay of
 //! the same capture; both are within the CAN quantisation of `kinefuse estimate` on the original `imu.csv`
 //! (2⁻⁹ rad/s, 2⁻⁸ m/s², 100 µs: q within 1.1 × 10⁻³ rad here, bound 2 × 10⁻³).
-#![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 use common::{PipelineToml, assert_tables_bitwise_equal, kinefuse, prefix, repo, temp_dir};
 use kinefuse_test_support::pipeline::pendulum_imu_only_estimator;
 

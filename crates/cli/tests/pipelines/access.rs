@@ -5,9 +5,8 @@
 //! names the cause; the pipeline itself runs on undisturbed. The live view (`kinefuse view`) refuses the
 //! other user without the access token its URL carries. Needs root (to create the user); says so and
 //! passes vacuously otherwise.
-#![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 use common::{PipelineToml, pendulum_trial, prefix, repo, temp_dir};
 
 use std::os::unix::fs::{MetadataExt as _, PermissionsExt as _};

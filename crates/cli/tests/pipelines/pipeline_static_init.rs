@@ -5,9 +5,8 @@
 //! solves q0 from it and runs through the held epochs: the recorded estimates equal `kinefuse estimate` on
 //! the same data bit for bit, and the offline summary reports the static initialisation. The same holds for
 //! `[initial.motion]` (q0 from the first second of motion, the live estimator holding that second back).
-#![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 use common::{
     PipelineToml, absolute_data_paths, assert_tables_bitwise_equal, kinefuse, pendulum_estimator, pendulum_trial,
     prefix, temp_dir,

@@ -1,9 +1,8 @@
 //! `kinefuse run --host` and `kinefuse service tunnel` on a pipeline split across hosts: mistakes end
 //! before anything starts, with a message naming the section (the split itself runs in
 //! scripts/two_hosts.sh, which needs network namespaces).
-#![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 use common::{kinefuse, temp_dir};
 
 const SPLIT: &str = r#"

@@ -2,9 +2,8 @@
 //! trial's `imu.csv` and `encoders.csv` (merged in time order) on `<prefix>/imu` and `<prefix>/joints`, the
 //! estimator fuses them, and in lossless mode the recorded estimates equal `kinefuse estimate` with the
 //! same config bit for bit; nothing is lost on any topic.
-#![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 use common::{PipelineToml, assert_tables_bitwise_equal, kinefuse, prefix, repo, temp_dir};
 use kinefuse_test_support::paths::toml_path;
 

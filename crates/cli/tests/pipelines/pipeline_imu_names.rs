@@ -1,9 +1,8 @@
 //! A misspelt IMU name between the acquisition side and the estimator config is not silent: the live
 //! estimator warns about the samples it ignores and about the configured IMU that sends nothing (found by
 //! the tutorial: with a live `[imu]` table naming `imu_uper`, the filter ran on two IMUs, 128° off).
-#![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 use common::{PipelineToml, kinefuse, pendulum_estimator, prefix, repo, temp_dir};
 
 #[test]

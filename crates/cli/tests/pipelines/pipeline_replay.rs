@@ -5,9 +5,8 @@
 //!
 //! `kinefuse run` starts every service as `kinefuse service <name>` here (KINEFUSE_BIN_DIR points at an
 //! empty folder), so the processes are exactly the binary cargo built for this test.
-#![allow(clippy::unwrap_used)]
 
-mod common;
+use crate::common;
 use common::{
     PipelineToml, assert_tables_bitwise_equal, kinefuse, pendulum_estimator, pendulum_trial, prefix, repo, temp_dir,
 };
