@@ -1,11 +1,15 @@
 #!/usr/bin/env bash
-# Issue #7 ablations on the TCMA recordings: each beyond-the-paper feature switched on alone and together
-# (docs/results.md, "Beyond the paper", is written from this output). Usage: scripts/beyond_paper.sh [OUT_DIR]
-# TCMA=<folder> runs on another copy of the dataset (default: the bundled data/tcma).
+# Issue #7 ablations on the TCMA recordings: each beyond-the-paper feature switched on alone and together,
+# and the no-truth configs of issue #18. Usage: scripts/beyond_paper.sh [OUT_DIR] [--write]
+# Prints every run's scores (`kinefuse report`) and writes OUT_DIR/tables.md, the tables of docs/results.md
+# ("No ground truth anywhere", "Beyond the paper"; scripts/beyond_paper_tables.py); with --write it also
+# replaces those tables in docs/results.md. TCMA=<folder> runs on another copy of the dataset (default: the
+# bundled data/tcma).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 TCMA=${TCMA:-data/tcma}
 OUT=${1:-out/beyond}
+WRITE=${2:-}
 TCMA_ABS=$(cd "$TCMA" && pwd)
 cargo build --release -q -p kinefuse-cli
 K=target/release/kinefuse
@@ -111,3 +115,8 @@ for t in 1 2 3; do
   fi
 done
 "$K" report "$OUT"/*/*/summary.json
+python3 scripts/beyond_paper_tables.py "$OUT" > "$OUT/tables.md"
+echo "tables: $OUT/tables.md"
+if [ "$WRITE" = --write ]; then
+  python3 scripts/beyond_paper_tables.py "$OUT" --write docs/results.md
+fi
