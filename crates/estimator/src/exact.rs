@@ -135,10 +135,8 @@ pub(crate) fn process_jacobian(
         model,
         data,
         &mut s.rk,
-        damping,
+        setup.integration(dt),
         &x_in[..3 * n],
-        dt,
-        setup.options.substeps,
         &mut x_out[..3 * n],
         |at, data, q, v, tau_eff| {
             if aba_derivatives(model, data, q, v, tau_eff).is_err() {

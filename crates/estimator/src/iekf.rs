@@ -799,7 +799,8 @@ impl Iekf {
     fn update_covariance(&mut self, m: usize) {
         let ws = &mut self.ws;
         let update = self.setup.options.covariance_update;
-        ws.alg.posterior(update, &self.setup, &ws.rows, &ws.h, &ws.r, &ws.p_pred, &mut self.p, m);
+        let stacked = algebra::Stacked { rows: &ws.rows, h: &ws.h, r: &ws.r, m };
+        ws.alg.posterior(update, &self.setup, stacked, &ws.p_pred, &mut self.p);
     }
 
     /// Adaptive noise after an update: `R` scales from the posterior residual `ε = y − h(x̂)` and

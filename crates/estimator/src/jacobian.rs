@@ -100,7 +100,7 @@ pub(crate) fn evaluate(
         Target::Process { dt } => {
             // The augmented states (biases, registrations, lever arms) are random walks: carried over.
             let ns = setup.state_dim();
-            propagate(model, data, rk, setup.damping(), &x[..3 * n], dt, setup.options.substeps, &mut out[..3 * n]);
+            propagate(model, data, rk, setup.integration(dt), &x[..3 * n], &mut out[..3 * n]);
             out[3 * n..ns].copy_from_slice(&x[3 * n..ns]);
         }
         Target::Dynamics => {

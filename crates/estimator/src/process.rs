@@ -48,20 +48,29 @@ pub fn dynamics_pass(model: &Model, data: &mut Data, x: &[f64], damping: Option<
     let _ = aba(model, data, q, qd, tau_scratch);
 }
 
-/// One step of length `dt` (s) in `substeps` equal RK4 sub-steps: `x_out = Φ(x_in)`. τ is carried over.
-#[allow(clippy::too_many_arguments)]
+/// One integration step: its length `dt_s`, its number of equal RK4 sub-steps (0 counts as 1) and the
+/// URDF viscous damping to subtract from τ (`None`: none).
+#[derive(Clone, Copy, Debug)]
+pub struct Integration<'a> {
+    /// Length of the step, s.
+    pub dt_s: f64,
+    /// Equal RK4 sub-steps.
+    pub substeps: usize,
+    /// Per-joint viscous damping, N m s/rad.
+    pub damping: Option<&'a [f64]>,
+}
+
+/// One step `x_out = Φ(x_in)` as `step` says. τ is carried over.
 pub fn propagate(
     model: &Model,
     data: &mut Data,
     s: &mut Rk4Scratch,
-    damping: Option<&[f64]>,
+    step: Integration,
     x_in: &[f64],
-    dt: f64,
-    substeps: usize,
     x_out: &mut [f64],
 ) {
     // Sizes are fixed by construction; an error of ABA here is impossible, so it is ignored.
-    propagate_with(model, data, s, damping, x_in, dt, substeps, x_out, |_, data, q, v, tau| {
+    propagate_with(model, data, s, step, x_in, x_out, |_, data, q, v, tau| {
         let _ = aba(model, data, q, v, tau);
         true
     });
@@ -79,19 +88,17 @@ pub(crate) struct Stage {
 /// [`propagate`] with the dynamics of each stage point evaluated by `dynamics(stage, data, q, q̇, τ_eff)`,
 /// which must leave `q̈` in `data.ddq` (plain ABA for [`propagate`]; ABA derivatives for the exact process
 /// Jacobian, which accumulates its sensitivities there). Stops and returns `false` when `dynamics` does.
-#[allow(clippy::too_many_arguments)]
 pub(crate) fn propagate_with(
     model: &Model,
     data: &mut Data,
     s: &mut Rk4Scratch,
-    damping: Option<&[f64]>,
+    step: Integration,
     x_in: &[f64],
-    dt: f64,
-    substeps: usize,
     x_out: &mut [f64],
     mut dynamics: impl FnMut(Stage, &mut Data, &[f64], &[f64], &[f64]) -> bool,
 ) -> bool {
     let n = model.nv;
+    let Integration { dt_s: dt, substeps, damping } = step;
     x_out.copy_from_slice(x_in);
     let substeps = substeps.max(1);
     let h = dt / substeps as f64;

@@ -498,4 +498,9 @@ impl FilterSetup {
     pub(crate) fn damping(&self) -> Option<&[f64]> {
         self.options.joint_damping.then_some(self.model.damping.as_slice())
     }
+
+    /// The process model's integration of one step of `dt_s` seconds with these options.
+    pub(crate) fn integration(&self, dt_s: f64) -> crate::process::Integration<'_> {
+        crate::process::Integration { dt_s, substeps: self.options.substeps, damping: self.damping() }
+    }
 }

@@ -37,7 +37,8 @@ fn simulate(model: &Model, sensors: &[SensorSpec], dt: f64, steps: usize) -> Tru
             let mut xs = out.x[k - 1].clone();
             for _ in 0..sub {
                 let mut next = xs.clone();
-                process::propagate(model, &mut data, &mut rk, None, &xs, dt / sub as f64, 1, &mut next);
+                let step = process::Integration { dt_s: dt / sub as f64, substeps: 1, damping: None };
+                process::propagate(model, &mut data, &mut rk, step, &xs, &mut next);
                 xs = next;
             }
             x[..6].copy_from_slice(&xs[..6]);

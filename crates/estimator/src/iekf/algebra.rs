@@ -304,20 +304,17 @@ impl KalmanAlgebra {
         Some(nis)
     }
 
-    /// The posterior covariance into `p` from the last iteration's factors (`H`, `R` in the first `m`
-    /// rows): information form `L_P M⁻¹ L_Pᵀ`; covariance form by `update`.
-    #[allow(clippy::too_many_arguments)]
+    /// The posterior covariance into `p` from the last iteration's factors and its stacked rows:
+    /// information form `L_P M⁻¹ L_Pᵀ`; covariance form by `update`.
     pub(super) fn posterior(
         &mut self,
         update: CovarianceUpdate,
         setup: &FilterSetup,
-        rows: &[Row],
-        h: &DMatrix<f64>,
-        r: &DMatrix<f64>,
+        stacked: Stacked,
         p_pred: &DMatrix<f64>,
         p: &mut DMatrix<f64>,
-        m: usize,
     ) {
+        let m = stacked.m;
         let n = p.nrows();
         let par = self.par;
         if self.form == Form::Information {
@@ -331,7 +328,7 @@ impl KalmanAlgebra {
             return;
         }
         match update {
-            CovarianceUpdate::Joseph => self.joseph(setup, rows, h, r, p_pred, p, m),
+            CovarianceUpdate::Joseph => self.joseph(setup, stacked, p_pred, p),
             CovarianceUpdate::Simple => {
                 // (I − KH) P̌ = P̌ − K (H P̌).
                 self.gain_transposed(m, n);
@@ -364,17 +361,8 @@ impl KalmanAlgebra {
     }
 
     /// Joseph form `(I − KH) P̌ (I − KH)ᵀ + K R Kᵀ` with `Kᵀ = S⁻¹ H P̌` (`R` block diagonal), symmetrised.
-    #[allow(clippy::too_many_arguments)]
-    fn joseph(
-        &mut self,
-        setup: &FilterSetup,
-        rows: &[Row],
-        h: &DMatrix<f64>,
-        r: &DMatrix<f64>,
-        p_pred: &DMatrix<f64>,
-        p: &mut DMatrix<f64>,
-        m: usize,
-    ) {
+    fn joseph(&mut self, setup: &FilterSetup, stacked: Stacked, p_pred: &DMatrix<f64>, p: &mut DMatrix<f64>) {
+        let Stacked { rows, h, r, m } = stacked;
         let n = p.nrows();
         let par = self.par;
         self.gain_transposed(m, n);
@@ -409,6 +397,16 @@ impl KalmanAlgebra {
             out[i] = (0..n).map(|j| hp[(i, j)] * h[(i, j)]).sum();
         }
     }
+}
+
+/// The stacked measurement rows of the last Gauss–Newton iteration: which sensors, `H` and `R` (the first
+/// `m` rows of each are in use).
+#[derive(Clone, Copy)]
+pub(super) struct Stacked<'a> {
+    pub rows: &'a [Row],
+    pub h: &'a DMatrix<f64>,
+    pub r: &'a DMatrix<f64>,
+    pub m: usize,
 }
 
 /// The first row `k` of the square `g` from which every row `i ≥ k` is exactly the unit row `eᵢ`
