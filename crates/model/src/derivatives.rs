@@ -280,8 +280,8 @@ pub fn aba_derivatives(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], ta
     }
     // q̈ = M⁻¹ (τ − b), the bias b = C(q, q̇) q̇ + g(q) left in data.tau by the composite pass.
     let n = model.nv;
+    // (qdd is still the zero of the forward pass: it accumulates the product.)
     data.nle.copy_from(&data.tau);
-    qdd.fill(0.0);
     for (j, col) in data.minv.as_slice().chunks_exact(n).enumerate() {
         let rj = tau[j] - data.nle[j];
         for (x, m) in qdd.iter_mut().zip(col) {
@@ -289,6 +289,8 @@ pub fn aba_derivatives(model: &Model, data: &mut Data, q: &[f64], qd: &[f64], ta
         }
     }
     data.ddq.as_mut_slice().copy_from_slice(&qdd);
+    // RNEA(q, q̇, q̈) = τ by construction of q̈ (data.tau held the bias until here).
+    data.tau.as_mut_slice().copy_from_slice(tau);
     acceleration_pass(model, data, qd, &qdd);
     data.deriv.qdd = qdd;
     torque_derivative_pass(model, data);

@@ -263,6 +263,9 @@ fn aba_derivatives_leave_what_aba_leaves() {
             }
             let nle = nonlinear_effects(&m, &mut plain, &q, &qd).unwrap().clone();
             assert!((&exact.nle - &nle).amax() <= 1e-10 * nle.amax().max(1.0), "{what}: nle");
+            // What rnea_derivatives leaves: τ = RNEA(q, q̇, q̈) at the q̈ found, i.e. the τ given.
+            let back = rnea(&m, &mut plain, &q, &qd, exact.ddq.as_slice()).unwrap().clone();
+            assert!((&exact.tau - &back).amax() <= 1e-9 * back.amax().max(1.0), "{what}: data.tau");
         }
     }
 }
