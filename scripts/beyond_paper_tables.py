@@ -106,28 +106,25 @@ def table(header, lines):
     return "\n".join(["| " + " | ".join(header) + " |", "|" + "---|" * cols] + lines)
 
 
-def row(trial, label, values, paper):
-    return f"| {trial} | {label} | " + " | ".join(cell(v, p) for v, p in zip(values, paper)) + " |"
-
-
-def plain_row(trial, label, values):
-    return f"| {trial} | {label} | " + " | ".join(f"{v:.2f}" for v in values) + " |"
+def row(lead, values, paper=None, centred_q1=False):
+    """A table row: the leading columns, then the values (bold against `paper` where given; `²` on the
+    first when it is q1 scored after removing its mean error)."""
+    cells = [cell(v, p) for v, p in zip(values, paper)] if paper else [f"{v:.2f}" for v in values]
+    if centred_q1:
+        cells[0] += "²"
+    return "| " + " | ".join(list(lead) + cells) + " |"
 
 
 def kuka_angles(runs, paper):
     lines = []
     for trial in ("T2", "T3", "T1"):
         pq, _ = paper[("kuka", trial)]
-        lines.append(plain_row(trial, "paper (IMU, q0 from encoders)", pq))
+        lines.append(row((trial, "paper (IMU, q0 from encoders)"), pq))
         for label, run in KUKA_ROWS[trial]:
-            if run.startswith("kuka-imu-selfcal"):
-                # No encoder value: the vertical joint 1's absolute angle is a gauge; score its motion (²).
-                q = runs.rmsd(run, trial, centred_joints=(0,))[0]
-                cells = row(trial, label, q, pq).split(" | ")
-                cells[2] += "²"
-                lines.append(" | ".join(cells))
-            else:
-                lines.append(row(trial, label, runs.rmsd(run, trial)[0], pq))
+            # Self-cal rows read no encoder value: joint 1 (vertical) is a gauge, its motion is scored (²).
+            selfcal = run.startswith("kuka-imu-selfcal")
+            q = runs.rmsd(run, trial, centred_joints=(0,) if selfcal else ())[0]
+            lines.append(row((trial, label), q, pq, centred_q1=selfcal))
     return table(["trial", "variant"] + [f"q{j}" for j in range(1, 7)], lines)
 
 
@@ -136,8 +133,8 @@ def kuka_torques(runs, paper):
     for trial in ("T2", "T3", "T1"):
         _, pt = paper[("kuka", trial)]
         for label, run in KUKA_TORQUE_ROWS[trial]:
-            lines.append(row(trial, label, runs.rmsd(run, trial)[1], pt))
-        lines.append(plain_row(trial, "paper", pt))
+            lines.append(row((trial, label), runs.rmsd(run, trial)[1], pt))
+        lines.append(row((trial, "paper"), pt))
     return table(["trial", "variant"] + [f"τ{j}" for j in range(1, 7)], lines)
 
 
@@ -145,12 +142,12 @@ def pendulum(runs, paper, rows, paper_last=False):
     lines = []
     for trial in ("T1", "T2", "T3"):
         pq, pt = paper[("pendulum", trial)]
-        paper_line = plain_row(trial, "paper (IMU)", pq + pt)
+        paper_line = row((trial, "paper (IMU)"), pq + pt)
         if not paper_last:
             lines.append(paper_line)
         for label, run in rows:
             q, tau = runs.rmsd(run, trial)
-            lines.append(row(trial, label, q + tau, pq + pt))
+            lines.append(row((trial, label), q + tau, pq + pt))
         if paper_last:
             lines.append(paper_line)
     return table(["trial", "variant", "q1", "q2", "q3", "τ1", "τ2", "τ3"], lines)
@@ -163,10 +160,8 @@ def kuka_selfcal(runs, paper):
     for trial in ("T1", "T2", "T3"):
         pq, pt = paper[("kuka", trial)]
         q, tau = runs.rmsd("kuka-imu-selfcal+smooth", trial, centred_joints=(0,))
-        cells = [cell(v, p) for v, p in zip(q + tau, pq + pt)]
-        cells[0] += "²"
-        lines.append(f"| {trial} self-cal + smooth | " + " | ".join(cells) + " |")
-        lines.append(f"| {trial} paper (q0 from encoders) | " + " | ".join(f"{v:.2f}" for v in pq + pt) + " |")
+        lines.append(row((f"{trial} self-cal + smooth",), q + tau, pq + pt, centred_q1=True))
+        lines.append(row((f"{trial} paper (q0 from encoders)",), pq + pt))
     header = ["trial"] + [f"q{j}" for j in range(1, 7)] + [f"τ{j}" for j in range(1, 7)]
     return table(header, lines)
 
